@@ -1,0 +1,8 @@
+//! Camera models, frame-named poses and the discretized SO(3) grid.
+
+pub mod camera;
+pub mod opengl;
+pub mod pose;
+
+pub use camera::PinholeCamera;
+pub use pose::{Similarity, isometry_from_xyzw, quaternion_from_xyzw, quaternion_to_xyzw};

@@ -1,0 +1,21 @@
+//! Posed RGB-D sequences: the [`Frame`] and [`Sequence`] model, and readers and writers for the supported
+//! formats (MCAP with ROS 2 CDR messages, the sdfest folder layout, TUM RGB-D, Redwood `.log`
+//! trajectories and single RGB-D pairs).
+
+mod error;
+mod frame;
+mod image;
+mod sequence;
+
+pub mod folder;
+pub mod mcap;
+pub mod redwood;
+pub mod single;
+pub mod tum;
+
+pub use error::SequenceError;
+pub use frame::{Frame, Instance, InstanceMasks};
+pub use image::{ColorImage, DepthImage, LabelImage, write_atomically};
+pub use sequence::{
+    FrameMeta, FrameSource, McapTopics, MissingPose, ReadOptions, Sequence, SequenceFormat, SequenceInfo,
+};

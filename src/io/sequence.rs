@@ -1,0 +1,258 @@
+//! The [`Sequence`] of frames, opened from any supported format, and the [`FrameSource`] trait that each
+//! reader implements. Frames are loaded on demand so a long recording never has to fit in memory.
+
+use std::path::{Path, PathBuf};
+
+use super::{Frame, SequenceError};
+
+/// The on-disk layout a sequence was read from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SequenceFormat {
+    /// MCAP recording with ROS 2 CDR messages.
+    Mcap,
+    /// The sdfest folder layout (`camera.json`, `poses.txt`, `depth/`, ...).
+    Folder,
+    /// A TUM RGB-D dataset as published (`rgb.txt`, `depth.txt`, `groundtruth.txt`).
+    Tum,
+    /// Redwood / Open3D `.log` trajectory with an `rgbd.match` pairing file.
+    Redwood,
+    /// A single RGB-D pair without a pose (the identity is assumed).
+    SinglePair,
+}
+
+impl std::fmt::Display for SequenceFormat {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            SequenceFormat::Mcap => "MCAP (ROS 2 CDR)",
+            SequenceFormat::Folder => "sdfest folder",
+            SequenceFormat::Tum => "TUM RGB-D",
+            SequenceFormat::Redwood => "Redwood .log trajectory",
+            SequenceFormat::SinglePair => "single RGB-D pair",
+        })
+    }
+}
+
+/// What to do with frames that have no camera pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MissingPose {
+    /// Skip them and count them in [`SequenceInfo::skipped_without_pose`] (the default).
+    #[default]
+    Skip,
+    /// Fail with [`SequenceError::BadFrame`] naming the first such frame.
+    Error,
+    /// Keep them with `world_from_camera = None` (for inspection).
+    Keep,
+}
+
+/// ROS 2 topic names read from an MCAP recording.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct McapTopics {
+    /// `sensor_msgs/msg/Image` depth (`16UC1` millimetres or `32FC1` metres).
+    pub depth: String,
+    /// `sensor_msgs/msg/Image` color, registered to the depth image (optional in the recording).
+    pub color: String,
+    /// `sensor_msgs/msg/CameraInfo` of the depth image.
+    pub camera_info: String,
+    /// `sensor_msgs/msg/Image` instance labels (`mono16`/`16UC1`, 0 = background), optional.
+    pub masks: String,
+    /// `vision_msgs/msg/Detection2DArray` giving each label's category and score, optional.
+    pub detections: String,
+    /// Fixed frame of the `/tf` tree; `None` picks the root of the tree.
+    pub fixed_frame: Option<String>,
+}
+
+impl Default for McapTopics {
+    fn default() -> Self {
+        Self {
+            depth: "/camera/depth/image_rect_raw".into(),
+            color: "/camera/color/image_raw".into(),
+            camera_info: "/camera/depth/camera_info".into(),
+            masks: "/camera/instances/image".into(),
+            detections: "/camera/instances/detections".into(),
+            fixed_frame: None,
+        }
+    }
+}
+
+/// Options for opening a sequence.
+#[derive(Debug, Clone, Default)]
+pub struct ReadOptions {
+    /// Policy for frames without a pose.
+    pub missing_pose: MissingPose,
+    /// Topic names for MCAP recordings.
+    pub topics: McapTopics,
+    /// Intrinsics to use where the format carries none (TUM, single pairs); `None` uses the format's
+    /// documented default.
+    pub camera: Option<crate::geometry::PinholeCamera>,
+    /// Depth units per metre of PNG depth where the format does not say (TUM: 5000, Redwood: 1000).
+    pub depth_units_per_metre: Option<f64>,
+}
+
+/// Cheap per-frame facts a source knows without decoding images.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameMeta {
+    /// Time stamp, seconds.
+    pub timestamp: f64,
+    /// Whether a camera pose is known for this frame.
+    pub has_pose: bool,
+}
+
+/// A reader of one sequence format. Implementations index the recording when opened and decode a frame's
+/// images only in [`FrameSource::load`].
+pub trait FrameSource: Send + Sync {
+    /// The format read.
+    fn format(&self) -> SequenceFormat;
+    /// The file or folder read.
+    fn path(&self) -> &Path;
+    /// Number of frames in the recording (before frames without a pose are skipped).
+    fn len(&self) -> usize;
+    /// Whether the recording has no frame.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Facts about frame `i` (raw index) known without decoding it.
+    fn meta(&self, i: usize) -> FrameMeta;
+    /// Decodes frame `i` (raw index). `world_from_camera` is `None` when the frame has no pose.
+    fn load(&self, i: usize) -> Result<Frame, SequenceError>;
+    /// Human-readable lines describing the recording's contents (topics, files, encodings).
+    fn describe(&self) -> Vec<String>;
+}
+
+/// Summary of an opened sequence.
+#[derive(Debug, Clone)]
+pub struct SequenceInfo {
+    /// The format read.
+    pub format: SequenceFormat,
+    /// The file or folder read.
+    pub path: PathBuf,
+    /// Frames in the recording.
+    pub raw_frame_count: usize,
+    /// Frames kept (after the [`MissingPose`] policy).
+    pub frame_count: usize,
+    /// Frames skipped because they had no pose.
+    pub skipped_without_pose: usize,
+}
+
+/// A posed RGB-D sequence with frames loaded on demand.
+pub struct Sequence {
+    source: Box<dyn FrameSource>,
+    kept: Vec<usize>,
+    info: SequenceInfo,
+}
+
+impl std::fmt::Debug for Sequence {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Sequence").field("info", &self.info).finish()
+    }
+}
+
+impl Sequence {
+    /// Opens a recording, detecting its format from the path: an `.mcap` file, a folder in the sdfest layout
+    /// (`camera.json` + `poses.txt`), a TUM RGB-D folder (`rgb.txt` + `depth.txt`), a Redwood folder
+    /// (`*.log` + `rgbd.match`), or a folder with one `depth.png` (+ `color.png`).
+    pub fn open(path: impl AsRef<Path>, options: &ReadOptions) -> Result<Self, SequenceError> {
+        let path = path.as_ref();
+        let source = open_source(path, options)?;
+        Self::from_source(source, options.missing_pose)
+    }
+
+    /// Wraps a reader, applying the missing-pose policy.
+    pub fn from_source(source: Box<dyn FrameSource>, missing_pose: MissingPose) -> Result<Self, SequenceError> {
+        let mut kept = Vec::with_capacity(source.len());
+        let mut skipped = 0;
+        for i in 0..source.len() {
+            if source.meta(i).has_pose || missing_pose == MissingPose::Keep {
+                kept.push(i);
+            } else if missing_pose == MissingPose::Error {
+                return Err(SequenceError::BadFrame {
+                    path: source.path().to_path_buf(),
+                    frame: i,
+                    reason: format!(
+                        "no camera pose at t = {:.6} s (open with missing poses skipped to ignore such frames)",
+                        source.meta(i).timestamp
+                    ),
+                });
+            } else {
+                skipped += 1;
+            }
+        }
+        let info = SequenceInfo {
+            format: source.format(),
+            path: source.path().to_path_buf(),
+            raw_frame_count: source.len(),
+            frame_count: kept.len(),
+            skipped_without_pose: skipped,
+        };
+        Ok(Self { source, kept, info })
+    }
+
+    /// Summary of the sequence.
+    pub fn info(&self) -> &SequenceInfo {
+        &self.info
+    }
+
+    /// The underlying reader.
+    pub fn source(&self) -> &dyn FrameSource {
+        self.source.as_ref()
+    }
+
+    /// Number of frames kept.
+    pub fn len(&self) -> usize {
+        self.kept.len()
+    }
+
+    /// Whether no frame was kept.
+    pub fn is_empty(&self) -> bool {
+        self.kept.is_empty()
+    }
+
+    /// Cheap facts about kept frame `i`.
+    pub fn meta(&self, i: usize) -> Option<FrameMeta> {
+        self.kept.get(i).map(|&raw| self.source.meta(raw))
+    }
+
+    /// Decodes kept frame `i` (0-based); its [`Frame::index`] is `i`.
+    pub fn frame(&self, i: usize) -> Result<Frame, SequenceError> {
+        let raw = *self.kept.get(i).ok_or(SequenceError::OutOfRange { index: i, len: self.kept.len() })?;
+        let mut frame = self.source.load(raw)?;
+        frame.index = i;
+        frame.check().map_err(|reason| SequenceError::BadFrame {
+            path: self.info.path.clone(),
+            frame: raw,
+            reason,
+        })?;
+        Ok(frame)
+    }
+
+    /// Iterates over the kept frames in order, decoding one at a time.
+    pub fn frames(&self) -> impl Iterator<Item = Result<Frame, SequenceError>> + '_ {
+        (0..self.len()).map(|i| self.frame(i))
+    }
+}
+
+fn open_source(path: &Path, options: &ReadOptions) -> Result<Box<dyn FrameSource>, SequenceError> {
+    if !path.exists() {
+        return Err(SequenceError::io(
+            "open",
+            path,
+            std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or directory"),
+        ));
+    }
+    if path.is_file() {
+        if super::mcap::is_mcap(path)? {
+            return Ok(Box::new(super::mcap::McapSource::open(path, options)?));
+        }
+        return Err(SequenceError::UnknownFormat {
+            path: path.to_path_buf(),
+            reason: "a file must be an MCAP recording (magic bytes \\x89MCAP0\\r\\n)".into(),
+        });
+    }
+    // FORMAT-DETECTION: folder readers are added here.
+    Err(SequenceError::UnknownFormat {
+        path: path.to_path_buf(),
+        reason: "expected an .mcap file, or a folder with camera.json + poses.txt (sdfest), rgb.txt + depth.txt \
+                 (TUM RGB-D), rgbd.match + a .log trajectory (Redwood), or depth.png (single pair)"
+            .into(),
+    })
+}

@@ -1,0 +1,1 @@
+//! Reader for this format (in progress).

@@ -1,0 +1,15 @@
+//! sdfest: object-level 3D maps from posed RGB-D recordings.
+//!
+//! The crate follows the pipeline stages of the SDFEst method (Bruns & Jensfelt, RA-L 2022); each module
+//! is one stage with typed inputs and outputs so that evaluation scripts can drive any stage directly:
+//!
+//! - [`io`]: posed RGB-D sequences (MCAP with ROS 2 CDR messages, folders, TUM RGB-D, Redwood `.log`).
+//! - [`geometry`]: pinhole cameras (OpenCV optical frame), frame-named poses, the SO(3) grid.
+//! - [`shape`]: signed distance field grids in the normalized object frame.
+//!
+//! Conventions: SI units (metres, radians); every camera frame in a public type is the OpenCV optical
+//! frame (x right, y down, z forward); poses are named `target_from_source`.
+
+pub mod geometry;
+pub mod io;
+pub mod shape;

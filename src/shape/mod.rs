@@ -1,0 +1,5 @@
+//! Signed distance field grids in the normalized object frame.
+
+mod grid;
+
+pub use grid::{GridError, SdfGrid, TrilinearSample};
