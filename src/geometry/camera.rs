@@ -27,7 +27,14 @@ pub struct PinholeCamera {
 impl PinholeCamera {
     /// A camera from intrinsics.
     pub fn new(width: u32, height: u32, fx: f64, fy: f64, cx: f64, cy: f64) -> Self {
-        Self { width, height, fx, fy, cx, cy }
+        Self {
+            width,
+            height,
+            fx,
+            fy,
+            cx,
+            cy,
+        }
     }
 
     /// Whether every intrinsic is finite and the focal lengths and size are positive.
@@ -61,7 +68,10 @@ impl PinholeCamera {
         if p.z <= 0.0 {
             return None;
         }
-        Some(Point2::new(self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
+        Some(Point2::new(
+            self.fx * p.x / p.z + self.cx,
+            self.fy * p.y / p.z + self.cy,
+        ))
     }
 
     /// Unit-free ray direction through the centre of pixel (`u`, `v`), with z = 1 (camera frame).

@@ -35,7 +35,8 @@ mod tests {
     #[test]
     fn flip_matches_spec_formulas() {
         let q_gl = UnitQuaternion::from_quaternion(Quaternion::new(0.9, 0.1, 0.2, 0.3));
-        let gl_from_obj = Isometry3::from_parts(nalgebra::Translation3::new(0.02, -0.01, -0.6), q_gl);
+        let gl_from_obj =
+            Isometry3::from_parts(nalgebra::Translation3::new(0.02, -0.01, -0.6), q_gl);
         let cv_from_obj = flip_pose(&gl_from_obj);
         let p_obj = Point3::new(0.1, 0.2, -0.05);
         let p_gl = gl_from_obj * p_obj;
@@ -44,6 +45,9 @@ mod tests {
         // q_cv = (1,0,0,0) ⊗ q_gl in xyzw, i.e. w=0,x=1 quaternion on the left.
         let expected = Quaternion::new(0.0, 1.0, 0.0, 0.0) * q_gl.into_inner();
         assert!((cv_from_obj.rotation.into_inner() - expected).norm() < 1e-12);
-        assert!((flip_pose(&cv_from_obj).to_homogeneous() - gl_from_obj.to_homogeneous()).norm() < 1e-12);
+        assert!(
+            (flip_pose(&cv_from_obj).to_homogeneous() - gl_from_obj.to_homogeneous()).norm()
+                < 1e-12
+        );
     }
 }

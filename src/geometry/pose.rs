@@ -27,7 +27,10 @@ pub fn isometry_from_xyzw(translation: [f64; 3], xyzw: [f64; 4]) -> Option<Isome
         return None;
     }
     let q = quaternion_from_xyzw(xyzw)?;
-    Some(Isometry3::from_parts(Translation3::new(translation[0], translation[1], translation[2]), q))
+    Some(Isometry3::from_parts(
+        Translation3::new(translation[0], translation[1], translation[2]),
+        q,
+    ))
 }
 
 /// Interpolates two rigid transforms: linear in translation, spherical (slerp) in rotation. `t` in [0, 1].
@@ -76,7 +79,10 @@ impl Similarity {
 
     /// Composes a rigid transform on the left: `(target_from_a) ∘ self`.
     pub fn premultiply(&self, target_from_a: &Isometry3<f64>) -> Similarity {
-        Similarity { isometry: target_from_a * self.isometry, scale: self.scale }
+        Similarity {
+            isometry: target_from_a * self.isometry,
+            scale: self.scale,
+        }
     }
 }
 

@@ -104,16 +104,27 @@ pub enum SequenceError {
 impl SequenceError {
     /// An [`SequenceError::Io`] for `path`.
     pub fn io(action: &'static str, path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        SequenceError::Io { action, path: path.into(), source }
+        SequenceError::Io {
+            action,
+            path: path.into(),
+            source,
+        }
     }
 
     /// A [`SequenceError::BadFile`] for `path`.
     pub fn bad_file(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
-        SequenceError::BadFile { path: path.into(), reason: reason.into() }
+        SequenceError::BadFile {
+            path: path.into(),
+            reason: reason.into(),
+        }
     }
 
     /// A [`SequenceError::BadLine`] for `path`.
     pub fn bad_line(path: impl Into<PathBuf>, line: usize, reason: impl Into<String>) -> Self {
-        SequenceError::BadLine { path: path.into(), line, reason: reason.into() }
+        SequenceError::BadLine {
+            path: path.into(),
+            line,
+            reason: reason.into(),
+        }
     }
 }

@@ -65,12 +65,18 @@ impl Frame {
         if let Some(c) = &self.color
             && (c.width, c.height) != (w, h)
         {
-            return Err(format!("color is {}x{} but depth is {}x{}", c.width, c.height, w, h));
+            return Err(format!(
+                "color is {}x{} but depth is {}x{}",
+                c.width, c.height, w, h
+            ));
         }
         if let Some(m) = &self.masks
             && (m.labels.width, m.labels.height) != (w, h)
         {
-            return Err(format!("mask is {}x{} but depth is {}x{}", m.labels.width, m.labels.height, w, h));
+            return Err(format!(
+                "mask is {}x{} but depth is {}x{}",
+                m.labels.width, m.labels.height, w, h
+            ));
         }
         Ok(())
     }

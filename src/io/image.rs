@@ -19,7 +19,11 @@ pub struct DepthImage {
 impl DepthImage {
     /// An all-invalid depth image.
     pub fn zeros(width: u32, height: u32) -> Self {
-        Self { width, height, data: vec![0.0; width as usize * height as usize] }
+        Self {
+            width,
+            height,
+            data: vec![0.0; width as usize * height as usize],
+        }
     }
 
     /// Depth at column `u`, row `v`, metres (0 = invalid). Panics if out of bounds.
@@ -30,33 +34,51 @@ impl DepthImage {
 
     /// Number of valid (positive, finite) pixels.
     pub fn valid_count(&self) -> usize {
-        self.data.iter().filter(|d| **d > 0.0 && d.is_finite()).count()
+        self.data
+            .iter()
+            .filter(|d| **d > 0.0 && d.is_finite())
+            .count()
     }
 
     /// Smallest and largest valid depth, metres; `None` if no pixel is valid.
     pub fn range(&self) -> Option<(f32, f32)> {
-        self.data.iter().filter(|d| **d > 0.0 && d.is_finite()).fold(None, |acc, &d| match acc {
-            None => Some((d, d)),
-            Some((lo, hi)) => Some((lo.min(d), hi.max(d))),
-        })
+        self.data
+            .iter()
+            .filter(|d| **d > 0.0 && d.is_finite())
+            .fold(None, |acc, &d| match acc {
+                None => Some((d, d)),
+                Some((lo, hi)) => Some((lo.min(d), hi.max(d))),
+            })
     }
 
     /// Reads a 16-bit PNG with `units_per_metre` depth units per metre (0 = invalid).
     pub fn read_png(path: &Path, units_per_metre: f64) -> Result<Self, SequenceError> {
-        let img = image::open(path).map_err(|e| SequenceError::bad_file(path, format!("cannot decode image: {e}")))?;
+        let img = image::open(path)
+            .map_err(|e| SequenceError::bad_file(path, format!("cannot decode image: {e}")))?;
         let img = match img {
             image::DynamicImage::ImageLuma16(g) => g,
             other => {
                 return Err(SequenceError::bad_file(
                     path,
-                    format!("depth must be a 16-bit single-channel PNG, found {:?}", other.color()),
+                    format!(
+                        "depth must be a 16-bit single-channel PNG, found {:?}",
+                        other.color()
+                    ),
                 ));
             }
         };
         let (width, height) = img.dimensions();
         let scale = 1.0 / units_per_metre;
-        let data = img.into_raw().into_iter().map(|v| (v as f64 * scale) as f32).collect();
-        Ok(Self { width, height, data })
+        let data = img
+            .into_raw()
+            .into_iter()
+            .map(|v| (v as f64 * scale) as f32)
+            .collect();
+        Ok(Self {
+            width,
+            height,
+            data,
+        })
     }
 
     /// Writes a 16-bit PNG with `units_per_metre` depth units per metre; values that do not fit in 16 bits
@@ -67,12 +89,20 @@ impl DepthImage {
             .iter()
             .map(|&d| {
                 let v = (d as f64 * units_per_metre).round();
-                if d > 0.0 && v.is_finite() && v <= u16::MAX as f64 { v as u16 } else { 0 }
+                if d > 0.0 && v.is_finite() && v <= u16::MAX as f64 {
+                    v as u16
+                } else {
+                    0
+                }
             })
             .collect();
         let buf = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(self.width, self.height, raw)
-            .ok_or_else(|| SequenceError::bad_file(path, "depth buffer size does not match its dimensions"))?;
-        write_atomically(path, |tmp| buf.save_with_format(tmp, image::ImageFormat::Png))
+            .ok_or_else(|| {
+                SequenceError::bad_file(path, "depth buffer size does not match its dimensions")
+            })?;
+        write_atomically(path, |tmp| {
+            buf.save_with_format(tmp, image::ImageFormat::Png)
+        })
     }
 }
 
@@ -97,17 +127,26 @@ impl ColorImage {
 
     /// Reads any 8-bit PNG or JPEG and converts it to RGB.
     pub fn read(path: &Path) -> Result<Self, SequenceError> {
-        let img = image::open(path).map_err(|e| SequenceError::bad_file(path, format!("cannot decode image: {e}")))?;
+        let img = image::open(path)
+            .map_err(|e| SequenceError::bad_file(path, format!("cannot decode image: {e}")))?;
         let rgb = img.to_rgb8();
         let (width, height) = rgb.dimensions();
-        Ok(Self { width, height, data: rgb.into_raw() })
+        Ok(Self {
+            width,
+            height,
+            data: rgb.into_raw(),
+        })
     }
 
     /// Writes an 8-bit RGB PNG.
     pub fn write_png(&self, path: &Path) -> Result<(), SequenceError> {
         let buf = image::RgbImage::from_raw(self.width, self.height, self.data.clone())
-            .ok_or_else(|| SequenceError::bad_file(path, "color buffer size does not match its dimensions"))?;
-        write_atomically(path, |tmp| buf.save_with_format(tmp, image::ImageFormat::Png))
+            .ok_or_else(|| {
+                SequenceError::bad_file(path, "color buffer size does not match its dimensions")
+            })?;
+        write_atomically(path, |tmp| {
+            buf.save_with_format(tmp, image::ImageFormat::Png)
+        })
     }
 }
 
@@ -131,26 +170,42 @@ impl LabelImage {
 
     /// Reads a 16-bit (or 8-bit) single-channel PNG of labels.
     pub fn read_png(path: &Path) -> Result<Self, SequenceError> {
-        let img = image::open(path).map_err(|e| SequenceError::bad_file(path, format!("cannot decode image: {e}")))?;
+        let img = image::open(path)
+            .map_err(|e| SequenceError::bad_file(path, format!("cannot decode image: {e}")))?;
         let labels = match img {
             image::DynamicImage::ImageLuma16(g) => g,
             image::DynamicImage::ImageLuma8(_) => img.to_luma16_raw_labels(),
             other => {
                 return Err(SequenceError::bad_file(
                     path,
-                    format!("mask must be a single-channel PNG of labels, found {:?}", other.color()),
+                    format!(
+                        "mask must be a single-channel PNG of labels, found {:?}",
+                        other.color()
+                    ),
                 ));
             }
         };
         let (width, height) = labels.dimensions();
-        Ok(Self { width, height, data: labels.into_raw() })
+        Ok(Self {
+            width,
+            height,
+            data: labels.into_raw(),
+        })
     }
 
     /// Writes a 16-bit single-channel PNG.
     pub fn write_png(&self, path: &Path) -> Result<(), SequenceError> {
-        let buf = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(self.width, self.height, self.data.clone())
-            .ok_or_else(|| SequenceError::bad_file(path, "mask buffer size does not match its dimensions"))?;
-        write_atomically(path, |tmp| buf.save_with_format(tmp, image::ImageFormat::Png))
+        let buf = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(
+            self.width,
+            self.height,
+            self.data.clone(),
+        )
+        .ok_or_else(|| {
+            SequenceError::bad_file(path, "mask buffer size does not match its dimensions")
+        })?;
+        write_atomically(path, |tmp| {
+            buf.save_with_format(tmp, image::ImageFormat::Png)
+        })
     }
 
     /// Labels present (excluding background), ascending.
@@ -184,7 +239,10 @@ pub fn write_atomically<E: std::fmt::Display>(
     path: &Path,
     write: impl FnOnce(&Path) -> Result<(), E>,
 ) -> Result<(), SequenceError> {
-    let file_name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let file_name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = path.with_file_name(format!(".{file_name}.partial.{}", std::process::id()));
     // The image crate picks the codec from the extension, so keep it on the temporary name.
     let tmp = match path.extension() {

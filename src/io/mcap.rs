@@ -26,7 +26,10 @@ pub struct McapSource {
 impl McapSource {
     /// Opens and indexes a recording.
     pub fn open(path: &Path, _options: &ReadOptions) -> Result<Self, SequenceError> {
-        Err(SequenceError::Missing { path: path.to_path_buf(), what: "MCAP reading is not implemented yet".into() })
+        Err(SequenceError::Missing {
+            path: path.to_path_buf(),
+            what: "MCAP reading is not implemented yet".into(),
+        })
     }
 }
 
@@ -41,7 +44,10 @@ impl FrameSource for McapSource {
         0
     }
     fn meta(&self, _i: usize) -> FrameMeta {
-        FrameMeta { timestamp: 0.0, has_pose: false }
+        FrameMeta {
+            timestamp: 0.0,
+            has_pose: false,
+        }
     }
     fn load(&self, i: usize) -> Result<Frame, SequenceError> {
         Err(SequenceError::OutOfRange { index: i, len: 0 })

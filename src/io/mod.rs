@@ -6,8 +6,10 @@ mod error;
 mod frame;
 mod image;
 mod sequence;
+mod text;
 
 pub mod folder;
+pub mod inspect;
 pub mod mcap;
 pub mod redwood;
 pub mod single;
@@ -17,5 +19,6 @@ pub use error::SequenceError;
 pub use frame::{Frame, Instance, InstanceMasks};
 pub use image::{ColorImage, DepthImage, LabelImage, write_atomically};
 pub use sequence::{
-    FrameMeta, FrameSource, McapTopics, MissingPose, ReadOptions, Sequence, SequenceFormat, SequenceInfo,
+    FrameMeta, FrameSource, McapTopics, MissingPose, ReadOptions, Sequence, SequenceFormat,
+    SequenceInfo,
 };

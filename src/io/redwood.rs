@@ -1,1 +1,258 @@
-//! Reader for this format (in progress).
+//! Redwood / Open3D sequences: an `rgbd.match` pairing file ("depth/NNNNN.png color/NNNNN.jpg" per line), a
+//! `.log` trajectory (per frame a line "id id n" and the 4×4 world_from_camera matrix, OpenCV optical frame)
+//! and intrinsics in `camera*.json` (Open3D `PinholeCameraIntrinsic`, column-major `intrinsic_matrix`).
+//! Depth PNGs have 1000 units per metre unless `ReadOptions::depth_units_per_metre` says otherwise.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
+use serde::Deserialize;
+
+use super::text::{parse_numbers, read_json, read_lines};
+use super::{
+    ColorImage, DepthImage, Frame, FrameMeta, FrameSource, ReadOptions, SequenceError,
+    SequenceFormat,
+};
+use crate::geometry::PinholeCamera;
+
+/// Depth units per metre of Redwood depth PNGs (millimetres).
+pub const REDWOOD_DEPTH_SCALE: f64 = 1000.0;
+/// Largest deviation of a trajectory rotation block from orthonormality (‖RᵀR − I‖∞).
+const ROTATION_TOLERANCE: f64 = 1e-4;
+/// Name of the trajectory preferred when a folder holds several `.log` files.
+const PREFERRED_TRAJECTORY: &str = "trajectory.log";
+
+#[derive(Deserialize)]
+struct Open3dIntrinsics {
+    width: u32,
+    height: u32,
+    intrinsic_matrix: [f64; 9],
+}
+
+struct RedwoodFrame {
+    depth: PathBuf,
+    color: Option<PathBuf>,
+    world_from_camera: Option<Isometry3<f64>>,
+}
+
+/// Reader of Redwood `.log` sequences.
+pub struct RedwoodSource {
+    root: PathBuf,
+    camera: PinholeCamera,
+    depth_scale: f64,
+    trajectory: Option<PathBuf>,
+    frames: Vec<RedwoodFrame>,
+}
+
+impl RedwoodSource {
+    /// Indexes a Redwood folder.
+    pub fn open(root: &Path, options: &ReadOptions) -> Result<Self, SequenceError> {
+        let match_path = root.join("rgbd.match");
+        let mut pairs = Vec::new();
+        for line in read_lines(&match_path)? {
+            let fields: Vec<&str> = line.text.split_whitespace().collect();
+            match fields.as_slice() {
+                [depth] => pairs.push((root.join(depth), None)),
+                [depth, color] => pairs.push((root.join(depth), Some(root.join(color)))),
+                _ => {
+                    return Err(SequenceError::bad_line(
+                        &match_path,
+                        line.number,
+                        format!("expected 'depth_file color_file', found '{}'", line.text),
+                    ));
+                }
+            }
+        }
+        let trajectory = find_trajectory(root)?;
+        let poses = match &trajectory {
+            Some(p) => read_log(p)?,
+            None => Vec::new(),
+        };
+        let camera = match options.camera {
+            Some(c) => c,
+            None => read_camera(root)?,
+        };
+        let frames = pairs
+            .into_iter()
+            .enumerate()
+            .map(|(i, (depth, color))| RedwoodFrame {
+                depth,
+                color,
+                world_from_camera: poses.iter().find(|(id, _)| *id == i).map(|(_, p)| *p),
+            })
+            .collect();
+        Ok(Self {
+            root: root.to_path_buf(),
+            camera,
+            depth_scale: options.depth_units_per_metre.unwrap_or(REDWOOD_DEPTH_SCALE),
+            trajectory,
+            frames,
+        })
+    }
+}
+
+fn find_trajectory(root: &Path) -> Result<Option<PathBuf>, SequenceError> {
+    let preferred = root.join(PREFERRED_TRAJECTORY);
+    if preferred.is_file() {
+        return Ok(Some(preferred));
+    }
+    let mut logs: Vec<PathBuf> = std::fs::read_dir(root)
+        .map_err(|e| SequenceError::io("list", root, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "log"))
+        .collect();
+    logs.sort();
+    Ok(logs.into_iter().next())
+}
+
+fn read_camera(root: &Path) -> Result<PinholeCamera, SequenceError> {
+    let mut candidates: Vec<PathBuf> = std::fs::read_dir(root)
+        .map_err(|e| SequenceError::io("list", root, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension().is_some_and(|x| x == "json")
+                && p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("camera"))
+        })
+        .collect();
+    candidates.sort();
+    let Some(path) = candidates.into_iter().next() else {
+        return Err(SequenceError::Missing {
+            path: root.to_path_buf(),
+            what: "no camera*.json intrinsics file (pass --intrinsics fx,fy,cx,cy,width,height)"
+                .into(),
+        });
+    };
+    let k: Open3dIntrinsics = read_json(&path)?;
+    // Column-major: [fx, 0, 0, 0, fy, 0, cx, cy, 1].
+    let m = k.intrinsic_matrix;
+    let camera = PinholeCamera::new(k.width, k.height, m[0], m[4], m[6], m[7]);
+    if !camera.is_valid() {
+        return Err(SequenceError::bad_file(
+            &path,
+            format!("invalid intrinsics {camera:?}"),
+        ));
+    }
+    Ok(camera)
+}
+
+/// Reads an Open3D `.log` trajectory: `(frame id, world_from_camera)` pairs.
+pub fn read_log(path: &Path) -> Result<Vec<(usize, Isometry3<f64>)>, SequenceError> {
+    let lines = read_lines(path)?;
+    if lines.len() % 5 != 0 {
+        let last = lines.last().map_or(0, |l| l.number);
+        return Err(SequenceError::bad_line(
+            path,
+            last,
+            format!(
+                "{} lines is not a whole number of 5-line blocks",
+                lines.len()
+            ),
+        ));
+    }
+    let mut out = Vec::with_capacity(lines.len() / 5);
+    for block in lines.chunks(5) {
+        let header: Vec<&str> = block[0].text.split_whitespace().collect();
+        let id = match header.as_slice() {
+            [a, _, _] => a.parse::<usize>().map_err(|_| {
+                SequenceError::bad_line(
+                    path,
+                    block[0].number,
+                    format!("frame id '{a}' is not a whole number"),
+                )
+            })?,
+            _ => {
+                return Err(SequenceError::bad_line(
+                    path,
+                    block[0].number,
+                    format!("expected 'id id count', found '{}'", block[0].text),
+                ));
+            }
+        };
+        let mut m = Matrix4::zeros();
+        for (r, line) in block[1..].iter().enumerate() {
+            let row = parse_numbers(path, line, 4)?;
+            for c in 0..4 {
+                m[(r, c)] = row[c];
+            }
+        }
+        out.push((
+            id,
+            isometry_from_matrix(&m)
+                .map_err(|reason| SequenceError::bad_line(path, block[1].number, reason))?,
+        ));
+    }
+    Ok(out)
+}
+
+/// A rigid transform from a homogeneous 4×4 matrix; fails unless the rotation block is orthonormal.
+fn isometry_from_matrix(m: &Matrix4<f64>) -> Result<Isometry3<f64>, String> {
+    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
+    let err = (r.transpose() * r - Matrix3::identity()).abs().max();
+    if err > ROTATION_TOLERANCE || r.determinant() <= 0.0 {
+        return Err(format!(
+            "rotation block is not a rotation (‖RᵀR − I‖ = {err:.2e}, det = {:.4})",
+            r.determinant()
+        ));
+    }
+    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    Ok(Isometry3::from_parts(
+        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
+        rotation,
+    ))
+}
+
+impl FrameSource for RedwoodSource {
+    fn format(&self) -> SequenceFormat {
+        SequenceFormat::Redwood
+    }
+    fn path(&self) -> &Path {
+        &self.root
+    }
+    fn len(&self) -> usize {
+        self.frames.len()
+    }
+    fn meta(&self, i: usize) -> FrameMeta {
+        FrameMeta {
+            timestamp: i as f64,
+            has_pose: self
+                .frames
+                .get(i)
+                .is_some_and(|f| f.world_from_camera.is_some()),
+        }
+    }
+    fn load(&self, i: usize) -> Result<Frame, SequenceError> {
+        let f = self.frames.get(i).ok_or(SequenceError::OutOfRange {
+            index: i,
+            len: self.frames.len(),
+        })?;
+        Ok(Frame {
+            index: i,
+            timestamp: i as f64,
+            depth: DepthImage::read_png(&f.depth, self.depth_scale)?,
+            color: f.color.as_deref().map(ColorImage::read).transpose()?,
+            camera: self.camera,
+            world_from_camera: f.world_from_camera,
+            masks: None,
+        })
+    }
+    fn describe(&self) -> Vec<String> {
+        let n = self.frames.len();
+        vec![
+            format!(
+                "rgbd.match: {n} depth/color pairs, depth 16-bit PNG, {} units/m",
+                self.depth_scale
+            ),
+            format!(
+                "trajectory: {} ({} of {n} frames posed)",
+                self.trajectory
+                    .as_ref()
+                    .map_or("none".into(), |p| p.display().to_string()),
+                self.frames
+                    .iter()
+                    .filter(|f| f.world_from_camera.is_some())
+                    .count()
+            ),
+        ]
+    }
+}

@@ -143,7 +143,9 @@ pub struct Sequence {
 
 impl std::fmt::Debug for Sequence {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Sequence").field("info", &self.info).finish()
+        f.debug_struct("Sequence")
+            .field("info", &self.info)
+            .finish()
     }
 }
 
@@ -158,7 +160,10 @@ impl Sequence {
     }
 
     /// Wraps a reader, applying the missing-pose policy.
-    pub fn from_source(source: Box<dyn FrameSource>, missing_pose: MissingPose) -> Result<Self, SequenceError> {
+    pub fn from_source(
+        source: Box<dyn FrameSource>,
+        missing_pose: MissingPose,
+    ) -> Result<Self, SequenceError> {
         let mut kept = Vec::with_capacity(source.len());
         let mut skipped = 0;
         for i in 0..source.len() {
@@ -214,7 +219,10 @@ impl Sequence {
 
     /// Decodes kept frame `i` (0-based); its [`Frame::index`] is `i`.
     pub fn frame(&self, i: usize) -> Result<Frame, SequenceError> {
-        let raw = *self.kept.get(i).ok_or(SequenceError::OutOfRange { index: i, len: self.kept.len() })?;
+        let raw = *self.kept.get(i).ok_or(SequenceError::OutOfRange {
+            index: i,
+            len: self.kept.len(),
+        })?;
         let mut frame = self.source.load(raw)?;
         frame.index = i;
         frame.check().map_err(|reason| SequenceError::BadFrame {
@@ -248,7 +256,22 @@ fn open_source(path: &Path, options: &ReadOptions) -> Result<Box<dyn FrameSource
             reason: "a file must be an MCAP recording (magic bytes \\x89MCAP0\\r\\n)".into(),
         });
     }
-    // FORMAT-DETECTION: folder readers are added here.
+    if path.join("camera.json").is_file() && path.join("poses.txt").is_file() {
+        return Ok(Box::new(super::folder::FolderSource::open(path)?));
+    }
+    if path.join("rgb.txt").is_file() && path.join("depth.txt").is_file() {
+        return Ok(Box::new(super::tum::TumSource::open(path, options)?));
+    }
+    if path.join("rgbd.match").is_file() {
+        return Ok(Box::new(super::redwood::RedwoodSource::open(
+            path, options,
+        )?));
+    }
+    if path.join("depth.png").is_file() {
+        return Ok(Box::new(super::single::SinglePairSource::open(
+            path, options,
+        )?));
+    }
     Err(SequenceError::UnknownFormat {
         path: path.to_path_buf(),
         reason: "expected an .mcap file, or a folder with camera.json + poses.txt (sdfest), rgb.txt + depth.txt \
