@@ -91,9 +91,8 @@ impl FolderSource {
     pub fn open(root: &Path) -> Result<Self, SequenceError> {
         let camera_path = root.join("camera.json");
         let camera: CameraFile = read_json(&camera_path)?;
-        if !camera.camera().is_valid()
-            || !(camera.depth_scale > 0.0 && camera.depth_scale.is_finite())
-        {
+        let scale_ok = camera.depth_scale > 0.0 && camera.depth_scale.is_finite();
+        if !(camera.camera().is_valid() && scale_ok) {
             return Err(SequenceError::bad_file(
                 &camera_path,
                 format!("invalid intrinsics or depth_scale: {camera:?}"),
