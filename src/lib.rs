@@ -12,4 +12,6 @@
 
 pub mod geometry;
 pub mod io;
+pub mod mesh;
 pub mod shape;
+pub mod synth;

@@ -1,0 +1,7 @@
+//! The synthetic world: procedural category shapes, mesh → SDF conversion, and posed RGB-D sequences with
+//! ground truth.
+
+pub mod primitives;
+pub mod shapes;
+
+pub use shapes::ShapeFamily;
