@@ -5,3 +5,5 @@ pub mod primitives;
 pub mod shapes;
 
 pub use shapes::ShapeFamily;
+pub mod mesh_sdf;
+pub mod winding;

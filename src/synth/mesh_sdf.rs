@@ -1,0 +1,172 @@
+//! Mesh → SDF: any triangle mesh, normalized as SPEC §1.4 (bounding-box centre at the origin, longest side
+//! scaled to 2 × 0.9375 so two voxels of padding remain at R = 64), sampled on the vertex grid of
+//! [`SdfGrid`] in normalized units. Unsigned distances come from parry3d's BVH point projection; the sign
+//! from the generalized winding number, so open (non-watertight) meshes get the right sign away from their
+//! holes. Meshes whose SDF jumps between neighbouring voxels are rejected as SPEC §1.4 step 5 does.
+
+use nalgebra::{Point3, Translation3, UnitQuaternion};
+use rayon::prelude::*;
+
+use super::winding::WindingNumber;
+use crate::geometry::Similarity;
+use crate::mesh::TriangleMesh;
+use crate::shape::SdfGrid;
+
+/// Fraction of the cube's side the longest mesh side spans after normalization: (64 − 2·2)/64.
+pub const NORMALIZED_EXTENT: f64 = 0.9375;
+/// Winding number above which a point is inside.
+const INSIDE_WINDING: f64 = 0.5;
+/// SPEC §1.4 step 5: largest allowed difference between neighbouring voxels, in units of `2/R·√3`.
+const NEIGHBOUR_JUMP_FACTOR: f64 = 1.1;
+
+/// Why a mesh cannot be turned into an SDF.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum MeshSdfError {
+    /// No triangle, or all vertices coincide.
+    #[error("mesh is empty or degenerate ({triangles} triangles, longest side {extent:e})")]
+    Degenerate {
+        /// Triangle count.
+        triangles: usize,
+        /// Longest bounding-box side.
+        extent: f64,
+    },
+    /// A vertex coordinate is NaN or infinite.
+    #[error("vertex {index} is not finite: {value:?}")]
+    NonFinite {
+        /// Vertex index.
+        index: usize,
+        /// Its coordinates.
+        value: [f64; 3],
+    },
+    /// A triangle refers to a vertex that does not exist.
+    #[error("triangle {index} refers to vertex {vertex}, but the mesh has {count} vertices")]
+    BadIndex {
+        /// Triangle index.
+        index: usize,
+        /// The vertex index.
+        vertex: u32,
+        /// Vertex count.
+        count: usize,
+    },
+    /// The resolution is too small.
+    #[error("SDF resolution {0} is too small (at least 8)")]
+    Resolution(usize),
+    /// The sign field is inconsistent (holes, flipped parts): neighbouring voxels jump.
+    #[error(
+        "rejected: SDF jumps by {jump:.4} between neighbouring voxels at [{ix}][{iy}][{iz}] (limit {limit:.4}); \
+         the mesh likely has large holes or inconsistently oriented parts"
+    )]
+    Inconsistent {
+        /// Largest jump found.
+        jump: f64,
+        /// Limit.
+        limit: f64,
+        /// Voxel x index.
+        ix: usize,
+        /// Voxel y index.
+        iy: usize,
+        /// Voxel z index.
+        iz: usize,
+    },
+}
+
+/// Checks vertices and indices.
+pub fn validate_mesh(mesh: &TriangleMesh) -> Result<(), MeshSdfError> {
+    if let Some((index, v)) = mesh.vertices.iter().enumerate().find(|(_, v)| !v.coords.iter().all(|c| c.is_finite())) {
+        return Err(MeshSdfError::NonFinite { index, value: [v.x, v.y, v.z] });
+    }
+    for (index, t) in mesh.triangles.iter().enumerate() {
+        if let Some(&vertex) = t.iter().find(|&&i| i as usize >= mesh.vertices.len()) {
+            return Err(MeshSdfError::BadIndex { index, vertex, count: mesh.vertices.len() });
+        }
+    }
+    let extent = mesh.bounds().map_or(0.0, |(lo, hi)| (hi - lo).max());
+    if mesh.triangles.is_empty() || extent <= 0.0 {
+        return Err(MeshSdfError::Degenerate { triangles: mesh.triangles.len(), extent });
+    }
+    Ok(())
+}
+
+/// The transform `normalized_from_mesh` of SPEC §1.4: subtract the bounding-box centre, scale the longest
+/// side to `2 × NORMALIZED_EXTENT`.
+pub fn normalization(mesh: &TriangleMesh) -> Result<Similarity, MeshSdfError> {
+    validate_mesh(mesh)?;
+    let (lo, hi) = mesh.bounds().ok_or(MeshSdfError::Degenerate { triangles: 0, extent: 0.0 })?;
+    let centre = nalgebra::center(&lo, &hi);
+    let s = 2.0 * NORMALIZED_EXTENT / (hi - lo).max();
+    Ok(Similarity::new(
+        nalgebra::Isometry3::from_parts(Translation3::from(-centre.coords * s), UnitQuaternion::identity()),
+        s,
+    ))
+}
+
+/// An SDF of resolution `resolution` in normalized units from a mesh, after normalizing it (SPEC §1.4).
+/// Returns the grid and `normalized_from_mesh`. The SDF scale of the object in the mesh's units is
+/// `1 / normalized_from_mesh.scale`.
+pub fn mesh_to_sdf(mesh: &TriangleMesh, resolution: usize) -> Result<(SdfGrid, Similarity), MeshSdfError> {
+    if resolution < 8 {
+        return Err(MeshSdfError::Resolution(resolution));
+    }
+    let normalize = normalization(mesh)?;
+    let mut normalized = mesh.clone();
+    normalized.normals.clear();
+    normalized.map_vertices(|v| normalize.transform_point(&v));
+    let grid = sdf_of_normalized(&normalized, resolution)?;
+    Ok((grid, normalize))
+}
+
+/// Samples the SDF of an already normalized mesh on the grid, and checks it for sign consistency.
+pub fn sdf_of_normalized(mesh: &TriangleMesh, resolution: usize) -> Result<SdfGrid, MeshSdfError> {
+    validate_mesh(mesh)?;
+    let vertices: Vec<parry3d::math::Vector> =
+        mesh.vertices.iter().map(|v| parry3d::math::Vector::new(v.x as f32, v.y as f32, v.z as f32)).collect();
+    let trimesh = parry3d::shape::TriMesh::new(vertices, mesh.triangles.clone())
+        .map_err(|_| MeshSdfError::Degenerate { triangles: mesh.triangles.len(), extent: 0.0 })?;
+    let winding = WindingNumber::new(mesh);
+    let r = resolution;
+    let step = 2.0 / (r as f64 - 1.0);
+    let mut values = vec![0f32; r * r * r];
+    values.par_chunks_mut(r * r).enumerate().for_each(|(ix, slab)| {
+        use parry3d::query::PointQuery;
+        for iy in 0..r {
+            for iz in 0..r {
+                let p = Point3::new(-1.0 + ix as f64 * step, -1.0 + iy as f64 * step, -1.0 + iz as f64 * step);
+                let q = parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32);
+                let proj = trimesh.project_local_point(q, false);
+                let d = (proj.point - q).length() as f64;
+                let inside = winding.at(&p) > INSIDE_WINDING;
+                slab[iy * r + iz] = if inside { -d as f32 } else { d as f32 };
+            }
+        }
+    });
+    let grid = SdfGrid::new(values).map_err(|_| MeshSdfError::Resolution(r))?;
+    check_consistency(&grid)?;
+    Ok(grid)
+}
+
+/// SPEC §1.4 step 5: rejects grids where neighbouring voxels differ by more than `2/R·√3·1.1`.
+pub fn check_consistency(grid: &SdfGrid) -> Result<(), MeshSdfError> {
+    let r = grid.resolution();
+    let limit = 2.0 / r as f64 * 3f64.sqrt() * NEIGHBOUR_JUMP_FACTOR;
+    let mut worst = (0.0, 0, 0, 0);
+    for ix in 0..r {
+        for iy in 0..r {
+            for iz in 0..r {
+                let v = grid.at(ix, iy, iz) as f64;
+                for (dx, dy, dz) in [(1, 0, 0), (0, 1, 0), (0, 0, 1)] {
+                    let (jx, jy, jz) = (ix + dx, iy + dy, iz + dz);
+                    if jx < r && jy < r && jz < r {
+                        let jump = (grid.at(jx, jy, jz) as f64 - v).abs();
+                        if jump > worst.0 {
+                            worst = (jump, ix, iy, iz);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    if worst.0 > limit {
+        return Err(MeshSdfError::Inconsistent { jump: worst.0, limit, ix: worst.1, iy: worst.2, iz: worst.3 });
+    }
+    Ok(())
+}
