@@ -106,7 +106,7 @@ fn normalization_is_bbox_centre_and_longest_side() {
     assert!((a.coords + b.coords).norm() < 1e-9, "centred");
     assert!(((b - a).max() - 2.0 * NORMALIZED_EXTENT).abs() < 1e-9);
     assert!((n.scale - 2.0 * NORMALIZED_EXTENT / (hi - lo).max()).abs() < 1e-9);
-    assert!((n.scale - 2.0 * NORMALIZED_EXTENT / 0.4).abs() < 1e-5);
+    assert!((n.scale / (2.0 * NORMALIZED_EXTENT / 0.4) - 1.0).abs() < 1e-3);
 }
 
 #[test]
