@@ -26,7 +26,11 @@ fn max_error(grid: &sdfest::shape::SdfGrid, f: impl Fn(Point3<f64>) -> f64) -> f
     for ix in 0..r {
         for iy in 0..r {
             for iz in 0..r {
-                let p = Point3::new(-1.0 + ix as f64 * step, -1.0 + iy as f64 * step, -1.0 + iz as f64 * step);
+                let p = Point3::new(
+                    -1.0 + ix as f64 * step,
+                    -1.0 + iy as f64 * step,
+                    -1.0 + iz as f64 * step,
+                );
                 worst = worst.max((grid.at(ix, iy, iz) as f64 - f(p)).abs());
             }
         }
@@ -58,7 +62,12 @@ fn box_sdf_matches_closed_form() {
 #[test]
 fn cylinder_sdf_matches_closed_form() {
     // Radius 0.5, height 2 (the longest side) → normalized radius 0.46875, half height 0.9375.
-    let profile = [Point2::new(0.0, -1.0), Point2::new(0.5, -1.0), Point2::new(0.5, 1.0), Point2::new(0.0, 1.0)];
+    let profile = [
+        Point2::new(0.0, -1.0),
+        Point2::new(0.5, -1.0),
+        Point2::new(0.5, 1.0),
+        Point2::new(0.0, 1.0),
+    ];
     let (grid, _) = mesh_to_sdf(&revolve(&profile, 256), R).unwrap();
     let (rn, hn) = (0.5 * NORMALIZED_EXTENT, NORMALIZED_EXTENT);
     let err = max_error(&grid, |p| {
@@ -85,7 +94,11 @@ fn open_mesh_with_cracks_keeps_the_right_sign() {
     let (grid, _) = mesh_to_sdf(&open, R).unwrap();
     let (reference, _) = mesh_to_sdf(&closed, R).unwrap();
     let c = R / 2;
-    assert!(grid.at(c, c, c) < -0.8, "centre must be inside: {}", grid.at(c, c, c));
+    assert!(
+        grid.at(c, c, c) < -0.8,
+        "centre must be inside: {}",
+        grid.at(c, c, c)
+    );
     let mut sign_errors = 0;
     for (a, b) in grid.values().iter().zip(reference.values()) {
         if a.signum() != b.signum() && b.abs() > 0.05 {
@@ -111,17 +124,31 @@ fn normalization_is_bbox_centre_and_longest_side() {
 
 #[test]
 fn bad_meshes_are_rejected_with_reasons() {
-    assert!(matches!(mesh_to_sdf(&TriangleMesh::default(), R), Err(MeshSdfError::Degenerate { .. })));
+    assert!(matches!(
+        mesh_to_sdf(&TriangleMesh::default(), R),
+        Err(MeshSdfError::Degenerate { .. })
+    ));
     let mut m = sphere_mesh(1.0);
     m.vertices[3].x = f64::NAN;
-    assert!(matches!(mesh_to_sdf(&m, R), Err(MeshSdfError::NonFinite { index: 3, .. })));
+    assert!(matches!(
+        mesh_to_sdf(&m, R),
+        Err(MeshSdfError::NonFinite { index: 3, .. })
+    ));
     let mut m = sphere_mesh(1.0);
     m.triangles.push([0, 1, 1_000_000]);
-    assert!(matches!(mesh_to_sdf(&m, R), Err(MeshSdfError::BadIndex { vertex: 1_000_000, .. })));
+    assert!(matches!(
+        mesh_to_sdf(&m, R),
+        Err(MeshSdfError::BadIndex {
+            vertex: 1_000_000,
+            ..
+        })
+    ));
     // A sphere with a large hole (top cap removed): the sign flips across the opening and the SDF jumps.
     let mut holed = sphere_mesh(1.0);
     let verts = holed.vertices.clone();
-    holed.triangles.retain(|t| t.iter().all(|&i| verts[i as usize].y < 0.6));
+    holed
+        .triangles
+        .retain(|t| t.iter().all(|&i| verts[i as usize].y < 0.6));
     let e = mesh_to_sdf(&holed, R).unwrap_err();
     assert!(matches!(e, MeshSdfError::Inconsistent { .. }), "{e}");
     assert!(e.to_string().contains("holes"));

@@ -36,10 +36,27 @@ pub enum GridError {
 }
 
 /// A cubic, vertex-sampled signed distance field on `[-1, 1]³` (normalized object frame).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Clone, PartialEq)]
 pub struct SdfGrid {
     resolution: usize,
     values: Vec<f32>,
+}
+
+impl std::fmt::Debug for SdfGrid {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // The values are too many to print; a summary identifies the grid.
+        let (lo, hi) = self
+            .values
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        f.debug_struct("SdfGrid")
+            .field("resolution", &self.resolution)
+            .field("min", &lo)
+            .field("max", &hi)
+            .finish()
+    }
 }
 
 /// A trilinear sample: the value and the 8 corner indices and weights that produced it.

@@ -72,17 +72,32 @@ pub enum MeshSdfError {
 
 /// Checks vertices and indices.
 pub fn validate_mesh(mesh: &TriangleMesh) -> Result<(), MeshSdfError> {
-    if let Some((index, v)) = mesh.vertices.iter().enumerate().find(|(_, v)| !v.coords.iter().all(|c| c.is_finite())) {
-        return Err(MeshSdfError::NonFinite { index, value: [v.x, v.y, v.z] });
+    if let Some((index, v)) = mesh
+        .vertices
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.coords.iter().all(|c| c.is_finite()))
+    {
+        return Err(MeshSdfError::NonFinite {
+            index,
+            value: [v.x, v.y, v.z],
+        });
     }
     for (index, t) in mesh.triangles.iter().enumerate() {
         if let Some(&vertex) = t.iter().find(|&&i| i as usize >= mesh.vertices.len()) {
-            return Err(MeshSdfError::BadIndex { index, vertex, count: mesh.vertices.len() });
+            return Err(MeshSdfError::BadIndex {
+                index,
+                vertex,
+                count: mesh.vertices.len(),
+            });
         }
     }
     let extent = mesh.bounds().map_or(0.0, |(lo, hi)| (hi - lo).max());
     if mesh.triangles.is_empty() || extent <= 0.0 {
-        return Err(MeshSdfError::Degenerate { triangles: mesh.triangles.len(), extent });
+        return Err(MeshSdfError::Degenerate {
+            triangles: mesh.triangles.len(),
+            extent,
+        });
     }
     Ok(())
 }
@@ -91,11 +106,17 @@ pub fn validate_mesh(mesh: &TriangleMesh) -> Result<(), MeshSdfError> {
 /// side to `2 × NORMALIZED_EXTENT`.
 pub fn normalization(mesh: &TriangleMesh) -> Result<Similarity, MeshSdfError> {
     validate_mesh(mesh)?;
-    let (lo, hi) = mesh.bounds().ok_or(MeshSdfError::Degenerate { triangles: 0, extent: 0.0 })?;
+    let (lo, hi) = mesh.bounds().ok_or(MeshSdfError::Degenerate {
+        triangles: 0,
+        extent: 0.0,
+    })?;
     let centre = nalgebra::center(&lo, &hi);
     let s = 2.0 * NORMALIZED_EXTENT / (hi - lo).max();
     Ok(Similarity::new(
-        nalgebra::Isometry3::from_parts(Translation3::from(-centre.coords * s), UnitQuaternion::identity()),
+        nalgebra::Isometry3::from_parts(
+            Translation3::from(-centre.coords * s),
+            UnitQuaternion::identity(),
+        ),
         s,
     ))
 }
@@ -103,7 +124,10 @@ pub fn normalization(mesh: &TriangleMesh) -> Result<Similarity, MeshSdfError> {
 /// An SDF of resolution `resolution` in normalized units from a mesh, after normalizing it (SPEC §1.4).
 /// Returns the grid and `normalized_from_mesh`. The SDF scale of the object in the mesh's units is
 /// `1 / normalized_from_mesh.scale`.
-pub fn mesh_to_sdf(mesh: &TriangleMesh, resolution: usize) -> Result<(SdfGrid, Similarity), MeshSdfError> {
+pub fn mesh_to_sdf(
+    mesh: &TriangleMesh,
+    resolution: usize,
+) -> Result<(SdfGrid, Similarity), MeshSdfError> {
     if resolution < 8 {
         return Err(MeshSdfError::Resolution(resolution));
     }
@@ -118,30 +142,123 @@ pub fn mesh_to_sdf(mesh: &TriangleMesh, resolution: usize) -> Result<(SdfGrid, S
 /// Samples the SDF of an already normalized mesh on the grid, and checks it for sign consistency.
 pub fn sdf_of_normalized(mesh: &TriangleMesh, resolution: usize) -> Result<SdfGrid, MeshSdfError> {
     validate_mesh(mesh)?;
-    let vertices: Vec<parry3d::math::Vector> =
-        mesh.vertices.iter().map(|v| parry3d::math::Vector::new(v.x as f32, v.y as f32, v.z as f32)).collect();
-    let trimesh = parry3d::shape::TriMesh::new(vertices, mesh.triangles.clone())
-        .map_err(|_| MeshSdfError::Degenerate { triangles: mesh.triangles.len(), extent: 0.0 })?;
-    let winding = WindingNumber::new(mesh);
+    let vertices: Vec<parry3d::math::Vector> = mesh
+        .vertices
+        .iter()
+        .map(|v| parry3d::math::Vector::new(v.x as f32, v.y as f32, v.z as f32))
+        .collect();
+    let trimesh = parry3d::shape::TriMesh::new(vertices, mesh.triangles.clone()).map_err(|_| {
+        MeshSdfError::Degenerate {
+            triangles: mesh.triangles.len(),
+            extent: 0.0,
+        }
+    })?;
     let r = resolution;
     let step = 2.0 / (r as f64 - 1.0);
+    let point = |i: usize| {
+        Point3::new(
+            -1.0 + (i / (r * r)) as f64 * step,
+            -1.0 + ((i / r) % r) as f64 * step,
+            -1.0 + (i % r) as f64 * step,
+        )
+    };
     let mut values = vec![0f32; r * r * r];
-    values.par_chunks_mut(r * r).enumerate().for_each(|(ix, slab)| {
+    values.par_chunks_mut(r).enumerate().for_each(|(row, out)| {
         use parry3d::query::PointQuery;
-        for iy in 0..r {
-            for iz in 0..r {
-                let p = Point3::new(-1.0 + ix as f64 * step, -1.0 + iy as f64 * step, -1.0 + iz as f64 * step);
-                let q = parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32);
-                let proj = trimesh.project_local_point(q, false);
-                let d = (proj.point - q).length() as f64;
-                let inside = winding.at(&p) > INSIDE_WINDING;
-                slab[iy * r + iz] = if inside { -d as f32 } else { d as f32 };
-            }
+        for (iz, v) in out.iter_mut().enumerate() {
+            let p = point(row * r + iz);
+            let q = parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32);
+            *v = (trimesh.project_local_point(q, false).point - q).length();
         }
     });
+    let inside = signs_by_region(mesh, &values, r, step);
+    for (v, inside) in values.iter_mut().zip(inside) {
+        if inside {
+            *v = -*v;
+        }
+    }
     let grid = SdfGrid::new(values).map_err(|_| MeshSdfError::Resolution(r))?;
     check_consistency(&grid)?;
     Ok(grid)
+}
+
+/// Winding-number evaluations per connected region of voxels; a region whose votes disagree (its voxels
+/// leak through a hole of an open mesh) is evaluated voxel by voxel instead.
+const VOTES_PER_REGION: usize = 9;
+/// Voxels closer to the surface than this many voxel spacings are evaluated individually, so cracks of up to
+/// about twice this width cannot connect the inside to the outside.
+const SHELL_VOXELS: f64 = 1.5;
+/// Slack on the no-crossing test between neighbouring voxels, in normalized units (f32 rounding).
+const CROSSING_SLACK: f64 = 1e-5;
+
+/// Inside flags for every voxel. Neighbouring voxels whose unsigned distances sum to more than the spacing
+/// cannot have the surface between them, so they share a sign: voxels farther than [`SHELL_VOXELS`] from
+/// the surface are grouped into such regions (union-find) and the winding number is evaluated only on a few
+/// members of each; voxels of the shell near the surface, and regions whose votes disagree, are evaluated
+/// one by one. That is several times fewer evaluations than one per voxel, with the same result.
+fn signs_by_region(mesh: &TriangleMesh, dist: &[f32], r: usize, step: f64) -> Vec<bool> {
+    let n = dist.len();
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    fn find(parent: &mut [u32], mut i: u32) -> u32 {
+        while parent[i as usize] != i {
+            parent[i as usize] = parent[parent[i as usize] as usize];
+            i = parent[i as usize];
+        }
+        i
+    }
+    let strides = [r * r, r, 1];
+    for i in 0..n {
+        let coords = [i / (r * r), (i / r) % r, i % r];
+        for axis in 0..3 {
+            if coords[axis] + 1 < r {
+                let j = i + strides[axis];
+                let shell = SHELL_VOXELS * step;
+                let (di, dj) = (dist[i] as f64, dist[j] as f64);
+                if di > shell && dj > shell && di + dj > step + CROSSING_SLACK {
+                    let (a, b) = (find(&mut parent, i as u32), find(&mut parent, j as u32));
+                    if a != b {
+                        parent[a.max(b) as usize] = a.min(b);
+                    }
+                }
+            }
+        }
+    }
+    // Members of each region, a few per region spread over its voxel list.
+    let mut members: std::collections::HashMap<u32, Vec<u32>> = std::collections::HashMap::new();
+    for i in 0..n as u32 {
+        let root = find(&mut parent, i);
+        members.entry(root).or_default().push(i);
+    }
+    let winding = WindingNumber::new(mesh);
+    let point = |i: usize| {
+        Point3::new(
+            -1.0 + (i / (r * r)) as f64 * step,
+            -1.0 + ((i / r) % r) as f64 * step,
+            -1.0 + (i % r) as f64 * step,
+        )
+    };
+    let regions: Vec<(u32, Vec<u32>)> = members.into_iter().collect();
+    let decided: Vec<Vec<(u32, bool)>> = regions
+        .par_iter()
+        .map(|(_, list)| {
+            let k = list.len().min(VOTES_PER_REGION);
+            let votes = (0..k)
+                .filter(|&v| winding.at(&point(list[v * list.len() / k] as usize)) > INSIDE_WINDING)
+                .count();
+            if votes == 0 || votes == k {
+                list.iter().map(|&i| (i, votes == k)).collect()
+            } else {
+                list.iter()
+                    .map(|&i| (i, winding.at(&point(i as usize)) > INSIDE_WINDING))
+                    .collect()
+            }
+        })
+        .collect();
+    let mut inside = vec![false; n];
+    for (i, v) in decided.into_iter().flatten() {
+        inside[i as usize] = v;
+    }
+    inside
 }
 
 /// SPEC §1.4 step 5: rejects grids where neighbouring voxels differ by more than `2/R·√3·1.1`.
@@ -166,7 +283,13 @@ pub fn check_consistency(grid: &SdfGrid) -> Result<(), MeshSdfError> {
         }
     }
     if worst.0 > limit {
-        return Err(MeshSdfError::Inconsistent { jump: worst.0, limit, ix: worst.1, iy: worst.2, iz: worst.3 });
+        return Err(MeshSdfError::Inconsistent {
+            jump: worst.0,
+            limit,
+            ix: worst.1,
+            iy: worst.2,
+            iz: worst.3,
+        });
     }
     Ok(())
 }

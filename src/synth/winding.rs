@@ -39,7 +39,8 @@ pub struct WindingNumber {
 impl WindingNumber {
     /// Builds the hierarchy.
     pub fn new(mesh: &TriangleMesh) -> Self {
-        let mut triangles: Vec<[Point3<f64>; 3]> = mesh.triangles.iter().map(|t| mesh.corners(t)).collect();
+        let mut triangles: Vec<[Point3<f64>; 3]> =
+            mesh.triangles.iter().map(|t| mesh.corners(t)).collect();
         let mut nodes = Vec::new();
         if !triangles.is_empty() {
             let n = triangles.len();
@@ -110,10 +111,23 @@ fn build(tris: &mut [[Point3<f64>; 3]], start: usize, end: usize, nodes: &mut Ve
             hi = hi.sup(v);
         }
     }
-    let centre = if total_area > 0.0 { Point3::from(weighted / total_area) } else { nalgebra::center(&lo, &hi) };
-    let radius = slice.iter().flat_map(|t| t.iter()).map(|v| (v - centre).norm()).fold(0.0, f64::max);
+    let centre = if total_area > 0.0 {
+        Point3::from(weighted / total_area)
+    } else {
+        nalgebra::center(&lo, &hi)
+    };
+    let radius = slice
+        .iter()
+        .flat_map(|t| t.iter())
+        .map(|v| (v - centre).norm())
+        .fold(0.0, f64::max);
     let index = nodes.len();
-    nodes.push(Node { centre, radius, area_normal, kind: NodeKind::Leaf(start, end) });
+    nodes.push(Node {
+        centre,
+        radius,
+        area_normal,
+        kind: NodeKind::Leaf(start, end),
+    });
     if end - start > LEAF_SIZE {
         let extent = hi - lo;
         let axis = extent.imax();
@@ -135,8 +149,12 @@ mod tests {
 
     #[test]
     fn inside_outside_of_closed_and_open_meshes() {
-        let profile: Vec<Point2<f64>> =
-            (0..=32).map(|k| { let a = -PI / 2.0 + PI * k as f64 / 32.0; Point2::new(a.cos().max(0.0), a.sin()) }).collect();
+        let profile: Vec<Point2<f64>> = (0..=32)
+            .map(|k| {
+                let a = -PI / 2.0 + PI * k as f64 / 32.0;
+                Point2::new(a.cos().max(0.0), a.sin())
+            })
+            .collect();
         let sphere = revolve(&profile, 64);
         let w = WindingNumber::new(&sphere);
         let inner = w.at(&Point3::new(0.1, 0.2, -0.3));
@@ -147,7 +165,8 @@ mod tests {
         assert!(w.at(&Point3::new(0.0, 5.0, 0.0)).abs() < 0.01);
         // Remove the triangles of the top cap: the sign is still right away from the hole.
         let mut open = sphere.clone();
-        open.triangles.retain(|t| open.vertices[t[0] as usize].y < 0.9);
+        open.triangles
+            .retain(|t| open.vertices[t[0] as usize].y < 0.9);
         let w = WindingNumber::new(&open);
         assert!(w.at(&Point3::new(0.0, -0.5, 0.0)) > 0.9);
         assert!(w.at(&Point3::new(0.0, -1.5, 0.0)) < 0.1);
