@@ -32,6 +32,34 @@ enum Command {
         #[command(flatten)]
         input: InputArgs,
     },
+    /// Generate synthetic data: procedural shape datasets (and, later, scenes and sequences).
+    #[command(subcommand)]
+    Synth(SynthCommand),
+}
+
+#[derive(Subcommand)]
+enum SynthCommand {
+    /// Procedural shapes of one category converted to SDF grids: a training dataset folder.
+    Shapes {
+        /// Category: bottle, bowl, camera, can, laptop or mug.
+        #[arg(long)]
+        category: String,
+        /// Training shapes.
+        #[arg(long, default_value_t = 400)]
+        train: usize,
+        /// Held-out shapes (never trained on).
+        #[arg(long, default_value_t = 40)]
+        held_out: usize,
+        /// Base seed; shape i is generated from (seed, i).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// SDF grid resolution.
+        #[arg(long, default_value_t = 64)]
+        resolution: usize,
+        /// Output folder (must not exist).
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 /// Options for reading a recording.
@@ -158,6 +186,48 @@ fn run(cli: Cli) -> Result<()> {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {
                 print!("{report}");
+            }
+        }
+        Command::Synth(SynthCommand::Shapes {
+            category,
+            train,
+            held_out,
+            seed,
+            resolution,
+            out,
+        }) => {
+            let family = sdfest::synth::ShapeFamily::from_name(&category).with_context(|| {
+                let names: Vec<&str> = sdfest::synth::ShapeFamily::ALL
+                    .iter()
+                    .map(|f| f.name())
+                    .collect();
+                format!(
+                    "unknown category '{category}': procedural families are {}",
+                    names.join(", ")
+                )
+            })?;
+            let bar = progress_bar((train + held_out) as u64, "shapes");
+            let start = std::time::Instant::now();
+            let manifest = sdfest::synth::dataset::generate_procedural(
+                family,
+                train,
+                held_out,
+                seed,
+                resolution,
+                &out,
+                &|done, _| bar.set_position(done as u64),
+            )?;
+            bar.finish_and_clear();
+            let secs = start.elapsed().as_secs_f64();
+            println!(
+                "{} {category} shapes ({} rejected) as {resolution}³ SDFs in {secs:.1} s ({:.2} s per shape) -> {}",
+                manifest.shapes.len(),
+                manifest.rejected.len(),
+                secs / (train + held_out).max(1) as f64,
+                out.display()
+            );
+            for (name, reason) in &manifest.rejected {
+                println!("  rejected {name}: {reason}");
             }
         }
     }

@@ -5,5 +5,6 @@ pub mod primitives;
 pub mod shapes;
 
 pub use shapes::ShapeFamily;
+pub mod dataset;
 pub mod mesh_sdf;
 pub mod winding;

@@ -1,0 +1,338 @@
+//! Training SDF datasets: procedural shapes of one family (or a user's mesh folder) converted to SDF grids
+//! and stored as a folder a trainer can stream from.
+//!
+//! Layout: `manifest.json` (category, resolution, seed, one entry per shape with its split and metric SDF
+//! scale) and `sdf/NNNNN.bin` (R³ little-endian f32, `[x][y][z]`, normalized units). Shape `i` of a
+//! procedural family is generated from [`shape_seed`]`(seed, i)`, so a dataset can be recreated bit-for-bit
+//! from its manifest; held-out shapes use indices from [`HELD_OUT_OFFSET`] on and are never trained on.
+
+use std::path::{Path, PathBuf};
+
+use rand::SeedableRng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::ShapeFamily;
+use super::mesh_sdf::{MeshSdfError, mesh_to_sdf};
+use crate::mesh::TriangleMesh;
+use crate::shape::SdfGrid;
+
+/// Shape indices at and above this offset form the held-out split.
+pub const HELD_OUT_OFFSET: u64 = 1_000_000;
+/// Manifest schema version.
+pub const DATASET_VERSION: u32 = 1;
+
+/// Errors of dataset generation and reading.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    /// File system error.
+    #[error("cannot {action} {}: {source}", path.display())]
+    Io {
+        /// What was attempted.
+        action: &'static str,
+        /// File at fault.
+        path: PathBuf,
+        /// Underlying error.
+        source: std::io::Error,
+    },
+    /// Manifest or SDF file is invalid.
+    #[error("{}: {reason}", path.display())]
+    Invalid {
+        /// File at fault.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// No shape could be converted.
+    #[error("no usable shape: all {count} were rejected (first: {first})")]
+    Empty {
+        /// Shapes tried.
+        count: usize,
+        /// The first rejection reason.
+        first: String,
+    },
+}
+
+/// Which split a shape belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Split {
+    /// Used for training.
+    Train,
+    /// Held out for evaluation; never trained on.
+    HeldOut,
+}
+
+/// One shape of a dataset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShapeEntry {
+    /// Shape index (procedural seed index, or position in the mesh folder).
+    pub index: u64,
+    /// Split.
+    pub split: Split,
+    /// SDF scale of the shape at its generated metric size: half the side of the SDF cube, metres.
+    pub scale_m: f64,
+    /// Source mesh file, for user meshes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mesh: Option<String>,
+    /// SDF file, relative to the dataset folder.
+    pub file: String,
+}
+
+/// `manifest.json` of a dataset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Schema version.
+    pub version: u32,
+    /// Category name.
+    pub category: String,
+    /// Procedural family, if generated.
+    pub family: Option<ShapeFamily>,
+    /// Grid resolution R.
+    pub resolution: usize,
+    /// Base seed.
+    pub seed: u64,
+    /// Shapes.
+    pub shapes: Vec<ShapeEntry>,
+    /// Shapes that were rejected, with the reason.
+    pub rejected: Vec<(String, String)>,
+}
+
+/// The RNG seed of procedural shape `index` under base seed `seed`.
+pub fn shape_seed(seed: u64, index: u64) -> u64 {
+    // SplitMix64 of the pair: distinct, well-mixed seeds for neighbouring indices.
+    let mut z = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(index)
+        .wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Procedural shape `index` of `family` under `seed` (metres, canonical frame).
+pub fn procedural_shape(family: ShapeFamily, seed: u64, index: u64) -> TriangleMesh {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(shape_seed(seed, index));
+    family.generate(&mut rng)
+}
+
+/// Generates `train` + `held_out` procedural shapes into `dir` (created; must not exist). `progress(done,
+/// total)` is called as shapes finish.
+pub fn generate_procedural(
+    family: ShapeFamily,
+    train: usize,
+    held_out: usize,
+    seed: u64,
+    resolution: usize,
+    dir: &Path,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Manifest, DatasetError> {
+    let indices: Vec<(u64, Split)> = (0..train as u64)
+        .map(|i| (i, Split::Train))
+        .chain((0..held_out as u64).map(|i| (HELD_OUT_OFFSET + i, Split::HeldOut)))
+        .collect();
+    let sources: Vec<(u64, Split, Option<String>, Result<TriangleMesh, String>)> = indices
+        .into_iter()
+        .map(|(i, split)| (i, split, None, Ok(procedural_shape(family, seed, i))))
+        .collect();
+    write_dataset(
+        family.name(),
+        Some(family),
+        seed,
+        resolution,
+        sources,
+        dir,
+        progress,
+    )
+}
+
+type Source = (u64, Split, Option<String>, Result<TriangleMesh, String>);
+
+fn write_dataset(
+    category: &str,
+    family: Option<ShapeFamily>,
+    seed: u64,
+    resolution: usize,
+    sources: Vec<Source>,
+    dir: &Path,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Manifest, DatasetError> {
+    if dir.exists() {
+        return Err(DatasetError::Invalid {
+            path: dir.to_path_buf(),
+            reason: "already exists; remove it first".into(),
+        });
+    }
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "dataset".into());
+    let staging = dir.with_file_name(format!(".{name}.partial.{}", std::process::id()));
+    let sdf_dir = staging.join("sdf");
+    std::fs::create_dir_all(&sdf_dir).map_err(|e| DatasetError::Io {
+        action: "create",
+        path: sdf_dir.clone(),
+        source: e,
+    })?;
+    let total = sources.len();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<Result<ShapeEntry, (String, String)>> = sources
+        .into_par_iter()
+        .map(|(index, split, mesh_name, mesh)| {
+            let label = mesh_name
+                .clone()
+                .unwrap_or_else(|| format!("{category} #{index}"));
+            let result = mesh
+                .and_then(|m| mesh_to_sdf(&m, resolution).map_err(|e: MeshSdfError| e.to_string()))
+                .and_then(|(grid, norm)| {
+                    let file = format!("sdf/{index:07}.bin");
+                    write_sdf(&staging.join(&file), &grid).map_err(|e| e.to_string())?;
+                    Ok(ShapeEntry {
+                        index,
+                        split,
+                        scale_m: 1.0 / norm.scale,
+                        mesh: mesh_name,
+                        file,
+                    })
+                })
+                .map_err(|reason| (label, reason));
+            progress(
+                done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
+                total,
+            );
+            result
+        })
+        .collect();
+    let mut shapes = Vec::new();
+    let mut rejected = Vec::new();
+    for r in results {
+        match r {
+            Ok(e) => shapes.push(e),
+            Err(e) => rejected.push(e),
+        }
+    }
+    if shapes.is_empty() {
+        let _ = std::fs::remove_dir_all(&staging);
+        return Err(DatasetError::Empty {
+            count: total,
+            first: rejected
+                .first()
+                .map(|r| format!("{}: {}", r.0, r.1))
+                .unwrap_or_default(),
+        });
+    }
+    let manifest = Manifest {
+        version: DATASET_VERSION,
+        category: category.to_string(),
+        family,
+        resolution,
+        seed,
+        shapes,
+        rejected,
+    };
+    let path = staging.join("manifest.json");
+    let json = serde_json::to_string_pretty(&manifest).map_err(|e| DatasetError::Invalid {
+        path: path.clone(),
+        reason: e.to_string(),
+    })?;
+    std::fs::write(&path, json).map_err(|e| DatasetError::Io {
+        action: "write",
+        path,
+        source: e,
+    })?;
+    std::fs::rename(&staging, dir).map_err(|e| DatasetError::Io {
+        action: "rename into",
+        path: dir.to_path_buf(),
+        source: e,
+    })?;
+    Ok(manifest)
+}
+
+/// Writes a grid as little-endian f32.
+pub fn write_sdf(path: &Path, grid: &SdfGrid) -> Result<(), DatasetError> {
+    let bytes: Vec<u8> = grid.values().iter().flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(path, bytes).map_err(|e| DatasetError::Io {
+        action: "write",
+        path: path.to_path_buf(),
+        source: e,
+    })
+}
+
+/// Reads a little-endian f32 grid of resolution `r`.
+pub fn read_sdf(path: &Path, r: usize) -> Result<SdfGrid, DatasetError> {
+    let bytes = std::fs::read(path).map_err(|e| DatasetError::Io {
+        action: "read",
+        path: path.to_path_buf(),
+        source: e,
+    })?;
+    if bytes.len() != 4 * r * r * r {
+        return Err(DatasetError::Invalid {
+            path: path.to_path_buf(),
+            reason: format!(
+                "{} bytes, expected {} for {r}³ f32",
+                bytes.len(),
+                4 * r * r * r
+            ),
+        });
+    }
+    let values = bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    SdfGrid::new(values).map_err(|e| DatasetError::Invalid {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })
+}
+
+/// A dataset folder opened for reading.
+#[derive(Debug, Clone)]
+pub struct ShapeDataset {
+    root: PathBuf,
+    /// The parsed manifest.
+    pub manifest: Manifest,
+}
+
+impl ShapeDataset {
+    /// Opens a dataset folder.
+    pub fn open(root: &Path) -> Result<Self, DatasetError> {
+        let path = root.join("manifest.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| DatasetError::Io {
+            action: "read",
+            path: path.clone(),
+            source: e,
+        })?;
+        let manifest: Manifest =
+            serde_json::from_str(&text).map_err(|e| DatasetError::Invalid {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?;
+        if manifest.version != DATASET_VERSION {
+            return Err(DatasetError::Invalid {
+                path,
+                reason: format!(
+                    "version {} (this build reads {DATASET_VERSION})",
+                    manifest.version
+                ),
+            });
+        }
+        Ok(Self {
+            root: root.to_path_buf(),
+            manifest,
+        })
+    }
+
+    /// Entries of one split.
+    pub fn entries(&self, split: Split) -> Vec<&ShapeEntry> {
+        self.manifest
+            .shapes
+            .iter()
+            .filter(|e| e.split == split)
+            .collect()
+    }
+
+    /// Loads the SDF of an entry.
+    pub fn load(&self, entry: &ShapeEntry) -> Result<SdfGrid, DatasetError> {
+        read_sdf(&self.root.join(&entry.file), self.manifest.resolution)
+    }
+}
