@@ -8,3 +8,5 @@ pub use shapes::ShapeFamily;
 pub mod dataset;
 pub mod mesh_sdf;
 pub mod winding;
+pub mod raycast;
+pub mod sensor;
