@@ -10,3 +10,5 @@ pub mod mesh_sdf;
 pub mod winding;
 pub mod raycast;
 pub mod sensor;
+pub mod groundtruth;
+pub mod scene;

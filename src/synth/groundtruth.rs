@@ -1,0 +1,91 @@
+//! `groundtruth.json`: the objects of a synthetic scene, in the world frame. `eval` compares a map's
+//! `scene.json` with it.
+
+use std::path::Path;
+
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{isometry_from_xyzw, quaternion_to_xyzw};
+
+/// Schema version of `groundtruth.json`.
+pub const GROUNDTRUTH_VERSION: u32 = 1;
+
+/// A rigid pose in files: translation (metres) and `[x, y, z, w]` quaternion.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PoseRecord {
+    /// Translation, metres.
+    pub translation: [f64; 3],
+    /// Rotation quaternion `[x, y, z, w]`.
+    pub rotation_xyzw: [f64; 4],
+}
+
+impl PoseRecord {
+    /// From an isometry.
+    pub fn from_isometry(p: &Isometry3<f64>) -> Self {
+        let t = p.translation.vector;
+        Self { translation: [t.x, t.y, t.z], rotation_xyzw: quaternion_to_xyzw(&p.rotation) }
+    }
+
+    /// To an isometry; `None` for a zero or non-finite quaternion.
+    pub fn to_isometry(&self) -> Option<Isometry3<f64>> {
+        isometry_from_xyzw(self.translation, self.rotation_xyzw)
+    }
+}
+
+/// One ground-truth object.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GroundTruthObject {
+    /// Instance label in the masks (1-based).
+    pub id: u16,
+    /// Category name.
+    pub category: String,
+    /// Pose of the object frame (canonical: y up, centred on the bounding box, metres) in the world.
+    pub world_from_object: PoseRecord,
+    /// SDF scale: half the side of the normalized SDF cube, metres.
+    pub scale: f64,
+    /// Bounding-box size in the object frame (x, y, z), metres.
+    pub extents: [f64; 3],
+    /// Mesh file (object frame, metres), relative to the sequence folder.
+    pub mesh: String,
+    /// Procedural shape: base seed and index (see `synth::dataset::procedural_shape`).
+    pub shape_seed: u64,
+    /// Procedural shape index.
+    pub shape_index: u64,
+}
+
+/// Ground truth of a synthetic sequence.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GroundTruth {
+    /// Schema version.
+    pub version: u32,
+    /// Description of the world frame.
+    pub world_frame: String,
+    /// Support plane `n·x = d` in the world frame (unit normal, metres), if any.
+    pub support_plane: Option<([f64; 3], f64)>,
+    /// Objects.
+    pub objects: Vec<GroundTruthObject>,
+    /// The generator parameters (free-form, for reproduction).
+    pub generator: serde_json::Value,
+}
+
+impl GroundTruth {
+    /// Reads a `groundtruth.json`.
+    pub fn read(path: &Path) -> Result<Self, crate::io::SequenceError> {
+        let text = std::fs::read_to_string(path).map_err(|e| crate::io::SequenceError::io("read", path, e))?;
+        let gt: GroundTruth = serde_json::from_str(&text)
+            .map_err(|e| crate::io::SequenceError::bad_file(path, format!("invalid ground truth: {e}")))?;
+        if gt.version != GROUNDTRUTH_VERSION {
+            return Err(crate::io::SequenceError::bad_file(
+                path,
+                format!("ground-truth version {} (this build reads {GROUNDTRUTH_VERSION})", gt.version),
+            ));
+        }
+        for o in &gt.objects {
+            if o.world_from_object.to_isometry().is_none() || !(o.scale > 0.0 && o.scale.is_finite()) {
+                return Err(crate::io::SequenceError::bad_file(path, format!("object {}: invalid pose or scale", o.id)));
+            }
+        }
+        Ok(gt)
+    }
+}
