@@ -1,5 +1,7 @@
 //! Triangle meshes: the visual and collision geometry of objects.
 
+pub mod io;
+
 use nalgebra::{Point3, Vector3};
 
 use crate::geometry::Similarity;
