@@ -60,6 +60,67 @@ enum SynthCommand {
         #[arg(long)]
         out: PathBuf,
     },
+    /// A tabletop scene with several objects, rendered along a camera orbit by exact ray casting, with a
+    /// depth noise model, instance masks, shaded color and groundtruth.json.
+    Scene {
+        /// Output folder in the sdfest folder layout (must not exist).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Also (or only) write an MCAP recording (ROS 2 CDR) to this file.
+        #[arg(long)]
+        mcap: Option<PathBuf>,
+        /// Number of objects.
+        #[arg(long, default_value_t = 4)]
+        objects: usize,
+        /// Category pool, comma-separated (default: all six).
+        #[arg(long, value_delimiter = ',')]
+        categories: Vec<String>,
+        /// Frames along the orbit.
+        #[arg(long, default_value_t = 30)]
+        frames: usize,
+        /// Scene seed (layout, shapes, trajectory, noise).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Table size "WIDTH,DEPTH" in metres.
+        #[arg(long, default_value = "1.0,0.8")]
+        table: String,
+        /// Unconstrained object orientations instead of resting upright.
+        #[arg(long)]
+        unconstrained: bool,
+        /// Add SPEC §3.4-like boundary noise to the masks.
+        #[arg(long)]
+        mask_noise: bool,
+        /// Exact depth (no noise model).
+        #[arg(long)]
+        exact_depth: bool,
+        /// Image size "WIDTH,HEIGHT"; the focal length scales with the width (525 px at 640).
+        #[arg(long, default_value = "640,480")]
+        size: String,
+        /// Orbit radius around the table centre, metres.
+        #[arg(long, default_value_t = 0.75)]
+        orbit_radius: f64,
+        /// Camera height above the table, metres.
+        #[arg(long, default_value_t = 0.5)]
+        orbit_height: f64,
+        /// Arc of the orbit, degrees.
+        #[arg(long, default_value_t = 150.0)]
+        arc: f64,
+    },
+}
+
+fn parse_pair(s: &str, what: &str) -> Result<(f64, f64)> {
+    let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().with_context(|| format!("{what} '{s}': expected two numbers"))?;
+    match v[..] {
+        [a, b] if a > 0.0 && b > 0.0 => Ok((a, b)),
+        _ => bail!("{what} '{s}': expected two positive numbers separated by a comma"),
+    }
+}
+
+fn parse_family(name: &str) -> Result<sdfest::synth::ShapeFamily> {
+    sdfest::synth::ShapeFamily::from_name(name).with_context(|| {
+        let names: Vec<&str> = sdfest::synth::ShapeFamily::ALL.iter().map(|f| f.name()).collect();
+        format!("unknown category '{name}': procedural families are {}", names.join(", "))
+    })
 }
 
 /// Options for reading a recording.
@@ -228,6 +289,61 @@ fn run(cli: Cli) -> Result<()> {
             );
             for (name, reason) in &manifest.rejected {
                 println!("  rejected {name}: {reason}");
+            }
+        }
+        Command::Synth(SynthCommand::Scene {
+            out,
+            mcap,
+            objects,
+            categories,
+            frames,
+            seed,
+            table,
+            unconstrained,
+            mask_noise,
+            exact_depth,
+            size,
+            orbit_radius,
+            orbit_height,
+            arc,
+        }) => {
+            if out.is_none() && mcap.is_none() {
+                bail!("nothing to write: give --out FOLDER and/or --mcap FILE");
+            }
+            let categories = if categories.is_empty() {
+                sdfest::synth::ShapeFamily::ALL.to_vec()
+            } else {
+                categories.iter().map(|c| parse_family(c)).collect::<Result<_>>()?
+            };
+            let (w, h) = parse_pair(&size, "--size")?;
+            if w.fract() != 0.0 || h.fract() != 0.0 {
+                bail!("--size '{size}': whole pixels expected");
+            }
+            let f = 525.0 * w / 640.0;
+            let spec = sdfest::synth::scene::SceneSpec {
+                categories,
+                objects,
+                table_size_m: parse_pair(&table, "--table")?,
+                upright: !unconstrained,
+                seed,
+                frames,
+                orbit_radius_m: orbit_radius,
+                orbit_height_m: orbit_height,
+                orbit_arc_deg: arc,
+                camera: PinholeCamera::new(w as u32, h as u32, f, f, w / 2.0 - 0.5, h / 2.0 - 0.5),
+                sensor: if exact_depth { sdfest::synth::sensor::SensorModel::exact() } else { Default::default() },
+                mask_noise,
+                ..Default::default()
+            };
+            let start = std::time::Instant::now();
+            let scene = sdfest::synth::scene::Scene::generate(&spec)?;
+            let bar = progress_bar(frames as u64, "frames");
+            let written = scene.write(out.as_deref(), mcap.as_deref(), &|done, _| bar.set_position(done as u64))?;
+            bar.finish_and_clear();
+            let names: Vec<String> = scene.objects.iter().map(|o| format!("{}#{}", o.family, o.id)).collect();
+            println!("scene with {} objects ({}), {frames} frames in {:.1} s", names.len(), names.join(", "), start.elapsed().as_secs_f64());
+            for p in written {
+                println!("  wrote {}", p.display());
             }
         }
     }

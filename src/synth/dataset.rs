@@ -146,6 +146,30 @@ pub fn generate_procedural(
     )
 }
 
+/// Converts user meshes into a dataset: every `held_out_every`-th mesh (sorted by path) is held out.
+/// Unreadable or rejected meshes are reported in [`Manifest::rejected`] and skipped.
+pub fn generate_from_meshes(
+    category: &str,
+    meshes: &[PathBuf],
+    held_out_every: usize,
+    resolution: usize,
+    dir: &Path,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Manifest, DatasetError> {
+    let mut sorted = meshes.to_vec();
+    sorted.sort();
+    let sources = sorted
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let split = if held_out_every > 0 && i % held_out_every == held_out_every - 1 { Split::HeldOut } else { Split::Train };
+            let mesh = crate::mesh::io::load_mesh(p).map_err(|e| e.to_string());
+            (i as u64, split, Some(p.display().to_string()), mesh)
+        })
+        .collect();
+    write_dataset(category, None, 0, resolution, sources, dir, progress)
+}
+
 type Source = (u64, Split, Option<String>, Result<TriangleMesh, String>);
 
 fn write_dataset(

@@ -259,7 +259,7 @@ impl Scene {
         let world_from_camera = self.trajectory[k];
         let hits = self.ray_scene.render(&spec.camera, &world_from_camera);
         let depth = measure_depth(&spec.sensor, &spec.camera, &world_from_camera, &hits, spec.seed, k as u64);
-        let color = shade(&spec.camera, &hits, &world_from_camera, spec.seed, k as u64);
+        let color = shade(&spec.camera, &hits, &world_from_camera);
         let exact = LabelImage {
             width: spec.camera.width,
             height: spec.camera.height,
@@ -364,7 +364,9 @@ fn write_ground_truth_named(dir: &Path, name: &str, gt: &GroundTruth, objects: &
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent).map_err(|e| SequenceError::io("create", parent, e))?;
         }
-        crate::mesh::io::write_obj(&path, &o.mesh).map_err(|e| SequenceError::bad_file(&path, e.to_string()))?;
+        // Normals are left out: they are derivable and would double the file size.
+        let mesh = TriangleMesh { normals: Vec::new(), ..o.mesh.clone() };
+        crate::mesh::io::write_obj(&path, &mesh).map_err(|e| SequenceError::bad_file(&path, e.to_string()))?;
     }
     let path = dir.join(name);
     let json = serde_json::to_string_pretty(gt).map_err(|e| SequenceError::bad_file(&path, e.to_string()))?;

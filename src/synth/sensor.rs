@@ -177,19 +177,18 @@ pub fn measure_depth(
     out
 }
 
-/// Shaded color image: Lambertian albedo under a head light plus ambient, with a faint per-pixel texture.
-pub fn shade(camera: &PinholeCamera, hits: &[Option<Hit>], world_from_camera: &nalgebra::Isometry3<f64>, seed: u64, frame: u64) -> ColorImage {
+/// Shaded color image: Lambertian albedo under a head light plus ambient (smooth, so PNGs stay small).
+pub fn shade(camera: &PinholeCamera, hits: &[Option<Hit>], world_from_camera: &nalgebra::Isometry3<f64>) -> ColorImage {
     const AMBIENT: f64 = 0.35;
     const BACKGROUND: [u8; 3] = [40, 40, 46];
     let mut data = Vec::with_capacity(hits.len() * 3);
     let light = (world_from_camera.rotation * nalgebra::Vector3::new(0.3, -0.6, -1.0)).normalize();
-    for (i, h) in hits.iter().enumerate() {
+    for h in hits {
         match h {
             Some(hit) => {
                 let lambert = hit.normal.dot(&light).max(0.0);
-                let grain = 0.94 + 0.06 * hash_uniform(seed, frame, i as u64, 9);
                 for c in 0..3 {
-                    let v = (hit.albedo[c] as f64 * (AMBIENT + (1.0 - AMBIENT) * lambert) * grain).clamp(0.0, 1.0);
+                    let v = (hit.albedo[c] as f64 * (AMBIENT + (1.0 - AMBIENT) * lambert) ).clamp(0.0, 1.0);
                     data.push((v.powf(1.0 / 2.2) * 255.0).round() as u8);
                 }
             }
