@@ -4,7 +4,6 @@
 //! Quaternions are [`UnitQuaternion`] in code and `[x, y, z, w]` in files (glTF, TUM and ROS order).
 
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
-use serde::{Deserialize, Serialize};
 
 /// A unit quaternion from `[x, y, z, w]` components (normalized here). `None` when the norm is zero or
 /// not finite.
@@ -46,7 +45,7 @@ pub fn interpolate_isometry(a: &Isometry3<f64>, b: &Isometry3<f64>, t: f64) -> I
 ///
 /// Objects are placed with `world_from_object`, where the object frame is the normalized SDF frame and `s`
 /// is the SDF scale (half the side of the grid cube, metres).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Similarity {
     /// Rotation and translation (metres).
     pub isometry: Isometry3<f64>,

@@ -1,5 +1,12 @@
-//! Signed distance field grids in the normalized object frame.
+//! Signed distance field grids in the normalized object frame, and the SDFEst shape VAE.
 
+pub mod checkpoint;
 mod grid;
+pub mod vae;
 
+pub use checkpoint::{
+    CheckpointError, StateDict, StateEntry, load_decoder_safetensors, load_pytorch_decoder, load_pytorch_vae,
+    load_vae_safetensors, save_safetensors,
+};
 pub use grid::{GridError, SdfGrid, TrilinearSample};
+pub use vae::{SdfDecoder, SdfEncoder, SdfVae, VaeConfig, VaeError, VaeOutput};
