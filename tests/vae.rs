@@ -1,6 +1,7 @@
 //! The SDFEst VAE against SPEC §3.6: deterministic weights, PyTorch checkpoints, our own weight files,
 //! and the hand-written fast decoder against the burn reference.
 
+use burn::module::Module;
 use burn::prelude::Device;
 use burn::tensor::{Tensor, TensorData};
 use sdfest::shape::checkpoint::deterministic_state_dict;
@@ -48,9 +49,162 @@ fn check_spec_decoder(grid: &SdfGrid) {
     assert!(close(max, 6.291334882656232, 2e-6), "max {max}");
 }
 
+/// Max relative difference `|a−b| / max(|b|, 1)` over all voxels is at most `rel`.
+fn assert_grids_close(a: &SdfGrid, b: &SdfGrid, rel: f32) {
+    assert_eq!(a.resolution(), b.resolution());
+    let worst = a.values().iter().zip(b.values()).map(|(x, y)| (x - y).abs() / y.abs().max(1.0)).fold(0.0f32, f32::max);
+    assert!(worst <= rel, "grids differ by {worst} (relative)");
+}
+
+/// All parameters of a VAE in state-dict order, burn layout.
+fn params(vae: &SdfVae) -> Vec<Vec<f32>> {
+    let mut out = Vec::new();
+    for c in &vae.encoder.features {
+        out.push(c.weight.val().into_data().try_to_vec::<f32>().unwrap());
+        out.push(c.bias.as_ref().unwrap().val().into_data().try_to_vec::<f32>().unwrap());
+    }
+    for l in [&vae.encoder.linear_means, &vae.encoder.linear_log_var].into_iter().chain(&vae.decoder.fc_layers) {
+        out.push(l.weight.val().into_data().try_to_vec::<f32>().unwrap());
+        out.push(l.bias.as_ref().unwrap().val().into_data().try_to_vec::<f32>().unwrap());
+    }
+    for c in &vae.decoder.conv_layers {
+        out.push(c.weight.val().into_data().try_to_vec::<f32>().unwrap());
+        out.push(c.bias.as_ref().unwrap().val().into_data().try_to_vec::<f32>().unwrap());
+    }
+    out
+}
+
 #[test]
 fn deterministic_decoder_matches_spec() {
     let dec = SdfDecoder::deterministic(&VaeConfig::default(), &device()).unwrap();
     let grid = dec.decode(&Z, &device()).unwrap();
     check_spec_decoder(&grid);
+}
+
+/// SPEC §3.6 encoder input: the sphere SDF `|p| − 0.5` on `linspace(-1,1,64)³`.
+fn sphere() -> Tensor<5> {
+    let g = SdfGrid::from_fn(64, |p| p.coords.norm() - 0.5);
+    Tensor::from_data(TensorData::new(g.values().to_vec(), [1, 1, 64, 64, 64]), &device())
+}
+
+fn check_spec_encoder(vae: &SdfVae) {
+    let means = [0.15280245, -0.32430039, -0.3455357, 0.19936954, 0.78466618, 0.80657108, 0.2299763, -0.37217907];
+    let log_var =
+        [-0.29767452, -0.03955412, 0.49175306, 0.64936414, 0.16778255, -0.53818784, -0.80615117, -0.42629993];
+    let (m, lv) = vae.encoder.forward(sphere());
+    let m = m.into_data().try_to_vec::<f32>().unwrap();
+    let lv = lv.into_data().try_to_vec::<f32>().unwrap();
+    for i in 0..8 {
+        assert!((m[i] as f64 - means[i]).abs() < 2e-5, "mean[{i}] = {}, SPEC {}", m[i], means[i]);
+        assert!((lv[i] as f64 - log_var[i]).abs() < 2e-5, "log_var[{i}] = {}, SPEC {}", lv[i], log_var[i]);
+    }
+}
+
+#[test]
+fn deterministic_encoder_matches_spec() {
+    let vae = SdfVae::deterministic(&VaeConfig::default(), &device()).unwrap();
+    check_spec_encoder(&vae);
+}
+
+#[test]
+fn pytorch_checkpoint_reproduces_spec_vectors() {
+    let vae = load_pytorch_vae(DETERMINISTIC_VAE, &VaeConfig::default(), &device()).unwrap();
+    check_spec_encoder(&vae);
+    check_spec_decoder(&vae.decoder.decode(&Z, &device()).unwrap());
+}
+
+#[test]
+fn pytorch_checkpoint_equals_the_rust_weight_rule() {
+    // Every parameter loaded through PytorchStore (with key remapping and Linear transposes) equals the
+    // SPEC §3.6 rule built in memory.
+    let config = VaeConfig::default();
+    let loaded = load_pytorch_vae(DETERMINISTIC_VAE, &config, &device()).unwrap();
+    let built = SdfVae::deterministic(&config, &device()).unwrap();
+    let (a, b) = (params(&loaded), params(&built));
+    assert_eq!(a.len(), 24);
+    for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert_eq!(x.len(), y.len(), "param {i}");
+        let max = x.iter().zip(y).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+        assert!(max <= 1e-7, "param {i} differs by {max}");
+    }
+    assert_eq!(loaded.num_params(), 522_567);
+    assert_eq!(loaded.decoder.num_params(), 430_287);
+}
+
+#[test]
+fn decoder_only_load_from_full_vae_file() {
+    let dec = load_pytorch_decoder(DETERMINISTIC_VAE, &VaeConfig::default(), &device()).unwrap();
+    check_spec_decoder(&dec.decode(&Z, &device()).unwrap());
+}
+
+#[test]
+fn missing_key_is_a_clear_error() {
+    let path = format!("{FIXTURES}/missing_key.pt");
+    let err = load_pytorch_decoder(&path, &VaeConfig::default(), &device()).unwrap_err();
+    assert!(matches!(&err, CheckpointError::MissingKey { key, .. } if key == "decoder._fc_layers.0.bias"), "{err}");
+    assert!(err.to_string().contains("decoder._fc_layers.0.bias") && err.to_string().contains("missing_key.pt"));
+    // The full-VAE loader names the first missing encoder key.
+    let err = load_pytorch_vae(&path, &VaeConfig::default(), &device()).unwrap_err();
+    assert!(matches!(&err, CheckpointError::MissingKey { key, .. } if key == "encoder._features.0.weight"), "{err}");
+}
+
+#[test]
+fn wrong_shape_is_a_clear_error() {
+    let path = format!("{FIXTURES}/wrong_shape.pt");
+    let err = load_pytorch_decoder(&path, &VaeConfig::default(), &device()).unwrap_err();
+    match &err {
+        CheckpointError::WrongShape { key, expected, found, .. } => {
+            assert_eq!(key, "decoder._fc_layers.0.weight");
+            assert_eq!(expected, &vec![20, 8]);
+            assert_eq!(found, &vec![20, 9]);
+        }
+        other => panic!("unexpected error {other}"),
+    }
+    assert!(err.to_string().contains("decoder._fc_layers.0.weight"));
+}
+
+#[test]
+fn unreadable_file_is_an_error() {
+    let err = load_pytorch_vae(format!("{FIXTURES}/does_not_exist.pt"), &VaeConfig::default(), &device()).unwrap_err();
+    assert!(matches!(err, CheckpointError::Read { .. }), "{err}");
+    let dir = tempfile::tempdir().unwrap();
+    let junk = dir.path().join("junk.pt");
+    std::fs::write(&junk, b"not a checkpoint").unwrap();
+    let err = load_pytorch_vae(&junk, &VaeConfig::default(), &device()).unwrap_err();
+    assert!(err.to_string().contains("junk.pt"), "{err}");
+}
+
+#[test]
+fn safetensors_round_trip() {
+    let config = VaeConfig::default();
+    let vae = SdfVae::deterministic(&config, &device()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("vae.safetensors");
+    save_safetensors(&vae, &path).unwrap();
+    let back = load_vae_safetensors(&path, &config, &device()).unwrap();
+    assert_eq!(params(&back), params(&vae));
+    check_spec_encoder(&back);
+    let a = vae.decoder.decode(&Z, &device()).unwrap();
+    let b = back.decoder.decode(&Z, &device()).unwrap();
+    assert_grids_close(&a, &b, 1e-5);
+
+    let dpath = dir.path().join("decoder.safetensors");
+    save_safetensors(&vae.decoder, &dpath).unwrap();
+    let dec = load_decoder_safetensors(&dpath, &config, &device()).unwrap();
+    assert_grids_close(&dec.decode(&Z, &device()).unwrap(), &a, 1e-5);
+    // A decoder file is not a VAE file: the encoder tensors are missing.
+    assert!(load_vae_safetensors(&dpath, &config, &device()).is_err());
+}
+
+#[test]
+fn deterministic_state_dict_has_spec_layout() {
+    let sd = deterministic_state_dict(&VaeConfig::default()).unwrap();
+    assert_eq!(sd.entries.len(), 24);
+    assert_eq!(sd.entries[0].key, "encoder._features.0.weight");
+    assert_eq!(sd.entries[10].key, "decoder._fc_layers.0.weight");
+    assert_eq!(sd.entries[10].shape, vec![20, 8]);
+    let total: usize = sd.entries.iter().map(|e| e.values.len()).sum();
+    assert_eq!(total, 522_567);
+    // k = 10, j = 1: 0.3·sin(0.37 + 9).
+    assert!((sd.entries[10].values[1] as f64 - 0.3 * (0.37f64 + 9.0).sin()).abs() < 1e-7);
 }
