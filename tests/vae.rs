@@ -208,3 +208,74 @@ fn deterministic_state_dict_has_spec_layout() {
     // k = 10, j = 1: 0.3·sin(0.37 + 9).
     assert!((sd.entries[10].values[1] as f64 - 0.3 * (0.37f64 + 9.0).sin()).abs() < 1e-7);
 }
+
+// ---------------------------------------------------------------------------------------------------------
+// Fast decoder against the burn reference.
+
+use rand::{Rng, SeedableRng};
+use sdfest::shape::FastDecoder;
+
+fn random_vec(n: usize, seed: u64, scale: f32) -> Vec<f32> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..n).map(|_| rng.random_range(-scale..scale)).collect()
+}
+
+/// Latent gradient of `Σ sdf ⊙ g` by burn autodiff.
+fn burn_vjp(dec: &SdfDecoder, z: &[f32; 8], g: &[f32]) -> Vec<f32> {
+    let ad = Device::flex().autodiff();
+    let dec = dec.clone().to_device(&ad);
+    let zt = Tensor::<2>::from_data(TensorData::new(z.to_vec(), [1, 8]), &ad).require_grad();
+    let out = dec.forward(zt.clone());
+    let gt = Tensor::<5>::from_data(TensorData::new(g.to_vec(), [1, 1, 64, 64, 64]), &ad);
+    let grads = (out * gt).sum().backward();
+    zt.grad(&grads).unwrap().into_data().try_to_vec::<f32>().unwrap()
+}
+
+fn check_fast_against_burn(dec: &SdfDecoder, z: &[f32; 8], seed: u64) {
+    let fast = FastDecoder::from_decoder(dec).unwrap();
+    let reference = dec.decode(z, &device()).unwrap();
+    let (grid, tape) = fast.forward_with_tape(z).unwrap();
+    assert_grids_close(&grid, &reference, 1e-5);
+    assert_eq!(fast.forward(z).unwrap(), grid);
+
+    let g = random_vec(64 * 64 * 64, seed, 1.0);
+    let want = burn_vjp(dec, z, &g);
+    let got = fast.backward(&tape, &g).unwrap();
+    assert_eq!(fast.vjp(z, &g).unwrap(), got);
+    let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    assert!(scale > 0.0);
+    for i in 0..8 {
+        assert!((got[i] - want[i]).abs() <= 1e-4 * scale, "vjp[{i}] = {}, burn {} (scale {scale})", got[i], want[i]);
+    }
+}
+
+#[test]
+fn fast_decoder_matches_burn_on_spec_weights() {
+    let dec = SdfDecoder::deterministic(&VaeConfig::default(), &device()).unwrap();
+    check_fast_against_burn(&dec, &Z, 1);
+    let z: [f32; 8] = random_vec(8, 2, 2.0).try_into().unwrap();
+    check_fast_against_burn(&dec, &z, 3);
+}
+
+#[test]
+fn fast_decoder_matches_burn_on_random_weights() {
+    // burn's default initialisation gives many inactive ReLUs, exercising the sparse paths.
+    let d = device();
+    d.seed(7);
+    let dec = SdfDecoder::new(&VaeConfig::default(), &d).unwrap();
+    for seed in [4, 5] {
+        let z: [f32; 8] = random_vec(8, seed, 1.5).try_into().unwrap();
+        check_fast_against_burn(&dec, &z, seed + 10);
+    }
+}
+
+#[test]
+fn fast_decoder_rejects_bad_input() {
+    let dec = SdfDecoder::deterministic(&VaeConfig::default(), &device()).unwrap();
+    let fast = FastDecoder::from_decoder(&dec).unwrap();
+    let mut z = Z;
+    z[3] = f32::NAN;
+    assert!(fast.forward(&z).is_err());
+    let (_, tape) = fast.forward_with_tape(&Z).unwrap();
+    assert!(fast.backward(&tape, &[0.0; 10]).is_err());
+}

@@ -1,6 +1,7 @@
 //! Signed distance field grids in the normalized object frame, and the SDFEst shape VAE.
 
 pub mod checkpoint;
+pub mod fast_decoder;
 mod grid;
 pub mod vae;
 
@@ -8,5 +9,6 @@ pub use checkpoint::{
     CheckpointError, StateDict, StateEntry, load_decoder_safetensors, load_pytorch_decoder, load_pytorch_vae,
     load_vae_safetensors, save_safetensors,
 };
+pub use fast_decoder::{DecoderTape, FastDecoder, FastDecoderError};
 pub use grid::{GridError, SdfGrid, TrilinearSample};
 pub use vae::{SdfDecoder, SdfEncoder, SdfVae, VaeConfig, VaeError, VaeOutput};
