@@ -243,11 +243,11 @@ impl FastDecoder {
                 }
             }
         }
-        let a1 = conv_forward::<16, W0>(&v0, &self.conv[0], n0 - 2);
+        let a1 = conv_forward::<8, 1>(&v0, &self.conv[0], n0 - 2);
         let r1 = resize(&a1, 16, W1 + 2, &self.taps[0]);
-        let a2 = conv_forward::<8, W1>(&r1, &self.conv[1], 14);
+        let a2 = conv_forward::<4, 2>(&r1, &self.conv[1], 14);
         let r2 = resize(&a2, 32, W2 + 2, &self.taps[1]);
-        let a3 = conv_forward::<4, W2>(&r2, &self.conv[2], 30);
+        let a3 = conv_forward::<2, 4>(&r2, &self.conv[2], 30);
         let s = conv1x1(&a3, &self.w3, self.b3);
         let out = resize(&s, FAST_RESOLUTION, FAST_RESOLUTION, &self.taps[2]);
         let grid = SdfGrid::new(out.data).map_err(|e| FastDecoderError::Output(e.to_string()))?;
@@ -265,13 +265,13 @@ impl FastDecoder {
         // Through the 30→64 resize and the 1×1 conv, then conv2's ReLU; padded by 2 for the full conv.
         let g_s = resize_transpose(&g_out, 30, &self.taps[2]);
         let g_p3 = mask_pad(&g_s, &tape.a3, Some(&self.w3), W2 + 2);
-        let g_r2 = conv_backward::<4, W2>(&g_p3, &self.conv[2], 32);
+        let g_r2 = conv_backward::<2, 4>(&g_p3, &self.conv[2], 32);
         let g_a2 = resize_transpose(&g_r2, 14, &self.taps[1]);
         let g_p2 = mask_pad(&g_a2, &tape.a2, None, W1 + 2);
-        let g_r1 = conv_backward::<8, W1>(&g_p2, &self.conv[1], 16);
+        let g_r1 = conv_backward::<4, 2>(&g_p2, &self.conv[1], 16);
         let g_a1 = resize_transpose(&g_r1, 6, &self.taps[0]);
         let g_p1 = mask_pad(&g_a1, &tape.a1, None, W0 + 2);
-        let g_v0 = conv_backward::<16, W0>(&g_p1, &self.conv[0], 8);
+        let g_v0 = conv_backward::<8, 1>(&g_p1, &self.conv[0], 8);
         // Back to the fc layout (16, 8, 8, 8) C order, masked by the last fc ReLU.
         let (c0, n0) = (C0.0, C0.2);
         let mut g_h2 = vec![0.0f32; FC[3]];
@@ -358,93 +358,172 @@ fn nonzero_rows(v: &Vol) -> Vec<bool> {
     v.data.chunks_exact(v.rs).map(|row| row.iter().any(|&x| x != 0.0)).collect()
 }
 
-/// Valid 3×3×3 conv + bias + ReLU: `(ci, n)` → `(co, n_out = n − 2)`, output rows of stride `n_out`.
-fn conv_forward<const CO: usize, const W: usize>(input: &Vol, conv: &Conv, n_out: usize) -> Vol {
-    debug_assert!(conv.co == CO && input.c == conv.ci && input.rs >= W + 2 && W >= n_out);
-    let mut out = Vol::zeros(CO, n_out, n_out);
+/// Valid 3×3×3 conv + bias + ReLU: `(ci, n)` → `(co, n_out = n − 2)`, output rows of stride `n_out`,
+/// computed in blocks of `CB` output channels with `NV` vectors of 8 lanes per row.
+fn conv_forward<const CB: usize, const NV: usize>(input: &Vol, conv: &Conv, n_out: usize) -> Vol {
+    let mut out = Vol::zeros(conv.co, n_out, n_out);
     let nz = nonzero_rows(input);
     let slab = out.slab_len();
+    let job = SlabJob { input, nz: &nz, w: &conv.fwd, c_in: conv.ci, co_total: conv.co, bias: Some(&conv.bias), relu: true, n_out };
     out.data.par_chunks_mut(slab).enumerate().for_each(|(x, dst)| {
-        conv_slab::<CO, W>(input, &nz, x, &conv.fwd, conv.ci, 0, CO, Some(&conv.bias), true, n_out, dst);
+        for co0 in (0..conv.co).step_by(CB) {
+            job.run::<CB, NV>(x, co0, dst);
+        }
     });
     out
 }
 
 /// Input gradient of a 3×3×3 valid conv: the full correlation of the (2-padded) output gradient with the
 /// flipped kernel. `grad` is `(co, n_out + 4)` padded; result `(ci, n_in = n_out + 2)`.
-fn conv_backward<const CB: usize, const W: usize>(grad: &Vol, conv: &Conv, n_in: usize) -> Vol {
-    debug_assert!(grad.c == conv.co && grad.rs >= W + 2 && W >= n_in && conv.ci % CB == 0);
+fn conv_backward<const CB: usize, const NV: usize>(grad: &Vol, conv: &Conv, n_in: usize) -> Vol {
     let mut out = Vol::zeros(conv.ci, n_in, n_in);
     let nz = nonzero_rows(grad);
     let slab = out.slab_len();
+    let job = SlabJob { input: grad, nz: &nz, w: &conv.bwd, c_in: conv.co, co_total: conv.ci, bias: None, relu: false, n_out: n_in };
     out.data.par_chunks_mut(slab).enumerate().for_each(|(x, dst)| {
-        for block in (0..conv.ci).step_by(CB) {
-            conv_slab::<CB, W>(grad, &nz, x, &conv.bwd, conv.co, block, conv.ci, None, false, n_in, dst);
+        for co0 in (0..conv.ci).step_by(CB) {
+            job.run::<CB, NV>(x, co0, dst);
         }
     });
     out
 }
 
-/// One output x slab of a valid 3×3×3 conv, output channels `co0..co0+CO` of `co_total`, vectorised
-/// along z with `W` lanes. `w` is packed `[c_in][tap][co_total]`; `dst` is the slab `(co_total, n_out,
-/// n_out)`.
-#[allow(clippy::too_many_arguments)]
-#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
-fn conv_slab<const CO: usize, const W: usize>(
-    input: &Vol,
-    nz: &[bool],
-    x: usize,
-    w: &[f32],
+/// One valid 3×3×3 conv over a padded `(x, c_in, y, z)` volume. `w` is packed `[c_in][tap][co_total]`;
+/// each output x slab is `(co_total, n_out, n_out)`.
+struct SlabJob<'a> {
+    input: &'a Vol,
+    nz: &'a [bool],
+    w: &'a [f32],
     c_in: usize,
-    co0: usize,
     co_total: usize,
-    bias: Option<&[f32]>,
+    bias: Option<&'a [f32]>,
     relu: bool,
     n_out: usize,
-    dst: &mut [f32],
-) {
-    let (n, rs) = (input.n, input.rs);
-    for y in 0..n_out {
-        let mut acc = [[0.0f32; W]; CO];
-        if let Some(b) = bias {
-            for (co, a) in acc.iter_mut().enumerate() {
-                *a = [b[co0 + co]; W];
-            }
+}
+
+impl SlabJob<'_> {
+    /// Output channels `co0..co0+CB` of output slab `x`, vectorised along z with `8·NV` lanes.
+    fn run<const CB: usize, const NV: usize>(&self, x: usize, co0: usize, dst: &mut [f32]) {
+        let lanes = 8 * NV;
+        let shape_ok = self.input.rs >= lanes + 2
+            && lanes >= self.n_out
+            && co0 + CB <= self.co_total
+            && self.w.len() >= self.c_in * TAPS * self.co_total
+            && dst.len() >= self.co_total * self.n_out * self.n_out
+            && (x + 3) * self.input.slab_len() <= self.input.data.len()
+            && self.n_out + 2 <= self.input.n;
+        if !shape_ok {
+            return;
         }
-        for ci in 0..c_in {
-            for dx in 0..3 {
-                for dy in 0..3 {
-                    let row = ((x + dx) * c_in + ci) * n + y + dy;
-                    if !nz[row] {
-                        continue;
-                    }
-                    let base = row * rs;
-                    for dz in 0..3 {
-                        let Some(v) = input.data.get(base + dz..base + dz + W) else { continue };
-                        let Ok(v): Result<&[f32; W], _> = v.try_into() else { continue };
-                        let wb = (ci * TAPS + (dx * 3 + dy) * 3 + dz) * co_total + co0;
-                        let wr = &w[wb..wb + CO];
-                        for co in 0..CO {
-                            let wc = wr[co];
-                            let a = &mut acc[co];
-                            for l in 0..W {
-                                a[l] = v[l].mul_add(wc, a[l]);
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+            unsafe { self.run_avx2::<CB, NV>(x, co0, dst) };
+            return;
+        }
+        self.run_portable::<CB, NV>(x, co0, dst);
+    }
+
+    /// AVX2 + FMA: `CB × NV` accumulators held in registers for one output row.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn run_avx2<const CB: usize, const NV: usize>(&self, x: usize, co0: usize, dst: &mut [f32]) {
+        use std::arch::x86_64::*;
+        let (n, rs, c_in, n_out) = (self.input.n, self.input.rs, self.c_in, self.n_out);
+        let data = &self.input.data;
+        let mut tmp = [0.0f32; 64];
+        for y in 0..n_out {
+            let mut acc = [[_mm256_setzero_ps(); NV]; CB];
+            if let Some(b) = self.bias {
+                for (co, a) in acc.iter_mut().enumerate() {
+                    *a = [_mm256_set1_ps(b[co0 + co]); NV];
+                }
+            }
+            for ci in 0..c_in {
+                for dx in 0..3 {
+                    for dy in 0..3 {
+                        let row = ((x + dx) * c_in + ci) * n + y + dy;
+                        if !self.nz[row] {
+                            continue;
+                        }
+                        let r = &data[row * rs..(row + 1) * rs];
+                        for dz in 0..3 {
+                            let mut v = [_mm256_setzero_ps(); NV];
+                            for (k, v) in v.iter_mut().enumerate() {
+                                // SAFETY: `r` has `rs ≥ 8·NV + 2` values (checked in `run`), so the 8 values
+                                // from `dz + 8k ≤ 2 + 8(NV−1)` are inside it.
+                                *v = unsafe { _mm256_loadu_ps(r.as_ptr().add(dz + 8 * k)) };
+                            }
+                            let wb = (ci * TAPS + (dx * 3 + dy) * 3 + dz) * self.co_total + co0;
+                            let wr = &self.w[wb..wb + CB];
+                            for (a, &wc) in acc.iter_mut().zip(wr) {
+                                let wv = _mm256_set1_ps(wc);
+                                for (a, &v) in a.iter_mut().zip(&v) {
+                                    *a = _mm256_fmadd_ps(v, wv, *a);
+                                }
                             }
                         }
                     }
                 }
             }
-        }
-        for (co, a) in acc.iter().enumerate() {
-            let d = &mut dst[((co0 + co) * n_out + y) * n_out..][..n_out];
-            if relu {
-                for (d, &v) in d.iter_mut().zip(a) {
-                    *d = v.max(0.0);
+            for (co, a) in acc.iter().enumerate() {
+                for (k, a) in a.iter().enumerate() {
+                    // SAFETY: `tmp` has 64 ≥ 8·NV values (NV ≤ 8 for every layer here; checked below).
+                    if 8 * k + 8 <= tmp.len() {
+                        unsafe { _mm256_storeu_ps(tmp.as_mut_ptr().add(8 * k), *a) };
+                    }
                 }
-            } else {
-                d.copy_from_slice(&a[..n_out]);
+                let d = &mut dst[((co0 + co) * n_out + y) * n_out..][..n_out];
+                store_row(d, &tmp[..n_out], self.relu);
             }
         }
+    }
+
+    /// Portable fallback with the same loop order.
+    fn run_portable<const CB: usize, const NV: usize>(&self, x: usize, co0: usize, dst: &mut [f32]) {
+        let (n, rs, c_in, n_out) = (self.input.n, self.input.rs, self.c_in, self.n_out);
+        let lanes = 8 * NV;
+        let mut acc = vec![0.0f32; CB * lanes];
+        for y in 0..n_out {
+            for (co, a) in acc.chunks_exact_mut(lanes).enumerate() {
+                a.fill(self.bias.map_or(0.0, |b| b[co0 + co]));
+            }
+            for ci in 0..c_in {
+                for dx in 0..3 {
+                    for dy in 0..3 {
+                        let row = ((x + dx) * c_in + ci) * n + y + dy;
+                        if !self.nz[row] {
+                            continue;
+                        }
+                        let r = &self.input.data[row * rs..(row + 1) * rs];
+                        for dz in 0..3 {
+                            let v = &r[dz..dz + lanes];
+                            let wb = (ci * TAPS + (dx * 3 + dy) * 3 + dz) * self.co_total + co0;
+                            for (a, &wc) in acc.chunks_exact_mut(lanes).zip(&self.w[wb..wb + CB]) {
+                                for (a, &v) in a.iter_mut().zip(v) {
+                                    *a += v * wc;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            for (co, a) in acc.chunks_exact(lanes).enumerate() {
+                let d = &mut dst[((co0 + co) * n_out + y) * n_out..][..n_out];
+                store_row(d, &a[..n_out], self.relu);
+            }
+        }
+    }
+}
+
+#[inline]
+fn store_row(d: &mut [f32], a: &[f32], relu: bool) {
+    if relu {
+        for (d, &v) in d.iter_mut().zip(a) {
+            *d = v.max(0.0);
+        }
+    } else {
+        d.copy_from_slice(a);
     }
 }
 
@@ -457,9 +536,7 @@ fn conv1x1(a: &Vol, w: &[f32; 4], b: f32) -> Vol {
             row.fill(b);
             for (c, &wc) in w.iter().enumerate() {
                 let src = &a.data[a.idx(x, c, y, 0)..][..n];
-                for (d, &s) in row.iter_mut().zip(src) {
-                    *d = s.mul_add(wc, *d);
-                }
+                accumulate(row, src, wc);
             }
         }
     });
@@ -467,85 +544,93 @@ fn conv1x1(a: &Vol, w: &[f32; 4], b: f32) -> Vol {
 }
 
 /// Separable trilinear resize (align_corners=False) of a cubic volume to side `n_out`, row stride `rs_out`.
+/// z and y are resized per input x slab (the smaller volume), then each output x slab blends two of those
+/// slabs (contiguous, vectorised).
 fn resize(input: &Vol, n_out: usize, rs_out: usize, taps: &[ResizeTap]) -> Vol {
     let (c, n, rs) = (input.c, input.n, input.rs);
-    let mut out = Vol::zeros(c, n_out, rs_out);
-    let slab = out.slab_len();
+    let slab = c * n_out * rs_out;
     let in_slab = input.slab_len();
-    out.data.par_chunks_mut(slab).enumerate().for_each(|(xo, dst)| {
-        let t = taps[xo];
-        let s0 = &input.data[t.i0 * in_slab..][..in_slab];
-        let s1 = &input.data[t.i1 * in_slab..][..in_slab];
-        // Along x: blend two input slabs.
-        let mut sx = vec![0.0f32; in_slab];
-        for ((d, &a), &b) in sx.iter_mut().zip(s0).zip(s1) {
-            *d = (1.0 - t.lambda) * a + t.lambda * b;
-        }
-        let mut row = vec![0.0f32; n];
-        for ch in 0..c {
-            for (yo, ty) in taps.iter().enumerate() {
-                // Along y: blend two rows.
-                let r0 = &sx[(ch * n + ty.i0) * rs..][..n];
-                let r1 = &sx[(ch * n + ty.i1) * rs..][..n];
-                for ((d, &a), &b) in row.iter_mut().zip(r0).zip(r1) {
-                    *d = (1.0 - ty.lambda) * a + ty.lambda * b;
-                }
-                // Along z: two taps per output.
-                let d = &mut dst[(ch * n_out + yo) * rs_out..][..n_out];
-                for (d, tz) in d.iter_mut().zip(taps) {
-                    *d = (1.0 - tz.lambda) * row[tz.i0] + tz.lambda * row[tz.i1];
-                }
+    let mut yz = vec![0.0f32; n * slab];
+    yz.par_chunks_mut(slab).enumerate().for_each(|(xi, dst)| {
+        let src = &input.data[xi * in_slab..][..in_slab];
+        // Along z: two taps per output, for every input row of the slab.
+        let mut zr = vec![0.0f32; c * n * n_out];
+        for (row, out) in src.chunks_exact(rs).zip(zr.chunks_exact_mut(n_out)) {
+            for (d, tz) in out.iter_mut().zip(taps) {
+                *d = (1.0 - tz.lambda) * row[tz.i0] + tz.lambda * row[tz.i1];
             }
         }
+        // Along y: blend two rows.
+        for ch in 0..c {
+            for (yo, ty) in taps.iter().enumerate() {
+                let r0 = &zr[(ch * n + ty.i0) * n_out..][..n_out];
+                let r1 = &zr[(ch * n + ty.i1) * n_out..][..n_out];
+                let d = &mut dst[(ch * n_out + yo) * rs_out..][..n_out];
+                blend(d, r0, r1, ty.lambda);
+            }
+        }
+    });
+    let mut out = Vol::zeros(c, n_out, rs_out);
+    out.data.par_chunks_mut(slab).zip(taps).for_each(|(dst, t)| {
+        blend(dst, &yz[t.i0 * slab..][..slab], &yz[t.i1 * slab..][..slab], t.lambda);
     });
     out
 }
 
-/// Transpose of [`resize`]: the gradient with respect to the side-`n_in` input, dense rows.
+/// `d = (1−λ)·a + λ·b`.
+#[inline]
+fn blend(d: &mut [f32], a: &[f32], b: &[f32], lambda: f32) {
+    let mu = 1.0 - lambda;
+    for ((d, &a), &b) in d.iter_mut().zip(a).zip(b) {
+        *d = mu * a + lambda * b;
+    }
+}
+
+/// `d += w·a`.
+#[inline]
+fn accumulate(d: &mut [f32], a: &[f32], w: f32) {
+    for (d, &a) in d.iter_mut().zip(a) {
+        *d += w * a;
+    }
+}
+
+/// Transpose of [`resize`]: the gradient with respect to the side-`n_in` input, dense rows. x first (each
+/// input slab gathers the output slabs that read it, vectorised), then y and z on the smaller slabs.
 fn resize_transpose(grad: &Vol, n_in: usize, taps: &[ResizeTap]) -> Vol {
     let (c, n_out, rs) = (grad.c, grad.n, grad.rs);
-    let plane = c * n_in * n_in;
-    // Stage 1, per output x slab: scatter along z, then along y.
-    let mut yz = vec![0.0f32; n_out * plane];
-    yz.par_chunks_mut(plane).enumerate().for_each(|(xo, dst)| {
-        let mut t = vec![0.0f32; n_out * n_in];
-        for ch in 0..c {
-            t.fill(0.0);
-            for yo in 0..n_out {
-                let g = &grad.data[grad.idx(xo, ch, yo, 0)..][..n_out];
-                let tr = &mut t[yo * n_in..][..n_in];
-                for (&gv, tz) in g.iter().zip(taps) {
-                    tr[tz.i0] += (1.0 - tz.lambda) * gv;
-                    tr[tz.i1] += tz.lambda * gv;
-                }
-            }
-            let d = &mut dst[ch * n_in * n_in..][..n_in * n_in];
-            for (yo, ty) in taps.iter().enumerate() {
-                let tr = &t[yo * n_in..][..n_in];
-                for (dd, &v) in d[ty.i0 * n_in..][..n_in].iter_mut().zip(tr) {
-                    *dd += (1.0 - ty.lambda) * v;
-                }
-                for (dd, &v) in d[ty.i1 * n_in..][..n_in].iter_mut().zip(tr) {
-                    *dd += ty.lambda * v;
-                }
-            }
-        }
-    });
-    // Stage 2, per input x slab: gather the output slabs that read it.
+    let g_slab = grad.slab_len();
     let mut sources: Vec<Vec<(usize, f32)>> = vec![Vec::new(); n_in];
     for (xo, t) in taps.iter().enumerate() {
         sources[t.i0].push((xo, 1.0 - t.lambda));
         sources[t.i1].push((xo, t.lambda));
     }
+    let plane = c * n_in * n_in;
     let mut out = Vol::zeros(c, n_in, n_in);
     out.data.par_chunks_mut(plane).zip(&sources).for_each(|(dst, src)| {
+        // Along x.
+        let mut gx = vec![0.0f32; g_slab];
         for &(xo, wgt) in src {
-            for (d, &v) in dst.iter_mut().zip(&yz[xo * plane..][..plane]) {
-                *d += wgt * v;
+            accumulate(&mut gx, &grad.data[xo * g_slab..][..g_slab], wgt);
+        }
+        let mut gy = vec![0.0f32; n_in * rs];
+        for ch in 0..c {
+            // Along y: each output row goes to two input rows.
+            gy.fill(0.0);
+            for (yo, ty) in taps.iter().enumerate() {
+                let r = &gx[(ch * n_out + yo) * rs..][..rs];
+                accumulate(&mut gy[ty.i0 * rs..][..rs], r, 1.0 - ty.lambda);
+                accumulate(&mut gy[ty.i1 * rs..][..rs], r, ty.lambda);
+            }
+            // Along z: scatter each value to two inputs.
+            for (yi, r) in gy.chunks_exact(rs).enumerate() {
+                let d = &mut dst[(ch * n_in + yi) * n_in..][..n_in];
+                for (&g, tz) in r.iter().zip(taps) {
+                    d[tz.i0] += (1.0 - tz.lambda) * g;
+                    d[tz.i1] += tz.lambda * g;
+                }
             }
         }
     });
-    debug_assert_eq!(rs, grad.rs);
     out
 }
 
@@ -573,4 +658,35 @@ fn mask_pad(grad: &Vol, act: &Vol, scales: Option<&[f32; 4]>, rs: usize) -> Vol 
         }
     });
     out
+}
+
+#[doc(hidden)]
+pub fn profile(f: &FastDecoder, latent: &[f32; 8], g: &[f32]) {
+    use std::time::Instant;
+    let n = 50;
+    macro_rules! time { ($name:expr, $e:expr) => {{ let t = Instant::now(); let mut r = None; for _ in 0..n { r = Some($e); } println!("{:>12} {:.3} ms", $name, t.elapsed().as_secs_f64()*1e3/n as f64); r.unwrap() }} }
+    let h0 = dense_relu(latent, &f.fc_w[0], &f.fc_b[0]);
+    let h1 = dense_relu(&h0, &f.fc_w[1], &f.fc_b[1]);
+    let h2 = time!("fc2", dense_relu(&h1, &f.fc_w[2], &f.fc_b[2]));
+    let mut v0 = Vol::zeros(16, 8, W0 + 2);
+    for c in 0..16 { for x in 0..8 { for y in 0..8 { let src = ((c * 8 + x) * 8 + y) * 8; let dst = v0.idx(x, c, y, 0); v0.data[dst..dst + 8].copy_from_slice(&h2[src..src + 8]); } } }
+    let a1 = time!("conv0", conv_forward::<8, 1>(&v0, &f.conv[0], 6));
+    let r1 = time!("resize1", resize(&a1, 16, W1 + 2, &f.taps[0]));
+    let a2 = time!("conv1", conv_forward::<4, 2>(&r1, &f.conv[1], 14));
+    let r2 = time!("resize2", resize(&a2, 32, W2 + 2, &f.taps[1]));
+    let a3 = time!("conv2", conv_forward::<2, 4>(&r2, &f.conv[2], 30));
+    let s = time!("conv3", conv1x1(&a3, &f.w3, f.b3));
+    let _out = time!("resize3", resize(&s, 64, 64, &f.taps[2]));
+    let g_out = Vol { c: 1, n: 64, rs: 64, data: g.to_vec() };
+    let g_s = time!("rT3", resize_transpose(&g_out, 30, &f.taps[2]));
+    let g_p3 = time!("mask3", mask_pad(&g_s, &a3, Some(&f.w3), W2 + 2));
+    let g_r2 = time!("convT2", conv_backward::<2, 4>(&g_p3, &f.conv[2], 32));
+    let g_a2 = time!("rT2", resize_transpose(&g_r2, 14, &f.taps[1]));
+    let g_p2 = time!("mask2", mask_pad(&g_a2, &a2, None, W1 + 2));
+    let g_r1 = time!("convT1", conv_backward::<4, 2>(&g_p2, &f.conv[1], 16));
+    let g_a1 = time!("rT1", resize_transpose(&g_r1, 6, &f.taps[0]));
+    let g_p1 = time!("mask1", mask_pad(&g_a1, &a1, None, W0 + 2));
+    let _g_v0 = time!("convT0", conv_backward::<8, 1>(&g_p1, &f.conv[0], 8));
+    let nz = nonzero_rows(&r2); println!("r2 nonzero rows {}/{}", nz.iter().filter(|&&b| b).count(), nz.len());
+    let nz = nonzero_rows(&g_p3); println!("g_p3 nonzero rows {}/{}", nz.iter().filter(|&&b| b).count(), nz.len());
 }
