@@ -21,7 +21,9 @@ const LEARNING_RATE: f64 = 1e-3;
 
 /// A fixed output gradient (what a depth loss would send back), deterministic.
 fn grad_sdf() -> Vec<f32> {
-    (0..64 * 64 * 64).map(|i| ((i as f32) * 0.618_034).fract() - 0.5).collect()
+    (0..64 * 64 * 64)
+        .map(|i| ((i as f32) * 0.618_034).fract() - 0.5)
+        .collect()
 }
 
 fn decoder_benches(c: &mut Criterion) {
@@ -32,9 +34,14 @@ fn decoder_benches(c: &mut Criterion) {
     let g = grad_sdf();
 
     let mut group = c.benchmark_group("decoder");
-    group.sample_size(20).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(4));
+    group
+        .sample_size(20)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(4));
 
-    group.bench_function("burn_forward", |b| b.iter(|| decoder.decode(&Z, &device).unwrap()));
+    group.bench_function("burn_forward", |b| {
+        b.iter(|| decoder.decode(&Z, &device).unwrap())
+    });
 
     let ad = Device::flex().autodiff();
     // Weights frozen: only the latent needs a gradient.
@@ -65,7 +72,9 @@ fn targets(device: &Device) -> Tensor<5> {
     for i in 0..BATCH {
         let r = 0.3 + 0.03 * i as f64;
         let cx = 0.01 * i as f64;
-        let g = SdfGrid::from_fn(64, |p| ((p.x - cx).powi(2) + p.y * p.y + p.z * p.z).sqrt() - r);
+        let g = SdfGrid::from_fn(64, |p| {
+            ((p.x - cx).powi(2) + p.y * p.y + p.z * p.z).sqrt() - r
+        });
         values.extend_from_slice(g.values());
     }
     Tensor::from_data(TensorData::new(values, [BATCH, 1, 64, 64, 64]), device)
@@ -76,25 +85,40 @@ fn training_benches(c: &mut Criterion) {
     let ad = Device::flex().autodiff();
     let target = targets(&ad);
     // 10 where |target| < 0.1 (L2_small), 1 elsewhere (L2_large).
-    let weight = target.clone().abs().lower_elem(SMALL_THRESHOLD).float().mul_scalar(L2_SMALL_WEIGHT - 1.0).add_scalar(1.0);
+    let weight = target
+        .clone()
+        .abs()
+        .lower_elem(SMALL_THRESHOLD)
+        .float()
+        .mul_scalar(L2_SMALL_WEIGHT - 1.0)
+        .add_scalar(1.0);
     let eps = Tensor::<2>::from_data(
-        TensorData::new((0..BATCH * 8).map(|i| ((i as f32) * 0.37).sin()).collect::<Vec<f32>>(), [BATCH, 8]),
+        TensorData::new(
+            (0..BATCH * 8)
+                .map(|i| ((i as f32) * 0.37).sin())
+                .collect::<Vec<f32>>(),
+            [BATCH, 8],
+        ),
         &ad,
     );
     let mut vae = Some(SdfVae::deterministic(&config, &ad).unwrap());
     let mut optim = AdamConfig::new().init();
 
     let mut group = c.benchmark_group("vae");
-    group.sample_size(10).warm_up_time(Duration::from_secs(2)).measurement_time(Duration::from_secs(15));
+    group
+        .sample_size(10)
+        .warm_up_time(Duration::from_secs(2))
+        .measurement_time(Duration::from_secs(15));
     group.bench_function("burn_train_step_b16", |b| {
         b.iter(|| {
             let model = vae.take().unwrap();
             let out = model.forward_with_noise(target.clone(), eps.clone());
             let e = out.reconstruction - target.clone();
             let recon = (weight.clone() * e.clone() * e).sum();
-            let kld = (out.log_var.clone().add_scalar(1.0) - out.mean.powi_scalar(2) - out.log_var.exp())
-                .sum()
-                .mul_scalar(-0.5);
+            let kld =
+                (out.log_var.clone().add_scalar(1.0) - out.mean.powi_scalar(2) - out.log_var.exp())
+                    .sum()
+                    .mul_scalar(-0.5);
             let loss = recon + kld.mul_scalar(KLD_WEIGHT);
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             vae = Some(optim.step(LEARNING_RATE, model, grads));

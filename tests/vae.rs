@@ -6,12 +6,14 @@ use burn::prelude::Device;
 use burn::tensor::{Tensor, TensorData};
 use sdfest::shape::checkpoint::deterministic_state_dict;
 use sdfest::shape::{
-    CheckpointError, SdfDecoder, SdfGrid, SdfVae, VaeConfig, load_decoder_safetensors, load_pytorch_decoder,
-    load_pytorch_vae, load_vae_safetensors, save_safetensors,
+    CheckpointError, SdfDecoder, SdfGrid, SdfVae, VaeConfig, load_decoder_safetensors,
+    load_pytorch_decoder, load_pytorch_vae, load_vae_safetensors, save_safetensors,
 };
 
-const DETERMINISTIC_VAE: &str =
-    concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/reference/checkpoints/deterministic_vae.pt");
+const DETERMINISTIC_VAE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../shared/reference/checkpoints/deterministic_vae.pt"
+);
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures");
 
 /// SPEC §3.6 decoder input.
@@ -52,7 +54,12 @@ fn check_spec_decoder(grid: &SdfGrid) {
 /// Max relative difference `|a−b| / max(|b|, 1)` over all voxels is at most `rel`.
 fn assert_grids_close(a: &SdfGrid, b: &SdfGrid, rel: f32) {
     assert_eq!(a.resolution(), b.resolution());
-    let worst = a.values().iter().zip(b.values()).map(|(x, y)| (x - y).abs() / y.abs().max(1.0)).fold(0.0f32, f32::max);
+    let worst = a
+        .values()
+        .iter()
+        .zip(b.values())
+        .map(|(x, y)| (x - y).abs() / y.abs().max(1.0))
+        .fold(0.0f32, f32::max);
     assert!(worst <= rel, "grids differ by {worst} (relative)");
 }
 
@@ -61,15 +68,42 @@ fn params(vae: &SdfVae) -> Vec<Vec<f32>> {
     let mut out = Vec::new();
     for c in &vae.encoder.features {
         out.push(c.weight.val().into_data().try_to_vec::<f32>().unwrap());
-        out.push(c.bias.as_ref().unwrap().val().into_data().try_to_vec::<f32>().unwrap());
+        out.push(
+            c.bias
+                .as_ref()
+                .unwrap()
+                .val()
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap(),
+        );
     }
-    for l in [&vae.encoder.linear_means, &vae.encoder.linear_log_var].into_iter().chain(&vae.decoder.fc_layers) {
+    for l in [&vae.encoder.linear_means, &vae.encoder.linear_log_var]
+        .into_iter()
+        .chain(&vae.decoder.fc_layers)
+    {
         out.push(l.weight.val().into_data().try_to_vec::<f32>().unwrap());
-        out.push(l.bias.as_ref().unwrap().val().into_data().try_to_vec::<f32>().unwrap());
+        out.push(
+            l.bias
+                .as_ref()
+                .unwrap()
+                .val()
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap(),
+        );
     }
     for c in &vae.decoder.conv_layers {
         out.push(c.weight.val().into_data().try_to_vec::<f32>().unwrap());
-        out.push(c.bias.as_ref().unwrap().val().into_data().try_to_vec::<f32>().unwrap());
+        out.push(
+            c.bias
+                .as_ref()
+                .unwrap()
+                .val()
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap(),
+        );
     }
     out
 }
@@ -84,19 +118,49 @@ fn deterministic_decoder_matches_spec() {
 /// SPEC §3.6 encoder input: the sphere SDF `|p| − 0.5` on `linspace(-1,1,64)³`.
 fn sphere() -> Tensor<5> {
     let g = SdfGrid::from_fn(64, |p| p.coords.norm() - 0.5);
-    Tensor::from_data(TensorData::new(g.values().to_vec(), [1, 1, 64, 64, 64]), &device())
+    Tensor::from_data(
+        TensorData::new(g.values().to_vec(), [1, 1, 64, 64, 64]),
+        &device(),
+    )
 }
 
 fn check_spec_encoder(vae: &SdfVae) {
-    let means = [0.15280245, -0.32430039, -0.3455357, 0.19936954, 0.78466618, 0.80657108, 0.2299763, -0.37217907];
-    let log_var =
-        [-0.29767452, -0.03955412, 0.49175306, 0.64936414, 0.16778255, -0.53818784, -0.80615117, -0.42629993];
+    let means = [
+        0.15280245,
+        -0.32430039,
+        -0.3455357,
+        0.19936954,
+        0.78466618,
+        0.80657108,
+        0.2299763,
+        -0.37217907,
+    ];
+    let log_var = [
+        -0.29767452,
+        -0.03955412,
+        0.49175306,
+        0.64936414,
+        0.16778255,
+        -0.53818784,
+        -0.80615117,
+        -0.42629993,
+    ];
     let (m, lv) = vae.encoder.forward(sphere());
     let m = m.into_data().try_to_vec::<f32>().unwrap();
     let lv = lv.into_data().try_to_vec::<f32>().unwrap();
     for i in 0..8 {
-        assert!((m[i] as f64 - means[i]).abs() < 2e-5, "mean[{i}] = {}, SPEC {}", m[i], means[i]);
-        assert!((lv[i] as f64 - log_var[i]).abs() < 2e-5, "log_var[{i}] = {}, SPEC {}", lv[i], log_var[i]);
+        assert!(
+            (m[i] as f64 - means[i]).abs() < 2e-5,
+            "mean[{i}] = {}, SPEC {}",
+            m[i],
+            means[i]
+        );
+        assert!(
+            (lv[i] as f64 - log_var[i]).abs() < 2e-5,
+            "log_var[{i}] = {}, SPEC {}",
+            lv[i],
+            log_var[i]
+        );
     }
 }
 
@@ -124,7 +188,11 @@ fn pytorch_checkpoint_equals_the_rust_weight_rule() {
     assert_eq!(a.len(), 24);
     for (i, (x, y)) in a.iter().zip(&b).enumerate() {
         assert_eq!(x.len(), y.len(), "param {i}");
-        let max = x.iter().zip(y).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+        let max = x
+            .iter()
+            .zip(y)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0f32, f32::max);
         assert!(max <= 1e-7, "param {i} differs by {max}");
     }
     assert_eq!(loaded.num_params(), 522_567);
@@ -141,11 +209,20 @@ fn decoder_only_load_from_full_vae_file() {
 fn missing_key_is_a_clear_error() {
     let path = format!("{FIXTURES}/missing_key.pt");
     let err = load_pytorch_decoder(&path, &VaeConfig::default(), &device()).unwrap_err();
-    assert!(matches!(&err, CheckpointError::MissingKey { key, .. } if key == "decoder._fc_layers.0.bias"), "{err}");
-    assert!(err.to_string().contains("decoder._fc_layers.0.bias") && err.to_string().contains("missing_key.pt"));
+    assert!(
+        matches!(&err, CheckpointError::MissingKey { key, .. } if key == "decoder._fc_layers.0.bias"),
+        "{err}"
+    );
+    assert!(
+        err.to_string().contains("decoder._fc_layers.0.bias")
+            && err.to_string().contains("missing_key.pt")
+    );
     // The full-VAE loader names the first missing encoder key.
     let err = load_pytorch_vae(&path, &VaeConfig::default(), &device()).unwrap_err();
-    assert!(matches!(&err, CheckpointError::MissingKey { key, .. } if key == "encoder._features.0.weight"), "{err}");
+    assert!(
+        matches!(&err, CheckpointError::MissingKey { key, .. } if key == "encoder._features.0.weight"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -153,7 +230,12 @@ fn wrong_shape_is_a_clear_error() {
     let path = format!("{FIXTURES}/wrong_shape.pt");
     let err = load_pytorch_decoder(&path, &VaeConfig::default(), &device()).unwrap_err();
     match &err {
-        CheckpointError::WrongShape { key, expected, found, .. } => {
+        CheckpointError::WrongShape {
+            key,
+            expected,
+            found,
+            ..
+        } => {
             assert_eq!(key, "decoder._fc_layers.0.weight");
             assert_eq!(expected, &vec![20, 8]);
             assert_eq!(found, &vec![20, 9]);
@@ -165,7 +247,12 @@ fn wrong_shape_is_a_clear_error() {
 
 #[test]
 fn unreadable_file_is_an_error() {
-    let err = load_pytorch_vae(format!("{FIXTURES}/does_not_exist.pt"), &VaeConfig::default(), &device()).unwrap_err();
+    let err = load_pytorch_vae(
+        format!("{FIXTURES}/does_not_exist.pt"),
+        &VaeConfig::default(),
+        &device(),
+    )
+    .unwrap_err();
     assert!(matches!(err, CheckpointError::Read { .. }), "{err}");
     let dir = tempfile::tempdir().unwrap();
     let junk = dir.path().join("junk.pt");
@@ -228,7 +315,11 @@ fn burn_vjp(dec: &SdfDecoder, z: &[f32; 8], g: &[f32]) -> Vec<f32> {
     let out = dec.forward(zt.clone());
     let gt = Tensor::<5>::from_data(TensorData::new(g.to_vec(), [1, 1, 64, 64, 64]), &ad);
     let grads = (out * gt).sum().backward();
-    zt.grad(&grads).unwrap().into_data().try_to_vec::<f32>().unwrap()
+    zt.grad(&grads)
+        .unwrap()
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap()
 }
 
 fn check_fast_against_burn(dec: &SdfDecoder, z: &[f32; 8], seed: u64) {
@@ -245,7 +336,12 @@ fn check_fast_against_burn(dec: &SdfDecoder, z: &[f32; 8], seed: u64) {
     let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
     assert!(scale > 0.0);
     for i in 0..8 {
-        assert!((got[i] - want[i]).abs() <= 1e-4 * scale, "vjp[{i}] = {}, burn {} (scale {scale})", got[i], want[i]);
+        assert!(
+            (got[i] - want[i]).abs() <= 1e-4 * scale,
+            "vjp[{i}] = {}, burn {} (scale {scale})",
+            got[i],
+            want[i]
+        );
     }
 }
 

@@ -12,13 +12,13 @@ use std::path::{Path, PathBuf};
 
 use burn::module::Module;
 use burn::prelude::Device;
-use burn::store::{ModuleSnapshot, PytorchStore, SafetensorsStore};
 use burn::store::pytorch_reader::{DType as TorchDType, PytorchReader};
+use burn::store::{ModuleSnapshot, PytorchStore, SafetensorsStore};
 use burn::tensor::{Tensor, TensorData};
 
 use super::vae::{
-    DECODER_CONV_CHANNELS, DECODER_CONV_KERNELS, DECODER_FC_SIZES, DECODER_START_CHANNELS, ENCODER_CONV_CHANNELS,
-    SdfDecoder, SdfEncoder, SdfVae, VaeConfig, VaeError, set_param,
+    DECODER_CONV_CHANNELS, DECODER_CONV_KERNELS, DECODER_FC_SIZES, DECODER_START_CHANNELS,
+    ENCODER_CONV_CHANNELS, SdfDecoder, SdfEncoder, SdfVae, VaeConfig, VaeError, set_param,
 };
 
 /// Amplitude of the deterministic weight rule (SPEC §3.6): `v = 0.3·sin(0.37·j + 0.9·k)`.
@@ -128,7 +128,10 @@ pub fn encoder_keys(config: &VaeConfig) -> Vec<(String, Vec<usize>)> {
     let mut keys = Vec::new();
     let mut c_in = 1;
     for (i, &c_out) in ENCODER_CONV_CHANNELS.iter().enumerate() {
-        keys.push((format!("_features.{}.weight", 2 * i), vec![c_out, c_in, 3, 3, 3]));
+        keys.push((
+            format!("_features.{}.weight", 2 * i),
+            vec![c_out, c_in, 3, 3, 3],
+        ));
         keys.push((format!("_features.{}.bias", 2 * i), vec![c_out]));
         c_in = c_out;
     }
@@ -151,8 +154,15 @@ pub fn decoder_keys(config: &VaeConfig) -> Vec<(String, Vec<usize>)> {
         n_in = n_out;
     }
     let mut c_in = DECODER_START_CHANNELS;
-    for (i, (&c_out, &k)) in DECODER_CONV_CHANNELS.iter().zip(&DECODER_CONV_KERNELS).enumerate() {
-        keys.push((format!("_conv_layers.{i}.weight"), vec![c_out, c_in, k, k, k]));
+    for (i, (&c_out, &k)) in DECODER_CONV_CHANNELS
+        .iter()
+        .zip(&DECODER_CONV_KERNELS)
+        .enumerate()
+    {
+        keys.push((
+            format!("_conv_layers.{i}.weight"),
+            vec![c_out, c_in, k, k, k],
+        ));
         keys.push((format!("_conv_layers.{i}.bias"), vec![c_out]));
         c_in = c_out;
     }
@@ -161,8 +171,12 @@ pub fn decoder_keys(config: &VaeConfig) -> Vec<(String, Vec<usize>)> {
 
 /// The keys and shapes of the whole `SDFVAE` state dict, encoder first (SPEC §1.2).
 pub fn vae_keys(config: &VaeConfig) -> Vec<(String, Vec<usize>)> {
-    let enc = encoder_keys(config).into_iter().map(|(k, s)| (format!("{ENCODER_PREFIX}{k}"), s));
-    let dec = decoder_keys(config).into_iter().map(|(k, s)| (format!("{DECODER_PREFIX}{k}"), s));
+    let enc = encoder_keys(config)
+        .into_iter()
+        .map(|(k, s)| (format!("{ENCODER_PREFIX}{k}"), s));
+    let dec = decoder_keys(config)
+        .into_iter()
+        .map(|(k, s)| (format!("{DECODER_PREFIX}{k}"), s));
     enc.chain(dec).collect()
 }
 
@@ -178,8 +192,9 @@ pub fn deterministic_state_dict(config: &VaeConfig) -> Result<StateDict, Checkpo
             let values = (0..n)
                 .map(|j| {
                     (DETERMINISTIC_AMPLITUDE
-                        * (DETERMINISTIC_ELEMENT_FREQ * j as f64 + DETERMINISTIC_ENTRY_PHASE * k as f64).sin())
-                        as f32
+                        * (DETERMINISTIC_ELEMENT_FREQ * j as f64
+                            + DETERMINISTIC_ENTRY_PHASE * k as f64)
+                            .sin()) as f32
                 })
                 .collect();
             StateEntry { key, shape, values }
@@ -188,14 +203,23 @@ pub fn deterministic_state_dict(config: &VaeConfig) -> Result<StateDict, Checkpo
     Ok(StateDict { entries })
 }
 
-fn entry<'a>(dict: &'a StateDict, key: &str, shape: &[usize]) -> Result<&'a StateEntry, CheckpointError> {
-    let e = dict
-        .get(key)
-        .ok_or_else(|| CheckpointError::Entry { key: key.to_string(), message: "missing".into() })?;
+fn entry<'a>(
+    dict: &'a StateDict,
+    key: &str,
+    shape: &[usize],
+) -> Result<&'a StateEntry, CheckpointError> {
+    let e = dict.get(key).ok_or_else(|| CheckpointError::Entry {
+        key: key.to_string(),
+        message: "missing".into(),
+    })?;
     if e.shape != shape || e.values.len() != shape.iter().product::<usize>() {
         return Err(CheckpointError::Entry {
             key: key.to_string(),
-            message: format!("shape {:?} with {} values where {shape:?} is required", e.shape, e.values.len()),
+            message: format!(
+                "shape {:?} with {} values where {shape:?} is required",
+                e.shape,
+                e.values.len()
+            ),
         });
     }
     Ok(e)
@@ -250,11 +274,29 @@ impl SdfEncoder {
         let mut enc = SdfEncoder::new(config, device)?;
         let keys = encoder_keys(config);
         for (i, conv) in enc.features.iter_mut().enumerate() {
-            set_conv(conv, dict, &format!("{prefix}_features.{}", 2 * i), &keys[2 * i].1, device)?;
+            set_conv(
+                conv,
+                dict,
+                &format!("{prefix}_features.{}", 2 * i),
+                &keys[2 * i].1,
+                device,
+            )?;
         }
         let n = ENCODER_CONV_CHANNELS.len() * 2;
-        set_linear(&mut enc.linear_means, dict, &format!("{prefix}linear_means"), &keys[n].1, device)?;
-        set_linear(&mut enc.linear_log_var, dict, &format!("{prefix}linear_log_var"), &keys[n + 2].1, device)?;
+        set_linear(
+            &mut enc.linear_means,
+            dict,
+            &format!("{prefix}linear_means"),
+            &keys[n].1,
+            device,
+        )?;
+        set_linear(
+            &mut enc.linear_log_var,
+            dict,
+            &format!("{prefix}linear_log_var"),
+            &keys[n + 2].1,
+            device,
+        )?;
         Ok(enc)
     }
 }
@@ -271,24 +313,45 @@ impl SdfDecoder {
         let mut dec = SdfDecoder::new(config, device)?;
         let keys = decoder_keys(config);
         for (i, fc) in dec.fc_layers.iter_mut().enumerate() {
-            set_linear(fc, dict, &format!("{prefix}_fc_layers.{i}"), &keys[2 * i].1, device)?;
+            set_linear(
+                fc,
+                dict,
+                &format!("{prefix}_fc_layers.{i}"),
+                &keys[2 * i].1,
+                device,
+            )?;
         }
         let n = DECODER_FC_SIZES.len() * 2;
         for (i, conv) in dec.conv_layers.iter_mut().enumerate() {
-            set_conv(conv, dict, &format!("{prefix}_conv_layers.{i}"), &keys[n + 2 * i].1, device)?;
+            set_conv(
+                conv,
+                dict,
+                &format!("{prefix}_conv_layers.{i}"),
+                &keys[n + 2 * i].1,
+                device,
+            )?;
         }
         Ok(dec)
     }
 
     /// The SPEC §3.6 test decoder: [`deterministic_state_dict`] applied to the whole VAE, decoder part.
     pub fn deterministic(config: &VaeConfig, device: &Device) -> Result<Self, CheckpointError> {
-        Self::from_state_dict(&deterministic_state_dict(config)?, DECODER_PREFIX, config, device)
+        Self::from_state_dict(
+            &deterministic_state_dict(config)?,
+            DECODER_PREFIX,
+            config,
+            device,
+        )
     }
 }
 
 impl SdfVae {
     /// A VAE from an in-memory full-VAE PyTorch-layout state dict (`encoder.*`, `decoder.*`).
-    pub fn from_state_dict(dict: &StateDict, config: &VaeConfig, device: &Device) -> Result<Self, CheckpointError> {
+    pub fn from_state_dict(
+        dict: &StateDict,
+        config: &VaeConfig,
+        device: &Device,
+    ) -> Result<Self, CheckpointError> {
         Ok(Self {
             encoder: SdfEncoder::from_state_dict(dict, ENCODER_PREFIX, config, device)?,
             decoder: SdfDecoder::from_state_dict(dict, DECODER_PREFIX, config, device)?,
@@ -308,14 +371,23 @@ fn validate_pytorch(
     expected: &[(String, Vec<usize>)],
     prefix: &str,
 ) -> Result<(), CheckpointError> {
-    let reader = PytorchReader::new(path)
-        .map_err(|e| CheckpointError::Read { path: path.to_path_buf(), message: e.to_string() })?;
-    let tensors: HashMap<&str, _> = reader.tensors().iter().map(|(k, v)| (k.as_str(), v)).collect();
+    let reader = PytorchReader::new(path).map_err(|e| CheckpointError::Read {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let tensors: HashMap<&str, _> = reader
+        .tensors()
+        .iter()
+        .map(|(k, v)| (k.as_str(), v))
+        .collect();
     for (key, shape) in expected {
         let key = format!("{prefix}{key}");
         let t = tensors
             .get(key.as_str())
-            .ok_or_else(|| CheckpointError::MissingKey { key: key.clone(), path: path.to_path_buf() })?;
+            .ok_or_else(|| CheckpointError::MissingKey {
+                key: key.clone(),
+                path: path.to_path_buf(),
+            })?;
         if t.shape() != shape.as_slice() {
             return Err(CheckpointError::WrongShape {
                 key,
@@ -338,19 +410,32 @@ fn validate_pytorch(
 /// Whether the checkpoint's decoder keys carry the `decoder.` prefix (a full-VAE file) or none (a
 /// decoder-only state dict).
 fn decoder_prefix(path: &Path) -> Result<&'static str, CheckpointError> {
-    let reader = PytorchReader::new(path)
-        .map_err(|e| CheckpointError::Read { path: path.to_path_buf(), message: e.to_string() })?;
-    let bare = reader.tensors().keys().any(|k| k.starts_with("_fc_layers."));
+    let reader = PytorchReader::new(path).map_err(|e| CheckpointError::Read {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let bare = reader
+        .tensors()
+        .keys()
+        .any(|k| k.starts_with("_fc_layers."));
     let full = reader.tensors().keys().any(|k| k.starts_with("decoder."));
     Ok(if bare && !full { "" } else { DECODER_PREFIX })
 }
 
 fn store_error(action: &'static str, path: &Path, e: impl std::fmt::Display) -> CheckpointError {
-    CheckpointError::Store { action, message: e.to_string(), path: path.to_path_buf() }
+    CheckpointError::Store {
+        action,
+        message: e.to_string(),
+        path: path.to_path_buf(),
+    }
 }
 
 /// Loads an original SDFEst VAE checkpoint (`torch.save(SDFVAE.state_dict())`, SPEC §6) from `path`.
-pub fn load_pytorch_vae(path: impl AsRef<Path>, config: &VaeConfig, device: &Device) -> Result<SdfVae, CheckpointError> {
+pub fn load_pytorch_vae(
+    path: impl AsRef<Path>,
+    config: &VaeConfig,
+    device: &Device,
+) -> Result<SdfVae, CheckpointError> {
     let path = path.as_ref();
     config.validate()?;
     validate_pytorch(path, &vae_keys(config), "")?;
@@ -359,7 +444,8 @@ pub fn load_pytorch_vae(path: impl AsRef<Path>, config: &VaeConfig, device: &Dev
         .with_key_remapping(r"^encoder\._features\.", "encoder.features.")
         .with_key_remapping(r"^decoder\._fc_layers\.", "decoder.fc_layers.")
         .with_key_remapping(r"^decoder\._conv_layers\.", "decoder.conv_layers.");
-    vae.load_from(&mut store).map_err(|e| store_error("loading", path, e))?;
+    vae.load_from(&mut store)
+        .map_err(|e| store_error("loading", path, e))?;
     Ok(vae)
 }
 
@@ -378,15 +464,22 @@ pub fn load_pytorch_decoder(
     let mut store = PytorchStore::from_file(path)
         .with_key_remapping(r"^(decoder\.)?_fc_layers\.", "fc_layers.")
         .with_key_remapping(r"^(decoder\.)?_conv_layers\.", "conv_layers.");
-    decoder.load_from(&mut store).map_err(|e| store_error("loading", path, e))?;
+    decoder
+        .load_from(&mut store)
+        .map_err(|e| store_error("loading", path, e))?;
     Ok(decoder)
 }
 
 /// Saves a module's weights (burn layout, burn module paths) as SafeTensors.
-pub fn save_safetensors<M: Module>(module: &M, path: impl AsRef<Path>) -> Result<(), CheckpointError> {
+pub fn save_safetensors<M: Module>(
+    module: &M,
+    path: impl AsRef<Path>,
+) -> Result<(), CheckpointError> {
     let path = path.as_ref();
     let mut store = SafetensorsStore::from_file(path);
-    module.save_into(&mut store).map_err(|e| store_error("saving", path, e))
+    module
+        .save_into(&mut store)
+        .map_err(|e| store_error("saving", path, e))
 }
 
 /// Loads a VAE saved with [`save_safetensors`].
@@ -398,7 +491,8 @@ pub fn load_vae_safetensors(
     let path = path.as_ref();
     let mut vae = SdfVae::new(config, device)?;
     let mut store = SafetensorsStore::from_file(path);
-    vae.load_from(&mut store).map_err(|e| store_error("loading", path, e))?;
+    vae.load_from(&mut store)
+        .map_err(|e| store_error("loading", path, e))?;
     Ok(vae)
 }
 
@@ -411,6 +505,8 @@ pub fn load_decoder_safetensors(
     let path = path.as_ref();
     let mut decoder = SdfDecoder::new(config, device)?;
     let mut store = SafetensorsStore::from_file(path);
-    decoder.load_from(&mut store).map_err(|e| store_error("loading", path, e))?;
+    decoder
+        .load_from(&mut store)
+        .map_err(|e| store_error("loading", path, e))?;
     Ok(decoder)
 }

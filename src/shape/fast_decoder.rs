@@ -90,7 +90,12 @@ struct Vol {
 
 impl Vol {
     fn zeros(c: usize, n: usize, rs: usize) -> Self {
-        Self { c, n, rs, data: vec![0.0; n * c * n * rs] }
+        Self {
+            c,
+            n,
+            rs,
+            data: vec![0.0; n * c * n * rs],
+        }
     }
     #[inline]
     fn slab_len(&self) -> usize {
@@ -128,7 +133,13 @@ impl Conv {
                 }
             }
         }
-        Self { ci, co, fwd, bwd, bias }
+        Self {
+            ci,
+            co,
+            fwd,
+            bwd,
+            bias,
+        }
     }
 }
 
@@ -154,13 +165,24 @@ pub struct FastDecoder {
     taps: [Vec<ResizeTap>; 3],
 }
 
-fn read_param(name: &str, t: burn::tensor::Tensor<1>, expected: usize) -> Result<Vec<f32>, FastDecoderError> {
+fn read_param(
+    name: &str,
+    t: burn::tensor::Tensor<1>,
+    expected: usize,
+) -> Result<Vec<f32>, FastDecoderError> {
     let v = t
         .into_data()
         .try_into_vec::<f32>()
-        .map_err(|e| FastDecoderError::Readback { name: name.to_string(), message: format!("{e:?}") })?;
+        .map_err(|e| FastDecoderError::Readback {
+            name: name.to_string(),
+            message: format!("{e:?}"),
+        })?;
     if v.len() != expected {
-        return Err(FastDecoderError::Architecture { name: name.to_string(), expected, found: v.len() });
+        return Err(FastDecoderError::Architecture {
+            name: name.to_string(),
+            expected,
+            found: v.len(),
+        });
     }
     Ok(v)
 }
@@ -183,8 +205,15 @@ impl FastDecoder {
         let mut fc_b: [Vec<f32>; 3] = Default::default();
         for (i, fc) in decoder.fc_layers.iter().enumerate() {
             let name = format!("fc_layers.{i}");
-            fc_w[i] = read_param(&format!("{name}.weight"), fc.weight.val().flatten(0, 1), FC[i] * FC[i + 1])?;
-            let b = fc.bias.as_ref().ok_or_else(|| arch(&format!("{name}.bias"), FC[i + 1], 0))?;
+            fc_w[i] = read_param(
+                &format!("{name}.weight"),
+                fc.weight.val().flatten(0, 1),
+                FC[i] * FC[i + 1],
+            )?;
+            let b = fc
+                .bias
+                .as_ref()
+                .ok_or_else(|| arch(&format!("{name}.bias"), FC[i + 1], 0))?;
             fc_b[i] = read_param(&format!("{name}.bias"), b.val(), FC[i + 1])?;
         }
         let mut convs = Vec::with_capacity(4);
@@ -196,8 +225,15 @@ impl FastDecoder {
                 _ => (4, 1, 1),
             };
             let name = format!("conv_layers.{i}");
-            let w = read_param(&format!("{name}.weight"), conv.weight.val().flatten(0, 4), co * ci * k)?;
-            let b = conv.bias.as_ref().ok_or_else(|| arch(&format!("{name}.bias"), co, 0))?;
+            let w = read_param(
+                &format!("{name}.weight"),
+                conv.weight.val().flatten(0, 4),
+                co * ci * k,
+            )?;
+            let b = conv
+                .bias
+                .as_ref()
+                .ok_or_else(|| arch(&format!("{name}.bias"), co, 0))?;
             let b = read_param(&format!("{name}.bias"), b.val(), co)?;
             convs.push((w, b));
         }
@@ -223,7 +259,10 @@ impl FastDecoder {
 
     /// Decodes a latent and keeps what [`backward`](Self::backward) needs, so that one optimisation
     /// iteration decodes once and back-propagates once.
-    pub fn forward_with_tape(&self, latent: &[f32; FAST_LATENT]) -> Result<(SdfGrid, DecoderTape), FastDecoderError> {
+    pub fn forward_with_tape(
+        &self,
+        latent: &[f32; FAST_LATENT],
+    ) -> Result<(SdfGrid, DecoderTape), FastDecoderError> {
         if let Some((index, &value)) = latent.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(FastDecoderError::NonFiniteLatent { index, value });
         }
@@ -251,17 +290,36 @@ impl FastDecoder {
         let s = conv1x1(&a3, &self.w3, self.b3);
         let out = resize(&s, FAST_RESOLUTION, FAST_RESOLUTION, &self.taps[2]);
         let grid = SdfGrid::new(out.data).map_err(|e| FastDecoderError::Output(e.to_string()))?;
-        Ok((grid, DecoderTape { h: [h0, h1, h2], a1, a2, a3 }))
+        Ok((
+            grid,
+            DecoderTape {
+                h: [h0, h1, h2],
+                a1,
+                a2,
+                a3,
+            },
+        ))
     }
 
     /// Vector-Jacobian product: `(∂ sdf / ∂ latent)ᵀ · grad_sdf` for the pass recorded in `tape`, where
     /// `grad_sdf` is the gradient of a loss with respect to the 64³ output (C order `[x][y][z]`).
-    pub fn backward(&self, tape: &DecoderTape, grad_sdf: &[f32]) -> Result<[f32; FAST_LATENT], FastDecoderError> {
+    pub fn backward(
+        &self,
+        tape: &DecoderTape,
+        grad_sdf: &[f32],
+    ) -> Result<[f32; FAST_LATENT], FastDecoderError> {
         if grad_sdf.len() != FAST_VOXELS {
-            return Err(FastDecoderError::GradientLength { found: grad_sdf.len() });
+            return Err(FastDecoderError::GradientLength {
+                found: grad_sdf.len(),
+            });
         }
         let n = FAST_RESOLUTION;
-        let g_out = Vol { c: 1, n, rs: n, data: grad_sdf.to_vec() };
+        let g_out = Vol {
+            c: 1,
+            n,
+            rs: n,
+            data: grad_sdf.to_vec(),
+        };
         // Through the 30→64 resize and the 1×1 conv, then conv2's ReLU; padded by 2 for the full conv.
         let g_s = resize_transpose(&g_out, 30, &self.taps[2]);
         let g_p3 = mask_pad(&g_s, &tape.a3, Some(&self.w3), W2 + 2);
@@ -296,7 +354,11 @@ impl FastDecoder {
     }
 
     /// Vector-Jacobian product at `latent` (decodes once, then back-propagates `grad_sdf`).
-    pub fn vjp(&self, latent: &[f32; FAST_LATENT], grad_sdf: &[f32]) -> Result<[f32; FAST_LATENT], FastDecoderError> {
+    pub fn vjp(
+        &self,
+        latent: &[f32; FAST_LATENT],
+        grad_sdf: &[f32],
+    ) -> Result<[f32; FAST_LATENT], FastDecoderError> {
         let (_, tape) = self.forward_with_tape(latent)?;
         self.backward(&tape, grad_sdf)
     }
@@ -320,7 +382,9 @@ fn dense_relu(x: &[f32], w: &[f32], b: &[f32]) -> Vec<f32> {
 /// `W g` with `W` row-major `(n_in, out)`: the input gradient of a dense layer.
 fn dense_transpose(g: &[f32], w: &[f32], n_in: usize) -> Vec<f32> {
     let n_out = g.len();
-    (0..n_in).map(|k| dot(&w[k * n_out..(k + 1) * n_out], g)).collect()
+    (0..n_in)
+        .map(|k| dot(&w[k * n_out..(k + 1) * n_out], g))
+        .collect()
 }
 
 fn relu_mask(g: &mut [f32], act: &[f32]) {
@@ -344,7 +408,12 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     const L: usize = 16;
     let mut acc = [0.0f32; L];
     let (ac, bc) = (a.chunks_exact(L), b.chunks_exact(L));
-    let tail: f32 = ac.remainder().iter().zip(bc.remainder()).map(|(x, y)| x * y).sum();
+    let tail: f32 = ac
+        .remainder()
+        .iter()
+        .zip(bc.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
     for (x, y) in ac.zip(bc) {
         for l in 0..L {
             acc[l] = x[l].mul_add(y[l], acc[l]);
@@ -355,7 +424,10 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 
 /// Per input row `(x, c, y)`: whether any value is nonzero (rows of zeros are skipped by the convs).
 fn nonzero_rows(v: &Vol) -> Vec<bool> {
-    v.data.chunks_exact(v.rs).map(|row| row.iter().any(|&x| x != 0.0)).collect()
+    v.data
+        .chunks_exact(v.rs)
+        .map(|row| row.iter().any(|&x| x != 0.0))
+        .collect()
 }
 
 /// Valid 3×3×3 conv + bias + ReLU: `(ci, n)` → `(co, n_out = n − 2)`, output rows of stride `n_out`,
@@ -364,12 +436,24 @@ fn conv_forward<const CB: usize, const NV: usize>(input: &Vol, conv: &Conv, n_ou
     let mut out = Vol::zeros(conv.co, n_out, n_out);
     let nz = nonzero_rows(input);
     let slab = out.slab_len();
-    let job = SlabJob { input, nz: &nz, w: &conv.fwd, c_in: conv.ci, co_total: conv.co, bias: Some(&conv.bias), relu: true, n_out };
-    out.data.par_chunks_mut(slab).enumerate().for_each(|(x, dst)| {
-        for co0 in (0..conv.co).step_by(CB) {
-            job.run::<CB, NV>(x, co0, dst);
-        }
-    });
+    let job = SlabJob {
+        input,
+        nz: &nz,
+        w: &conv.fwd,
+        c_in: conv.ci,
+        co_total: conv.co,
+        bias: Some(&conv.bias),
+        relu: true,
+        n_out,
+    };
+    out.data
+        .par_chunks_mut(slab)
+        .enumerate()
+        .for_each(|(x, dst)| {
+            for co0 in (0..conv.co).step_by(CB) {
+                job.run::<CB, NV>(x, co0, dst);
+            }
+        });
     out
 }
 
@@ -379,12 +463,24 @@ fn conv_backward<const CB: usize, const NV: usize>(grad: &Vol, conv: &Conv, n_in
     let mut out = Vol::zeros(conv.ci, n_in, n_in);
     let nz = nonzero_rows(grad);
     let slab = out.slab_len();
-    let job = SlabJob { input: grad, nz: &nz, w: &conv.bwd, c_in: conv.co, co_total: conv.ci, bias: None, relu: false, n_out: n_in };
-    out.data.par_chunks_mut(slab).enumerate().for_each(|(x, dst)| {
-        for co0 in (0..conv.ci).step_by(CB) {
-            job.run::<CB, NV>(x, co0, dst);
-        }
-    });
+    let job = SlabJob {
+        input: grad,
+        nz: &nz,
+        w: &conv.bwd,
+        c_in: conv.co,
+        co_total: conv.ci,
+        bias: None,
+        relu: false,
+        n_out: n_in,
+    };
+    out.data
+        .par_chunks_mut(slab)
+        .enumerate()
+        .for_each(|(x, dst)| {
+            for co0 in (0..conv.ci).step_by(CB) {
+                job.run::<CB, NV>(x, co0, dst);
+            }
+        });
     out
 }
 
@@ -480,7 +576,12 @@ impl SlabJob<'_> {
     }
 
     /// Portable fallback with the same loop order.
-    fn run_portable<const CB: usize, const NV: usize>(&self, x: usize, co0: usize, dst: &mut [f32]) {
+    fn run_portable<const CB: usize, const NV: usize>(
+        &self,
+        x: usize,
+        co0: usize,
+        dst: &mut [f32],
+    ) {
         let (n, rs, c_in, n_out) = (self.input.n, self.input.rs, self.c_in, self.n_out);
         let lanes = 8 * NV;
         let mut acc = vec![0.0f32; CB * lanes];
@@ -531,15 +632,18 @@ fn store_row(d: &mut [f32], a: &[f32], relu: bool) {
 fn conv1x1(a: &Vol, w: &[f32; 4], b: f32) -> Vol {
     let n = a.n;
     let mut out = Vol::zeros(1, n, n);
-    out.data.par_chunks_mut(n * n).enumerate().for_each(|(x, dst)| {
-        for (y, row) in dst.chunks_exact_mut(n).enumerate() {
-            row.fill(b);
-            for (c, &wc) in w.iter().enumerate() {
-                let src = &a.data[a.idx(x, c, y, 0)..][..n];
-                accumulate(row, src, wc);
+    out.data
+        .par_chunks_mut(n * n)
+        .enumerate()
+        .for_each(|(x, dst)| {
+            for (y, row) in dst.chunks_exact_mut(n).enumerate() {
+                row.fill(b);
+                for (c, &wc) in w.iter().enumerate() {
+                    let src = &a.data[a.idx(x, c, y, 0)..][..n];
+                    accumulate(row, src, wc);
+                }
             }
-        }
-    });
+        });
     out
 }
 
@@ -571,9 +675,17 @@ fn resize(input: &Vol, n_out: usize, rs_out: usize, taps: &[ResizeTap]) -> Vol {
         }
     });
     let mut out = Vol::zeros(c, n_out, rs_out);
-    out.data.par_chunks_mut(slab).zip(taps).for_each(|(dst, t)| {
-        blend(dst, &yz[t.i0 * slab..][..slab], &yz[t.i1 * slab..][..slab], t.lambda);
-    });
+    out.data
+        .par_chunks_mut(slab)
+        .zip(taps)
+        .for_each(|(dst, t)| {
+            blend(
+                dst,
+                &yz[t.i0 * slab..][..slab],
+                &yz[t.i1 * slab..][..slab],
+                t.lambda,
+            );
+        });
     out
 }
 
@@ -606,31 +718,34 @@ fn resize_transpose(grad: &Vol, n_in: usize, taps: &[ResizeTap]) -> Vol {
     }
     let plane = c * n_in * n_in;
     let mut out = Vol::zeros(c, n_in, n_in);
-    out.data.par_chunks_mut(plane).zip(&sources).for_each(|(dst, src)| {
-        // Along x.
-        let mut gx = vec![0.0f32; g_slab];
-        for &(xo, wgt) in src {
-            accumulate(&mut gx, &grad.data[xo * g_slab..][..g_slab], wgt);
-        }
-        let mut gy = vec![0.0f32; n_in * rs];
-        for ch in 0..c {
-            // Along y: each output row goes to two input rows.
-            gy.fill(0.0);
-            for (yo, ty) in taps.iter().enumerate() {
-                let r = &gx[(ch * n_out + yo) * rs..][..rs];
-                accumulate(&mut gy[ty.i0 * rs..][..rs], r, 1.0 - ty.lambda);
-                accumulate(&mut gy[ty.i1 * rs..][..rs], r, ty.lambda);
+    out.data
+        .par_chunks_mut(plane)
+        .zip(&sources)
+        .for_each(|(dst, src)| {
+            // Along x.
+            let mut gx = vec![0.0f32; g_slab];
+            for &(xo, wgt) in src {
+                accumulate(&mut gx, &grad.data[xo * g_slab..][..g_slab], wgt);
             }
-            // Along z: scatter each value to two inputs.
-            for (yi, r) in gy.chunks_exact(rs).enumerate() {
-                let d = &mut dst[(ch * n_in + yi) * n_in..][..n_in];
-                for (&g, tz) in r.iter().zip(taps) {
-                    d[tz.i0] += (1.0 - tz.lambda) * g;
-                    d[tz.i1] += tz.lambda * g;
+            let mut gy = vec![0.0f32; n_in * rs];
+            for ch in 0..c {
+                // Along y: each output row goes to two input rows.
+                gy.fill(0.0);
+                for (yo, ty) in taps.iter().enumerate() {
+                    let r = &gx[(ch * n_out + yo) * rs..][..rs];
+                    accumulate(&mut gy[ty.i0 * rs..][..rs], r, 1.0 - ty.lambda);
+                    accumulate(&mut gy[ty.i1 * rs..][..rs], r, ty.lambda);
+                }
+                // Along z: scatter each value to two inputs.
+                for (yi, r) in gy.chunks_exact(rs).enumerate() {
+                    let d = &mut dst[(ch * n_in + yi) * n_in..][..n_in];
+                    for (&g, tz) in r.iter().zip(taps) {
+                        d[tz.i0] += (1.0 - tz.lambda) * g;
+                        d[tz.i1] += tz.lambda * g;
+                    }
                 }
             }
-        }
-    });
+        });
     out
 }
 
@@ -640,53 +755,27 @@ fn mask_pad(grad: &Vol, act: &Vol, scales: Option<&[f32; 4]>, rs: usize) -> Vol 
     let (c, n) = (act.c, act.n);
     let mut out = Vol::zeros(c, n + 4, rs);
     let slab = out.slab_len();
-    out.data.par_chunks_mut(slab).enumerate().skip(2).take(n).for_each(|(xp, dst)| {
-        let x = xp - 2;
-        for ch in 0..c {
-            let (gc, scale) = match scales {
-                Some(s) => (0, s[ch]),
-                None => (ch, 1.0),
-            };
-            for y in 0..n {
-                let g = &grad.data[grad.idx(x, gc, y, 0)..][..n];
-                let a = &act.data[act.idx(x, ch, y, 0)..][..n];
-                let d = &mut dst[(ch * (n + 4) + y + 2) * rs + 2..][..n];
-                for ((d, &g), &a) in d.iter_mut().zip(g).zip(a) {
-                    *d = if a > 0.0 { scale * g } else { 0.0 };
+    out.data
+        .par_chunks_mut(slab)
+        .enumerate()
+        .skip(2)
+        .take(n)
+        .for_each(|(xp, dst)| {
+            let x = xp - 2;
+            for ch in 0..c {
+                let (gc, scale) = match scales {
+                    Some(s) => (0, s[ch]),
+                    None => (ch, 1.0),
+                };
+                for y in 0..n {
+                    let g = &grad.data[grad.idx(x, gc, y, 0)..][..n];
+                    let a = &act.data[act.idx(x, ch, y, 0)..][..n];
+                    let d = &mut dst[(ch * (n + 4) + y + 2) * rs + 2..][..n];
+                    for ((d, &g), &a) in d.iter_mut().zip(g).zip(a) {
+                        *d = if a > 0.0 { scale * g } else { 0.0 };
+                    }
                 }
             }
-        }
-    });
+        });
     out
-}
-
-#[doc(hidden)]
-pub fn profile(f: &FastDecoder, latent: &[f32; 8], g: &[f32]) {
-    use std::time::Instant;
-    let n = 50;
-    macro_rules! time { ($name:expr, $e:expr) => {{ let t = Instant::now(); let mut r = None; for _ in 0..n { r = Some($e); } println!("{:>12} {:.3} ms", $name, t.elapsed().as_secs_f64()*1e3/n as f64); r.unwrap() }} }
-    let h0 = dense_relu(latent, &f.fc_w[0], &f.fc_b[0]);
-    let h1 = dense_relu(&h0, &f.fc_w[1], &f.fc_b[1]);
-    let h2 = time!("fc2", dense_relu(&h1, &f.fc_w[2], &f.fc_b[2]));
-    let mut v0 = Vol::zeros(16, 8, W0 + 2);
-    for c in 0..16 { for x in 0..8 { for y in 0..8 { let src = ((c * 8 + x) * 8 + y) * 8; let dst = v0.idx(x, c, y, 0); v0.data[dst..dst + 8].copy_from_slice(&h2[src..src + 8]); } } }
-    let a1 = time!("conv0", conv_forward::<8, 1>(&v0, &f.conv[0], 6));
-    let r1 = time!("resize1", resize(&a1, 16, W1 + 2, &f.taps[0]));
-    let a2 = time!("conv1", conv_forward::<4, 2>(&r1, &f.conv[1], 14));
-    let r2 = time!("resize2", resize(&a2, 32, W2 + 2, &f.taps[1]));
-    let a3 = time!("conv2", conv_forward::<2, 4>(&r2, &f.conv[2], 30));
-    let s = time!("conv3", conv1x1(&a3, &f.w3, f.b3));
-    let _out = time!("resize3", resize(&s, 64, 64, &f.taps[2]));
-    let g_out = Vol { c: 1, n: 64, rs: 64, data: g.to_vec() };
-    let g_s = time!("rT3", resize_transpose(&g_out, 30, &f.taps[2]));
-    let g_p3 = time!("mask3", mask_pad(&g_s, &a3, Some(&f.w3), W2 + 2));
-    let g_r2 = time!("convT2", conv_backward::<2, 4>(&g_p3, &f.conv[2], 32));
-    let g_a2 = time!("rT2", resize_transpose(&g_r2, 14, &f.taps[1]));
-    let g_p2 = time!("mask2", mask_pad(&g_a2, &a2, None, W1 + 2));
-    let g_r1 = time!("convT1", conv_backward::<4, 2>(&g_p2, &f.conv[1], 16));
-    let g_a1 = time!("rT1", resize_transpose(&g_r1, 6, &f.taps[0]));
-    let g_p1 = time!("mask1", mask_pad(&g_a1, &a1, None, W0 + 2));
-    let _g_v0 = time!("convT0", conv_backward::<8, 1>(&g_p1, &f.conv[0], 8));
-    let nz = nonzero_rows(&r2); println!("r2 nonzero rows {}/{}", nz.iter().filter(|&&b| b).count(), nz.len());
-    let nz = nonzero_rows(&g_p3); println!("g_p3 nonzero rows {}/{}", nz.iter().filter(|&&b| b).count(), nz.len());
 }

@@ -63,9 +63,17 @@ impl SdfGrid {
             return Err(GridError::NotCubic { len: values.len() });
         }
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            return Err(GridError::NotFinite { ix: i / (r * r), iy: (i / r) % r, iz: i % r, value: values[i] });
+            return Err(GridError::NotFinite {
+                ix: i / (r * r),
+                iy: (i / r) % r,
+                iz: i % r,
+                value: values[i],
+            });
         }
-        Ok(Self { resolution: r, values })
+        Ok(Self {
+            resolution: r,
+            values,
+        })
     }
 
     /// A grid of resolution `r` from a function of the normalized vertex position.
@@ -75,12 +83,19 @@ impl SdfGrid {
         for ix in 0..r {
             for iy in 0..r {
                 for iz in 0..r {
-                    let p = Point3::new(-1.0 + ix as f64 * step, -1.0 + iy as f64 * step, -1.0 + iz as f64 * step);
+                    let p = Point3::new(
+                        -1.0 + ix as f64 * step,
+                        -1.0 + iy as f64 * step,
+                        -1.0 + iz as f64 * step,
+                    );
                     values.push(f(p) as f32);
                 }
             }
         }
-        Self { resolution: r, values }
+        Self {
+            resolution: r,
+            values,
+        }
     }
 
     /// Resolution R (vertices per axis).
@@ -120,7 +135,10 @@ impl SdfGrid {
         if self.resolution == expected {
             Ok(())
         } else {
-            Err(GridError::WrongResolution { expected, found: self.resolution })
+            Err(GridError::WrongResolution {
+                expected,
+                found: self.resolution,
+            })
         }
     }
 
@@ -189,7 +207,12 @@ impl SdfGrid {
         for k in 0..8 {
             value += weights[k] * self.values[corners[k]] as f64;
         }
-        TrilinearSample { value, corners, weights, frac: f }
+        TrilinearSample {
+            value,
+            corners,
+            weights,
+            frac: f,
+        }
     }
 }
 
@@ -201,7 +224,10 @@ mod tests {
     fn linear_function_is_reproduced_inside_and_extrapolated() {
         let g = SdfGrid::from_fn(16, |p| 0.3 * p.x - 0.2 * p.y + 0.1 * p.z + 0.05);
         let f = |p: &Point3<f64>| 0.3 * p.x - 0.2 * p.y + 0.1 * p.z + 0.05;
-        for p in [Point3::new(0.1, -0.33, 0.7), Point3::new(-0.999, 0.999, 0.0)] {
+        for p in [
+            Point3::new(0.1, -0.33, 0.7),
+            Point3::new(-0.999, 0.999, 0.0),
+        ] {
             assert!((g.sample_inside(&p).unwrap().value - f(&p)).abs() < 1e-6);
         }
         let outside = Point3::new(1.4, -1.2, 0.3);
@@ -211,9 +237,20 @@ mod tests {
 
     #[test]
     fn rejects_bad_values() {
-        assert_eq!(SdfGrid::new(vec![0.0; 10]), Err(GridError::NotCubic { len: 10 }));
+        assert_eq!(
+            SdfGrid::new(vec![0.0; 10]),
+            Err(GridError::NotCubic { len: 10 })
+        );
         let mut v = vec![0.0; 27];
         v[5] = f32::NAN;
-        assert!(matches!(SdfGrid::new(v), Err(GridError::NotFinite { ix: 0, iy: 1, iz: 2, .. })));
+        assert!(matches!(
+            SdfGrid::new(v),
+            Err(GridError::NotFinite {
+                ix: 0,
+                iy: 1,
+                iz: 2,
+                ..
+            })
+        ));
     }
 }

@@ -6,8 +6,8 @@ mod grid;
 pub mod vae;
 
 pub use checkpoint::{
-    CheckpointError, StateDict, StateEntry, load_decoder_safetensors, load_pytorch_decoder, load_pytorch_vae,
-    load_vae_safetensors, save_safetensors,
+    CheckpointError, StateDict, StateEntry, load_decoder_safetensors, load_pytorch_decoder,
+    load_pytorch_vae, load_vae_safetensors, save_safetensors,
 };
 pub use fast_decoder::{DecoderTape, FastDecoder, FastDecoderError};
 pub use grid::{GridError, SdfGrid, TrilinearSample};

@@ -9,9 +9,9 @@
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv3d, Conv3dConfig};
 use burn::nn::{Linear, LinearConfig};
+use burn::prelude::Device;
 use burn::tensor::activation::relu;
 use burn::tensor::{Distribution, Tensor, TensorData};
-use burn::prelude::Device;
 
 use super::grid::SdfGrid;
 
@@ -85,7 +85,10 @@ pub struct VaeConfig {
 
 impl Default for VaeConfig {
     fn default() -> Self {
-        Self { latent_size: SDFEST_LATENT_SIZE, resolution: SDFEST_RESOLUTION }
+        Self {
+            latent_size: SDFEST_LATENT_SIZE,
+            resolution: SDFEST_RESOLUTION,
+        }
     }
 }
 
@@ -96,7 +99,9 @@ impl VaeConfig {
             return Err(VaeError::ZeroLatent(self.latent_size));
         }
         if self.resolution != SDFEST_RESOLUTION {
-            return Err(VaeError::UnsupportedResolution { found: self.resolution });
+            return Err(VaeError::UnsupportedResolution {
+                found: self.resolution,
+            });
         }
         Ok(())
     }
@@ -127,7 +132,11 @@ pub fn resize_taps(n_in: usize, n_out: usize) -> Vec<ResizeTap> {
             let src = ((d as f64 + 0.5) * scale - 0.5).max(0.0);
             let i0 = (src.floor() as usize).min(n_in.saturating_sub(1));
             let i1 = (i0 + 1).min(n_in.saturating_sub(1));
-            ResizeTap { i0, i1, lambda: (src - i0 as f64) as f32 }
+            ResizeTap {
+                i0,
+                i1,
+                lambda: (src - i0 as f64) as f32,
+            }
         })
         .collect()
 }
@@ -154,9 +163,13 @@ pub fn trilinear_resize(x: Tensor<5>, n: usize) -> Tensor<5> {
     // W (z) axis: rows of length w times the transposed matrix.
     let x = x.reshape([b * c * d * h, w]).matmul(matrix(w).transpose());
     // H (y) axis: the matrix from the left, broadcast over (b, c, d).
-    let x = matrix(h).unsqueeze::<3>().matmul(x.reshape([b * c * d, h, n]));
+    let x = matrix(h)
+        .unsqueeze::<3>()
+        .matmul(x.reshape([b * c * d, h, n]));
     // D (x) axis: the matrix from the left, broadcast over (b, c).
-    let x = matrix(d).unsqueeze::<3>().matmul(x.reshape([b * c, d, n * n]));
+    let x = matrix(d)
+        .unsqueeze::<3>()
+        .matmul(x.reshape([b * c, d, n * n]));
     x.reshape([b, c, n, n, n])
 }
 
@@ -178,7 +191,11 @@ impl SdfEncoder {
         let mut features = Vec::with_capacity(ENCODER_CONV_CHANNELS.len());
         let mut c_in = 1;
         for &c_out in &ENCODER_CONV_CHANNELS {
-            features.push(Conv3dConfig::new([c_in, c_out], [3, 3, 3]).with_stride([2, 2, 2]).init(device));
+            features.push(
+                Conv3dConfig::new([c_in, c_out], [3, 3, 3])
+                    .with_stride([2, 2, 2])
+                    .init(device),
+            );
             c_in = c_out;
         }
         let n = config.encoder_feature_len();
@@ -196,7 +213,10 @@ impl SdfEncoder {
             x = relu(conv.forward(x));
         }
         let x: Tensor<2> = x.flatten(1, 4);
-        (self.linear_means.forward(x.clone()), self.linear_log_var.forward(x))
+        (
+            self.linear_means.forward(x.clone()),
+            self.linear_log_var.forward(x),
+        )
     }
 }
 
@@ -226,12 +246,18 @@ impl SdfDecoder {
             conv_layers.push(Conv3dConfig::new([c_in, c_out], [k, k, k]).init(device));
             c_in = c_out;
         }
-        Ok(Self { fc_layers, conv_layers })
+        Ok(Self {
+            fc_layers,
+            conv_layers,
+        })
     }
 
     /// Latent size N this decoder takes.
     pub fn latent_size(&self) -> usize {
-        self.fc_layers.first().map(|l| l.weight.dims()[0]).unwrap_or(0)
+        self.fc_layers
+            .first()
+            .map(|l| l.weight.dims()[0])
+            .unwrap_or(0)
     }
 
     /// SDF volumes `(B, 1, 64, 64, 64)` in normalized units from latents `(B, N)`.
@@ -245,7 +271,10 @@ impl SdfDecoder {
         let mut v: Tensor<5> = x.reshape([b, DECODER_START_CHANNELS, s, s, s]);
         let last = self.conv_layers.len().saturating_sub(1);
         for (i, conv) in self.conv_layers.iter().enumerate() {
-            let in_size = DECODER_CONV_IN_SIZES.get(i).copied().unwrap_or(SDFEST_RESOLUTION);
+            let in_size = DECODER_CONV_IN_SIZES
+                .get(i)
+                .copied()
+                .unwrap_or(SDFEST_RESOLUTION);
             if v.dims()[2] != in_size {
                 v = trilinear_resize(v, in_size);
             }
@@ -261,7 +290,10 @@ impl SdfDecoder {
     pub fn decode(&self, latent: &[f32], device: &Device) -> Result<SdfGrid, VaeError> {
         let n = self.latent_size();
         if latent.len() != n {
-            return Err(VaeError::LatentLength { expected: n, found: latent.len() });
+            return Err(VaeError::LatentLength {
+                expected: n,
+                found: latent.len(),
+            });
         }
         let z = Tensor::<2>::from_data(TensorData::new(latent.to_vec(), [1, n]), device);
         let values = self
@@ -298,7 +330,10 @@ pub struct VaeOutput {
 impl SdfVae {
     /// A randomly initialised VAE (burn's default initialisers).
     pub fn new(config: &VaeConfig, device: &Device) -> Result<Self, VaeError> {
-        Ok(Self { encoder: SdfEncoder::new(config, device)?, decoder: SdfDecoder::new(config, device)? })
+        Ok(Self {
+            encoder: SdfEncoder::new(config, device)?,
+            decoder: SdfDecoder::new(config, device)?,
+        })
     }
 
     /// Encode, sample with the given standard-normal noise `eps (B, N)`, decode.
@@ -306,7 +341,12 @@ impl SdfVae {
         let (mean, log_var) = self.encoder.forward(sdf);
         let latent = mean.clone() + log_var.clone().mul_scalar(0.5).exp() * eps;
         let reconstruction = self.decoder.forward(latent.clone());
-        VaeOutput { reconstruction, mean, log_var, latent }
+        VaeOutput {
+            reconstruction,
+            mean,
+            log_var,
+            latent,
+        }
     }
 
     /// Encode, sample `eps ~ N(0, I)` on the input's device, decode.
@@ -346,9 +386,20 @@ mod tests {
     #[test]
     fn config_is_validated() {
         assert!(VaeConfig::default().validate().is_ok());
-        assert_eq!(VaeConfig { latent_size: 0, resolution: 64 }.validate(), Err(VaeError::ZeroLatent(0)));
+        assert_eq!(
+            VaeConfig {
+                latent_size: 0,
+                resolution: 64
+            }
+            .validate(),
+            Err(VaeError::ZeroLatent(0))
+        );
         assert!(matches!(
-            VaeConfig { latent_size: 8, resolution: 32 }.validate(),
+            VaeConfig {
+                latent_size: 8,
+                resolution: 32
+            }
+            .validate(),
             Err(VaeError::UnsupportedResolution { found: 32 })
         ));
     }
