@@ -314,20 +314,14 @@ impl FastDecoder {
             });
         }
         let n = FAST_RESOLUTION;
-        let g_out = Vol {
-            c: 1,
-            n,
-            rs: n,
-            data: grad_sdf.to_vec(),
-        };
         // Through the 30→64 resize and the 1×1 conv, then conv2's ReLU; padded by 2 for the full conv.
-        let g_s = resize_transpose(&g_out, 30, &self.taps[2]);
+        let g_s = resize_transpose(grad_sdf, (1, n, n), 30, &self.taps[2]);
         let g_p3 = mask_pad(&g_s, &tape.a3, Some(&self.w3), W2 + 2);
         let g_r2 = conv_backward::<2, 4>(&g_p3, &self.conv[2], 32);
-        let g_a2 = resize_transpose(&g_r2, 14, &self.taps[1]);
+        let g_a2 = resize_transpose(&g_r2.data, (g_r2.c, g_r2.n, g_r2.rs), 14, &self.taps[1]);
         let g_p2 = mask_pad(&g_a2, &tape.a2, None, W1 + 2);
         let g_r1 = conv_backward::<4, 2>(&g_p2, &self.conv[1], 16);
-        let g_a1 = resize_transpose(&g_r1, 6, &self.taps[0]);
+        let g_a1 = resize_transpose(&g_r1.data, (g_r1.c, g_r1.n, g_r1.rs), 6, &self.taps[0]);
         let g_p1 = mask_pad(&g_a1, &tape.a1, None, W0 + 2);
         let g_v0 = conv_backward::<8, 1>(&g_p1, &self.conv[0], 8);
         // Back to the fc layout (16, 8, 8, 8) C order, masked by the last fc ReLU.
@@ -706,11 +700,17 @@ fn accumulate(d: &mut [f32], a: &[f32], w: f32) {
     }
 }
 
-/// Transpose of [`resize`]: the gradient with respect to the side-`n_in` input, dense rows. x first (each
-/// input slab gathers the output slabs that read it, vectorised), then y and z on the smaller slabs.
-fn resize_transpose(grad: &Vol, n_in: usize, taps: &[ResizeTap]) -> Vol {
-    let (c, n_out, rs) = (grad.c, grad.n, grad.rs);
-    let g_slab = grad.slab_len();
+/// Transpose of [`resize`]: the gradient with respect to the side-`n_in` input, dense rows, from a
+/// gradient volume `grad` laid out like a [`Vol`] with `(channels, side, row stride)` = `dims`. x first
+/// (each input slab gathers the output slabs that read it, vectorised), then y and z on the smaller slabs.
+fn resize_transpose(
+    grad: &[f32],
+    dims: (usize, usize, usize),
+    n_in: usize,
+    taps: &[ResizeTap],
+) -> Vol {
+    let (c, n_out, rs) = dims;
+    let g_slab = c * n_out * rs;
     let mut sources: Vec<Vec<(usize, f32)>> = vec![Vec::new(); n_in];
     for (xo, t) in taps.iter().enumerate() {
         sources[t.i0].push((xo, 1.0 - t.lambda));
@@ -725,7 +725,7 @@ fn resize_transpose(grad: &Vol, n_in: usize, taps: &[ResizeTap]) -> Vol {
             // Along x.
             let mut gx = vec![0.0f32; g_slab];
             for &(xo, wgt) in src {
-                accumulate(&mut gx, &grad.data[xo * g_slab..][..g_slab], wgt);
+                accumulate(&mut gx, &grad[xo * g_slab..][..g_slab], wgt);
             }
             let mut gy = vec![0.0f32; n_in * rs];
             for ch in 0..c {
