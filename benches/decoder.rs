@@ -9,7 +9,7 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::Device;
 use burn::tensor::{Tensor, TensorData};
 use criterion::{Criterion, criterion_group, criterion_main};
-use sdfest::shape::{FastDecoder, SdfDecoder, SdfGrid, SdfVae, VaeConfig};
+use sdfest::shape::{ConvKernel, FastDecoder, SdfDecoder, SdfGrid, SdfVae, VaeConfig};
 
 const Z: [f32; 8] = [-0.4, -0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3];
 const BATCH: usize = 16;
@@ -61,6 +61,13 @@ fn decoder_benches(c: &mut Criterion) {
         b.iter(|| {
             let (grid, tape) = fast.forward_with_tape(&Z).unwrap();
             (grid, fast.backward(&tape, &g).unwrap())
+        })
+    });
+    let fast_avx2 = fast.clone().with_kernel(ConvKernel::Avx2);
+    group.bench_function("fast_forward_vjp_avx2", |b| {
+        b.iter(|| {
+            let (grid, tape) = fast_avx2.forward_with_tape(&Z).unwrap();
+            (grid, fast_avx2.backward(&tape, &g).unwrap())
         })
     });
     group.finish();

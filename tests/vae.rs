@@ -300,7 +300,7 @@ fn deterministic_state_dict_has_spec_layout() {
 // Fast decoder against the burn reference.
 
 use rand::{Rng, SeedableRng};
-use sdfest::shape::FastDecoder;
+use sdfest::shape::{ConvKernel, FastDecoder};
 
 fn random_vec(n: usize, seed: u64, scale: f32) -> Vec<f32> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -323,7 +323,13 @@ fn burn_vjp(dec: &SdfDecoder, z: &[f32; 8], g: &[f32]) -> Vec<f32> {
 }
 
 fn check_fast_against_burn(dec: &SdfDecoder, z: &[f32; 8], seed: u64) {
-    let fast = FastDecoder::from_decoder(dec).unwrap();
+    for kernel in [ConvKernel::Auto, ConvKernel::Avx2, ConvKernel::Portable] {
+        check_fast_kernel(dec, z, seed, kernel);
+    }
+}
+
+fn check_fast_kernel(dec: &SdfDecoder, z: &[f32; 8], seed: u64, kernel: ConvKernel) {
+    let fast = FastDecoder::from_decoder(dec).unwrap().with_kernel(kernel);
     let reference = dec.decode(z, &device()).unwrap();
     let (grid, tape) = fast.forward_with_tape(z).unwrap();
     assert_grids_close(&grid, &reference, 1e-5);
@@ -338,7 +344,7 @@ fn check_fast_against_burn(dec: &SdfDecoder, z: &[f32; 8], seed: u64) {
     for i in 0..8 {
         assert!(
             (got[i] - want[i]).abs() <= 1e-4 * scale,
-            "vjp[{i}] = {}, burn {} (scale {scale})",
+            "{kernel:?}: vjp[{i}] = {}, burn {} (scale {scale})",
             got[i],
             want[i]
         );

@@ -153,6 +153,19 @@ pub struct DecoderTape {
     a3: Vol,
 }
 
+/// Which conv kernel the fast decoder may use. [`ConvKernel::Auto`] picks the widest the CPU supports;
+/// the others exist so that every code path can be tested on one machine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ConvKernel {
+    /// AVX-512 where available, else AVX2+FMA, else portable.
+    #[default]
+    Auto,
+    /// AVX2+FMA where available, else portable.
+    Avx2,
+    /// Plain Rust loops.
+    Portable,
+}
+
 /// The SDFEst decoder as a hand-written f32 CPU kernel, built from a burn [`SdfDecoder`]'s weights.
 #[derive(Debug, Clone)]
 pub struct FastDecoder {
@@ -163,6 +176,7 @@ pub struct FastDecoder {
     w3: [f32; 4],
     b3: f32,
     taps: [Vec<ResizeTap>; 3],
+    kernel: ConvKernel,
 }
 
 fn read_param(
@@ -249,7 +263,14 @@ impl FastDecoder {
             w3: [w3[0], w3[1], w3[2], w3[3]],
             b3,
             taps: [resize_taps(6, 16), resize_taps(14, 32), resize_taps(30, 64)],
+            kernel: ConvKernel::Auto,
         })
+    }
+
+    /// The same decoder restricted to `kernel` (for tests and comparisons; results agree to rounding).
+    pub fn with_kernel(mut self, kernel: ConvKernel) -> Self {
+        self.kernel = kernel;
+        self
     }
 
     /// Decodes a latent into the 64³ SDF grid (normalized units).
@@ -282,11 +303,11 @@ impl FastDecoder {
                 }
             }
         }
-        let a1 = conv_forward::<8, 1>(&v0, &self.conv[0], n0 - 2);
+        let a1 = conv_forward::<8, 1, 8, 0>(self.kernel, &v0, &self.conv[0], n0 - 2);
         let r1 = resize(&a1, 16, W1 + 2, &self.taps[0]);
-        let a2 = conv_forward::<4, 2>(&r1, &self.conv[1], 14);
+        let a2 = conv_forward::<4, 2, 8, 1>(self.kernel, &r1, &self.conv[1], 14);
         let r2 = resize(&a2, 32, W2 + 2, &self.taps[1]);
-        let a3 = conv_forward::<2, 4>(&r2, &self.conv[2], 30);
+        let a3 = conv_forward::<2, 4, 4, 2>(self.kernel, &r2, &self.conv[2], 30);
         let s = conv1x1(&a3, &self.w3, self.b3);
         let out = resize(&s, FAST_RESOLUTION, FAST_RESOLUTION, &self.taps[2]);
         let grid = SdfGrid::new(out.data).map_err(|e| FastDecoderError::Output(e.to_string()))?;
@@ -317,13 +338,13 @@ impl FastDecoder {
         // Through the 30→64 resize and the 1×1 conv, then conv2's ReLU; padded by 2 for the full conv.
         let g_s = resize_transpose(grad_sdf, (1, n, n), 30, &self.taps[2]);
         let g_p3 = mask_pad(&g_s, &tape.a3, Some(&self.w3), W2 + 2);
-        let g_r2 = conv_backward::<2, 4>(&g_p3, &self.conv[2], 32);
+        let g_r2 = conv_backward::<2, 4, 8, 2>(self.kernel, &g_p3, &self.conv[2], 32);
         let g_a2 = resize_transpose(&g_r2.data, (g_r2.c, g_r2.n, g_r2.rs), 14, &self.taps[1]);
         let g_p2 = mask_pad(&g_a2, &tape.a2, None, W1 + 2);
-        let g_r1 = conv_backward::<4, 2>(&g_p2, &self.conv[1], 16);
+        let g_r1 = conv_backward::<4, 2, 16, 1>(self.kernel, &g_p2, &self.conv[1], 16);
         let g_a1 = resize_transpose(&g_r1.data, (g_r1.c, g_r1.n, g_r1.rs), 6, &self.taps[0]);
         let g_p1 = mask_pad(&g_a1, &tape.a1, None, W0 + 2);
-        let g_v0 = conv_backward::<8, 1>(&g_p1, &self.conv[0], 8);
+        let g_v0 = conv_backward::<8, 1, 8, 0>(self.kernel, &g_p1, &self.conv[0], 8);
         // Back to the fc layout (16, 8, 8, 8) C order, masked by the last fc ReLU.
         let (c0, n0) = (C0.0, C0.2);
         let mut g_h2 = vec![0.0f32; FC[3]];
@@ -426,7 +447,12 @@ fn nonzero_rows(v: &Vol) -> Vec<bool> {
 
 /// Valid 3×3×3 conv + bias + ReLU: `(ci, n)` → `(co, n_out = n − 2)`, output rows of stride `n_out`,
 /// computed in blocks of `CB` output channels with `NV` vectors of 8 lanes per row.
-fn conv_forward<const CB: usize, const NV: usize>(input: &Vol, conv: &Conv, n_out: usize) -> Vol {
+fn conv_forward<const CB: usize, const NV: usize, const CBZ: usize, const NZ: usize>(
+    kernel: ConvKernel,
+    input: &Vol,
+    conv: &Conv,
+    n_out: usize,
+) -> Vol {
     let mut out = Vol::zeros(conv.co, n_out, n_out);
     let nz = nonzero_rows(input);
     let slab = out.slab_len();
@@ -438,22 +464,24 @@ fn conv_forward<const CB: usize, const NV: usize>(input: &Vol, conv: &Conv, n_ou
         co_total: conv.co,
         bias: Some(&conv.bias),
         relu: true,
+        kernel,
         n_out,
     };
     out.data
         .par_chunks_mut(slab)
         .enumerate()
-        .for_each(|(x, dst)| {
-            for co0 in (0..conv.co).step_by(CB) {
-                job.run::<CB, NV>(x, co0, dst);
-            }
-        });
+        .for_each(|(x, dst)| job.run_slab::<CB, NV, CBZ, NZ>(x, dst));
     out
 }
 
 /// Input gradient of a 3×3×3 valid conv: the full correlation of the (2-padded) output gradient with the
 /// flipped kernel. `grad` is `(co, n_out + 4)` padded; result `(ci, n_in = n_out + 2)`.
-fn conv_backward<const CB: usize, const NV: usize>(grad: &Vol, conv: &Conv, n_in: usize) -> Vol {
+fn conv_backward<const CB: usize, const NV: usize, const CBZ: usize, const NZ: usize>(
+    kernel: ConvKernel,
+    grad: &Vol,
+    conv: &Conv,
+    n_in: usize,
+) -> Vol {
     let mut out = Vol::zeros(conv.ci, n_in, n_in);
     let nz = nonzero_rows(grad);
     let slab = out.slab_len();
@@ -465,16 +493,13 @@ fn conv_backward<const CB: usize, const NV: usize>(grad: &Vol, conv: &Conv, n_in
         co_total: conv.ci,
         bias: None,
         relu: false,
+        kernel,
         n_out: n_in,
     };
     out.data
         .par_chunks_mut(slab)
         .enumerate()
-        .for_each(|(x, dst)| {
-            for co0 in (0..conv.ci).step_by(CB) {
-                job.run::<CB, NV>(x, co0, dst);
-            }
-        });
+        .for_each(|(x, dst)| job.run_slab::<CB, NV, CBZ, NZ>(x, dst));
     out
 }
 
@@ -488,16 +513,24 @@ struct SlabJob<'a> {
     co_total: usize,
     bias: Option<&'a [f32]>,
     relu: bool,
+    kernel: ConvKernel,
     n_out: usize,
 }
 
 impl SlabJob<'_> {
-    /// Output channels `co0..co0+CB` of output slab `x`, vectorised along z with `8·NV` lanes.
-    fn run<const CB: usize, const NV: usize>(&self, x: usize, co0: usize, dst: &mut [f32]) {
+    /// Output slab `x`, all output channels: in blocks of `CBZ` channels with `NZ` 16-lane vectors per row
+    /// where AVX-512 is available (`NZ > 0`), else in blocks of `CB` channels with `NV` 8-lane vectors.
+    fn run_slab<const CB: usize, const NV: usize, const CBZ: usize, const NZ: usize>(
+        &self,
+        x: usize,
+        dst: &mut [f32],
+    ) {
         let lanes = 8 * NV;
         let shape_ok = self.input.rs >= lanes + 2
             && lanes >= self.n_out
-            && co0 + CB <= self.co_total
+            && (NZ == 0 || 16 * NZ == lanes)
+            && self.co_total % CB == 0
+            && (NZ == 0 || self.co_total % CBZ == 0)
             && self.w.len() >= self.c_in * TAPS * self.co_total
             && dst.len() >= self.co_total * self.n_out * self.n_out
             && (x + 3) * self.input.slab_len() <= self.input.data.len()
@@ -506,12 +539,29 @@ impl SlabJob<'_> {
             return;
         }
         #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-            unsafe { self.run_avx2::<CB, NV>(x, co0, dst) };
-            return;
+        {
+            if NZ > 0 && self.kernel == ConvKernel::Auto && std::is_x86_feature_detected!("avx512f")
+            {
+                for co0 in (0..self.co_total).step_by(CBZ) {
+                    // SAFETY: the CPU supports AVX-512F (checked just above).
+                    unsafe { self.run_avx512::<CBZ, NZ>(x, co0, dst) };
+                }
+                return;
+            }
+            if self.kernel != ConvKernel::Portable
+                && std::is_x86_feature_detected!("avx2")
+                && std::is_x86_feature_detected!("fma")
+            {
+                for co0 in (0..self.co_total).step_by(CB) {
+                    // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+                    unsafe { self.run_avx2::<CB, NV>(x, co0, dst) };
+                }
+                return;
+            }
         }
-        self.run_portable::<CB, NV>(x, co0, dst);
+        for co0 in (0..self.co_total).step_by(CB) {
+            self.run_portable::<CB, NV>(x, co0, dst);
+        }
     }
 
     /// AVX2 + FMA: `CB × NV` accumulators held in registers for one output row.
@@ -540,7 +590,7 @@ impl SlabJob<'_> {
                         for dz in 0..3 {
                             let mut v = [_mm256_setzero_ps(); NV];
                             for (k, v) in v.iter_mut().enumerate() {
-                                // SAFETY: `r` has `rs ≥ 8·NV + 2` values (checked in `run`), so the 8 values
+                                // SAFETY: `r` has `rs ≥ 8·NV + 2` values (checked in `run_slab`), so the 8 values
                                 // from `dz + 8k ≤ 2 + 8(NV−1)` are inside it.
                                 *v = unsafe { _mm256_loadu_ps(r.as_ptr().add(dz + 8 * k)) };
                             }
@@ -561,6 +611,61 @@ impl SlabJob<'_> {
                     // SAFETY: `tmp` has 64 ≥ 8·NV values (NV ≤ 8 for every layer here; checked below).
                     if 8 * k + 8 <= tmp.len() {
                         unsafe { _mm256_storeu_ps(tmp.as_mut_ptr().add(8 * k), *a) };
+                    }
+                }
+                let d = &mut dst[((co0 + co) * n_out + y) * n_out..][..n_out];
+                store_row(d, &tmp[..n_out], self.relu);
+            }
+        }
+    }
+
+    /// AVX-512: `CB × NV` accumulators of 16 lanes held in registers for one output row.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn run_avx512<const CB: usize, const NV: usize>(&self, x: usize, co0: usize, dst: &mut [f32]) {
+        use std::arch::x86_64::*;
+        let (n, rs, c_in, n_out) = (self.input.n, self.input.rs, self.c_in, self.n_out);
+        let data = &self.input.data;
+        let mut tmp = [0.0f32; 64];
+        for y in 0..n_out {
+            let mut acc = [[_mm512_setzero_ps(); NV]; CB];
+            if let Some(b) = self.bias {
+                for (co, a) in acc.iter_mut().enumerate() {
+                    *a = [_mm512_set1_ps(b[co0 + co]); NV];
+                }
+            }
+            for ci in 0..c_in {
+                for dx in 0..3 {
+                    for dy in 0..3 {
+                        let row = ((x + dx) * c_in + ci) * n + y + dy;
+                        if !self.nz[row] {
+                            continue;
+                        }
+                        let r = &data[row * rs..(row + 1) * rs];
+                        for dz in 0..3 {
+                            let mut v = [_mm512_setzero_ps(); NV];
+                            for (k, v) in v.iter_mut().enumerate() {
+                                // SAFETY: `r` has `rs ≥ 16·NV + 2` values (checked in `run_slab`), so the 16
+                                // values from `dz + 16k ≤ 2 + 16(NV−1)` are inside it.
+                                *v = unsafe { _mm512_loadu_ps(r.as_ptr().add(dz + 16 * k)) };
+                            }
+                            let wb = (ci * TAPS + (dx * 3 + dy) * 3 + dz) * self.co_total + co0;
+                            let wr = &self.w[wb..wb + CB];
+                            for (a, &wc) in acc.iter_mut().zip(wr) {
+                                let wv = _mm512_set1_ps(wc);
+                                for (a, &v) in a.iter_mut().zip(&v) {
+                                    *a = _mm512_fmadd_ps(v, wv, *a);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            for (co, a) in acc.iter().enumerate() {
+                for (k, a) in a.iter().enumerate() {
+                    // SAFETY: 16 values from `16k` fit in `tmp` (checked by the condition).
+                    if 16 * k + 16 <= tmp.len() {
+                        unsafe { _mm512_storeu_ps(tmp.as_mut_ptr().add(16 * k), *a) };
                     }
                 }
                 let d = &mut dst[((co0 + co) * n_out + y) * n_out..][..n_out];

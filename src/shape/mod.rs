@@ -9,6 +9,6 @@ pub use checkpoint::{
     CheckpointError, StateDict, StateEntry, load_decoder_safetensors, load_pytorch_decoder,
     load_pytorch_vae, load_vae_safetensors, save_safetensors,
 };
-pub use fast_decoder::{DecoderTape, FastDecoder, FastDecoderError};
+pub use fast_decoder::{ConvKernel, DecoderTape, FastDecoder, FastDecoderError};
 pub use grid::{GridError, SdfGrid, TrilinearSample};
 pub use vae::{SdfDecoder, SdfEncoder, SdfVae, VaeConfig, VaeError, VaeOutput};
