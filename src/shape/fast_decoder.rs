@@ -529,8 +529,8 @@ impl SlabJob<'_> {
         let shape_ok = self.input.rs >= lanes + 2
             && lanes >= self.n_out
             && (NZ == 0 || 16 * NZ == lanes)
-            && self.co_total % CB == 0
-            && (NZ == 0 || self.co_total % CBZ == 0)
+            && self.co_total.is_multiple_of(CB)
+            && (NZ == 0 || self.co_total.is_multiple_of(CBZ))
             && self.w.len() >= self.c_in * TAPS * self.co_total
             && dst.len() >= self.co_total * self.n_out * self.n_out
             && (x + 3) * self.input.slab_len() <= self.input.data.len()
