@@ -109,7 +109,11 @@ enum SynthCommand {
 }
 
 fn parse_pair(s: &str, what: &str) -> Result<(f64, f64)> {
-    let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().with_context(|| format!("{what} '{s}': expected two numbers"))?;
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("{what} '{s}': expected two numbers"))?;
     match v[..] {
         [a, b] if a > 0.0 && b > 0.0 => Ok((a, b)),
         _ => bail!("{what} '{s}': expected two positive numbers separated by a comma"),
@@ -118,8 +122,14 @@ fn parse_pair(s: &str, what: &str) -> Result<(f64, f64)> {
 
 fn parse_family(name: &str) -> Result<sdfest::synth::ShapeFamily> {
     sdfest::synth::ShapeFamily::from_name(name).with_context(|| {
-        let names: Vec<&str> = sdfest::synth::ShapeFamily::ALL.iter().map(|f| f.name()).collect();
-        format!("unknown category '{name}': procedural families are {}", names.join(", "))
+        let names: Vec<&str> = sdfest::synth::ShapeFamily::ALL
+            .iter()
+            .map(|f| f.name())
+            .collect();
+        format!(
+            "unknown category '{name}': procedural families are {}",
+            names.join(", ")
+        )
     })
 }
 
@@ -313,7 +323,10 @@ fn run(cli: Cli) -> Result<()> {
             let categories = if categories.is_empty() {
                 sdfest::synth::ShapeFamily::ALL.to_vec()
             } else {
-                categories.iter().map(|c| parse_family(c)).collect::<Result<_>>()?
+                categories
+                    .iter()
+                    .map(|c| parse_family(c))
+                    .collect::<Result<_>>()?
             };
             let (w, h) = parse_pair(&size, "--size")?;
             if w.fract() != 0.0 || h.fract() != 0.0 {
@@ -331,17 +344,32 @@ fn run(cli: Cli) -> Result<()> {
                 orbit_height_m: orbit_height,
                 orbit_arc_deg: arc,
                 camera: PinholeCamera::new(w as u32, h as u32, f, f, w / 2.0 - 0.5, h / 2.0 - 0.5),
-                sensor: if exact_depth { sdfest::synth::sensor::SensorModel::exact() } else { Default::default() },
+                sensor: if exact_depth {
+                    sdfest::synth::sensor::SensorModel::exact()
+                } else {
+                    Default::default()
+                },
                 mask_noise,
                 ..Default::default()
             };
             let start = std::time::Instant::now();
             let scene = sdfest::synth::scene::Scene::generate(&spec)?;
             let bar = progress_bar(frames as u64, "frames");
-            let written = scene.write(out.as_deref(), mcap.as_deref(), &|done, _| bar.set_position(done as u64))?;
+            let written = scene.write(out.as_deref(), mcap.as_deref(), &|done, _| {
+                bar.set_position(done as u64)
+            })?;
             bar.finish_and_clear();
-            let names: Vec<String> = scene.objects.iter().map(|o| format!("{}#{}", o.family, o.id)).collect();
-            println!("scene with {} objects ({}), {frames} frames in {:.1} s", names.len(), names.join(", "), start.elapsed().as_secs_f64());
+            let names: Vec<String> = scene
+                .objects
+                .iter()
+                .map(|o| format!("{}#{}", o.family, o.id))
+                .collect();
+            println!(
+                "scene with {} objects ({}), {frames} frames in {:.1} s",
+                names.len(),
+                names.join(", "),
+                start.elapsed().as_secs_f64()
+            );
             for p in written {
                 println!("  wrote {}", p.display());
             }

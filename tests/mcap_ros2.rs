@@ -427,4 +427,3 @@ fn unindexed_and_unchunked_copies_read_the_same() {
         }
     }
 }
-

@@ -162,7 +162,11 @@ pub fn generate_from_meshes(
         .iter()
         .enumerate()
         .map(|(i, p)| {
-            let split = if held_out_every > 0 && i % held_out_every == held_out_every - 1 { Split::HeldOut } else { Split::Train };
+            let split = if held_out_every > 0 && i % held_out_every == held_out_every - 1 {
+                Split::HeldOut
+            } else {
+                Split::Train
+            };
             let mesh = crate::mesh::io::load_mesh(p).map_err(|e| e.to_string());
             (i as u64, split, Some(p.display().to_string()), mesh)
         })

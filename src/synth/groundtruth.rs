@@ -24,7 +24,10 @@ impl PoseRecord {
     /// From an isometry.
     pub fn from_isometry(p: &Isometry3<f64>) -> Self {
         let t = p.translation.vector;
-        Self { translation: [t.x, t.y, t.z], rotation_xyzw: quaternion_to_xyzw(&p.rotation) }
+        Self {
+            translation: [t.x, t.y, t.z],
+            rotation_xyzw: quaternion_to_xyzw(&p.rotation),
+        }
     }
 
     /// To an isometry; `None` for a zero or non-finite quaternion.
@@ -72,18 +75,28 @@ pub struct GroundTruth {
 impl GroundTruth {
     /// Reads a `groundtruth.json`.
     pub fn read(path: &Path) -> Result<Self, crate::io::SequenceError> {
-        let text = std::fs::read_to_string(path).map_err(|e| crate::io::SequenceError::io("read", path, e))?;
-        let gt: GroundTruth = serde_json::from_str(&text)
-            .map_err(|e| crate::io::SequenceError::bad_file(path, format!("invalid ground truth: {e}")))?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| crate::io::SequenceError::io("read", path, e))?;
+        let gt: GroundTruth = serde_json::from_str(&text).map_err(|e| {
+            crate::io::SequenceError::bad_file(path, format!("invalid ground truth: {e}"))
+        })?;
         if gt.version != GROUNDTRUTH_VERSION {
             return Err(crate::io::SequenceError::bad_file(
                 path,
-                format!("ground-truth version {} (this build reads {GROUNDTRUTH_VERSION})", gt.version),
+                format!(
+                    "ground-truth version {} (this build reads {GROUNDTRUTH_VERSION})",
+                    gt.version
+                ),
             ));
         }
         for o in &gt.objects {
-            if o.world_from_object.to_isometry().is_none() || !(o.scale > 0.0 && o.scale.is_finite()) {
-                return Err(crate::io::SequenceError::bad_file(path, format!("object {}: invalid pose or scale", o.id)));
+            if o.world_from_object.to_isometry().is_none()
+                || !(o.scale > 0.0 && o.scale.is_finite())
+            {
+                return Err(crate::io::SequenceError::bad_file(
+                    path,
+                    format!("object {}: invalid pose or scale", o.id),
+                ));
             }
         }
         Ok(gt)

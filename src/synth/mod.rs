@@ -6,9 +6,9 @@ pub mod shapes;
 
 pub use shapes::ShapeFamily;
 pub mod dataset;
-pub mod mesh_sdf;
-pub mod winding;
-pub mod raycast;
-pub mod sensor;
 pub mod groundtruth;
+pub mod mesh_sdf;
+pub mod raycast;
 pub mod scene;
+pub mod sensor;
+pub mod winding;

@@ -55,14 +55,36 @@ impl RayScene {
     }
 
     /// Adds a mesh given in world coordinates (metres) with an instance label (0 = background) and albedo.
-    pub fn add(&mut self, mesh: &TriangleMesh, label: u16, albedo: [f32; 3]) -> Result<(), RaySceneError> {
-        let (lo, hi) = mesh.bounds().ok_or(RaySceneError { label, reason: "no vertices".into() })?;
-        let vertices: Vec<parry3d::math::Vector> =
-            mesh.vertices.iter().map(|v| parry3d::math::Vector::new(v.x as f32, v.y as f32, v.z as f32)).collect();
-        let trimesh = parry3d::shape::TriMesh::new(vertices, mesh.triangles.clone())
-            .map_err(|e| RaySceneError { label, reason: format!("{e:?}") })?;
+    pub fn add(
+        &mut self,
+        mesh: &TriangleMesh,
+        label: u16,
+        albedo: [f32; 3],
+    ) -> Result<(), RaySceneError> {
+        let (lo, hi) = mesh.bounds().ok_or(RaySceneError {
+            label,
+            reason: "no vertices".into(),
+        })?;
+        let vertices: Vec<parry3d::math::Vector> = mesh
+            .vertices
+            .iter()
+            .map(|v| parry3d::math::Vector::new(v.x as f32, v.y as f32, v.z as f32))
+            .collect();
+        let trimesh =
+            parry3d::shape::TriMesh::new(vertices, mesh.triangles.clone()).map_err(|e| {
+                RaySceneError {
+                    label,
+                    reason: format!("{e:?}"),
+                }
+            })?;
         let centre = nalgebra::center(&lo, &hi);
-        self.items.push(Item { label, albedo, mesh: trimesh, centre, radius: (hi - lo).norm() / 2.0 });
+        self.items.push(Item {
+            label,
+            albedo,
+            mesh: trimesh,
+            centre,
+            radius: (hi - lo).norm() / 2.0,
+        });
         Ok(())
     }
 
@@ -86,18 +108,31 @@ impl RayScene {
             }
             let max = best.map_or(MAX_RAY_LENGTH_M, |b| b.distance) as f32;
             if let Some(hit) = item.mesh.cast_local_ray_and_get_normal(&ray, max, false) {
-                let mut n = Vector3::new(hit.normal.x as f64, hit.normal.y as f64, hit.normal.z as f64);
+                let mut n = Vector3::new(
+                    hit.normal.x as f64,
+                    hit.normal.y as f64,
+                    hit.normal.z as f64,
+                );
                 if n.dot(dir) > 0.0 {
                     n = -n;
                 }
-                best = Some(Hit { distance: hit.time_of_impact as f64, label: item.label, normal: n, albedo: item.albedo });
+                best = Some(Hit {
+                    distance: hit.time_of_impact as f64,
+                    label: item.label,
+                    normal: n,
+                    albedo: item.albedo,
+                });
             }
         }
         best
     }
 
     /// Renders a camera view: per pixel (row-major) the nearest hit, if any.
-    pub fn render(&self, camera: &PinholeCamera, world_from_camera: &Isometry3<f64>) -> Vec<Option<Hit>> {
+    pub fn render(
+        &self,
+        camera: &PinholeCamera,
+        world_from_camera: &Isometry3<f64>,
+    ) -> Vec<Option<Hit>> {
         let (w, h) = (camera.width as usize, camera.height as usize);
         let origin = Point3::from(world_from_camera.translation.vector);
         let mut out = vec![None; w * h];

@@ -171,7 +171,10 @@ pub fn look_at(eye: &Point3<f64>, target: &Point3<f64>) -> Isometry3<f64> {
     let x = z.cross(&up).try_normalize(1e-9).unwrap_or_else(Vector3::x);
     let y = z.cross(&x);
     let r = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x, y, z]));
-    Isometry3::from_parts(Translation3::from(eye.coords), UnitQuaternion::from_rotation_matrix(&r))
+    Isometry3::from_parts(
+        Translation3::from(eye.coords),
+        UnitQuaternion::from_rotation_matrix(&r),
+    )
 }
 
 impl Scene {
@@ -191,7 +194,10 @@ impl Scene {
             let family = pool[k % pool.len()];
             let shape_index = HELD_OUT_OFFSET + rng.random_range(0..10_000u64);
             let mesh = procedural_shape(family, spec.shape_seed, shape_index);
-            let (lo, hi) = mesh.bounds().ok_or(SceneError::Parameter { name: "shape", reason: "empty mesh".into() })?;
+            let (lo, hi) = mesh.bounds().ok_or(SceneError::Parameter {
+                name: "shape",
+                reason: "empty mesh".into(),
+            })?;
             let extent = hi - lo;
             let rotation = if spec.upright {
                 UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.random_range(0.0..TAU))
@@ -208,7 +214,8 @@ impl Scene {
             // Footprint: the rotated mesh's extent in the table plane.
             let rotated: Vec<Point3<f64>> = mesh.vertices.iter().map(|v| rotation * v).collect();
             let min_z = rotated.iter().map(|v| v.z).fold(f64::INFINITY, f64::min);
-            let radius = rotated.iter().map(|v| v.x.hypot(v.y)).fold(0.0, f64::max) + PLACEMENT_MARGIN_M;
+            let radius =
+                rotated.iter().map(|v| v.x.hypot(v.y)).fold(0.0, f64::max) + PLACEMENT_MARGIN_M;
             let mut position = None;
             for _ in 0..PLACEMENT_TRIES {
                 let (hx, hy) = (tw / 2.0 - radius, td / 2.0 - radius);
@@ -222,10 +229,17 @@ impl Scene {
                 }
             }
             let Some(c) = position else {
-                return Err(SceneError::CannotPlace { index: k, category: family.name().into(), radius, w: tw, d: td });
+                return Err(SceneError::CannotPlace {
+                    index: k,
+                    category: family.name().into(),
+                    radius,
+                    w: tw,
+                    d: td,
+                });
             };
             placed.push((c, radius));
-            let world_from_object = Isometry3::from_parts(Translation3::new(c.x, c.y, -min_z), rotation);
+            let world_from_object =
+                Isometry3::from_parts(Translation3::new(c.x, c.y, -min_z), rotation);
             let scale = extent.max() / (2.0 * NORMALIZED_EXTENT);
             objects.push(SceneObject {
                 id: k as u16 + 1,
@@ -243,14 +257,23 @@ impl Scene {
             m.transform(&Similarity::new(o.world_from_object, 1.0));
             ray_scene.add(&m, o.id, o.albedo)?;
         }
-        let mut table = rounded_box(Vector3::new(tw / 2.0, td / 2.0, TABLE_THICKNESS_M / 2.0), 0.005, 1);
+        let mut table = rounded_box(
+            Vector3::new(tw / 2.0, td / 2.0, TABLE_THICKNESS_M / 2.0),
+            0.005,
+            1,
+        );
         table.map_vertices(|v| v - Vector3::new(0.0, 0.0, TABLE_THICKNESS_M / 2.0));
         ray_scene.add(&table, 0, [0.55, 0.4, 0.25])?;
         let mut floor = rounded_box(Vector3::new(6.0, 6.0, 0.01), 0.001, 1);
         floor.map_vertices(|v| v - Vector3::new(0.0, 0.0, FLOOR_DEPTH_M + 0.01));
         ray_scene.add(&floor, 0, [0.45, 0.45, 0.45])?;
         let trajectory = orbit(spec, &mut rng);
-        Ok(Self { spec: spec.clone(), objects, trajectory, ray_scene })
+        Ok(Self {
+            spec: spec.clone(),
+            objects,
+            trajectory,
+            ray_scene,
+        })
     }
 
     /// Renders frame `k` of the trajectory: measured depth, shaded color, instance masks.
@@ -258,14 +281,25 @@ impl Scene {
         let spec = &self.spec;
         let world_from_camera = self.trajectory[k];
         let hits = self.ray_scene.render(&spec.camera, &world_from_camera);
-        let depth = measure_depth(&spec.sensor, &spec.camera, &world_from_camera, &hits, spec.seed, k as u64);
+        let depth = measure_depth(
+            &spec.sensor,
+            &spec.camera,
+            &world_from_camera,
+            &hits,
+            spec.seed,
+            k as u64,
+        );
         let color = shade(&spec.camera, &hits, &world_from_camera);
         let exact = LabelImage {
             width: spec.camera.width,
             height: spec.camera.height,
             data: hits.iter().map(|h| h.map_or(0, |h| h.label)).collect(),
         };
-        let labels = if spec.mask_noise { noisy_labels(&exact, spec.seed, k as u64) } else { exact };
+        let labels = if spec.mask_noise {
+            noisy_labels(&exact, spec.seed, k as u64)
+        } else {
+            exact
+        };
         let mut counts = vec![0usize; self.objects.len() + 1];
         for &l in &labels.data {
             if let Some(c) = counts.get_mut(l as usize) {
@@ -276,7 +310,11 @@ impl Scene {
             .objects
             .iter()
             .filter(|o| counts[o.id as usize] >= MIN_INSTANCE_PIXELS)
-            .map(|o| Instance { label: o.id, category: o.family.name().into(), score: 1.0 })
+            .map(|o| Instance {
+                label: o.id,
+                category: o.family.name().into(),
+                score: 1.0,
+            })
             .collect();
         Frame {
             index: k,
@@ -295,7 +333,10 @@ impl Scene {
             .objects
             .iter()
             .map(|o| {
-                let (lo, hi) = o.mesh.bounds().unwrap_or((Point3::origin(), Point3::origin()));
+                let (lo, hi) = o
+                    .mesh
+                    .bounds()
+                    .unwrap_or((Point3::origin(), Point3::origin()));
                 let e = hi - lo;
                 GroundTruthObject {
                     id: o.id,
@@ -320,11 +361,29 @@ impl Scene {
 
     /// Renders all frames and writes the sequence as a folder and/or an MCAP recording, with
     /// `groundtruth.json` and the object meshes (OBJ). `progress(done, total)` after each frame.
-    pub fn write(&self, folder: Option<&Path>, mcap: Option<&Path>, progress: &dyn Fn(usize, usize)) -> Result<Vec<PathBuf>, SceneError> {
+    pub fn write(
+        &self,
+        folder: Option<&Path>,
+        mcap: Option<&Path>,
+        progress: &dyn Fn(usize, usize),
+    ) -> Result<Vec<PathBuf>, SceneError> {
         let spec = &self.spec;
-        let mut folder_writer = folder.map(|p| crate::io::folder::FolderWriter::create(p, &spec.camera, crate::io::folder::DEFAULT_DEPTH_SCALE)).transpose()?;
-        let topics = McapTopics { fixed_frame: Some("world".into()), ..McapTopics::default() };
-        let mut mcap_writer = mcap.map(|p| McapWriter::create(p, &topics, McapWriterOptions::default())).transpose()?;
+        let mut folder_writer = folder
+            .map(|p| {
+                crate::io::folder::FolderWriter::create(
+                    p,
+                    &spec.camera,
+                    crate::io::folder::DEFAULT_DEPTH_SCALE,
+                )
+            })
+            .transpose()?;
+        let topics = McapTopics {
+            fixed_frame: Some("world".into()),
+            ..McapTopics::default()
+        };
+        let mut mcap_writer = mcap
+            .map(|p| McapWriter::create(p, &topics, McapWriterOptions::default()))
+            .transpose()?;
         for k in 0..self.trajectory.len() {
             let frame = self.render_frame(k);
             if let Some(w) = folder_writer.as_mut() {
@@ -344,7 +403,10 @@ impl Scene {
         if let (Some(w), Some(p)) = (mcap_writer, mcap) {
             w.finish()?;
             // The MCAP's ground truth and meshes sit beside it: NAME.groundtruth.json, NAME.meshes/.
-            let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let stem = p
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
             let dir = p.parent().unwrap_or(Path::new("."));
             let gt = self.ground_truth(&format!("{stem}.meshes"));
             write_ground_truth_named(dir, &format!("{stem}.groundtruth.json"), &gt, &self.objects)?;
@@ -354,27 +416,46 @@ impl Scene {
     }
 }
 
-fn write_ground_truth(dir: &Path, gt: &GroundTruth, objects: &[SceneObject]) -> Result<(), SequenceError> {
+fn write_ground_truth(
+    dir: &Path,
+    gt: &GroundTruth,
+    objects: &[SceneObject],
+) -> Result<(), SequenceError> {
     write_ground_truth_named(dir, "groundtruth.json", gt, objects)
 }
 
-fn write_ground_truth_named(dir: &Path, name: &str, gt: &GroundTruth, objects: &[SceneObject]) -> Result<(), SequenceError> {
+fn write_ground_truth_named(
+    dir: &Path,
+    name: &str,
+    gt: &GroundTruth,
+    objects: &[SceneObject],
+) -> Result<(), SequenceError> {
     for (o, g) in objects.iter().zip(&gt.objects) {
         let path = dir.join(&g.mesh);
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent).map_err(|e| SequenceError::io("create", parent, e))?;
         }
         // Normals are left out: they are derivable and would double the file size.
-        let mesh = TriangleMesh { normals: Vec::new(), ..o.mesh.clone() };
-        crate::mesh::io::write_obj(&path, &mesh).map_err(|e| SequenceError::bad_file(&path, e.to_string()))?;
+        let mesh = TriangleMesh {
+            normals: Vec::new(),
+            ..o.mesh.clone()
+        };
+        crate::mesh::io::write_obj(&path, &mesh)
+            .map_err(|e| SequenceError::bad_file(&path, e.to_string()))?;
     }
     let path = dir.join(name);
-    let json = serde_json::to_string_pretty(gt).map_err(|e| SequenceError::bad_file(&path, e.to_string()))?;
+    let json = serde_json::to_string_pretty(gt)
+        .map_err(|e| SequenceError::bad_file(&path, e.to_string()))?;
     crate::io::write_atomically(&path, |tmp| std::fs::write(tmp, &json))
 }
 
 fn validate(spec: &SceneSpec) -> Result<(), SceneError> {
-    let bad = |name, reason: &str| Err(SceneError::Parameter { name, reason: reason.into() });
+    let bad = |name, reason: &str| {
+        Err(SceneError::Parameter {
+            name,
+            reason: reason.into(),
+        })
+    };
     if spec.categories.is_empty() {
         return bad("categories", "at least one category is needed");
     }
@@ -388,7 +469,11 @@ fn validate(spec: &SceneSpec) -> Result<(), SceneError> {
     if !(w > 0.05 && d > 0.05 && w.is_finite() && d.is_finite()) {
         return bad("table", "both sides must exceed 5 cm");
     }
-    if !(spec.orbit_radius_m > 0.1 && spec.orbit_height_m > 0.0 && spec.orbit_radius_m.is_finite() && spec.orbit_height_m.is_finite()) {
+    if !(spec.orbit_radius_m > 0.1
+        && spec.orbit_height_m > 0.0
+        && spec.orbit_radius_m.is_finite()
+        && spec.orbit_height_m.is_finite())
+    {
         return bad("orbit", "radius must exceed 0.1 m and height 0 m");
     }
     if !spec.camera.is_valid() {
@@ -402,7 +487,11 @@ fn orbit(spec: &SceneSpec, rng: &mut impl Rng) -> Vec<Isometry3<f64>> {
     let arc = spec.orbit_arc_deg.to_radians();
     (0..spec.frames)
         .map(|k| {
-            let s = if spec.frames > 1 { k as f64 / (spec.frames - 1) as f64 } else { 0.0 };
+            let s = if spec.frames > 1 {
+                k as f64 / (spec.frames - 1) as f64
+            } else {
+                0.0
+            };
             let a = start + arc * s;
             // Gentle height and radius wobble, as a hand-held scan would have.
             let r = spec.orbit_radius_m * (1.0 + 0.05 * (3.0 * a).sin());

@@ -67,13 +67,19 @@ impl Default for SensorModel {
 impl SensorModel {
     /// Exact depth: no noise, dropout or range limits.
     pub fn exact() -> Self {
-        Self { enabled: false, ..Self::default() }
+        Self {
+            enabled: false,
+            ..Self::default()
+        }
     }
 }
 
 /// Counter-based uniform in [0, 1) from (seed, frame, pixel, stream).
 pub fn hash_uniform(seed: u64, frame: u64, pixel: u64, stream: u64) -> f64 {
-    let mut z = seed ^ frame.wrapping_mul(0xD1B5_4A32_D192_ED03) ^ pixel.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ stream.wrapping_mul(0xA24B_AED4_963E_E407);
+    let mut z = seed
+        ^ frame.wrapping_mul(0xD1B5_4A32_D192_ED03)
+        ^ pixel.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ stream.wrapping_mul(0xA24B_AED4_963E_E407);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^= z >> 31;
@@ -87,7 +93,10 @@ fn hash_normal(seed: u64, frame: u64, pixel: u64, stream: u64) -> f64 {
 }
 
 /// Exact per-pixel z-depth (0 = no hit) and labels of a ray-cast view.
-pub fn exact_depth_and_labels(camera: &PinholeCamera, hits: &[Option<Hit>]) -> (Vec<f64>, Vec<u16>) {
+pub fn exact_depth_and_labels(
+    camera: &PinholeCamera,
+    hits: &[Option<Hit>],
+) -> (Vec<f64>, Vec<u16>) {
     let w = camera.width as usize;
     let mut depth = vec![0.0; hits.len()];
     let mut labels = vec![0u16; hits.len()];
@@ -135,7 +144,8 @@ pub fn measure_depth(
                 continue;
             }
             if incidence < model.grazing_cos_max {
-                let p = (model.grazing_cos_max - incidence) / (model.grazing_cos_max - model.grazing_cos_min);
+                let p = (model.grazing_cos_max - incidence)
+                    / (model.grazing_cos_max - model.grazing_cos_min);
                 if r(1) < p {
                     continue;
                 }
@@ -178,7 +188,11 @@ pub fn measure_depth(
 }
 
 /// Shaded color image: Lambertian albedo under a head light plus ambient (smooth, so PNGs stay small).
-pub fn shade(camera: &PinholeCamera, hits: &[Option<Hit>], world_from_camera: &nalgebra::Isometry3<f64>) -> ColorImage {
+pub fn shade(
+    camera: &PinholeCamera,
+    hits: &[Option<Hit>],
+    world_from_camera: &nalgebra::Isometry3<f64>,
+) -> ColorImage {
     const AMBIENT: f64 = 0.35;
     const BACKGROUND: [u8; 3] = [40, 40, 46];
     let mut data = Vec::with_capacity(hits.len() * 3);
@@ -188,14 +202,19 @@ pub fn shade(camera: &PinholeCamera, hits: &[Option<Hit>], world_from_camera: &n
             Some(hit) => {
                 let lambert = hit.normal.dot(&light).max(0.0);
                 for c in 0..3 {
-                    let v = (hit.albedo[c] as f64 * (AMBIENT + (1.0 - AMBIENT) * lambert) ).clamp(0.0, 1.0);
+                    let v = (hit.albedo[c] as f64 * (AMBIENT + (1.0 - AMBIENT) * lambert))
+                        .clamp(0.0, 1.0);
                     data.push((v.powf(1.0 / 2.2) * 255.0).round() as u8);
                 }
             }
             None => data.extend_from_slice(&BACKGROUND),
         }
     }
-    ColorImage { width: camera.width, height: camera.height, data }
+    ColorImage {
+        width: camera.width,
+        height: camera.height,
+        data,
+    }
 }
 
 /// Mask boundary noise like SPEC §3.4: one random affine warp of the label image per frame (rotation
@@ -209,7 +228,11 @@ pub fn noisy_labels(labels: &LabelImage, seed: u64, frame: u64) -> LabelImage {
     let (w, h) = (labels.width as f64, labels.height as f64);
     let (cx, cy) = ((w - 1.0) / 2.0, (h - 1.0) / 2.0);
     let (s, c) = angle.sin_cos();
-    let mut out = LabelImage { width: labels.width, height: labels.height, data: vec![0; labels.data.len()] };
+    let mut out = LabelImage {
+        width: labels.width,
+        height: labels.height,
+        data: vec![0; labels.data.len()],
+    };
     for v in 0..labels.height {
         for u in 0..labels.width {
             // Inverse map: destination pixel → source pixel.
