@@ -12,3 +12,4 @@ pub mod raycast;
 pub mod scene;
 pub mod sensor;
 pub mod winding;
+pub mod multiview;
