@@ -1,0 +1,7 @@
+//! Meshes of fitted objects: the visual surface of an SDF by marching cubes (SPEC §5.4).
+
+mod marching_cubes;
+mod triangle_mesh;
+
+pub use marching_cubes::{MeshError, PAD_VALUE, extract_surface};
+pub use triangle_mesh::TriangleMesh;
