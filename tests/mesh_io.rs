@@ -159,7 +159,7 @@ fn gltf_strips_fans_lines_and_instancing() {
     assert!((mesh.area() - 3.0).abs() < 1e-9);
     assert_bounds(&mesh, [0.0, 0.0, 0.0], [3.0, 3.0, 0.0]);
     for t in &mesh.triangles {
-        let [a, b, c] = mesh.corners(t);
+        let [a, b, c] = mesh.corners(t).unwrap();
         assert!(
             (b - a).cross(&(c - a)).z > 0.0,
             "strip/fan triangle flipped"
@@ -236,6 +236,7 @@ fn stl_round_trip_merges_back_to_the_indexed_mesh() {
             .iter()
             .map(|t| {
                 m.corners(t)
+                    .unwrap()
                     .map(|p| [p.x, p.y, p.z].map(|c| (c * 1e6).round() as i64))
             })
             .collect();

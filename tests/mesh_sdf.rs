@@ -88,7 +88,7 @@ fn open_mesh_with_cracks_keeps_the_right_sign() {
             continue;
         }
         let base = open.vertices.len() as u32;
-        open.vertices.extend(closed.corners(t));
+        open.vertices.extend(closed.corners(t).unwrap());
         open.triangles.push([base, base + 1, base + 2]);
     }
     let (grid, _) = mesh_to_sdf(&open, R).unwrap();

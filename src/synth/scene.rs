@@ -254,7 +254,7 @@ impl Scene {
         let mut ray_scene = RayScene::new();
         for o in &objects {
             let mut m = o.mesh.clone();
-            m.transform(&Similarity::new(o.world_from_object, 1.0));
+            m.transform_in_place(&Similarity::new(o.world_from_object, 1.0));
             ray_scene.add(&m, o.id, o.albedo)?;
         }
         let mut table = rounded_box(

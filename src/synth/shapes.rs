@@ -368,7 +368,7 @@ fn laptop(rng: &mut impl Rng) -> TriangleMesh {
         bevel.min(base_h / 2.0),
         2,
     );
-    mesh.transform(&Similarity::new(
+    mesh.transform_in_place(&Similarity::new(
         Translation3::new(0.0, base_h / 2.0, 0.0).into(),
         1.0,
     ));
@@ -383,7 +383,7 @@ fn laptop(rng: &mut impl Rng) -> TriangleMesh {
     let rotation = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -opening);
     let pose = nalgebra::Isometry3::from_parts(hinge, rotation)
         * nalgebra::Isometry3::from_parts(closed, UnitQuaternion::identity());
-    lid.transform(&Similarity::new(pose, 1.0));
+    lid.transform_in_place(&Similarity::new(pose, 1.0));
     mesh.append(&lid);
     mesh
 }
@@ -425,7 +425,7 @@ fn camera(rng: &mut impl Rng) -> TriangleMesh {
         &Vector3::x_axis(),
         FRAC_PI_2,
     ));
-    lens.transform(&Similarity::new(
+    lens.transform_in_place(&Similarity::new(
         nalgebra::Isometry3::from_parts(Translation3::new(lens_x, lens_y, 0.0), to_z),
         1.0,
     ));
@@ -439,7 +439,7 @@ fn camera(rng: &mut impl Rng) -> TriangleMesh {
             gw * 0.4,
             2,
         );
-        grip.transform(&Similarity::new(
+        grip.transform_in_place(&Similarity::new(
             Translation3::new(-w / 2.0 + gw / 2.0, 0.0, gd / 2.0).into(),
             1.0,
         ));
@@ -450,7 +450,7 @@ fn camera(rng: &mut impl Rng) -> TriangleMesh {
         let hw = w * u(rng, 0.25, 0.4);
         let hh = h * u(rng, 0.15, 0.3);
         let mut hump = rounded_box(Vector3::new(hw / 2.0, hh, d * 0.4), hh * 0.5, 2);
-        hump.transform(&Similarity::new(
+        hump.transform_in_place(&Similarity::new(
             Translation3::new(lens_x, h / 2.0, 0.0).into(),
             1.0,
         ));
@@ -469,7 +469,7 @@ fn camera(rng: &mut impl Rng) -> TriangleMesh {
         32,
     );
     let mut button = button;
-    button.transform(&Similarity::new(
+    button.transform_in_place(&Similarity::new(
         Translation3::new(bx, h / 2.0 - 0.001, 0.0).into(),
         1.0,
     ));

@@ -40,7 +40,7 @@ impl WindingNumber {
     /// Builds the hierarchy.
     pub fn new(mesh: &TriangleMesh) -> Self {
         let mut triangles: Vec<[Point3<f64>; 3]> =
-            mesh.triangles.iter().map(|t| mesh.corners(t)).collect();
+            mesh.triangles.iter().filter_map(|t| mesh.corners(t)).collect();
         let mut nodes = Vec::new();
         if !triangles.is_empty() {
             let n = triangles.len();
