@@ -652,6 +652,11 @@ fn gltf_bad_accessors_are_errors_not_panics() {
         triangle_gltf(&[0; 12], 5126, 3, None).as_bytes(),
     );
     assert!(matches!(e, MeshIoError::Gltf { .. }), "{e}");
+    // Without nodes (a mesh library) the meshes load untransformed.
+    let library = good.replace(r#""scenes":[{"nodes":[0]}],"nodes":[{"mesh":0}],"#, "");
+    assert_ne!(library, good);
+    let path = write(dir.path(), "library.gltf", library.as_bytes());
+    assert_eq!(load_mesh(&path).unwrap().triangles, vec![[0, 1, 2]]);
     let e = load_err(dir.path(), "json.gltf", b"{\"asset\": ");
     assert!(matches!(e, MeshIoError::Gltf { .. }), "{e}");
     let e = load_err(
@@ -760,4 +765,71 @@ fn damaged_files_never_panic() {
         errors > 1000 && successes > 1000,
         "errors {errors}, successes {successes}"
     );
+}
+
+#[test]
+fn ply_header_problems_name_the_header_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let ply = std::fs::read_to_string(fixture("cube_ascii.ply")).unwrap();
+    let e = load_err(
+        dir.path(),
+        "no_x.ply",
+        ply.replacen("property float x", "property float u", 1)
+            .as_bytes(),
+    );
+    assert!(
+        matches!(e, MeshIoError::BadLine { line: 5, ref reason, .. } if reason.contains("'x'")),
+        "{e}"
+    );
+    let e = load_err(
+        dir.path(),
+        "no_list.ply",
+        ply.replacen("vertex_indices", "corners", 1).as_bytes(),
+    );
+    assert!(matches!(e, MeshIoError::BadLine { line: 12, .. }), "{e}");
+    let e = load_err(
+        dir.path(),
+        "format.ply",
+        ply.replacen("ascii", "binary_middle_endian", 1).as_bytes(),
+    );
+    assert!(matches!(e, MeshIoError::BadLine { line: 2, .. }), "{e}");
+    let e = load_err(
+        dir.path(),
+        "magic.ply",
+        ply.replacen("ply", "plx", 1).as_bytes(),
+    );
+    assert!(matches!(e, MeshIoError::BadLine { line: 1, .. }), "{e}");
+    let e = load_err(
+        dir.path(),
+        "no_end.ply",
+        ply.replacen("end_header", "comment", 1)
+            .split("comment\n0 0 0")
+            .next()
+            .unwrap()
+            .as_bytes(),
+    );
+    assert!(matches!(e, MeshIoError::Truncated { .. }), "{e}");
+    // CRLF line ends and an element with a huge count but no properties are fine.
+    let crlf = ply
+        .replacen(
+            "element edge 2",
+            "element nothing 1000000000000\nelement edge 2",
+            1,
+        )
+        .replace('\n', "\r\n");
+    let path = write(dir.path(), "crlf.ply", crlf.as_bytes());
+    assert_cube(&load_mesh(&path).unwrap(), 8);
+}
+
+#[test]
+fn obj_unknown_statements_are_counted_not_fatal() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write(
+        dir.path(),
+        "vendor.obj",
+        b"v 0 0 0\r\nv 1 0 0\r\nv 0 1 0\r\nfrobnicate 7\r\nf 1 2 3 # trailing comment\r\n",
+    );
+    let (mesh, report) = load_mesh_with_report(&path).unwrap();
+    assert_eq!(mesh.triangles.len(), 1);
+    assert_eq!(report.unknown_statements, 1);
 }

@@ -1,6 +1,7 @@
 //! glTF 2.0: `.gltf` (JSON with external or `data:` buffers) and `.glb`. Every triangle primitive of every
 //! mesh reachable from the default scene (else the first scene, else every root node) is placed by its node's
-//! world transform and concatenated.
+//! world transform and concatenated; a document without nodes contributes its meshes untransformed.
+//! Coordinates stay in the file's frame (glTF: metres, +Y up).
 
 use std::path::{Path, PathBuf};
 
@@ -43,7 +44,7 @@ pub(super) fn parse(
         .collect();
     // Reverse so that nodes are visited in file order (the result does not depend on it, the indices do).
     stack.reverse();
-    while let Some((node, parent_from_world)) = stack.pop() {
+    while let Some((node, world_from_parent)) = stack.pop() {
         let seen = visited
             .get_mut(node.index())
             .ok_or_else(|| gltf_error(format!("node {} does not exist", node.index())))?;
@@ -54,7 +55,7 @@ pub(super) fn parse(
             )));
         }
         *seen = true;
-        let world_from_node = parent_from_world * node_matrix(&node);
+        let world_from_node = world_from_parent * node_matrix(&node);
         if let Some(node_mesh) = node.mesh() {
             for primitive in node_mesh.primitives() {
                 let at = format!(
@@ -79,6 +80,28 @@ pub(super) fn parse(
         let mut children: Vec<_> = node.children().map(|c| (c, world_from_node)).collect();
         children.reverse();
         stack.extend(children);
+    }
+    // A document without nodes is a mesh library: take its meshes untransformed.
+    if document.nodes().len() == 0 {
+        for node_mesh in document.meshes() {
+            for primitive in node_mesh.primitives() {
+                let at = format!(
+                    "mesh {} ('{}') primitive {}",
+                    node_mesh.index(),
+                    node_mesh.name().unwrap_or_default(),
+                    primitive.index()
+                );
+                all_normals &= append_primitive(
+                    &primitive,
+                    &Matrix4::identity(),
+                    &buffers,
+                    &at,
+                    path,
+                    report,
+                    &mut mesh,
+                )?;
+            }
+        }
     }
     if !all_normals {
         mesh.normals.clear();

@@ -67,6 +67,8 @@ struct Property {
 #[derive(Debug, Clone)]
 struct Element {
     name: String,
+    /// Header line that declares it.
+    line: usize,
     count: u64,
     properties: Vec<Property>,
 }
@@ -132,6 +134,7 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header, MeshIoError> {
                 })?;
                 elements.push(Element {
                     name: name.to_string(),
+                    line,
                     count,
                     properties: Vec::new(),
                 });
@@ -199,6 +202,8 @@ trait Values {
     fn read(&mut self, t: Scalar, what: &dyn Fn() -> String) -> Result<f64, MeshIoError>;
     /// Where the next value is, for errors ("line 12" or "byte 340").
     fn location(&self) -> String;
+    /// An error at the current place: a line error for ASCII, a byte offset for binary data.
+    fn error(&self, reason: String) -> MeshIoError;
     /// Moves to the start of the next element item (ASCII: the next line with tokens), so that
     /// [`Values::location`] names the item's own line.
     fn start_item(&mut self) -> Result<(), MeshIoError> {
@@ -266,6 +271,10 @@ impl Values for AsciiValues<'_> {
         format!("line {}", self.line)
     }
 
+    fn error(&self, reason: String) -> MeshIoError {
+        bad_line(self.path, self.line, reason)
+    }
+
     fn start_item(&mut self) -> Result<(), MeshIoError> {
         while self.tokens.clone().next().is_none() {
             let Some((n, raw)) = self.lines.next() else {
@@ -327,6 +336,14 @@ impl Values for BinaryValues<'_> {
 
     fn location(&self) -> String {
         format!("byte {}", self.offset)
+    }
+
+    fn error(&self, reason: String) -> MeshIoError {
+        MeshIoError::BadBinary {
+            path: self.path.to_path_buf(),
+            at: self.location(),
+            reason,
+        }
     }
 }
 
@@ -425,13 +442,13 @@ fn read_vertices(
             _ => VertexSlot::Other,
         })
         .collect();
-    for axis in 0..3 {
+    for (axis, name) in ["x", "y", "z"].iter().enumerate() {
         if !slots.contains(&VertexSlot::Position(axis)) {
-            return Err(MeshIoError::BadBinary {
-                path: path.to_path_buf(),
-                at: "header, element vertex".into(),
-                reason: format!("no scalar property '{}'", ["x", "y", "z"][axis]),
-            });
+            return Err(bad_line(
+                path,
+                element.line,
+                format!("element vertex has no scalar property '{name}'"),
+            ));
         }
     }
     let with_normals = (0..3).all(|axis| slots.contains(&VertexSlot::Normal(axis)));
@@ -487,10 +504,12 @@ fn read_faces(
             matches!(p.kind, Kind::List(..))
                 && matches!(p.name.as_str(), "vertex_indices" | "vertex_index")
         })
-        .ok_or_else(|| MeshIoError::BadBinary {
-            path: path.to_path_buf(),
-            at: "header, element face".into(),
-            reason: "no list property 'vertex_indices' or 'vertex_index'".into(),
+        .ok_or_else(|| {
+            bad_line(
+                path,
+                element.line,
+                "element face has no list property 'vertex_indices' or 'vertex_index'",
+            )
         })?;
     for f in 0..element.count {
         values.start_item()?;
@@ -499,11 +518,16 @@ fn read_faces(
             let what = || format!("face {f} property '{}'", property.name);
             match (&property.kind, k == indices) {
                 (Kind::List(count_type, item_type), true) => {
-                    let count = list_count(values.read(*count_type, &what)?, values, path, &what)?;
+                    let count = list_count(values.read(*count_type, &what)?, values, &what)?;
                     corners.clear();
                     for _ in 0..count {
                         let v = values.read(*item_type, &what)?;
-                        if v.fract() != 0.0 || v < 0.0 || v >= vertex_count as f64 {
+                        if v.fract() != 0.0 {
+                            return Err(
+                                values.error(format!("non-integer vertex index {v} in {}", what()))
+                            );
+                        }
+                        if v < 0.0 || v >= vertex_count as f64 {
                             return Err(MeshIoError::IndexOutOfRange {
                                 path: path.to_path_buf(),
                                 at: format!("face {f} at {at}"),
@@ -526,15 +550,10 @@ fn read_faces(
 fn list_count(
     count: f64,
     values: &dyn Values,
-    path: &Path,
     what: &dyn Fn() -> String,
 ) -> Result<u64, MeshIoError> {
     if count < 0.0 || count.fract() != 0.0 {
-        return Err(MeshIoError::BadBinary {
-            path: path.to_path_buf(),
-            at: values.location(),
-            reason: format!("invalid list length {count} in {}", what()),
-        });
+        return Err(values.error(format!("invalid list length {count} in {}", what())));
     }
     Ok(count as u64)
 }

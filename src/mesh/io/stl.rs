@@ -2,6 +2,7 @@
 
 use std::collections::HashMap;
 use std::collections::hash_map::Entry;
+use std::hash::{BuildHasherDefault, Hasher};
 use std::io::Write;
 use std::path::Path;
 
@@ -62,18 +63,47 @@ fn binary_len(bytes: &[u8]) -> Option<u64> {
     Some(DATA_START as u64 + u64::from(count) * RECORD_LEN as u64)
 }
 
+/// A multiply-xorshift hasher for position keys: the default SipHash made welding the bottleneck of STL
+/// loading (keys come from the file, but a slow file is the worst an adversarial one can cause here).
+#[derive(Default)]
+struct PositionHasher(u64);
+
+impl Hasher for PositionHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(u64::from(b));
+        }
+    }
+
+    fn write_u64(&mut self, word: u64) {
+        const K: u64 = 0xf135_7aea_2e62_a9c5;
+        let h = (self.0 ^ word).wrapping_mul(K);
+        self.0 = h ^ (h >> 29);
+    }
+
+    fn write_usize(&mut self, word: usize) {
+        self.write_u64(word as u64);
+    }
+
+    fn finish(&self) -> u64 {
+        // Fold the high bits, which the multiplication mixes best, into the low ones the table uses.
+        self.0 ^ (self.0 >> 32)
+    }
+}
+
 /// Merges triangle corners with bit-identical positions into shared vertices.
 struct Welder {
     mesh: RawMesh,
-    index: HashMap<[u64; 3], u32>,
+    index: HashMap<[u64; 3], u32, BuildHasherDefault<PositionHasher>>,
     corners: usize,
 }
 
 impl Welder {
-    fn new() -> Self {
+    /// A welder expecting about `triangles` triangles (closed meshes have half as many vertices).
+    fn new(triangles: usize) -> Self {
         Self {
             mesh: RawMesh::default(),
-            index: HashMap::new(),
+            index: HashMap::with_capacity_and_hasher(triangles / 2, BuildHasherDefault::default()),
             corners: 0,
         }
     }
@@ -122,7 +152,9 @@ fn parse_binary(
         .and_then(|c| c.try_into().ok())
         .map(u32::from_le_bytes)
         .ok_or_else(|| truncated("binary STL header and triangle count".into(), 0, DATA_START))?;
-    let mut welder = Welder::new();
+    // Capacity from what the data can hold, not from the (untrusted) count.
+    let available = bytes.len().saturating_sub(DATA_START) / RECORD_LEN;
+    let mut welder = Welder::new(available.min(count as usize));
     let mut record_bytes = bytes
         .get(DATA_START..)
         .unwrap_or_default()
@@ -175,7 +207,7 @@ enum AsciiState {
 }
 
 fn parse_ascii(bytes: &[u8], path: &Path, report: &mut LoadReport) -> Result<RawMesh, MeshIoError> {
-    let mut welder = Welder::new();
+    let mut welder = Welder::new(0);
     let mut state = AsciiState::OutsideSolid;
     let mut corners: Vec<u32> = Vec::new();
     let mut last_line = 0;
