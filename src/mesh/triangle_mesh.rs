@@ -132,15 +132,25 @@ impl TriangleMesh {
     /// Axis-aligned bounds `(min, max)`; `None` for a mesh without vertices.
     pub fn bounds(&self) -> Option<(Point3<f64>, Point3<f64>)> {
         let first = *self.vertices.first()?;
-        Some(self.vertices.iter().fold((first, first), |(lo, hi), v| (lo.inf(v), hi.sup(v))))
+        Some(
+            self.vertices
+                .iter()
+                .fold((first, first), |(lo, hi), v| (lo.inf(v), hi.sup(v))),
+        )
     }
 
     /// Appends another mesh (its indices shifted). Normals are kept only if both meshes have them.
     pub fn append(&mut self, other: &TriangleMesh) {
-        let keep_normals = self.normals.len() == self.vertices.len() && other.normals.len() == other.vertices.len();
+        let keep_normals = self.normals.len() == self.vertices.len()
+            && other.normals.len() == other.vertices.len();
         let offset = self.vertices.len() as u32;
         self.vertices.extend_from_slice(&other.vertices);
-        self.triangles.extend(other.triangles.iter().map(|t| [t[0] + offset, t[1] + offset, t[2] + offset]));
+        self.triangles.extend(
+            other
+                .triangles
+                .iter()
+                .map(|t| [t[0] + offset, t[1] + offset, t[2] + offset]),
+        );
         if keep_normals {
             self.normals.extend_from_slice(&other.normals);
         } else {

@@ -25,7 +25,12 @@ pub fn protocol_camera() -> PinholeCamera {
 
 /// Renders `views` views of `mesh` (object frame = world frame, metres). `category` labels the masks.
 /// Returns `None` if a non-empty view could not be drawn (a degenerate mesh).
-pub fn render_views(mesh: &TriangleMesh, category: &str, views: usize, rng: &mut impl Rng) -> Option<Vec<Frame>> {
+pub fn render_views(
+    mesh: &TriangleMesh,
+    category: &str,
+    views: usize,
+    rng: &mut impl Rng,
+) -> Option<Vec<Frame>> {
     let camera = protocol_camera();
     let mut scene = RayScene::new();
     scene.add(mesh, 1, [0.8, 0.8, 0.8]).ok()?;
@@ -38,7 +43,14 @@ pub fn render_views(mesh: &TriangleMesh, category: &str, views: usize, rng: &mut
             let eye = Point3::from(-(q * Vector3::z()) * CAMERA_DISTANCE_M);
             let world_from_camera = Isometry3::from_parts(Translation3::from(eye.coords), q);
             let hits = scene.render(&camera, &world_from_camera);
-            let depth = measure_depth(&SensorModel::exact(), &camera, &world_from_camera, &hits, 0, k as u64);
+            let depth = measure_depth(
+                &SensorModel::exact(),
+                &camera,
+                &world_from_camera,
+                &hits,
+                0,
+                k as u64,
+            );
             if depth.valid_count() == 0 {
                 continue;
             }
@@ -56,7 +68,11 @@ pub fn render_views(mesh: &TriangleMesh, category: &str, views: usize, rng: &mut
                 world_from_camera: Some(world_from_camera),
                 masks: Some(InstanceMasks {
                     labels,
-                    instances: vec![Instance { label: 1, category: category.to_string(), score: 1.0 }],
+                    instances: vec![Instance {
+                        label: 1,
+                        category: category.to_string(),
+                        score: 1.0,
+                    }],
                 }),
             });
             break;

@@ -188,8 +188,17 @@ impl Scene {
             pool.swap(i, rng.random_range(0..=i));
         }
         let (tw, td) = spec.table_size_m;
-        let mut placed: Vec<(Point3<f64>, f64)> = Vec::new();
-        let mut objects = Vec::new();
+        struct Candidate {
+            family: ShapeFamily,
+            shape_index: u64,
+            mesh: TriangleMesh,
+            rotation: UnitQuaternion<f64>,
+            min_z: f64,
+            radius: f64,
+            scale: f64,
+            albedo: [f32; 3],
+        }
+        let mut candidates = Vec::with_capacity(spec.objects);
         for k in 0..spec.objects {
             let family = pool[k % pool.len()];
             let shape_index = HELD_OUT_OFFSET + rng.random_range(0..10_000u64);
@@ -198,59 +207,78 @@ impl Scene {
                 name: "shape",
                 reason: "empty mesh".into(),
             })?;
-            let extent = hi - lo;
             let rotation = if spec.upright {
                 UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.random_range(0.0..TAU))
                     * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), FRAC_PI_2)
             } else {
-                let q = crate::geometry::pose::quaternion_from_xyzw([
-                    rng.random_range(-1.0..1.0),
-                    rng.random_range(-1.0..1.0),
-                    rng.random_range(-1.0..1.0),
-                    rng.random_range(-1.0..1.0),
-                ]);
-                q.unwrap_or_else(UnitQuaternion::identity)
+                crate::geometry::so3_grid::random_uniform_quaternion(&mut rng)
             };
             // Footprint: the rotated mesh's extent in the table plane.
             let rotated: Vec<Point3<f64>> = mesh.vertices.iter().map(|v| rotation * v).collect();
             let min_z = rotated.iter().map(|v| v.z).fold(f64::INFINITY, f64::min);
             let radius =
                 rotated.iter().map(|v| v.x.hypot(v.y)).fold(0.0, f64::max) + PLACEMENT_MARGIN_M;
+            let scale = (hi - lo).max() / (2.0 * NORMALIZED_EXTENT);
+            let albedo = albedo_for(family, &mut rng);
+            candidates.push(Candidate {
+                family,
+                shape_index,
+                mesh,
+                rotation,
+                min_z,
+                radius,
+                scale,
+                albedo,
+            });
+        }
+        // Largest footprints first: they are the hard ones to fit.
+        let mut order: Vec<usize> = (0..candidates.len()).collect();
+        order.sort_by(|&a, &b| candidates[b].radius.total_cmp(&candidates[a].radius));
+        let mut placed: Vec<(Point3<f64>, f64)> = Vec::new();
+        let mut positions = vec![Point3::origin(); candidates.len()];
+        for &k in &order {
+            let cand = &candidates[k];
+            let radius = cand.radius;
             let mut position = None;
-            for _ in 0..PLACEMENT_TRIES {
-                let (hx, hy) = (tw / 2.0 - radius, td / 2.0 - radius);
-                if hx <= 0.0 || hy <= 0.0 {
-                    break;
-                }
-                let c = Point3::new(rng.random_range(-hx..hx), rng.random_range(-hy..hy), 0.0);
-                if placed.iter().all(|(p, r)| (p - c).norm() > r + radius) {
-                    position = Some(c);
-                    break;
+            let (hx, hy) = (tw / 2.0 - radius, td / 2.0 - radius);
+            if hx > 0.0 && hy > 0.0 {
+                for _ in 0..PLACEMENT_TRIES {
+                    let c = Point3::new(rng.random_range(-hx..hx), rng.random_range(-hy..hy), 0.0);
+                    if placed.iter().all(|(p, r)| (p - c).norm() > r + radius) {
+                        position = Some(c);
+                        break;
+                    }
                 }
             }
             let Some(c) = position else {
                 return Err(SceneError::CannotPlace {
                     index: k,
-                    category: family.name().into(),
+                    category: cand.family.name().into(),
                     radius,
                     w: tw,
                     d: td,
                 });
             };
             placed.push((c, radius));
-            let world_from_object =
-                Isometry3::from_parts(Translation3::new(c.x, c.y, -min_z), rotation);
-            let scale = extent.max() / (2.0 * NORMALIZED_EXTENT);
-            objects.push(SceneObject {
-                id: k as u16 + 1,
-                family,
-                shape_index,
-                mesh,
-                world_from_object,
-                scale,
-                albedo: albedo_for(family, &mut rng),
-            });
+            positions[k] = c;
         }
+        let objects: Vec<SceneObject> = candidates
+            .into_iter()
+            .zip(positions)
+            .enumerate()
+            .map(|(k, (cand, c))| SceneObject {
+                id: k as u16 + 1,
+                family: cand.family,
+                shape_index: cand.shape_index,
+                world_from_object: Isometry3::from_parts(
+                    Translation3::new(c.x, c.y, -cand.min_z),
+                    cand.rotation,
+                ),
+                mesh: cand.mesh,
+                scale: cand.scale,
+                albedo: cand.albedo,
+            })
+            .collect();
         let mut ray_scene = RayScene::new();
         for o in &objects {
             let mut m = o.mesh.clone();

@@ -39,8 +39,11 @@ pub struct WindingNumber {
 impl WindingNumber {
     /// Builds the hierarchy.
     pub fn new(mesh: &TriangleMesh) -> Self {
-        let mut triangles: Vec<[Point3<f64>; 3]> =
-            mesh.triangles.iter().filter_map(|t| mesh.corners(t)).collect();
+        let mut triangles: Vec<[Point3<f64>; 3]> = mesh
+            .triangles
+            .iter()
+            .filter_map(|t| mesh.corners(t))
+            .collect();
         let mut nodes = Vec::new();
         if !triangles.is_empty() {
             let n = triangles.len();
