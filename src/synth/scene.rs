@@ -430,14 +430,28 @@ impl Scene {
         }
         if let (Some(w), Some(p)) = (mcap_writer, mcap) {
             w.finish()?;
-            // The MCAP's ground truth and meshes sit beside it: NAME.groundtruth.json, NAME.meshes/.
+            // The MCAP's ground truth sits beside it as NAME.groundtruth.json. Its meshes are the folder's when
+            // the folder was written next to it, else NAME.meshes/.
             let stem = p
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
                 .unwrap_or_default();
             let dir = p.parent().unwrap_or(Path::new("."));
-            let gt = self.ground_truth(&format!("{stem}.meshes"));
-            write_ground_truth_named(dir, &format!("{stem}.groundtruth.json"), &gt, &self.objects)?;
+            let shared = folder
+                .filter(|f| f.parent().unwrap_or(Path::new(".")) == dir)
+                .and_then(|f| f.file_name());
+            let gt_name = format!("{stem}.groundtruth.json");
+            match shared {
+                Some(folder_name) => {
+                    let gt =
+                        self.ground_truth(&format!("{}/meshes", folder_name.to_string_lossy()));
+                    write_ground_truth_named(dir, &gt_name, &gt, &[])?;
+                }
+                None => {
+                    let gt = self.ground_truth(&format!("{stem}.meshes"));
+                    write_ground_truth_named(dir, &gt_name, &gt, &self.objects)?;
+                }
+            }
             written.push(p.to_path_buf());
         }
         Ok(written)
