@@ -6,10 +6,12 @@
 //! - [`io`]: posed RGB-D sequences (MCAP with ROS 2 CDR messages, folders, TUM RGB-D, Redwood `.log`).
 //! - [`geometry`]: pinhole cameras (OpenCV optical frame), frame-named poses, the SO(3) grid.
 //! - [`shape`]: signed distance field grids in the normalized object frame.
+//! - [`render`]: the differentiable sphere-tracing depth renderer of an SDF grid.
 //!
 //! Conventions: SI units (metres, radians); every camera frame in a public type is the OpenCV optical
 //! frame (x right, y down, z forward); poses are named `target_from_source`.
 
 pub mod geometry;
 pub mod io;
+pub mod render;
 pub mod shape;
