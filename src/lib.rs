@@ -5,8 +5,10 @@
 //!
 //! - [`io`]: posed RGB-D sequences (MCAP with ROS 2 CDR messages, folders, TUM RGB-D, Redwood `.log`).
 //! - [`geometry`]: pinhole cameras (OpenCV optical frame), frame-named poses, the SO(3) grid.
-//! - [`shape`]: signed distance field grids in the normalized object frame.
-//! - [`mesh`]: triangle meshes of the fitted SDFs (marching cubes).
+//! - [`shape`]: signed distance field grids, the SDF VAE (burn) and its fast CPU decoder.
+//! - [`render`]: the differentiable sphere-tracing depth renderer of an SDF grid.
+//! - [`mesh`]: triangle meshes: marching cubes of fitted SDFs, mesh file reading and writing.
+//! - [`synth`]: procedural shapes, mesh → SDF, synthetic posed RGB-D sequences with ground truth.
 //!
 //! Conventions: SI units (metres, radians); every camera frame in a public type is the OpenCV optical
 //! frame (x right, y down, z forward); poses are named `target_from_source`.
@@ -14,5 +16,6 @@
 pub mod geometry;
 pub mod io;
 pub mod mesh;
+pub mod render;
 pub mod shape;
 pub mod synth;
