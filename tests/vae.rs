@@ -381,3 +381,12 @@ fn fast_decoder_rejects_bad_input() {
     let (_, tape) = fast.forward_with_tape(&Z).unwrap();
     assert!(fast.backward(&tape, &[0.0; 10]).is_err());
 }
+
+#[test]
+fn state_dict_round_trips_through_the_burn_module() {
+    let config = sdfest::shape::VaeConfig::default();
+    let device = burn::prelude::Device::flex();
+    let dict = sdfest::shape::checkpoint::deterministic_state_dict(&config).unwrap();
+    let vae = sdfest::shape::SdfVae::from_state_dict(&dict, &config, &device).unwrap();
+    assert_eq!(vae.to_state_dict(&config).unwrap(), dict);
+}

@@ -510,3 +510,86 @@ pub fn load_decoder_safetensors(
         .map_err(|e| store_error("loading", path, e))?;
     Ok(decoder)
 }
+
+fn read_tensor<const D: usize>(key: &str, t: Tensor<D>) -> Result<Vec<f32>, CheckpointError> {
+    t.into_data()
+        .try_into_vec::<f32>()
+        .map_err(|e| CheckpointError::Entry {
+            key: key.to_string(),
+            message: format!("{e:?}"),
+        })
+}
+
+impl SdfVae {
+    /// The weights as a full-VAE PyTorch-layout state dict (keys and order of [`vae_keys`]), the inverse of
+    /// [`SdfVae::from_state_dict`].
+    pub fn to_state_dict(&self, config: &VaeConfig) -> Result<StateDict, CheckpointError> {
+        let mut values: Vec<Vec<f32>> = Vec::new();
+        let conv = |c: &burn::nn::conv::Conv3d,
+                    key: &str,
+                    out: &mut Vec<Vec<f32>>|
+         -> Result<(), CheckpointError> {
+            out.push(read_tensor(key, c.weight.val())?);
+            let b = c.bias.as_ref().ok_or_else(|| CheckpointError::Entry {
+                key: key.to_string(),
+                message: "no bias".into(),
+            })?;
+            out.push(read_tensor(key, b.val())?);
+            Ok(())
+        };
+        let linear = |l: &burn::nn::Linear,
+                      key: &str,
+                      out: &mut Vec<Vec<f32>>|
+         -> Result<(), CheckpointError> {
+            // burn (in, out) → PyTorch (out, in).
+            out.push(read_tensor(key, l.weight.val().transpose())?);
+            let b = l.bias.as_ref().ok_or_else(|| CheckpointError::Entry {
+                key: key.to_string(),
+                message: "no bias".into(),
+            })?;
+            out.push(read_tensor(key, b.val())?);
+            Ok(())
+        };
+        for c in &self.encoder.features {
+            conv(c, "encoder._features", &mut values)?;
+        }
+        linear(
+            &self.encoder.linear_means,
+            "encoder.linear_means",
+            &mut values,
+        )?;
+        linear(
+            &self.encoder.linear_log_var,
+            "encoder.linear_log_var",
+            &mut values,
+        )?;
+        for l in &self.decoder.fc_layers {
+            linear(l, "decoder._fc_layers", &mut values)?;
+        }
+        for c in &self.decoder.conv_layers {
+            conv(c, "decoder._conv_layers", &mut values)?;
+        }
+        let keys = vae_keys(config);
+        if keys.len() != values.len() {
+            return Err(CheckpointError::Entry {
+                key: "state dict".into(),
+                message: format!("{} tensors for {} keys", values.len(), keys.len()),
+            });
+        }
+        let entries = keys
+            .into_iter()
+            .zip(values)
+            .map(|((key, shape), values)| {
+                if values.len() == shape.iter().product::<usize>() {
+                    Ok(StateEntry { key, shape, values })
+                } else {
+                    Err(CheckpointError::Entry {
+                        key,
+                        message: format!("{} values for shape {shape:?}", values.len()),
+                    })
+                }
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(StateDict { entries })
+    }
+}

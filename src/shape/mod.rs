@@ -3,6 +3,7 @@
 pub mod checkpoint;
 pub mod fast_decoder;
 mod grid;
+pub mod registry;
 pub mod vae;
 
 pub use checkpoint::{

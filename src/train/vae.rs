@@ -1,0 +1,361 @@
+//! `sdfest train vae`: trains the SDF VAE of one category on an SDF dataset (SPEC §1.3): Adam lr 1e-3,
+//! batch 16, loss `10·L2_small + 1·L2_large + 1·L_pc + w·KLD` (sums, δ = 0.1; the KLD weight is 0 during
+//! the first 1000 iterations and 3 after; L_pc evaluates the reconstruction at surface points rendered
+//! from the target under a random rotation). Checkpoints, a JSON-lines log and `--resume`; deterministic
+//! for a seed (every iteration draws from its own seeded RNG, so a resumed run continues identically).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::prelude::Device;
+use nalgebra::{Point3, Translation3};
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::adam::Adam;
+use crate::geometry::so3_grid::random_uniform_quaternion;
+use crate::geometry::{PinholeCamera, Similarity};
+use crate::render::render_depth;
+use crate::shape::fast_vae::{FastVae, VaeLossTerms, VaeSample};
+use crate::shape::{SdfGrid, SdfVae, StateDict, VaeConfig, load_pytorch_vae, load_vae_safetensors, save_safetensors};
+use crate::synth::dataset::{ShapeDataset, Split, shape_seed};
+
+/// Distance of the target from the camera in the surface-point render, normalized units (SPEC §1.3).
+const PC_RENDER_DISTANCE: f64 = 5.0;
+/// Relative hit threshold of the surface-point render (SPEC §1.3).
+const PC_RENDER_THRESHOLD: f64 = 0.01;
+/// File names inside a run folder.
+const CHECKPOINT_DIR: &str = "checkpoint";
+const LOG_FILE: &str = "log.jsonl";
+/// Final weights file name.
+pub const VAE_WEIGHTS: &str = "vae.safetensors";
+
+/// Errors of VAE training.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// File system error.
+    #[error("cannot {action} {}: {source}", path.display())]
+    Io {
+        /// What was attempted.
+        action: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// Underlying error.
+        source: std::io::Error,
+    },
+    /// The dataset cannot be used.
+    #[error(transparent)]
+    Dataset(#[from] crate::synth::dataset::DatasetError),
+    /// Weights cannot be read or written.
+    #[error(transparent)]
+    Checkpoint(#[from] crate::shape::CheckpointError),
+    /// The loss or gradient computation failed.
+    #[error("iteration {iteration}: {reason}")]
+    Step {
+        /// Iteration.
+        iteration: u64,
+        /// Why.
+        reason: String,
+    },
+    /// A checkpoint does not belong to this run.
+    #[error("{}: {reason}", path.display())]
+    BadCheckpoint {
+        /// The checkpoint.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// Invalid settings.
+    #[error("invalid setting {name}: {reason}")]
+    Setting {
+        /// The setting.
+        name: &'static str,
+        /// Why.
+        reason: String,
+    },
+}
+
+fn io_err(action: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
+    move |source| TrainError::Io { action, path: path.to_path_buf(), source }
+}
+
+/// Settings of a VAE training run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VaeTrainConfig {
+    /// SDF dataset folder (`sdfest synth shapes` or `sdfest sdf`).
+    pub dataset: PathBuf,
+    /// Run folder: checkpoints, log and the final `vae.safetensors`.
+    pub out: PathBuf,
+    /// Iterations to reach (a resumed run continues to this count).
+    pub iterations: u64,
+    /// Samples per batch.
+    pub batch_size: usize,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Seed.
+    pub seed: u64,
+    /// Checkpoint interval, iterations.
+    pub checkpoint_every: u64,
+    /// Log interval, iterations.
+    pub log_every: u64,
+    /// Iterations with KLD weight 0 (a step, not a ramp).
+    pub warm_up_iterations: u64,
+    /// KLD weight after the warm-up.
+    pub kld_weight: f32,
+    /// Weights to start from: a PyTorch SDFEst checkpoint (`.pt`) or our `.safetensors` (fine-tuning).
+    pub init: Option<PathBuf>,
+}
+
+impl Default for VaeTrainConfig {
+    fn default() -> Self {
+        Self {
+            dataset: PathBuf::new(),
+            out: PathBuf::new(),
+            iterations: 100_000,
+            batch_size: 16,
+            learning_rate: 1e-3,
+            seed: 0,
+            checkpoint_every: 500,
+            log_every: 10,
+            warm_up_iterations: 1000,
+            kld_weight: 3.0,
+            init: None,
+        }
+    }
+}
+
+/// One line of `log.jsonl`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LogLine {
+    /// Iteration (1-based, after the step).
+    pub iteration: u64,
+    /// Loss terms of the batch (sums).
+    pub l2_small: f64,
+    /// Squared error where |target| ≥ δ.
+    pub l2_large: f64,
+    /// Surface-point term.
+    pub pc: f64,
+    /// KL divergence.
+    pub kld: f64,
+    /// Weighted total.
+    pub total: f64,
+    /// Wall time since the run (or resume) started, seconds.
+    pub seconds: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct CheckpointState {
+    iteration: u64,
+    config: VaeTrainConfig,
+    adam_lr: f64,
+    adam_step: u64,
+}
+
+/// What a finished (or stopped) run did.
+#[derive(Debug, Clone)]
+pub struct TrainSummary {
+    /// Iteration reached.
+    pub iteration: u64,
+    /// Iterations run in this call.
+    pub iterations_run: u64,
+    /// Wall time of this call, seconds.
+    pub seconds: f64,
+    /// Last logged losses.
+    pub last: Option<LogLine>,
+    /// Final weights file.
+    pub weights: PathBuf,
+}
+
+/// The camera of the surface-point render: 640×480, fx = fy = 320, centred (SPEC §1.3).
+pub fn pc_render_camera() -> PinholeCamera {
+    PinholeCamera::new(640, 480, 320.0, 320.0, 319.5, 239.5)
+}
+
+/// Surface points of `sdf` in normalized object coordinates: rendered at 5 units in front of the camera
+/// under `rotation`, with scale 1 and the relative threshold 0.01, back-projected, moved to the object frame.
+pub fn surface_points(sdf: &SdfGrid, rotation: nalgebra::UnitQuaternion<f64>) -> Vec<[f32; 3]> {
+    let camera = pc_render_camera();
+    let camera_from_object = Similarity::new(
+        nalgebra::Isometry3::from_parts(Translation3::new(0.0, 0.0, PC_RENDER_DISTANCE), rotation),
+        1.0,
+    );
+    let Ok(rendering) = render_depth(sdf, &camera, &camera_from_object, PC_RENDER_THRESHOLD) else {
+        return Vec::new();
+    };
+    let w = camera.width;
+    rendering
+        .depth
+        .data
+        .iter()
+        .enumerate()
+        .filter(|(_, d)| **d > 0.0)
+        .map(|(i, &d)| {
+            let p = camera.backproject((i as u32 % w) as f64, (i as u32 / w) as f64, d as f64);
+            let o = camera_from_object.inverse_transform_point(&Point3::from(p.coords));
+            [o.x as f32, o.y as f32, o.z as f32]
+        })
+        .collect()
+}
+
+/// The training indices of iteration `it` (1-based): epochs are seeded permutations of the training set,
+/// batches are consecutive slices (drop-last).
+fn batch_indices(n: usize, batch: usize, seed: u64, it: u64) -> Vec<usize> {
+    let per_epoch = (n / batch).max(1) as u64;
+    let epoch = (it - 1) / per_epoch;
+    let k = ((it - 1) % per_epoch) as usize;
+    let mut perm: Vec<usize> = (0..n).collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(shape_seed(seed ^ 0xE90C, epoch));
+    for i in (1..n).rev() {
+        perm.swap(i, rng.random_range(0..=i));
+    }
+    perm.into_iter().cycle().skip(k * batch).take(batch).collect()
+}
+
+fn standard_normal(rng: &mut impl Rng) -> f32 {
+    let u1: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
+    let u2: f64 = rng.random();
+    ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+}
+
+fn initial_weights(config: &VaeTrainConfig, vae_config: &VaeConfig, device: &Device) -> Result<StateDict, TrainError> {
+    let vae = match &config.init {
+        Some(p) if p.extension().is_some_and(|e| e == "pt" || e == "pth") => load_pytorch_vae(p, vae_config, device)?,
+        Some(p) => load_vae_safetensors(p, vae_config, device)?,
+        None => SdfVae::new(vae_config, device).map_err(crate::shape::CheckpointError::from)?,
+    };
+    Ok(vae.to_state_dict(vae_config)?)
+}
+
+fn save_weights(state: &StateDict, vae_config: &VaeConfig, device: &Device, path: &Path) -> Result<(), TrainError> {
+    let vae = SdfVae::from_state_dict(state, vae_config, device)?;
+    let tmp = path.with_extension("partial.safetensors");
+    save_safetensors(&vae, &tmp)?;
+    std::fs::rename(&tmp, path).map_err(io_err("rename into", path))
+}
+
+fn write_checkpoint(run: &Path, state: &StateDict, adam: &Adam, meta: &CheckpointState, vae_config: &VaeConfig, device: &Device) -> Result<(), TrainError> {
+    let final_dir = run.join(CHECKPOINT_DIR);
+    let staging = run.join(format!("{CHECKPOINT_DIR}.partial"));
+    if staging.exists() {
+        std::fs::remove_dir_all(&staging).map_err(io_err("remove", &staging))?;
+    }
+    std::fs::create_dir_all(&staging).map_err(io_err("create", &staging))?;
+    save_weights(state, vae_config, device, &staging.join("weights.safetensors"))?;
+    let adam_path = staging.join("adam.bin");
+    std::fs::write(&adam_path, adam.to_bytes()).map_err(io_err("write", &adam_path))?;
+    let meta_path = staging.join("state.json");
+    let json = serde_json::to_string_pretty(meta).map_err(|e| TrainError::BadCheckpoint { path: meta_path.clone(), reason: e.to_string() })?;
+    std::fs::write(&meta_path, json).map_err(io_err("write", &meta_path))?;
+    // Swap in the new checkpoint; the old one is removed only after the new one is in place.
+    let old = run.join(format!("{CHECKPOINT_DIR}.old"));
+    if final_dir.exists() {
+        if old.exists() {
+            std::fs::remove_dir_all(&old).map_err(io_err("remove", &old))?;
+        }
+        std::fs::rename(&final_dir, &old).map_err(io_err("rename", &final_dir))?;
+    }
+    std::fs::rename(&staging, &final_dir).map_err(io_err("rename into", &final_dir))?;
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(io_err("remove", &old))?;
+    }
+    Ok(())
+}
+
+fn read_checkpoint(run: &Path, vae_config: &VaeConfig, device: &Device) -> Result<(StateDict, Adam, CheckpointState), TrainError> {
+    let dir = run.join(CHECKPOINT_DIR);
+    let meta_path = dir.join("state.json");
+    let text = std::fs::read_to_string(&meta_path).map_err(io_err("read", &meta_path))?;
+    let meta: CheckpointState = serde_json::from_str(&text).map_err(|e| TrainError::BadCheckpoint { path: meta_path.clone(), reason: e.to_string() })?;
+    let vae = load_vae_safetensors(dir.join("weights.safetensors"), vae_config, device)?;
+    let state = vae.to_state_dict(vae_config)?;
+    let adam_path = dir.join("adam.bin");
+    let bytes = std::fs::read(&adam_path).map_err(io_err("read", &adam_path))?;
+    let sizes: Vec<usize> = state.entries.iter().map(|e| e.values.len()).collect();
+    let adam = Adam::from_bytes(meta.adam_lr, meta.adam_step, &sizes, &bytes)
+        .ok_or_else(|| TrainError::BadCheckpoint { path: adam_path.clone(), reason: "optimizer state does not match the model".into() })?;
+    Ok((state, adam, meta))
+}
+
+/// Runs (or resumes) VAE training to `config.iterations`. `progress(iteration, last_log)` after each step.
+pub fn train_vae(config: &VaeTrainConfig, resume: bool, progress: &dyn Fn(u64, Option<&LogLine>)) -> Result<TrainSummary, TrainError> {
+    if config.batch_size == 0 {
+        return Err(TrainError::Setting { name: "batch_size", reason: "must be at least 1".into() });
+    }
+    let dataset = ShapeDataset::open(&config.dataset)?;
+    let vae_config = VaeConfig { resolution: dataset.manifest.resolution, ..VaeConfig::default() };
+    vae_config.validate().map_err(|e| TrainError::Setting { name: "dataset resolution", reason: e.to_string() })?;
+    let entries = dataset.entries(Split::Train);
+    if entries.len() < config.batch_size {
+        return Err(TrainError::Setting {
+            name: "dataset",
+            reason: format!("{} training shapes, fewer than one batch of {}", entries.len(), config.batch_size),
+        });
+    }
+    let targets: Vec<SdfGrid> = entries.iter().map(|e| dataset.load(e)).collect::<Result<_, _>>()?;
+    let device = Device::flex();
+    std::fs::create_dir_all(&config.out).map_err(io_err("create", &config.out))?;
+    let (mut state, mut adam, start_iteration) = if resume && config.out.join(CHECKPOINT_DIR).join("state.json").is_file() {
+        let (state, adam, meta) = read_checkpoint(&config.out, &vae_config, &device)?;
+        (state, adam, meta.iteration)
+    } else {
+        let state = initial_weights(config, &vae_config, &device)?;
+        let sizes: Vec<usize> = state.entries.iter().map(|e| e.values.len()).collect();
+        (state, Adam::new(config.learning_rate, &sizes), 0)
+    };
+    let log_path = config.out.join(LOG_FILE);
+    let mut log = std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(io_err("open", &log_path))?;
+    let started = Instant::now();
+    let mut last = None;
+    let mut it = start_iteration;
+    while it < config.iterations {
+        it += 1;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(shape_seed(config.seed, it));
+        let picks = batch_indices(targets.len(), config.batch_size, config.seed, it);
+        let eps: Vec<[f32; 8]> = picks.iter().map(|_| std::array::from_fn(|_| standard_normal(&mut rng))).collect();
+        let rotations: Vec<_> = picks.iter().map(|_| random_uniform_quaternion(&mut rng)).collect();
+        let points: Vec<Vec<[f32; 3]>> = picks.par_iter().zip(&rotations).map(|(&i, q)| surface_points(&targets[i], *q)).collect();
+        let batch: Vec<VaeSample> = picks
+            .iter()
+            .zip(&eps)
+            .zip(&points)
+            .map(|((&i, e), p)| VaeSample { target: &targets[i], eps: *e, surface_points: p })
+            .collect();
+        let kld_weight = if it <= config.warm_up_iterations { 0.0 } else { config.kld_weight };
+        let model = FastVae::from_state_dict(&state).map_err(|e| TrainError::Step { iteration: it, reason: e.to_string() })?;
+        let (terms, grads): (VaeLossTerms, StateDict) =
+            model.loss_and_gradients(&batch, kld_weight).map_err(|e| TrainError::Step { iteration: it, reason: e.to_string() })?;
+        let grad_refs: Vec<&[f32]> = grads.entries.iter().map(|e| e.values.as_slice()).collect();
+        let mut param_refs: Vec<&mut [f32]> = state.entries.iter_mut().map(|e| e.values.as_mut_slice()).collect();
+        adam.update(&mut param_refs, &grad_refs).map_err(|e| TrainError::Step { iteration: it, reason: e.to_string() })?;
+        if it % config.log_every == 0 || it == config.iterations {
+            let line = LogLine {
+                iteration: it,
+                l2_small: terms.l2_small,
+                l2_large: terms.l2_large,
+                pc: terms.pc,
+                kld: terms.kld,
+                total: terms.total,
+                seconds: started.elapsed().as_secs_f64(),
+            };
+            let json = serde_json::to_string(&line).map_err(|e| TrainError::Step { iteration: it, reason: e.to_string() })?;
+            writeln!(log, "{json}").map_err(io_err("write", &log_path))?;
+            last = Some(line);
+        }
+        if it % config.checkpoint_every == 0 || it == config.iterations {
+            let meta = CheckpointState { iteration: it, config: config.clone(), adam_lr: adam.lr, adam_step: adam.step };
+            write_checkpoint(&config.out, &state, &adam, &meta, &vae_config, &device)?;
+        }
+        progress(it, last.as_ref());
+    }
+    let weights = config.out.join(VAE_WEIGHTS);
+    save_weights(&state, &vae_config, &device, &weights)?;
+    Ok(TrainSummary {
+        iteration: it,
+        iterations_run: it - start_iteration,
+        seconds: started.elapsed().as_secs_f64(),
+        last,
+        weights,
+    })
+}
