@@ -17,5 +17,6 @@ pub mod geometry;
 pub mod io;
 pub mod mesh;
 pub mod render;
+pub mod segment;
 pub mod shape;
 pub mod synth;

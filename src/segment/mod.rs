@@ -1,0 +1,346 @@
+//! Per-frame detections: from the recording's instance masks when it has them, else from the embedded
+//! default detector — a support plane fitted by RANSAC to the back-projected depth and Euclidean clusters of
+//! the points standing on it (kd-tree), each cluster a detection without a category.
+
+pub mod cluster;
+pub mod plane;
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::{Point3, Vector3};
+
+use crate::io::{Frame, LabelImage};
+pub use plane::{Plane, RansacSettings, ransac_plane};
+
+/// One detected object instance in a frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detection {
+    /// Its value in the frame's label image.
+    pub label: u16,
+    /// Category, if known (from the recording, or `--category`).
+    pub category: Option<String>,
+    /// Confidence in [0, 1].
+    pub score: f32,
+    /// Mask pixels with valid depth.
+    pub pixels: usize,
+}
+
+/// The detections of one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameDetections {
+    /// Index of the frame in its sequence.
+    pub frame: usize,
+    /// Instance labels per pixel (0 = none).
+    pub labels: LabelImage,
+    /// Detections, one per label.
+    pub detections: Vec<Detection>,
+    /// The support plane in the camera frame (OpenCV, metres; normal toward the camera), when the embedded
+    /// detector found one.
+    pub support_plane: Option<Plane>,
+}
+
+/// Errors of the embedded detector.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SegmentError {
+    /// Too little valid depth.
+    #[error("frame {frame}: only {valid} valid depth pixels, too few to find a support plane")]
+    TooLittleDepth {
+        /// Frame index.
+        frame: usize,
+        /// Valid pixels.
+        valid: usize,
+    },
+    /// No plane with enough inliers.
+    #[error(
+        "frame {frame}: no support plane found ({inliers} of {points} points on the best plane, at least {min_fraction:.0} % needed)"
+    )]
+    NoPlane {
+        /// Frame index.
+        frame: usize,
+        /// Inliers of the best plane.
+        inliers: usize,
+        /// Points tried.
+        points: usize,
+        /// Required fraction, percent.
+        min_fraction: f64,
+    },
+}
+
+/// Settings of the embedded detector (metres unless noted).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectorSettings {
+    /// Pixel stride for the point cloud (speed).
+    pub stride: u32,
+    /// RANSAC settings.
+    pub ransac: RansacSettings,
+    /// Smallest fraction of points on the support plane.
+    pub min_plane_fraction: f64,
+    /// Points lower than this above the plane belong to it.
+    pub min_height: f64,
+    /// Points higher than this above the plane are background (walls, people).
+    pub max_height: f64,
+    /// A point must stand over the plane: a plane inlier within this distance of its foot.
+    pub support_margin: f64,
+    /// Neighbour distance of Euclidean clustering.
+    pub cluster_radius: f64,
+    /// Smallest cluster (strided points).
+    pub min_cluster_points: usize,
+    /// Largest cluster extent (bounding-box diagonal); larger clusters are not objects.
+    pub max_extent: f64,
+    /// Depth beyond this is ignored, metres (farther than the fitting's 2 m far field: a table is often
+    /// seen from farther away than its objects are fitted from).
+    pub far_field: f64,
+    /// Planes tried (sequential RANSAC); the one with the most object points standing on it wins.
+    pub max_planes: usize,
+    /// Expected up direction in the camera frame, if known (e.g. from a z-up world); planes more than
+    /// [`MAX_PLANE_TILT_DEG`] off it are rejected.
+    pub up_hint: Option<Vector3<f64>>,
+}
+
+/// Planes whose normals make a larger angle than 45° with the support's are walls (|cos| below this).
+const WALL_COS: f64 = std::f64::consts::FRAC_1_SQRT_2;
+
+/// Largest angle between the support plane's normal and the up hint, degrees.
+pub const MAX_PLANE_TILT_DEG: f64 = 30.0;
+
+impl Default for DetectorSettings {
+    fn default() -> Self {
+        Self {
+            stride: 2,
+            ransac: RansacSettings::default(),
+            min_plane_fraction: 0.04,
+            min_height: 0.01,
+            max_height: 0.45,
+            support_margin: 0.04,
+            cluster_radius: 0.015,
+            min_cluster_points: 60,
+            max_extent: 0.6,
+            far_field: 4.0,
+            up_hint: None,
+            max_planes: 5,
+        }
+    }
+}
+
+/// The detections of a frame from its recorded instance masks, if it has any.
+pub fn from_masks(frame: &Frame) -> Option<FrameDetections> {
+    let masks = frame.masks.as_ref()?;
+    let mut counts = std::collections::HashMap::new();
+    for (&l, &d) in masks.labels.data.iter().zip(&frame.depth.data) {
+        if l != 0 && d > 0.0 {
+            *counts.entry(l).or_insert(0usize) += 1;
+        }
+    }
+    let detections = masks
+        .instances
+        .iter()
+        .map(|i| Detection {
+            label: i.label,
+            category: (!i.category.is_empty()).then(|| i.category.clone()),
+            score: i.score,
+            pixels: counts.get(&i.label).copied().unwrap_or(0),
+        })
+        .collect();
+    Some(FrameDetections {
+        frame: frame.index,
+        labels: masks.labels.clone(),
+        detections,
+        support_plane: None,
+    })
+}
+
+/// Clusters (indices into `points`) of the points standing on `plane` (normal toward the camera) that are
+/// object-sized.
+fn objects_on(
+    plane: &Plane,
+    points: &[Point3<f64>],
+    walls: &[Plane],
+    settings: &DetectorSettings,
+) -> Vec<Vec<usize>> {
+    let support: Vec<[f64; 3]> = points
+        .iter()
+        .filter(|p| plane.distance(p).abs() < settings.ransac.inlier_distance)
+        .map(|p| [p.x, p.y, p.z])
+        .collect();
+    if support.is_empty() {
+        return Vec::new();
+    }
+    let support_tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&support);
+    let margin2 = settings.support_margin * settings.support_margin;
+    let mut above = Vec::new();
+    let mut index = Vec::new();
+    for (i, p) in points.iter().enumerate() {
+        let height = plane.distance(p);
+        if height < settings.min_height || height > settings.max_height {
+            continue;
+        }
+        if walls
+            .iter()
+            .any(|w| w.distance(p).abs() < settings.ransac.inlier_distance)
+        {
+            continue;
+        }
+        let foot = p - plane.normal * height;
+        if support_tree
+            .nearest_one::<SquaredEuclidean>(&[foot.x, foot.y, foot.z])
+            .distance
+            > margin2
+        {
+            continue;
+        }
+        above.push(*p);
+        index.push(i);
+    }
+    cluster::euclidean_clusters(&above, settings.cluster_radius, settings.min_cluster_points)
+        .into_iter()
+        .filter(|members| {
+            let (lo, hi) = members.iter().fold(
+                (
+                    Vector3::repeat(f64::INFINITY),
+                    Vector3::repeat(f64::NEG_INFINITY),
+                ),
+                |(lo, hi), &i| (lo.inf(&above[i].coords), hi.sup(&above[i].coords)),
+            );
+            (hi - lo).norm() <= settings.max_extent
+        })
+        .map(|members| members.into_iter().map(|i| index[i]).collect())
+        .collect()
+}
+
+/// The embedded detector: support plane + Euclidean clusters of the points standing on it.
+pub fn detect_on_support(
+    frame: &Frame,
+    settings: &DetectorSettings,
+) -> Result<FrameDetections, SegmentError> {
+    let cam = &frame.camera;
+    let (w, h) = (frame.depth.width, frame.depth.height);
+    let stride = settings.stride.max(1);
+    let mut points = Vec::new();
+    let mut pixels = Vec::new();
+    for v in (0..h).step_by(stride as usize) {
+        for u in (0..w).step_by(stride as usize) {
+            let d = frame.depth.get(u, v) as f64;
+            if d > 0.0 && d <= settings.far_field {
+                points.push(cam.backproject(u as f64, v as f64, d));
+                pixels.push((u, v));
+            }
+        }
+    }
+    if points.len() < 100 {
+        return Err(SegmentError::TooLittleDepth {
+            frame: frame.index,
+            valid: points.len(),
+        });
+    }
+    let cos_tilt = MAX_PLANE_TILT_DEG.to_radians().cos();
+    let accept = |p: &Plane| {
+        settings
+            .up_hint
+            .is_none_or(|up| p.normal.dot(&up).abs() >= cos_tilt)
+    };
+    // Sequential RANSAC: the dominant planes of the view (table, floor, walls, panels).
+    let mut remaining: Vec<usize> = (0..points.len()).collect();
+    let mut planes: Vec<Plane> = Vec::new();
+    let mut best_inliers = 0;
+    for attempt in 0..settings.max_planes.max(1) {
+        let subset: Vec<Point3<f64>> = remaining.iter().map(|&i| points[i]).collect();
+        let ransac = RansacSettings {
+            seed: settings.ransac.seed + attempt as u64,
+            ..settings.ransac
+        };
+        let Some((mut plane, flags)) = ransac_plane(&subset, &ransac, |_| true) else {
+            break;
+        };
+        let inliers = flags.iter().filter(|f| **f).count();
+        best_inliers = best_inliers.max(inliers);
+        if (inliers as f64) < settings.min_plane_fraction * points.len() as f64 {
+            break;
+        }
+        // Normal toward the camera (the camera centre is the origin).
+        if plane.distance(&Point3::origin()) < 0.0 {
+            plane = plane.flipped();
+        }
+        planes.push(plane);
+        remaining = remaining
+            .into_iter()
+            .zip(flags)
+            .filter(|(_, f)| !f)
+            .map(|(i, _)| i)
+            .collect();
+        if remaining.len() < 100 {
+            break;
+        }
+    }
+    // The support is the acceptable plane with the most object points standing on it; points on the other,
+    // steep planes (walls, panels behind the objects) are not objects.
+    let mut best: Option<(usize, Plane, Vec<Vec<usize>>)> = None;
+    for (k, plane) in planes.iter().enumerate() {
+        if !accept(plane) {
+            continue;
+        }
+        let walls: Vec<Plane> = planes
+            .iter()
+            .enumerate()
+            .filter(|(j, p)| *j != k && p.normal.dot(&plane.normal).abs() < WALL_COS)
+            .map(|(_, p)| *p)
+            .collect();
+        let clusters = objects_on(plane, &points, &walls, settings);
+        let score: usize = clusters.iter().map(|c| c.len()).sum();
+        if best.as_ref().is_none_or(|(s, _, _)| score > *s) {
+            best = Some((score, *plane, clusters));
+        }
+    }
+    let Some((_, plane, clusters)) = best else {
+        return Err(SegmentError::NoPlane {
+            frame: frame.index,
+            inliers: best_inliers,
+            points: points.len(),
+            min_fraction: 100.0 * settings.min_plane_fraction,
+        });
+    };
+    let mut coarse =
+        vec![0u16; (w as usize).div_ceil(stride as usize) * (h as usize).div_ceil(stride as usize)];
+    let cw = (w as usize).div_ceil(stride as usize);
+    let mut detections = Vec::new();
+    for members in clusters {
+        if detections.len() >= u16::MAX as usize - 1 {
+            break;
+        }
+        let label = detections.len() as u16 + 1;
+        for &i in &members {
+            let (u, v) = pixels[i];
+            coarse[(v / stride) as usize * cw + (u / stride) as usize] = label;
+        }
+        detections.push(Detection {
+            label,
+            category: None,
+            score: 1.0,
+            pixels: 0,
+        });
+    }
+    // Full-resolution mask: valid pixels above the plane take the label of their strided cell.
+    let mut labels = LabelImage {
+        width: w,
+        height: h,
+        data: vec![0; (w * h) as usize],
+    };
+    for v in 0..h {
+        for u in 0..w {
+            let l = coarse[(v / stride) as usize * cw + (u / stride) as usize];
+            let d = frame.depth.get(u, v) as f64;
+            if l == 0 || d <= 0.0 || d > settings.far_field {
+                continue;
+            }
+            let height = plane.distance(&cam.backproject(u as f64, v as f64, d));
+            if height >= settings.min_height && height <= settings.max_height {
+                labels.data[(v * w + u) as usize] = l;
+                detections[l as usize - 1].pixels += 1;
+            }
+        }
+    }
+    Ok(FrameDetections {
+        frame: frame.index,
+        labels,
+        detections,
+        support_plane: Some(plane),
+    })
+}
