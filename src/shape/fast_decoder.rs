@@ -10,15 +10,21 @@
 //!   registers, and skip input rows that are entirely zero (ReLU output, or zero gradient rows);
 //! - the backward convs are the same kernel with flipped, transposed weights on zero-padded gradients;
 //! - work is split over x slabs with rayon; the inner loops are compiled for AVX-512/AVX2+FMA and picked
-//!   at run time (`multiversion`).
+//!   at run time (the kernels are shared with [`FastVae`](super::FastVae), in `kernels.rs`).
+//!
+//! [`FastDecoder::backward_with_weights`] also returns the gradients of every decoder weight, for the
+//! fast VAE training step.
 //!
 //! Volumes are stored `(x, channel, y, z)` with a padded z row stride, so that an x slab is contiguous
 //! (one rayon task) and a row can be read as a fixed-width vector.
 
-use multiversion::multiversion;
-use rayon::prelude::*;
-
+use super::checkpoint::StateDict;
 use super::grid::SdfGrid;
+pub use super::kernels::ConvKernel;
+use super::kernels::{
+    Conv, RowTaps, TAPS, Vol, WGradJob, conv_backward, conv_forward, conv1x1, dense_relu,
+    dense_transpose, mask_pad, nonzero_rows, relu_mask, resize, resize_transpose,
+};
 use super::vae::{ResizeTap, SdfDecoder, resize_taps};
 
 /// Latent size the kernel is specialised to.
@@ -33,7 +39,6 @@ const FC: [usize; 4] = [FAST_LATENT, 20, 50, 8192];
 const C0: (usize, usize, usize) = (16, 16, 8);
 const C1: (usize, usize, usize) = (16, 8, 16);
 const C2: (usize, usize, usize) = (8, 4, 32);
-const TAPS: usize = 27;
 /// Vector widths (z lanes) of each conv's output rows: the output side rounded up to 8.
 const W0: usize = 8;
 const W1: usize = 16;
@@ -77,96 +82,55 @@ pub enum FastDecoderError {
     /// The decoded grid is not finite (weights or latent too large).
     #[error("decoded SDF is invalid: {0}")]
     Output(String),
+    /// A state dict lacks a decoder key.
+    #[error("state dict has no key `{key}` (the SDFEst decoder needs it, SPEC §1.2)")]
+    MissingKey {
+        /// The PyTorch key.
+        key: String,
+    },
 }
 
-/// A volume stored `(x, channel, y, z)`, z rows of stride `rs ≥ n` (the tail of each row is zero).
-#[derive(Debug, Clone)]
-struct Vol {
-    c: usize,
-    n: usize,
-    rs: usize,
-    data: Vec<f32>,
-}
-
-impl Vol {
-    fn zeros(c: usize, n: usize, rs: usize) -> Self {
-        Self {
-            c,
-            n,
-            rs,
-            data: vec![0.0; n * c * n * rs],
-        }
-    }
-    #[inline]
-    fn slab_len(&self) -> usize {
-        self.c * self.n * self.rs
-    }
-    #[inline]
-    fn idx(&self, x: usize, c: usize, y: usize, z: usize) -> usize {
-        ((x * self.c + c) * self.n + y) * self.rs + z
-    }
-}
-
-/// One 3×3×3 conv layer, weights packed for the kernel.
-#[derive(Debug, Clone)]
-struct Conv {
-    ci: usize,
-    co: usize,
-    /// Forward: `[ci][tap][co]`.
-    fwd: Vec<f32>,
-    /// Backward (flipped, transposed): `[co][tap][ci]`.
-    bwd: Vec<f32>,
-    bias: Vec<f32>,
-}
-
-impl Conv {
-    /// From PyTorch-layout weights `(co, ci, 3, 3, 3)`.
-    fn new(ci: usize, co: usize, w: &[f32], bias: Vec<f32>) -> Self {
-        let mut fwd = vec![0.0; ci * TAPS * co];
-        let mut bwd = vec![0.0; co * TAPS * ci];
-        for o in 0..co {
-            for i in 0..ci {
-                for t in 0..TAPS {
-                    let v = w[(o * ci + i) * TAPS + t];
-                    fwd[(i * TAPS + t) * co + o] = v;
-                    bwd[(o * TAPS + (TAPS - 1 - t)) * ci + i] = v;
-                }
-            }
-        }
-        Self {
-            ci,
-            co,
-            fwd,
-            bwd,
-            bias,
-        }
-    }
-}
-
-/// The decoder's intermediate values that the backward pass needs (ReLU masks), from
-/// [`FastDecoder::forward_with_tape`].
+/// The decoder's intermediate values that the backward pass needs (ReLU masks, and the conv and fc
+/// inputs for the weight gradients), from [`FastDecoder::forward_with_tape`].
 #[derive(Debug, Clone)]
 pub struct DecoderTape {
+    z: [f32; FAST_LATENT],
     h: [Vec<f32>; 3],
+    /// Conv inputs (the fc output viewed as a volume, and the two resized volumes) with their
+    /// nonzero-row flags.
+    v0: Vol,
+    r1: Vol,
+    r2: Vol,
+    nz: [Vec<bool>; 3],
     a1: Vol,
     a2: Vol,
     a3: Vol,
 }
 
-/// Which conv kernel the fast decoder may use. [`ConvKernel::Auto`] picks the widest the CPU supports;
-/// the others exist so that every code path can be tested on one machine.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum ConvKernel {
-    /// AVX-512 where available, else AVX2+FMA, else portable.
-    #[default]
-    Auto,
-    /// AVX2+FMA where available, else portable.
-    Avx2,
-    /// Plain Rust loops.
-    Portable,
+impl DecoderTape {
+    /// The inputs of fc0, fc1, fc2: the latent and the first two ReLU outputs.
+    pub(crate) fn fc_inputs(&self) -> [&[f32]; 3] {
+        [&self.z, &self.h[0], &self.h[1]]
+    }
 }
 
-/// The SDFEst decoder as a hand-written f32 CPU kernel, built from a burn [`SdfDecoder`]'s weights.
+/// Gradients of one decoder pass with respect to the latent and every weight, from
+/// [`FastDecoder::backward_with_weights`].
+#[derive(Debug, Clone)]
+pub(crate) struct DecoderGrads {
+    /// With respect to the latent.
+    pub latent: [f32; FAST_LATENT],
+    /// With respect to the pre-activation outputs of fc0, fc1, fc2 (ReLU-masked): the bias gradients,
+    /// and with the fc inputs ([`DecoderTape::fc_inputs`]) the weight gradients as outer products.
+    pub fc_out: [Vec<f32>; 3],
+    /// conv0..conv3 weight gradients, PyTorch layout `(co, ci, k, k, k)`.
+    pub conv_w: [Vec<f32>; 4],
+    /// conv0..conv3 bias gradients.
+    pub conv_b: [Vec<f32>; 4],
+}
+
+/// The SDFEst decoder as a hand-written f32 CPU kernel, built from a burn [`SdfDecoder`]'s weights or a
+/// PyTorch-layout [`StateDict`].
 #[derive(Debug, Clone)]
 pub struct FastDecoder {
     /// fc weights in burn layout `(in, out)` row-major, and biases.
@@ -178,6 +142,14 @@ pub struct FastDecoder {
     taps: [Vec<ResizeTap>; 3],
     kernel: ConvKernel,
 }
+
+/// (channels in, channels out, kernel values) of conv0..conv3.
+const CONV_SHAPES: [(usize, usize, usize); 4] = [
+    (C0.0, C0.1, TAPS),
+    (C1.0, C1.1, TAPS),
+    (C2.0, C2.1, TAPS),
+    (4, 1, 1),
+];
 
 fn read_param(
     name: &str,
@@ -232,12 +204,7 @@ impl FastDecoder {
         }
         let mut convs = Vec::with_capacity(4);
         for (i, conv) in decoder.conv_layers.iter().enumerate() {
-            let (ci, co, k) = match i {
-                0 => (C0.0, C0.1, TAPS),
-                1 => (C1.0, C1.1, TAPS),
-                2 => (C2.0, C2.1, TAPS),
-                _ => (4, 1, 1),
-            };
+            let (ci, co, k) = CONV_SHAPES[i];
             let name = format!("conv_layers.{i}");
             let w = read_param(
                 &format!("{name}.weight"),
@@ -251,20 +218,79 @@ impl FastDecoder {
             let b = read_param(&format!("{name}.bias"), b.val(), co)?;
             convs.push((w, b));
         }
-        let (w3, b3) = (&convs[3].0, convs[3].1[0]);
-        Ok(Self {
+        Ok(Self::from_parts(fc_w, fc_b, &convs))
+    }
+
+    /// Copies the decoder weights of a PyTorch-layout state dict: the SPEC §1.2 keys after `prefix`
+    /// (`"decoder."` for a full-VAE dict, `""` for a decoder dict).
+    pub fn from_state_dict(dict: &StateDict, prefix: &str) -> Result<Self, FastDecoderError> {
+        let get = |key: String, expected: usize| -> Result<&[f32], FastDecoderError> {
+            let e = dict
+                .get(&key)
+                .ok_or_else(|| FastDecoderError::MissingKey { key: key.clone() })?;
+            if e.values.len() != expected || e.shape.iter().product::<usize>() != expected {
+                return Err(FastDecoderError::Architecture {
+                    name: key,
+                    expected,
+                    found: e.values.len(),
+                });
+            }
+            Ok(&e.values)
+        };
+        let mut fc_w: [Vec<f32>; 3] = Default::default();
+        let mut fc_b: [Vec<f32>; 3] = Default::default();
+        for i in 0..3 {
+            let (n_in, n_out) = (FC[i], FC[i + 1]);
+            // PyTorch (out, in) → (in, out).
+            let w = get(format!("{prefix}_fc_layers.{i}.weight"), n_in * n_out)?;
+            let mut t = vec![0.0f32; n_in * n_out];
+            for (o, row) in w.chunks_exact(n_in).enumerate() {
+                for (k, &v) in row.iter().enumerate() {
+                    t[k * n_out + o] = v;
+                }
+            }
+            fc_w[i] = t;
+            fc_b[i] = get(format!("{prefix}_fc_layers.{i}.bias"), n_out)?.to_vec();
+        }
+        let mut convs = Vec::with_capacity(4);
+        for (i, &(ci, co, k)) in CONV_SHAPES.iter().enumerate() {
+            let w = get(format!("{prefix}_conv_layers.{i}.weight"), co * ci * k)?;
+            let b = get(format!("{prefix}_conv_layers.{i}.bias"), co)?;
+            convs.push((w.to_vec(), b.to_vec()));
+        }
+        Ok(Self::from_parts(fc_w, fc_b, &convs))
+    }
+
+    /// From fc weights in `(in, out)` layout and PyTorch-layout conv weights (lengths checked by the
+    /// callers).
+    fn from_parts(
+        fc_w: [Vec<f32>; 3],
+        fc_b: [Vec<f32>; 3],
+        convs: &[(Vec<f32>, Vec<f32>)],
+    ) -> Self {
+        let conv = |i: usize| {
+            let (ci, co, _) = CONV_SHAPES[i];
+            convs.get(i).map_or_else(
+                || Conv::new(ci, co, &[], &[]),
+                |(w, b)| Conv::new(ci, co, w, b),
+            )
+        };
+        let w3 = convs.get(3).map_or(&[][..], |c| &c.0[..]);
+        let b3 = convs
+            .get(3)
+            .and_then(|c| c.1.first())
+            .copied()
+            .unwrap_or(0.0);
+        let w3v = |k: usize| w3.get(k).copied().unwrap_or(0.0);
+        Self {
             fc_w,
             fc_b,
-            conv: [
-                Conv::new(C0.0, C0.1, &convs[0].0, convs[0].1.clone()),
-                Conv::new(C1.0, C1.1, &convs[1].0, convs[1].1.clone()),
-                Conv::new(C2.0, C2.1, &convs[2].0, convs[2].1.clone()),
-            ],
-            w3: [w3[0], w3[1], w3[2], w3[3]],
+            conv: [conv(0), conv(1), conv(2)],
+            w3: [w3v(0), w3v(1), w3v(2), w3v(3)],
             b3,
             taps: [resize_taps(6, 16), resize_taps(14, 32), resize_taps(30, 64)],
             kernel: ConvKernel::Auto,
-        })
+        }
     }
 
     /// The same decoder restricted to `kernel` (for tests and comparisons; results agree to rounding).
@@ -303,18 +329,26 @@ impl FastDecoder {
                 }
             }
         }
-        let a1 = conv_forward::<8, 1, 8, 0>(self.kernel, &v0, &self.conv[0], n0 - 2);
+        let nz0 = nonzero_rows(&v0);
+        let a1 = conv_forward::<8, 1, 8, 0>(self.kernel, &v0, &nz0, &self.conv[0], n0 - 2);
         let r1 = resize(&a1, 16, W1 + 2, &self.taps[0]);
-        let a2 = conv_forward::<4, 2, 8, 1>(self.kernel, &r1, &self.conv[1], 14);
+        let nz1 = nonzero_rows(&r1);
+        let a2 = conv_forward::<4, 2, 8, 1>(self.kernel, &r1, &nz1, &self.conv[1], 14);
         let r2 = resize(&a2, 32, W2 + 2, &self.taps[1]);
-        let a3 = conv_forward::<2, 4, 4, 2>(self.kernel, &r2, &self.conv[2], 30);
+        let nz2 = nonzero_rows(&r2);
+        let a3 = conv_forward::<2, 4, 4, 2>(self.kernel, &r2, &nz2, &self.conv[2], 30);
         let s = conv1x1(&a3, &self.w3, self.b3);
         let out = resize(&s, FAST_RESOLUTION, FAST_RESOLUTION, &self.taps[2]);
         let grid = SdfGrid::new(out.data).map_err(|e| FastDecoderError::Output(e.to_string()))?;
         Ok((
             grid,
             DecoderTape {
+                z: *latent,
                 h: [h0, h1, h2],
+                v0,
+                r1,
+                r2,
+                nz: [nz0, nz1, nz2],
                 a1,
                 a2,
                 a3,
@@ -329,22 +363,78 @@ impl FastDecoder {
         tape: &DecoderTape,
         grad_sdf: &[f32],
     ) -> Result<[f32; FAST_LATENT], FastDecoderError> {
+        self.backward_impl(tape, grad_sdf, false).map(|g| g.latent)
+    }
+
+    /// Like [`backward`](Self::backward), and also the gradients of every decoder weight.
+    pub(crate) fn backward_with_weights(
+        &self,
+        tape: &DecoderTape,
+        grad_sdf: &[f32],
+    ) -> Result<DecoderGrads, FastDecoderError> {
+        self.backward_impl(tape, grad_sdf, true)
+    }
+
+    fn backward_impl(
+        &self,
+        tape: &DecoderTape,
+        grad_sdf: &[f32],
+        weights: bool,
+    ) -> Result<DecoderGrads, FastDecoderError> {
         if grad_sdf.len() != FAST_VOXELS {
             return Err(FastDecoderError::GradientLength {
                 found: grad_sdf.len(),
             });
         }
         let n = FAST_RESOLUTION;
-        // Through the 30→64 resize and the 1×1 conv, then conv2's ReLU; padded by 2 for the full conv.
+        let k = self.kernel;
+        let mut conv_w: [Vec<f32>; 4] = Default::default();
+        let mut conv_b: [Vec<f32>; 4] = Default::default();
+        // Through the 30→64 resize. The 1×1 conv commutes with it, so its weight gradient is
+        // ⟨resizeᵀ g, a3_c⟩ and its bias gradient Σ g = Σ resizeᵀ g (the resize weights sum to 1).
         let g_s = resize_transpose(grad_sdf, (1, n, n), 30, &self.taps[2]);
+        if weights {
+            let a3 = &tape.a3;
+            let plane = a3.n * a3.rs;
+            let mut w3 = [0.0f64; 4];
+            for x in 0..a3.n {
+                let gs = &g_s.data[x * plane..][..plane];
+                for (c, w) in w3.iter_mut().enumerate() {
+                    let a = &a3.data[a3.idx(x, c, 0, 0)..][..plane];
+                    *w += a
+                        .iter()
+                        .zip(gs)
+                        .map(|(&x, &g)| x as f64 * g as f64)
+                        .sum::<f64>();
+                }
+            }
+            conv_w[3] = w3.iter().map(|&v| v as f32).collect();
+            conv_b[3] = vec![grad_sdf.iter().map(|&g| g as f64).sum::<f64>() as f32];
+        }
+        // Then conv2's ReLU; padded by 2 for the full conv.
         let g_p3 = mask_pad(&g_s, &tape.a3, Some(&self.w3), W2 + 2);
-        let g_r2 = conv_backward::<2, 4, 8, 2>(self.kernel, &g_p3, &self.conv[2], 32);
+        let nz_p3 = nonzero_rows(&g_p3);
+        if weights {
+            (conv_w[2], conv_b[2]) =
+                wgrad(k, &tape.r2, &tape.nz[2], &g_p3, &nz_p3, 30).run::<1, 4, 4, 2>();
+        }
+        let g_r2 = conv_backward::<2, 4, 8, 2>(k, &g_p3, &nz_p3, &self.conv[2], 32, 32);
         let g_a2 = resize_transpose(&g_r2.data, (g_r2.c, g_r2.n, g_r2.rs), 14, &self.taps[1]);
         let g_p2 = mask_pad(&g_a2, &tape.a2, None, W1 + 2);
-        let g_r1 = conv_backward::<4, 2, 16, 1>(self.kernel, &g_p2, &self.conv[1], 16);
+        let nz_p2 = nonzero_rows(&g_p2);
+        if weights {
+            (conv_w[1], conv_b[1]) =
+                wgrad(k, &tape.r1, &tape.nz[1], &g_p2, &nz_p2, 14).run::<2, 2, 4, 1>();
+        }
+        let g_r1 = conv_backward::<4, 2, 16, 1>(k, &g_p2, &nz_p2, &self.conv[1], 16, 16);
         let g_a1 = resize_transpose(&g_r1.data, (g_r1.c, g_r1.n, g_r1.rs), 6, &self.taps[0]);
         let g_p1 = mask_pad(&g_a1, &tape.a1, None, W0 + 2);
-        let g_v0 = conv_backward::<8, 1, 8, 0>(self.kernel, &g_p1, &self.conv[0], 8);
+        let nz_p1 = nonzero_rows(&g_p1);
+        if weights {
+            (conv_w[0], conv_b[0]) =
+                wgrad(k, &tape.v0, &tape.nz[0], &g_p1, &nz_p1, 6).run::<4, 1, 4, 0>();
+        }
+        let g_v0 = conv_backward::<8, 1, 8, 0>(k, &g_p1, &nz_p1, &self.conv[0], 8, 8);
         // Back to the fc layout (16, 8, 8, 8) C order, masked by the last fc ReLU.
         let (c0, n0) = (C0.0, C0.2);
         let mut g_h2 = vec![0.0f32; FC[3]];
@@ -363,9 +453,14 @@ impl FastDecoder {
         let mut g_h0 = dense_transpose(&g_h1, &self.fc_w[1], FC[1]);
         relu_mask(&mut g_h0, &tape.h[0]);
         let g_z = dense_transpose(&g_h0, &self.fc_w[0], FC[0]);
-        let mut out = [0.0f32; FAST_LATENT];
-        out.copy_from_slice(&g_z);
-        Ok(out)
+        let mut latent = [0.0f32; FAST_LATENT];
+        latent.copy_from_slice(&g_z);
+        Ok(DecoderGrads {
+            latent,
+            fc_out: [g_h0, g_h1, g_h2],
+            conv_w,
+            conv_b,
+        })
     }
 
     /// Vector-Jacobian product at `latent` (decodes once, then back-propagates `grad_sdf`).
@@ -379,508 +474,23 @@ impl FastDecoder {
     }
 }
 
-/// `relu(xᵀ W + b)` with `W` row-major `(in, out)`.
-fn dense_relu(x: &[f32], w: &[f32], b: &[f32]) -> Vec<f32> {
-    let n_out = b.len();
-    let mut out = b.to_vec();
-    for (k, &xk) in x.iter().enumerate() {
-        if xk != 0.0 {
-            axpy(&mut out, xk, &w[k * n_out..(k + 1) * n_out]);
-        }
-    }
-    for v in &mut out {
-        *v = v.max(0.0);
-    }
-    out
-}
-
-/// `W g` with `W` row-major `(n_in, out)`: the input gradient of a dense layer.
-fn dense_transpose(g: &[f32], w: &[f32], n_in: usize) -> Vec<f32> {
-    let n_out = g.len();
-    (0..n_in)
-        .map(|k| dot(&w[k * n_out..(k + 1) * n_out], g))
-        .collect()
-}
-
-fn relu_mask(g: &mut [f32], act: &[f32]) {
-    for (g, &a) in g.iter_mut().zip(act) {
-        if a <= 0.0 {
-            *g = 0.0;
-        }
-    }
-}
-
-#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
-fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
-    for (y, &x) in y.iter_mut().zip(x) {
-        *y = x.mul_add(a, *y);
-    }
-}
-
-#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    // Independent lanes so the reduction vectorises without reassociating one accumulator.
-    const L: usize = 16;
-    let mut acc = [0.0f32; L];
-    let (ac, bc) = (a.chunks_exact(L), b.chunks_exact(L));
-    let tail: f32 = ac
-        .remainder()
-        .iter()
-        .zip(bc.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
-    for (x, y) in ac.zip(bc) {
-        for l in 0..L {
-            acc[l] = x[l].mul_add(y[l], acc[l]);
-        }
-    }
-    acc.iter().sum::<f32>() + tail
-}
-
-/// Per input row `(x, c, y)`: whether any value is nonzero (rows of zeros are skipped by the convs).
-fn nonzero_rows(v: &Vol) -> Vec<bool> {
-    v.data
-        .chunks_exact(v.rs)
-        .map(|row| row.iter().any(|&x| x != 0.0))
-        .collect()
-}
-
-/// Valid 3×3×3 conv + bias + ReLU: `(ci, n)` → `(co, n_out = n − 2)`, output rows of stride `n_out`,
-/// computed in blocks of `CB` output channels with `NV` vectors of 8 lanes per row.
-fn conv_forward<const CB: usize, const NV: usize, const CBZ: usize, const NZ: usize>(
+/// The weight-gradient job of a decoder conv: stride 1, gradient from [`mask_pad`] (padded by 2).
+fn wgrad<'a>(
     kernel: ConvKernel,
-    input: &Vol,
-    conv: &Conv,
-    n_out: usize,
-) -> Vol {
-    let mut out = Vol::zeros(conv.co, n_out, n_out);
-    let nz = nonzero_rows(input);
-    let slab = out.slab_len();
-    let job = SlabJob {
-        input,
-        nz: &nz,
-        w: &conv.fwd,
-        c_in: conv.ci,
-        co_total: conv.co,
-        bias: Some(&conv.bias),
-        relu: true,
-        kernel,
-        n_out,
-    };
-    out.data
-        .par_chunks_mut(slab)
-        .enumerate()
-        .for_each(|(x, dst)| job.run_slab::<CB, NV, CBZ, NZ>(x, dst));
-    out
-}
-
-/// Input gradient of a 3×3×3 valid conv: the full correlation of the (2-padded) output gradient with the
-/// flipped kernel. `grad` is `(co, n_out + 4)` padded; result `(ci, n_in = n_out + 2)`.
-fn conv_backward<const CB: usize, const NV: usize, const CBZ: usize, const NZ: usize>(
-    kernel: ConvKernel,
-    grad: &Vol,
-    conv: &Conv,
-    n_in: usize,
-) -> Vol {
-    let mut out = Vol::zeros(conv.ci, n_in, n_in);
-    let nz = nonzero_rows(grad);
-    let slab = out.slab_len();
-    let job = SlabJob {
-        input: grad,
-        nz: &nz,
-        w: &conv.bwd,
-        c_in: conv.co,
-        co_total: conv.ci,
-        bias: None,
-        relu: false,
-        kernel,
-        n_out: n_in,
-    };
-    out.data
-        .par_chunks_mut(slab)
-        .enumerate()
-        .for_each(|(x, dst)| job.run_slab::<CB, NV, CBZ, NZ>(x, dst));
-    out
-}
-
-/// One valid 3×3×3 conv over a padded `(x, c_in, y, z)` volume. `w` is packed `[c_in][tap][co_total]`;
-/// each output x slab is `(co_total, n_out, n_out)`.
-struct SlabJob<'a> {
     input: &'a Vol,
-    nz: &'a [bool],
-    w: &'a [f32],
-    c_in: usize,
-    co_total: usize,
-    bias: Option<&'a [f32]>,
-    relu: bool,
-    kernel: ConvKernel,
+    nz_in: &'a [bool],
+    grad: &'a Vol,
+    nz_g: &'a [bool],
     n_out: usize,
-}
-
-impl SlabJob<'_> {
-    /// Output slab `x`, all output channels: in blocks of `CBZ` channels with `NZ` 16-lane vectors per row
-    /// where AVX-512 is available (`NZ > 0`), else in blocks of `CB` channels with `NV` 8-lane vectors.
-    fn run_slab<const CB: usize, const NV: usize, const CBZ: usize, const NZ: usize>(
-        &self,
-        x: usize,
-        dst: &mut [f32],
-    ) {
-        let lanes = 8 * NV;
-        let shape_ok = self.input.rs >= lanes + 2
-            && lanes >= self.n_out
-            && (NZ == 0 || 16 * NZ == lanes)
-            && self.co_total.is_multiple_of(CB)
-            && (NZ == 0 || self.co_total.is_multiple_of(CBZ))
-            && self.w.len() >= self.c_in * TAPS * self.co_total
-            && dst.len() >= self.co_total * self.n_out * self.n_out
-            && (x + 3) * self.input.slab_len() <= self.input.data.len()
-            && self.n_out + 2 <= self.input.n;
-        if !shape_ok {
-            return;
-        }
-        #[cfg(target_arch = "x86_64")]
-        {
-            if NZ > 0 && self.kernel == ConvKernel::Auto && std::is_x86_feature_detected!("avx512f")
-            {
-                for co0 in (0..self.co_total).step_by(CBZ) {
-                    // SAFETY: the CPU supports AVX-512F (checked just above).
-                    unsafe { self.run_avx512::<CBZ, NZ>(x, co0, dst) };
-                }
-                return;
-            }
-            if self.kernel != ConvKernel::Portable
-                && std::is_x86_feature_detected!("avx2")
-                && std::is_x86_feature_detected!("fma")
-            {
-                for co0 in (0..self.co_total).step_by(CB) {
-                    // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-                    unsafe { self.run_avx2::<CB, NV>(x, co0, dst) };
-                }
-                return;
-            }
-        }
-        for co0 in (0..self.co_total).step_by(CB) {
-            self.run_portable::<CB, NV>(x, co0, dst);
-        }
+) -> WGradJob<'a> {
+    WGradJob {
+        input,
+        nz_in,
+        grad,
+        nz_g,
+        pad: 2,
+        n_out,
+        taps: RowTaps::DENSE,
+        kernel,
     }
-
-    /// AVX2 + FMA: `CB × NV` accumulators held in registers for one output row.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    fn run_avx2<const CB: usize, const NV: usize>(&self, x: usize, co0: usize, dst: &mut [f32]) {
-        use std::arch::x86_64::*;
-        let (n, rs, c_in, n_out) = (self.input.n, self.input.rs, self.c_in, self.n_out);
-        let data = &self.input.data;
-        let mut tmp = [0.0f32; 64];
-        for y in 0..n_out {
-            let mut acc = [[_mm256_setzero_ps(); NV]; CB];
-            if let Some(b) = self.bias {
-                for (co, a) in acc.iter_mut().enumerate() {
-                    *a = [_mm256_set1_ps(b[co0 + co]); NV];
-                }
-            }
-            for ci in 0..c_in {
-                for dx in 0..3 {
-                    for dy in 0..3 {
-                        let row = ((x + dx) * c_in + ci) * n + y + dy;
-                        if !self.nz[row] {
-                            continue;
-                        }
-                        let r = &data[row * rs..(row + 1) * rs];
-                        for dz in 0..3 {
-                            let mut v = [_mm256_setzero_ps(); NV];
-                            for (k, v) in v.iter_mut().enumerate() {
-                                // SAFETY: `r` has `rs ≥ 8·NV + 2` values (checked in `run_slab`), so the 8 values
-                                // from `dz + 8k ≤ 2 + 8(NV−1)` are inside it.
-                                *v = unsafe { _mm256_loadu_ps(r.as_ptr().add(dz + 8 * k)) };
-                            }
-                            let wb = (ci * TAPS + (dx * 3 + dy) * 3 + dz) * self.co_total + co0;
-                            let wr = &self.w[wb..wb + CB];
-                            for (a, &wc) in acc.iter_mut().zip(wr) {
-                                let wv = _mm256_set1_ps(wc);
-                                for (a, &v) in a.iter_mut().zip(&v) {
-                                    *a = _mm256_fmadd_ps(v, wv, *a);
-                                }
-                            }
-                        }
-                    }
-                }
-            }
-            for (co, a) in acc.iter().enumerate() {
-                for (k, a) in a.iter().enumerate() {
-                    // SAFETY: `tmp` has 64 ≥ 8·NV values (NV ≤ 8 for every layer here; checked below).
-                    if 8 * k + 8 <= tmp.len() {
-                        unsafe { _mm256_storeu_ps(tmp.as_mut_ptr().add(8 * k), *a) };
-                    }
-                }
-                let d = &mut dst[((co0 + co) * n_out + y) * n_out..][..n_out];
-                store_row(d, &tmp[..n_out], self.relu);
-            }
-        }
-    }
-
-    /// AVX-512: `CB × NV` accumulators of 16 lanes held in registers for one output row.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    fn run_avx512<const CB: usize, const NV: usize>(&self, x: usize, co0: usize, dst: &mut [f32]) {
-        use std::arch::x86_64::*;
-        let (n, rs, c_in, n_out) = (self.input.n, self.input.rs, self.c_in, self.n_out);
-        let data = &self.input.data;
-        let mut tmp = [0.0f32; 64];
-        for y in 0..n_out {
-            let mut acc = [[_mm512_setzero_ps(); NV]; CB];
-            if let Some(b) = self.bias {
-                for (co, a) in acc.iter_mut().enumerate() {
-                    *a = [_mm512_set1_ps(b[co0 + co]); NV];
-                }
-            }
-            for ci in 0..c_in {
-                for dx in 0..3 {
-                    for dy in 0..3 {
-                        let row = ((x + dx) * c_in + ci) * n + y + dy;
-                        if !self.nz[row] {
-                            continue;
-                        }
-                        let r = &data[row * rs..(row + 1) * rs];
-                        for dz in 0..3 {
-                            let mut v = [_mm512_setzero_ps(); NV];
-                            for (k, v) in v.iter_mut().enumerate() {
-                                // SAFETY: `r` has `rs ≥ 16·NV + 2` values (checked in `run_slab`), so the 16
-                                // values from `dz + 16k ≤ 2 + 16(NV−1)` are inside it.
-                                *v = unsafe { _mm512_loadu_ps(r.as_ptr().add(dz + 16 * k)) };
-                            }
-                            let wb = (ci * TAPS + (dx * 3 + dy) * 3 + dz) * self.co_total + co0;
-                            let wr = &self.w[wb..wb + CB];
-                            for (a, &wc) in acc.iter_mut().zip(wr) {
-                                let wv = _mm512_set1_ps(wc);
-                                for (a, &v) in a.iter_mut().zip(&v) {
-                                    *a = _mm512_fmadd_ps(v, wv, *a);
-                                }
-                            }
-                        }
-                    }
-                }
-            }
-            for (co, a) in acc.iter().enumerate() {
-                for (k, a) in a.iter().enumerate() {
-                    // SAFETY: 16 values from `16k` fit in `tmp` (checked by the condition).
-                    if 16 * k + 16 <= tmp.len() {
-                        unsafe { _mm512_storeu_ps(tmp.as_mut_ptr().add(16 * k), *a) };
-                    }
-                }
-                let d = &mut dst[((co0 + co) * n_out + y) * n_out..][..n_out];
-                store_row(d, &tmp[..n_out], self.relu);
-            }
-        }
-    }
-
-    /// Portable fallback with the same loop order.
-    fn run_portable<const CB: usize, const NV: usize>(
-        &self,
-        x: usize,
-        co0: usize,
-        dst: &mut [f32],
-    ) {
-        let (n, rs, c_in, n_out) = (self.input.n, self.input.rs, self.c_in, self.n_out);
-        let lanes = 8 * NV;
-        let mut acc = vec![0.0f32; CB * lanes];
-        for y in 0..n_out {
-            for (co, a) in acc.chunks_exact_mut(lanes).enumerate() {
-                a.fill(self.bias.map_or(0.0, |b| b[co0 + co]));
-            }
-            for ci in 0..c_in {
-                for dx in 0..3 {
-                    for dy in 0..3 {
-                        let row = ((x + dx) * c_in + ci) * n + y + dy;
-                        if !self.nz[row] {
-                            continue;
-                        }
-                        let r = &self.input.data[row * rs..(row + 1) * rs];
-                        for dz in 0..3 {
-                            let v = &r[dz..dz + lanes];
-                            let wb = (ci * TAPS + (dx * 3 + dy) * 3 + dz) * self.co_total + co0;
-                            for (a, &wc) in acc.chunks_exact_mut(lanes).zip(&self.w[wb..wb + CB]) {
-                                for (a, &v) in a.iter_mut().zip(v) {
-                                    *a += v * wc;
-                                }
-                            }
-                        }
-                    }
-                }
-            }
-            for (co, a) in acc.chunks_exact(lanes).enumerate() {
-                let d = &mut dst[((co0 + co) * n_out + y) * n_out..][..n_out];
-                store_row(d, &a[..n_out], self.relu);
-            }
-        }
-    }
-}
-
-#[inline]
-fn store_row(d: &mut [f32], a: &[f32], relu: bool) {
-    if relu {
-        for (d, &v) in d.iter_mut().zip(a) {
-            *d = v.max(0.0);
-        }
-    } else {
-        d.copy_from_slice(a);
-    }
-}
-
-/// The final 1×1 conv (4 → 1 channels) with bias.
-fn conv1x1(a: &Vol, w: &[f32; 4], b: f32) -> Vol {
-    let n = a.n;
-    let mut out = Vol::zeros(1, n, n);
-    out.data
-        .par_chunks_mut(n * n)
-        .enumerate()
-        .for_each(|(x, dst)| {
-            for (y, row) in dst.chunks_exact_mut(n).enumerate() {
-                row.fill(b);
-                for (c, &wc) in w.iter().enumerate() {
-                    let src = &a.data[a.idx(x, c, y, 0)..][..n];
-                    accumulate(row, src, wc);
-                }
-            }
-        });
-    out
-}
-
-/// Separable trilinear resize (align_corners=False) of a cubic volume to side `n_out`, row stride `rs_out`.
-/// z and y are resized per input x slab (the smaller volume), then each output x slab blends two of those
-/// slabs (contiguous, vectorised).
-fn resize(input: &Vol, n_out: usize, rs_out: usize, taps: &[ResizeTap]) -> Vol {
-    let (c, n, rs) = (input.c, input.n, input.rs);
-    let slab = c * n_out * rs_out;
-    let in_slab = input.slab_len();
-    let mut yz = vec![0.0f32; n * slab];
-    yz.par_chunks_mut(slab).enumerate().for_each(|(xi, dst)| {
-        let src = &input.data[xi * in_slab..][..in_slab];
-        // Along z: two taps per output, for every input row of the slab.
-        let mut zr = vec![0.0f32; c * n * n_out];
-        for (row, out) in src.chunks_exact(rs).zip(zr.chunks_exact_mut(n_out)) {
-            for (d, tz) in out.iter_mut().zip(taps) {
-                *d = (1.0 - tz.lambda) * row[tz.i0] + tz.lambda * row[tz.i1];
-            }
-        }
-        // Along y: blend two rows.
-        for ch in 0..c {
-            for (yo, ty) in taps.iter().enumerate() {
-                let r0 = &zr[(ch * n + ty.i0) * n_out..][..n_out];
-                let r1 = &zr[(ch * n + ty.i1) * n_out..][..n_out];
-                let d = &mut dst[(ch * n_out + yo) * rs_out..][..n_out];
-                blend(d, r0, r1, ty.lambda);
-            }
-        }
-    });
-    let mut out = Vol::zeros(c, n_out, rs_out);
-    out.data
-        .par_chunks_mut(slab)
-        .zip(taps)
-        .for_each(|(dst, t)| {
-            blend(
-                dst,
-                &yz[t.i0 * slab..][..slab],
-                &yz[t.i1 * slab..][..slab],
-                t.lambda,
-            );
-        });
-    out
-}
-
-/// `d = (1−λ)·a + λ·b`.
-#[inline]
-fn blend(d: &mut [f32], a: &[f32], b: &[f32], lambda: f32) {
-    let mu = 1.0 - lambda;
-    for ((d, &a), &b) in d.iter_mut().zip(a).zip(b) {
-        *d = mu * a + lambda * b;
-    }
-}
-
-/// `d += w·a`.
-#[inline]
-fn accumulate(d: &mut [f32], a: &[f32], w: f32) {
-    for (d, &a) in d.iter_mut().zip(a) {
-        *d += w * a;
-    }
-}
-
-/// Transpose of [`resize`]: the gradient with respect to the side-`n_in` input, dense rows, from a
-/// gradient volume `grad` laid out like a [`Vol`] with `(channels, side, row stride)` = `dims`. x first
-/// (each input slab gathers the output slabs that read it, vectorised), then y and z on the smaller slabs.
-fn resize_transpose(
-    grad: &[f32],
-    dims: (usize, usize, usize),
-    n_in: usize,
-    taps: &[ResizeTap],
-) -> Vol {
-    let (c, n_out, rs) = dims;
-    let g_slab = c * n_out * rs;
-    let mut sources: Vec<Vec<(usize, f32)>> = vec![Vec::new(); n_in];
-    for (xo, t) in taps.iter().enumerate() {
-        sources[t.i0].push((xo, 1.0 - t.lambda));
-        sources[t.i1].push((xo, t.lambda));
-    }
-    let plane = c * n_in * n_in;
-    let mut out = Vol::zeros(c, n_in, n_in);
-    out.data
-        .par_chunks_mut(plane)
-        .zip(&sources)
-        .for_each(|(dst, src)| {
-            // Along x.
-            let mut gx = vec![0.0f32; g_slab];
-            for &(xo, wgt) in src {
-                accumulate(&mut gx, &grad[xo * g_slab..][..g_slab], wgt);
-            }
-            let mut gy = vec![0.0f32; n_in * rs];
-            for ch in 0..c {
-                // Along y: each output row goes to two input rows.
-                gy.fill(0.0);
-                for (yo, ty) in taps.iter().enumerate() {
-                    let r = &gx[(ch * n_out + yo) * rs..][..rs];
-                    accumulate(&mut gy[ty.i0 * rs..][..rs], r, 1.0 - ty.lambda);
-                    accumulate(&mut gy[ty.i1 * rs..][..rs], r, ty.lambda);
-                }
-                // Along z: scatter each value to two inputs.
-                for (yi, r) in gy.chunks_exact(rs).enumerate() {
-                    let d = &mut dst[(ch * n_in + yi) * n_in..][..n_in];
-                    for (&g, tz) in r.iter().zip(taps) {
-                        d[tz.i0] += (1.0 - tz.lambda) * g;
-                        d[tz.i1] += tz.lambda * g;
-                    }
-                }
-            }
-        });
-    out
-}
-
-/// `grad ⊙ (act > 0)`, optionally broadcast from one channel with per-channel scales (the 1×1 conv),
-/// zero-padded by 2 on every side with row stride `rs` (the input of a backward conv).
-fn mask_pad(grad: &Vol, act: &Vol, scales: Option<&[f32; 4]>, rs: usize) -> Vol {
-    let (c, n) = (act.c, act.n);
-    let mut out = Vol::zeros(c, n + 4, rs);
-    let slab = out.slab_len();
-    out.data
-        .par_chunks_mut(slab)
-        .enumerate()
-        .skip(2)
-        .take(n)
-        .for_each(|(xp, dst)| {
-            let x = xp - 2;
-            for ch in 0..c {
-                let (gc, scale) = match scales {
-                    Some(s) => (0, s[ch]),
-                    None => (ch, 1.0),
-                };
-                for y in 0..n {
-                    let g = &grad.data[grad.idx(x, gc, y, 0)..][..n];
-                    let a = &act.data[act.idx(x, ch, y, 0)..][..n];
-                    let d = &mut dst[(ch * (n + 4) + y + 2) * rs + 2..][..n];
-                    for ((d, &g), &a) in d.iter_mut().zip(g).zip(a) {
-                        *d = if a > 0.0 { scale * g } else { 0.0 };
-                    }
-                }
-            }
-        });
-    out
 }

@@ -2,7 +2,9 @@
 
 pub mod checkpoint;
 pub mod fast_decoder;
+pub mod fast_vae;
 mod grid;
+mod kernels;
 pub mod vae;
 
 pub use checkpoint::{
@@ -10,5 +12,6 @@ pub use checkpoint::{
     load_pytorch_vae, load_vae_safetensors, save_safetensors,
 };
 pub use fast_decoder::{ConvKernel, DecoderTape, FastDecoder, FastDecoderError};
+pub use fast_vae::{FastVae, FastVaeError, VaeLossTerms, VaeSample};
 pub use grid::{GridError, SdfGrid, TrilinearSample};
 pub use vae::{SdfDecoder, SdfEncoder, SdfVae, VaeConfig, VaeError, VaeOutput};
