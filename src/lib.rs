@@ -8,11 +8,13 @@
 //! - [`shape`]: signed distance field grids, the SDF VAE (burn) and its fast CPU decoder.
 //! - [`render`]: the differentiable sphere-tracing depth renderer of an SDF grid.
 //! - [`mesh`]: triangle meshes: marching cubes of fitted SDFs, mesh file reading and writing.
+//! - [`eval`]: pose and shape metrics of the paper (cpas-toolbox), surface sampling, aggregation.
 //! - [`synth`]: procedural shapes, mesh → SDF, synthetic posed RGB-D sequences with ground truth.
 //!
 //! Conventions: SI units (metres, radians); every camera frame in a public type is the OpenCV optical
 //! frame (x right, y down, z forward); poses are named `target_from_source`.
 
+pub mod eval;
 pub mod geometry;
 pub mod io;
 pub mod mesh;

@@ -7,7 +7,10 @@ use sdfest::geometry::{PinholeCamera, Similarity, opengl};
 use sdfest::render::{ObjectGradients, RenderOptions, Rendering, render_depth};
 use sdfest::shape::SdfGrid;
 
-const REFERENCE_HITS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/reference/render_test_depth_hits.txt");
+const REFERENCE_HITS: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../shared/reference/render_test_depth_hits.txt"
+);
 
 /// SPEC §4.3 test SDF: union of two spheres on `linspace(-1, 1, 64)³`.
 fn spec_sdf() -> SdfGrid {
@@ -43,13 +46,20 @@ fn reference_hits() -> HashMap<(u32, u32), f64> {
         .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
         .map(|l| {
             let f: Vec<&str> = l.split_whitespace().collect();
-            ((f[0].parse().unwrap(), f[1].parse().unwrap()), f[2].parse().unwrap())
+            (
+                (f[0].parse().unwrap(), f[1].parse().unwrap()),
+                f[2].parse().unwrap(),
+            )
         })
         .collect()
 }
 
 fn hit_map(rendering: &Rendering, width: u32) -> HashMap<(u32, u32), (f64, u32)> {
-    rendering.hits().iter().map(|h| ((h.pixel / width, h.pixel % width), (h.depth, h.steps))).collect()
+    rendering
+        .hits()
+        .iter()
+        .map(|h| ((h.pixel / width, h.pixel % width), (h.depth, h.steps)))
+        .collect()
 }
 
 #[test]
@@ -61,7 +71,9 @@ fn spec_depth_image_matches_reference() {
     assert_eq!(reference.len(), 2297);
     let mut max_err: f64 = 0.0;
     for (pixel, depth) in &reference {
-        let (d, _) = ours.get(pixel).unwrap_or_else(|| panic!("reference hit {pixel:?} missed"));
+        let (d, _) = ours
+            .get(pixel)
+            .unwrap_or_else(|| panic!("reference hit {pixel:?} missed"));
         max_err = max_err.max((d - depth).abs());
     }
     for pixel in ours.keys() {
@@ -80,8 +92,14 @@ fn spec_depth_image_matches_reference() {
     let cols = rendering.hits().iter().map(|h| h.pixel % 640);
     assert_eq!((cols.clone().min(), cols.max()), (Some(297), Some(360)));
     // Named pixels of SPEC §4.3 (row, col).
-    let named = [((240, 320), 0.5464466305059935, Some(2)), ((250, 330), 0.55891957486316, Some(4))];
-    let named2 = [((255, 345), 0.5800882351019642, None), ((260, 311), 0.5533067634205499, None)];
+    let named = [
+        ((240, 320), 0.5464466305059935, Some(2)),
+        ((250, 330), 0.55891957486316, Some(4)),
+    ];
+    let named2 = [
+        ((255, 345), 0.5800882351019642, None),
+        ((260, 311), 0.5533067634205499, None),
+    ];
     for (pixel, depth, steps) in named.into_iter().chain(named2) {
         let (d, s) = ours[&pixel];
         assert!((d - depth).abs() < 1e-6, "{pixel:?}: {d} vs {depth}");
@@ -110,14 +128,19 @@ fn spec_gradients(options: RenderOptions) -> (Rendering, ObjectGradients) {
     let pose = spec_pose();
     let rendering = render_depth(&sdf, &camera, &pose, SPEC_THRESHOLD).unwrap();
     let ones = vec![1.0; rendering.hits().len()];
-    let grads = rendering.backward(&sdf, &camera, &pose, &ones, &options).unwrap();
+    let grads = rendering
+        .backward(&sdf, &camera, &pose, &ones, &options)
+        .unwrap();
     (rendering, grads)
 }
 
 fn assert_rel(name: &str, value: f64, expected: f64, rel: f64) {
     let err = (value - expected).abs() / expected.abs().max(1e-12);
     println!("{name}: {value:.10} vs {expected:.10} (rel {err:.1e})");
-    assert!(err < rel, "{name}: {value} vs {expected} (relative error {err:e})");
+    assert!(
+        err < rel,
+        "{name}: {value} vs {expected} (relative error {err:e})"
+    );
 }
 
 #[test]
@@ -134,20 +157,37 @@ fn spec_gradients_match_reference() {
     for a in 0..4 {
         // Compare relative to the gradient norm: the z component is small.
         let err = (g_q_gl[a] - expected_q[a]).abs() / expected_q.norm();
-        println!("g_q[{a}]: {:.10} vs {:.10} (rel to norm {err:.1e})", g_q_gl[a], expected_q[a]);
+        println!(
+            "g_q[{a}]: {:.10} vs {:.10} (rel to norm {err:.1e})",
+            g_q_gl[a], expected_q[a]
+        );
         assert!(err < 1e-7);
     }
     // The orientation gradient is orthogonal to q (in both parameterizations).
-    assert!(grads.pose.orientation.dot(&pose.isometry.rotation.coords).abs() < 1e-9);
+    assert!(
+        grads
+            .pose
+            .orientation
+            .dot(&pose.isometry.rotation.coords)
+            .abs()
+            < 1e-9
+    );
     assert!(g_q_gl.dot(&spec_q_gl().coords).abs() < 1e-9);
     let g_inv_scale = grads.pose.inv_scale(pose.scale);
     assert_rel("g_inv_scale", g_inv_scale, 9.61998525584925, 1e-7);
     // Chain rule between the two scale parameterizations: dL/ds = dL/dk · dk/ds with k = 1/s.
-    assert_rel("g_scale", grads.pose.scale, 9.61998525584925 * (-1.0 / (pose.scale * pose.scale)), 1e-7);
+    assert_rel(
+        "g_scale",
+        grads.pose.scale,
+        9.61998525584925 * (-1.0 / (pose.scale * pose.scale)),
+        1e-7,
+    );
     let sum: f64 = grads.sdf.iter().map(|&g| g as f64).sum();
     assert_rel("sum g_sdf (correct weights)", sum, 229.12540640718737, 1e-7);
 
-    let (_, cuda) = spec_gradients(RenderOptions { cuda_sdf_gradient_bug: true });
+    let (_, cuda) = spec_gradients(RenderOptions {
+        cuda_sdf_gradient_bug: true,
+    });
     let sum: f64 = cuda.sdf.iter().map(|&g| g as f64).sum();
     assert_rel("sum g_sdf (CUDA weights)", sum, 230.80893261396284, 1e-7);
     assert_eq!(cuda.pose, grads.pose);
@@ -155,18 +195,31 @@ fn spec_gradients_match_reference() {
 
 /// Deterministic, uneven per-hit loss derivatives so that the backward pass is tested beyond `L = ΣD`.
 fn uneven_weights(n: usize) -> Vec<f64> {
-    (0..n).map(|i| 1.0 + 0.5 * ((i as f64) * 12.9898).sin()).collect()
+    (0..n)
+        .map(|i| 1.0 + 0.5 * ((i as f64) * 12.9898).sin())
+        .collect()
 }
 
 /// The function the analytic backward differentiates: one more sphere-tracing step at every hit with `t`
 /// frozen at the forward value, `Σ w · d.z · (t + s · SDF(x_hit))`, evaluated with the public grid sampler.
-fn frozen_step_loss(sdf: &SdfGrid, camera: &PinholeCamera, pose: &Similarity, rendering: &Rendering, w: &[f64]) -> f64 {
+fn frozen_step_loss(
+    sdf: &SdfGrid,
+    camera: &PinholeCamera,
+    pose: &Similarity,
+    rendering: &Rendering,
+    w: &[f64],
+) -> f64 {
     rendering
         .hits()
         .iter()
         .zip(w)
         .map(|(h, w)| {
-            let d = camera.ray((h.pixel % camera.width) as f64, (h.pixel / camera.width) as f64).normalize();
+            let d = camera
+                .ray(
+                    (h.pixel % camera.width) as f64,
+                    (h.pixel / camera.width) as f64,
+                )
+                .normalize();
             let n = pose.inverse_transform_point(&Point3::from(d * h.t));
             w * d.z * (h.t + pose.scale * sdf.sample_extrapolated(&n).value)
         })
@@ -210,7 +263,8 @@ fn pose_fd(
     for a in 0..3 {
         let mut e = Vector3::zeros();
         e[a] = h_position;
-        let fd = (f(&with_translation(pose, e)) - f(&with_translation(pose, -e))) / (2.0 * h_position);
+        let fd =
+            (f(&with_translation(pose, e)) - f(&with_translation(pose, -e))) / (2.0 * h_position);
         out.push((format!("position[{a}]"), fd, grads.pose.position[a], gp));
     }
     let q = pose.isometry.rotation;
@@ -218,10 +272,16 @@ fn pose_fd(
         let plus = with_rotation(pose, q.into_inner() + Quaternion::from(tau * h_rotation));
         let minus = with_rotation(pose, q.into_inner() - Quaternion::from(tau * h_rotation));
         let fd = (f(&plus) - f(&minus)) / (2.0 * h_rotation);
-        out.push((format!("orientation tangent {i}"), fd, grads.pose.orientation.dot(tau), gq));
+        out.push((
+            format!("orientation tangent {i}"),
+            fd,
+            grads.pose.orientation.dot(tau),
+            gq,
+        ));
     }
     let s = pose.scale;
-    let fd = (f(&with_scale(pose, s + h_scale)) - f(&with_scale(pose, s - h_scale))) / (2.0 * h_scale);
+    let fd =
+        (f(&with_scale(pose, s + h_scale)) - f(&with_scale(pose, s - h_scale))) / (2.0 * h_scale);
     out.push(("scale".into(), fd, grads.pose.scale, grads.pose.scale.abs()));
     out
 }
@@ -232,7 +292,10 @@ fn assert_fd(pairs: &[(String, f64, f64, f64)], tol: f64) {
     for (name, fd, analytic, norm) in pairs {
         let err = (fd - analytic).abs() / norm;
         println!("{name}: fd {fd:.8e} analytic {analytic:.8e} (rel {err:.1e})");
-        assert!(err <= tol, "{name}: fd {fd} vs analytic {analytic} (relative error {err:e})");
+        assert!(
+            err <= tol,
+            "{name}: fd {fd} vs analytic {analytic} (relative error {err:e})"
+        );
     }
 }
 
@@ -245,8 +308,12 @@ fn backward_is_exact_derivative_of_the_frozen_step() {
     let pose = spec_pose();
     let rendering = render_depth(&sdf, &camera, &pose, SPEC_THRESHOLD).unwrap();
     let w = uneven_weights(rendering.hits().len());
-    let grads = rendering.backward(&sdf, &camera, &pose, &w, &RenderOptions::default()).unwrap();
-    let pairs = pose_fd(&pose, &grads, 1e-7, 1e-6, 1e-8, |p| frozen_step_loss(&sdf, &camera, p, &rendering, &w));
+    let grads = rendering
+        .backward(&sdf, &camera, &pose, &w, &RenderOptions::default())
+        .unwrap();
+    let pairs = pose_fd(&pose, &grads, 1e-7, 1e-6, 1e-8, |p| {
+        frozen_step_loss(&sdf, &camera, p, &rendering, &w)
+    });
     // Piecewise-trilinear function, central differences: measured agreement ≤ 3e-7 of the group norm.
     assert_fd(&pairs, 1e-5);
 
@@ -266,7 +333,10 @@ fn backward_is_exact_derivative_of_the_frozen_step() {
         let analytic = grads.sdf[k] as f64;
         println!("sdf[{k}]: fd {fd:.8e} analytic {analytic:.8e}");
         // Linear in each voxel value: only f32 rounding of the perturbed values and the gradient remain.
-        assert!((fd - analytic).abs() <= 1e-4 * analytic.abs().max(1e-2), "sdf[{k}]: {fd} vs {analytic}");
+        assert!(
+            (fd - analytic).abs() <= 1e-4 * analytic.abs().max(1e-2),
+            "sdf[{k}]: {fd} vs {analytic}"
+        );
     }
 }
 
@@ -283,9 +353,16 @@ fn backward_matches_finite_differences_of_rendered_depth() {
     // Narrow field of view (±2.4 mm at 0.55 m) centred on a 5 cm sphere that sits off the object origin, so
     // that rotations move it along the view axis. Every pixel hits; incidence stays within 0.05 rad.
     let camera = PinholeCamera::new(40, 30, 8000.0, 8000.0, 19.5, 14.5);
-    let sdf = SdfGrid::from_fn(64, |p| SLOPE * ((p - Point3::new(0.2, 0.0, 0.0)).norm() - 0.5));
-    let pose =
-        Similarity::new(Isometry3::from_parts(Translation3::new(-0.02, 0.0, 0.6), UnitQuaternion::identity()), 0.1);
+    let sdf = SdfGrid::from_fn(64, |p| {
+        SLOPE * ((p - Point3::new(0.2, 0.0, 0.0)).norm() - 0.5)
+    });
+    let pose = Similarity::new(
+        Isometry3::from_parts(
+            Translation3::new(-0.02, 0.0, 0.6),
+            UnitQuaternion::identity(),
+        ),
+        0.1,
+    );
     let threshold = 1e-9;
     let render_sum = |sdf: &SdfGrid, p: &Similarity| -> f64 {
         let r = render_depth(sdf, &camera, p, threshold).unwrap();
@@ -294,7 +371,9 @@ fn backward_matches_finite_differences_of_rendered_depth() {
     };
     let rendering = render_depth(&sdf, &camera, &pose, threshold).unwrap();
     let ones = vec![1.0; rendering.hits().len()];
-    let grads = rendering.backward(&sdf, &camera, &pose, &ones, &RenderOptions::default()).unwrap();
+    let grads = rendering
+        .backward(&sdf, &camera, &pose, &ones, &RenderOptions::default())
+        .unwrap();
     let pairs: Vec<_> = pose_fd(&pose, &grads, 1e-5, 1e-4, 1e-5, |p| render_sum(&sdf, p))
         .into_iter()
         .map(|(name, fd, analytic, norm)| (name, fd * SLOPE, analytic, norm))
@@ -337,9 +416,19 @@ fn bounding_box_clipping_is_exact() {
         .hits()
         .iter()
         .filter(|h| h.pixel % 1280 >= 640)
-        .map(|h| ((h.pixel / 1280) * 640 + h.pixel % 1280 - 640, h.depth, h.steps))
+        .map(|h| {
+            (
+                (h.pixel / 1280) * 640 + h.pixel % 1280 - 640,
+                h.depth,
+                h.steps,
+            )
+        })
         .collect();
-    let ours: Vec<_> = a.hits().iter().map(|h| (h.pixel, h.depth, h.steps)).collect();
+    let ours: Vec<_> = a
+        .hits()
+        .iter()
+        .map(|h| (h.pixel, h.depth, h.steps))
+        .collect();
     assert!(!ours.is_empty() && ours.len() < 2297);
     assert_eq!(ours, shared);
 }
@@ -360,7 +449,11 @@ fn camera_inside_cube_traces_full_image_at_resolution_two() {
     assert_eq!(full.pixel_count(), camera.pixel_count());
     assert_eq!(r.hits().len(), camera.pixel_count());
     for h in r.hits() {
-        assert!(h.depth <= 0.5 + 1e-12 && h.depth > 0.5 - threshold * h.t, "depth {}", h.depth);
+        assert!(
+            h.depth <= 0.5 + 1e-12 && h.depth > 0.5 - threshold * h.t,
+            "depth {}",
+            h.depth
+        );
     }
 }
 
@@ -398,19 +491,33 @@ fn invalid_inputs_are_errors() {
     assert!(render_depth(&sdf, &camera, &with_scale(&pose, 0.0), SPEC_THRESHOLD).is_err());
     assert!(render_depth(&sdf, &camera, &with_scale(&pose, f64::NAN), SPEC_THRESHOLD).is_err());
     assert!(render_depth(&sdf, &camera, &pose, -1.0).is_err());
-    assert!(render_depth(&sdf, &camera, &with_translation(&pose, Vector3::new(f64::NAN, 0.0, 0.0)), 0.005).is_err());
+    assert!(
+        render_depth(
+            &sdf,
+            &camera,
+            &with_translation(&pose, Vector3::new(f64::NAN, 0.0, 0.0)),
+            0.005
+        )
+        .is_err()
+    );
     let bad_camera = PinholeCamera::new(0, 480, 320.0, 320.0, 319.5, 239.5);
     assert!(render_depth(&sdf, &bad_camera, &pose, SPEC_THRESHOLD).is_err());
     let r = render_depth(&sdf, &camera, &pose, SPEC_THRESHOLD).unwrap();
     let options = RenderOptions::default();
-    assert!(r.backward(&sdf, &camera, &pose, &[1.0; 3], &options).is_err());
+    assert!(
+        r.backward(&sdf, &camera, &pose, &[1.0; 3], &options)
+            .is_err()
+    );
     let ones = vec![1.0; r.hits().len()];
     let moved = with_translation(&pose, Vector3::new(0.0, 0.0, 0.01));
     assert!(r.backward(&sdf, &camera, &moved, &ones, &options).is_err());
     let small = SdfGrid::from_fn(8, |p| p.coords.norm() - 0.5);
     assert!(r.backward(&small, &camera, &pose, &ones, &options).is_err());
     let mut buffer = vec![0.0f32; 10];
-    assert!(r.accumulate_backward(&sdf, &camera, &pose, &ones, &options, &mut buffer).is_err());
+    assert!(
+        r.accumulate_backward(&sdf, &camera, &pose, &ones, &options, &mut buffer)
+            .is_err()
+    );
 }
 
 /// `accumulate_backward` adds into the caller's buffer and equals `backward`.
@@ -424,7 +531,9 @@ fn accumulate_backward_adds() {
     let options = RenderOptions::default();
     let full = r.backward(&sdf, &camera, &pose, &ones, &options).unwrap();
     let mut buffer = vec![1.0f32; sdf.values().len()];
-    let pose_grad = r.accumulate_backward(&sdf, &camera, &pose, &ones, &options, &mut buffer).unwrap();
+    let pose_grad = r
+        .accumulate_backward(&sdf, &camera, &pose, &ones, &options, &mut buffer)
+        .unwrap();
     assert_eq!(pose_grad, full.pose);
     for (a, b) in buffer.iter().zip(&full.sdf) {
         assert!((*a - (1.0 + *b)).abs() <= 1e-6);

@@ -4,7 +4,10 @@ use rayon::prelude::*;
 
 use super::sampling::{GridView, corner_weights, cuda_corner_weights};
 use super::trace::{TraceFrame, unit_ray};
-use super::{ObjectGradients, PoseAccumulator, PoseGradient, RenderError, RenderOptions, Rendering, rotation_matrix};
+use super::{
+    ObjectGradients, PoseAccumulator, PoseGradient, RenderError, RenderOptions, Rendering,
+    rotation_matrix,
+};
 use crate::geometry::{PinholeCamera, Similarity};
 use crate::shape::SdfGrid;
 
@@ -26,8 +29,18 @@ impl Rendering {
         options: &RenderOptions,
     ) -> Result<ObjectGradients, RenderError> {
         let mut grad_sdf = vec![0.0f32; sdf.values().len()];
-        let pose = self.accumulate_backward(sdf, camera, camera_from_object, grad_depth, options, &mut grad_sdf)?;
-        Ok(ObjectGradients { pose, sdf: grad_sdf })
+        let pose = self.accumulate_backward(
+            sdf,
+            camera,
+            camera_from_object,
+            grad_depth,
+            options,
+            &mut grad_sdf,
+        )?;
+        Ok(ObjectGradients {
+            pose,
+            sdf: grad_sdf,
+        })
     }
 
     /// Like [`Rendering::backward`], but adds the SDF gradient into `grad_sdf` (R³ values, `[x][y][z]` C order)
@@ -51,7 +64,10 @@ impl Rendering {
         let width = camera.width;
         let ray = |pixel: u32| -> [f64; 3] {
             let (u, v) = (pixel % width, pixel / width);
-            unit_ray((u as f64 - camera.cx) / camera.fx, (v as f64 - camera.cy) / camera.fy)
+            unit_ray(
+                (u as f64 - camera.cx) / camera.fx,
+                (v as f64 - camera.cy) / camera.fy,
+            )
         };
         let inv_step = grid.inv_step;
         let hits = self.hits();
@@ -68,15 +84,25 @@ impl Rendering {
                     }
                     let d = ray(hit.pixel);
                     let (value, grad_c) = grid.value_and_gradient(&hit.cell);
-                    let grad_n = [grad_c[0] * inv_step, grad_c[1] * inv_step, grad_c[2] * inv_step];
+                    let grad_n = [
+                        grad_c[0] * inv_step,
+                        grad_c[1] * inv_step,
+                        grad_c[2] * inv_step,
+                    ];
                     let n = frame.point(hit.t, &frame.to_object(&d));
-                    let v = [hit.t * d[0] - p[0], hit.t * d[1] - p[1], hit.t * d[2] - p[2]];
+                    let v = [
+                        hit.t * d[0] - p[0],
+                        hit.t * d[1] - p[1],
+                        hit.t * d[2] - p[2],
+                    ];
                     acc.add(g * d[2], value, grad_n, n, v);
                 }
                 acc
             })
             .collect();
-        let total = parts.iter().fold(PoseAccumulator::default(), |a, b| a.merge(b));
+        let total = parts
+            .iter()
+            .fold(PoseAccumulator::default(), |a, b| a.merge(b));
         let pose = total.finish(&q, &r);
 
         // SDF values: ∂D/∂sdf[corner] = w_corner · s · d.z (sequential scatter; a few thousand hits).
@@ -111,7 +137,10 @@ impl Rendering {
         grad_sdf: &[f32],
     ) -> Result<(), RenderError> {
         if grad_depth.len() != self.hits().len() {
-            return Err(RenderError::GradientLength { expected: self.hits().len(), found: grad_depth.len() });
+            return Err(RenderError::GradientLength {
+                expected: self.hits().len(),
+                found: grad_depth.len(),
+            });
         }
         if sdf.resolution() != self.resolution {
             return Err(RenderError::Mismatch(format!(
@@ -134,7 +163,9 @@ impl Rendering {
             )));
         }
         if *camera_from_object != self.camera_from_object {
-            return Err(RenderError::Mismatch("camera_from_object differs from the forward pass".into()));
+            return Err(RenderError::Mismatch(
+                "camera_from_object differs from the forward pass".into(),
+            ));
         }
         Ok(())
     }

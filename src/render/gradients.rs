@@ -115,6 +115,10 @@ impl PoseAccumulator {
         let g = Vector4::new(gx, gy, gz, gw);
         let qv = q.coords;
         let orientation = g - qv * g.dot(&qv);
-        PoseGradient { position, orientation, scale: self.grad_scale }
+        PoseGradient {
+            position,
+            orientation,
+            scale: self.grad_scale,
+        }
     }
 }

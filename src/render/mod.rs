@@ -39,13 +39,17 @@ pub struct RenderOptions {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RenderError {
     /// The camera has a zero size, non-positive focal lengths or non-finite intrinsics.
-    #[error("invalid camera intrinsics {0:?}: size and focal lengths must be positive and finite, at most 2³² pixels")]
+    #[error(
+        "invalid camera intrinsics {0:?}: size and focal lengths must be positive and finite, at most 2³² pixels"
+    )]
     InvalidCamera(crate::geometry::PinholeCamera),
     /// The `camera_from_object` similarity cannot be rendered.
     #[error("invalid camera_from_object pose: {0}")]
     InvalidPose(String),
     /// The relative hit threshold is negative or not finite.
-    #[error("invalid render threshold {0}: it must be finite and ≥ 0 (relative to the ray parameter)")]
+    #[error(
+        "invalid render threshold {0}: it must be finite and ≥ 0 (relative to the ray parameter)"
+    )]
     InvalidThreshold(f64),
     /// The backward pass got a per-hit gradient of the wrong length.
     #[error("depth gradient has {found} values but the rendering has {expected} hit pixels")]
@@ -73,14 +77,21 @@ pub(crate) fn validate_inputs(
 }
 
 /// Checks that a similarity is finite, with a positive scale and a unit quaternion.
-pub(crate) fn validate_pose(camera_from_object: &crate::geometry::Similarity) -> Result<(), RenderError> {
+pub(crate) fn validate_pose(
+    camera_from_object: &crate::geometry::Similarity,
+) -> Result<(), RenderError> {
     let s = camera_from_object.scale;
     if !(s.is_finite() && s > 0.0) {
-        return Err(RenderError::InvalidPose(format!("scale {s} must be finite and positive")));
+        return Err(RenderError::InvalidPose(format!(
+            "scale {s} must be finite and positive"
+        )));
     }
     let t = camera_from_object.isometry.translation.vector;
     if !t.iter().all(|v| v.is_finite()) {
-        return Err(RenderError::InvalidPose(format!("translation {:?} is not finite", t.as_slice())));
+        return Err(RenderError::InvalidPose(format!(
+            "translation {:?} is not finite",
+            t.as_slice()
+        )));
     }
     let q = camera_from_object.isometry.rotation.coords;
     if !q.iter().all(|v| v.is_finite()) || (q.norm() - 1.0).abs() > UNIT_QUATERNION_TOLERANCE {

@@ -120,13 +120,24 @@ impl TraceFrame {
             origin_object[i] = dot(axis, &[-p.x, -p.y, -p.z]);
         }
         let scale = camera_from_object.scale;
-        Self { axes, axis_offsets, origin_object, scale, inv_scale: 1.0 / scale, threshold }
+        Self {
+            axes,
+            axis_offsets,
+            origin_object,
+            scale,
+            inv_scale: 1.0 / scale,
+            threshold,
+        }
     }
 
     /// A ray direction rotated into the object frame, `Rᵀ d`.
     #[inline(always)]
     pub fn to_object(&self, d: &[f64; 3]) -> [f64; 3] {
-        [dot(&self.axes[0], d), dot(&self.axes[1], d), dot(&self.axes[2], d)]
+        [
+            dot(&self.axes[0], d),
+            dot(&self.axes[1], d),
+            dot(&self.axes[2], d),
+        ]
     }
 
     /// Normalized object coordinates of the ray point at parameter `t`, `(o + t·d_o) / s`.
@@ -208,11 +219,21 @@ pub(crate) fn unit_ray(x: f64, y: f64) -> [f64; 3] {
 /// when a corner is (nearly) on or behind the camera plane, `None` when the cube is behind the camera or
 /// projects outside the image.
 fn traced_region(camera: &PinholeCamera, camera_from_object: &Similarity) -> Option<PixelBox> {
-    let full = PixelBox { u_min: 0, u_max: camera.width - 1, v_min: 0, v_max: camera.height - 1 };
+    let full = PixelBox {
+        u_min: 0,
+        u_max: camera.width - 1,
+        v_min: 0,
+        v_max: camera.height - 1,
+    };
     let r = rotation_matrix(&camera_from_object.isometry.rotation);
     let p = camera_from_object.isometry.translation.vector;
     let s = camera_from_object.scale;
-    let (mut u_lo, mut u_hi, mut v_lo, mut v_hi) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut u_lo, mut u_hi, mut v_lo, mut v_hi) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     let (mut any_near, mut all_behind) = (false, true);
     for k in 0..8 {
         let corner = nalgebra::Vector3::new(
@@ -248,7 +269,12 @@ fn traced_region(camera: &PinholeCamera, camera_from_object: &Similarity) -> Opt
     };
     let (u_min, u_max) = clip(u_lo, u_hi, camera.width)?;
     let (v_min, v_max) = clip(v_lo, v_hi, camera.height)?;
-    Some(PixelBox { u_min, u_max, v_min, v_max })
+    Some(PixelBox {
+        u_min,
+        u_max,
+        v_min,
+        v_max,
+    })
 }
 
 /// Renders the depth image of an SDF grid seen by `camera` (SPEC §4.1, OpenCV optical frame).
@@ -285,7 +311,9 @@ pub fn render_depth(
     };
     let grid = GridView::new(sdf);
     let frame = TraceFrame::new(camera_from_object, threshold);
-    let ray_x: Vec<f64> = (region.u_min..=region.u_max).map(|u| (u as f64 - camera.cx) / camera.fx).collect();
+    let ray_x: Vec<f64> = (region.u_min..=region.u_max)
+        .map(|u| (u as f64 - camera.cx) / camera.fx)
+        .collect();
     let rows = region.v_max - region.v_min + 1;
     let tasks = rows.div_ceil(ROWS_PER_TASK);
     let parts: Vec<(Vec<Hit>, usize)> = (0..tasks)
@@ -302,7 +330,13 @@ pub fn render_depth(
                     let d = unit_ray(x, y);
                     match frame.trace(&grid, &d) {
                         Trace::Hit { t, cell, steps } => {
-                            hits.push(Hit { pixel: row + u, steps, t, depth: t * d[2], cell });
+                            hits.push(Hit {
+                                pixel: row + u,
+                                steps,
+                                t,
+                                depth: t * d[2],
+                                cell,
+                            });
                         }
                         Trace::Miss => {}
                         Trace::Capped => capped += 1,
