@@ -22,3 +22,4 @@ pub mod render;
 pub mod segment;
 pub mod shape;
 pub mod synth;
+pub mod train;

@@ -32,9 +32,55 @@ enum Command {
         #[command(flatten)]
         input: InputArgs,
     },
-    /// Generate synthetic data: procedural shape datasets (and, later, scenes and sequences).
+    /// Generate synthetic data: procedural shape datasets, tabletop scenes and sequences.
     #[command(subcommand)]
     Synth(SynthCommand),
+    /// Train the per-category models.
+    #[command(subcommand)]
+    Train(TrainCommand),
+}
+
+#[derive(Subcommand)]
+enum TrainCommand {
+    /// Train (or fine-tune, or resume) the SDF VAE of a category (SPEC §1.3).
+    Vae {
+        /// Category name; the model goes to MODELS/CATEGORY/.
+        #[arg(long)]
+        category: String,
+        /// SDF dataset folder (default: data/shapes/CATEGORY, generated from the procedural family if absent).
+        #[arg(long)]
+        dataset: Option<PathBuf>,
+        /// Models folder.
+        #[arg(long, default_value = "models")]
+        models: PathBuf,
+        /// Run folder for checkpoints and the log (default: MODELS/CATEGORY/vae_training).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Iterations to reach.
+        #[arg(long, default_value_t = 100_000)]
+        iterations: u64,
+        /// Samples per batch.
+        #[arg(long, default_value_t = 16)]
+        batch_size: usize,
+        /// Adam learning rate.
+        #[arg(long, default_value_t = 1e-3)]
+        learning_rate: f64,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Checkpoint interval, iterations.
+        #[arg(long, default_value_t = 500)]
+        checkpoint_every: u64,
+        /// Continue from the run folder's last checkpoint.
+        #[arg(long)]
+        resume: bool,
+        /// Start from these weights: an original SDFEst PyTorch checkpoint (.pt) or our .safetensors.
+        #[arg(long)]
+        init: Option<PathBuf>,
+        /// Training shapes to generate when the dataset is absent.
+        #[arg(long, default_value_t = 300)]
+        shapes: usize,
+    },
 }
 
 #[derive(Subcommand)]
@@ -373,6 +419,77 @@ fn run(cli: Cli) -> Result<()> {
             for p in written {
                 println!("  wrote {}", p.display());
             }
+        }
+        Command::Train(TrainCommand::Vae {
+            category,
+            dataset,
+            models,
+            out,
+            iterations,
+            batch_size,
+            learning_rate,
+            seed,
+            checkpoint_every,
+            resume,
+            init,
+            shapes,
+        }) => {
+            let dataset = dataset.unwrap_or_else(|| PathBuf::from("data/shapes").join(&category));
+            if !dataset.join("manifest.json").is_file() {
+                let family = parse_family(&category)
+                    .with_context(|| format!("no dataset at {} and no procedural family to generate one", dataset.display()))?;
+                let held_out = (shapes / 10).max(1);
+                let bar = progress_bar((shapes + held_out) as u64, "shapes");
+                sdfest::synth::dataset::generate_procedural(family, shapes, held_out, seed, 64, &dataset, &|d, _| bar.set_position(d as u64))?;
+                bar.finish_and_clear();
+                println!("generated {shapes} + {held_out} held-out {category} shapes -> {}", dataset.display());
+            }
+            let category_dir = models.join(&category);
+            let out = out.unwrap_or_else(|| category_dir.join("vae_training"));
+            let config = sdfest::train::vae::VaeTrainConfig {
+                dataset,
+                out: out.clone(),
+                iterations,
+                batch_size,
+                learning_rate,
+                seed,
+                checkpoint_every,
+                init,
+                ..Default::default()
+            };
+            let bar = progress_bar(iterations, "iterations");
+            bar.set_style(
+                ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} {elapsed_precise} eta {eta}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar())
+                    .progress_chars("=> "),
+            );
+            let summary = sdfest::train::vae::train_vae(&config, resume, &|it, last| {
+                bar.set_position(it);
+                if let Some(l) = last {
+                    bar.set_message(format!("loss {:.1} (l2s {:.2} l2l {:.1} pc {:.2} kld {:.1})", l.total, l.l2_small, l.l2_large, l.pc, l.kld));
+                }
+            })?;
+            bar.finish_and_clear();
+            std::fs::create_dir_all(&category_dir)?;
+            let weights = category_dir.join(sdfest::train::vae::VAE_WEIGHTS);
+            std::fs::copy(&summary.weights, &weights).with_context(|| format!("copying weights to {}", weights.display()))?;
+            let toml_path = category_dir.join(sdfest::shape::registry::CATEGORY_FILE);
+            if !toml_path.is_file() {
+                let config = sdfest::shape::registry::paper_category(&category).unwrap_or(sdfest::shape::registry::CategoryConfig {
+                    name: category.clone(),
+                    ..sdfest::shape::registry::paper_category("mug").context("built-in mug settings")?
+                });
+                std::fs::write(&toml_path, toml::to_string(&config)?)?;
+            }
+            println!(
+                "trained {category} VAE to iteration {} ({} this run) in {:.0} s ({:.0} ms per iteration); last loss {}",
+                summary.iteration,
+                summary.iterations_run,
+                summary.seconds,
+                1e3 * summary.seconds / summary.iterations_run.max(1) as f64,
+                summary.last.as_ref().map_or("-".into(), |l| format!("{:.2}", l.total))
+            );
+            println!("  weights -> {}, checkpoints and log -> {}", weights.display(), out.display());
         }
     }
     Ok(())
