@@ -34,7 +34,8 @@ pub enum DistanceScale {
     /// Distances in the units of the points (metres).
     #[default]
     Metric,
-    /// Distances divided by the diameter of the ground-truth set (cpas `normalize=True`), unitless.
+    /// Distances divided by the diameter of the ground-truth set (cpas `normalize=True`), unitless. A
+    /// ground truth of coincident points has diameter 0 and gives infinite or NaN values, as in cpas.
     GtDiameter,
 }
 
