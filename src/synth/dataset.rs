@@ -131,7 +131,7 @@ pub fn generate_procedural(
         .map(|i| (i, Split::Train))
         .chain((0..held_out as u64).map(|i| (HELD_OUT_OFFSET + i, Split::HeldOut)))
         .collect();
-    let sources: Vec<(u64, Split, Option<String>, Result<TriangleMesh, String>)> = indices
+    let sources: Vec<Source> = indices
         .into_iter()
         .map(|(i, split)| (i, split, None, Ok(procedural_shape(family, seed, i))))
         .collect();
