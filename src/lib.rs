@@ -22,4 +22,5 @@ pub mod render;
 pub mod segment;
 pub mod shape;
 pub mod synth;
+pub mod track;
 pub mod train;

@@ -436,13 +436,28 @@ fn run(cli: Cli) -> Result<()> {
         }) => {
             let dataset = dataset.unwrap_or_else(|| PathBuf::from("data/shapes").join(&category));
             if !dataset.join("manifest.json").is_file() {
-                let family = parse_family(&category)
-                    .with_context(|| format!("no dataset at {} and no procedural family to generate one", dataset.display()))?;
+                let family = parse_family(&category).with_context(|| {
+                    format!(
+                        "no dataset at {} and no procedural family to generate one",
+                        dataset.display()
+                    )
+                })?;
                 let held_out = (shapes / 10).max(1);
                 let bar = progress_bar((shapes + held_out) as u64, "shapes");
-                sdfest::synth::dataset::generate_procedural(family, shapes, held_out, seed, 64, &dataset, &|d, _| bar.set_position(d as u64))?;
+                sdfest::synth::dataset::generate_procedural(
+                    family,
+                    shapes,
+                    held_out,
+                    seed,
+                    64,
+                    &dataset,
+                    &|d, _| bar.set_position(d as u64),
+                )?;
                 bar.finish_and_clear();
-                println!("generated {shapes} + {held_out} held-out {category} shapes -> {}", dataset.display());
+                println!(
+                    "generated {shapes} + {held_out} held-out {category} shapes -> {}",
+                    dataset.display()
+                );
             }
             let category_dir = models.join(&category);
             let out = out.unwrap_or_else(|| category_dir.join("vae_training"));
@@ -459,26 +474,35 @@ fn run(cli: Cli) -> Result<()> {
             };
             let bar = progress_bar(iterations, "iterations");
             bar.set_style(
-                ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} {elapsed_precise} eta {eta}")
-                    .unwrap_or_else(|_| ProgressStyle::default_bar())
-                    .progress_chars("=> "),
+                ProgressStyle::with_template(
+                    "{msg} [{bar:30}] {pos}/{len} {elapsed_precise} eta {eta}",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
             );
             let summary = sdfest::train::vae::train_vae(&config, resume, &|it, last| {
                 bar.set_position(it);
                 if let Some(l) = last {
-                    bar.set_message(format!("loss {:.1} (l2s {:.2} l2l {:.1} pc {:.2} kld {:.1})", l.total, l.l2_small, l.l2_large, l.pc, l.kld));
+                    bar.set_message(format!(
+                        "loss {:.1} (l2s {:.2} l2l {:.1} pc {:.2} kld {:.1})",
+                        l.total, l.l2_small, l.l2_large, l.pc, l.kld
+                    ));
                 }
             })?;
             bar.finish_and_clear();
             std::fs::create_dir_all(&category_dir)?;
             let weights = category_dir.join(sdfest::train::vae::VAE_WEIGHTS);
-            std::fs::copy(&summary.weights, &weights).with_context(|| format!("copying weights to {}", weights.display()))?;
+            std::fs::copy(&summary.weights, &weights)
+                .with_context(|| format!("copying weights to {}", weights.display()))?;
             let toml_path = category_dir.join(sdfest::shape::registry::CATEGORY_FILE);
             if !toml_path.is_file() {
-                let config = sdfest::shape::registry::paper_category(&category).unwrap_or(sdfest::shape::registry::CategoryConfig {
-                    name: category.clone(),
-                    ..sdfest::shape::registry::paper_category("mug").context("built-in mug settings")?
-                });
+                let config = sdfest::shape::registry::paper_category(&category).unwrap_or(
+                    sdfest::shape::registry::CategoryConfig {
+                        name: category.clone(),
+                        ..sdfest::shape::registry::paper_category("mug")
+                            .context("built-in mug settings")?
+                    },
+                );
                 std::fs::write(&toml_path, toml::to_string(&config)?)?;
             }
             println!(
@@ -487,9 +511,16 @@ fn run(cli: Cli) -> Result<()> {
                 summary.iterations_run,
                 summary.seconds,
                 1e3 * summary.seconds / summary.iterations_run.max(1) as f64,
-                summary.last.as_ref().map_or("-".into(), |l| format!("{:.2}", l.total))
+                summary
+                    .last
+                    .as_ref()
+                    .map_or("-".into(), |l| format!("{:.2}", l.total))
             );
-            println!("  weights -> {}, checkpoints and log -> {}", weights.display(), out.display());
+            println!(
+                "  weights -> {}, checkpoints and log -> {}",
+                weights.display(),
+                out.display()
+            );
         }
     }
     Ok(())

@@ -43,12 +43,21 @@ pub enum AdamError {
 impl Adam {
     /// State for tensors of the given sizes.
     pub fn new(lr: f64, sizes: &[usize]) -> Self {
-        Self { lr, step: 0, m: sizes.iter().map(|&n| vec![0.0; n]).collect(), v: sizes.iter().map(|&n| vec![0.0; n]).collect() }
+        Self {
+            lr,
+            step: 0,
+            m: sizes.iter().map(|&n| vec![0.0; n]).collect(),
+            v: sizes.iter().map(|&n| vec![0.0; n]).collect(),
+        }
     }
 
     /// The moment buffers as little-endian f32 (`m` then `v`, tensor by tensor), for checkpoints.
     pub fn to_bytes(&self) -> Vec<u8> {
-        self.m.iter().chain(&self.v).flat_map(|t| t.iter().flat_map(|x| x.to_le_bytes())).collect()
+        self.m
+            .iter()
+            .chain(&self.v)
+            .flat_map(|t| t.iter().flat_map(|x| x.to_le_bytes()))
+            .collect()
     }
 
     /// Restores state written by [`Adam::to_bytes`]; `None` if the sizes do not match.
@@ -57,7 +66,9 @@ impl Adam {
         if bytes.len() != 8 * total {
             return None;
         }
-        let mut floats = bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
+        let mut floats = bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
         let mut take = |n: usize| -> Vec<f32> { floats.by_ref().take(n).collect() };
         let m = sizes.iter().map(|&n| take(n)).collect();
         let v = sizes.iter().map(|&n| take(n)).collect();
@@ -67,11 +78,19 @@ impl Adam {
     /// One update of `params` with `grads` (same tensor order and sizes).
     pub fn update(&mut self, params: &mut [&mut [f32]], grads: &[&[f32]]) -> Result<(), AdamError> {
         if params.len() != self.m.len() || grads.len() != self.m.len() {
-            return Err(AdamError::Shape { index: params.len().min(grads.len()), params: params.len(), grads: grads.len() });
+            return Err(AdamError::Shape {
+                index: params.len().min(grads.len()),
+                params: params.len(),
+                grads: grads.len(),
+            });
         }
         for (index, (p, g)) in params.iter().zip(grads).enumerate() {
             if p.len() != g.len() || p.len() != self.m[index].len() {
-                return Err(AdamError::Shape { index, params: p.len(), grads: g.len() });
+                return Err(AdamError::Shape {
+                    index,
+                    params: p.len(),
+                    grads: g.len(),
+                });
             }
             if g.iter().any(|x| !x.is_finite()) {
                 return Err(AdamError::NonFinite { index });
@@ -108,7 +127,10 @@ mod tests {
         let mut p = vec![1.0f32, -2.0];
         let mut adam = Adam::new(0.1, &[2]);
         adam.update(&mut [&mut p], &[&[0.5, -3.0]]).unwrap();
-        assert!((p[0] - 0.9).abs() < 1e-6 && (p[1] + 1.9).abs() < 1e-6, "{p:?}");
+        assert!(
+            (p[0] - 0.9).abs() < 1e-6 && (p[1] + 1.9).abs() < 1e-6,
+            "{p:?}"
+        );
         // Minimize (x − 3)².
         let mut x = vec![0.0f32];
         let mut adam = Adam::new(0.05, &[1]);
@@ -117,7 +139,13 @@ mod tests {
             adam.update(&mut [&mut x], &[&g]).unwrap();
         }
         assert!((x[0] - 3.0).abs() < 1e-2, "{x:?}");
-        assert!(matches!(adam.update(&mut [&mut x], &[&[f32::NAN]]), Err(AdamError::NonFinite { index: 0 })));
-        assert!(matches!(adam.update(&mut [&mut x], &[&[1.0, 2.0]]), Err(AdamError::Shape { .. })));
+        assert!(matches!(
+            adam.update(&mut [&mut x], &[&[f32::NAN]]),
+            Err(AdamError::NonFinite { index: 0 })
+        ));
+        assert!(matches!(
+            adam.update(&mut [&mut x], &[&[1.0, 2.0]]),
+            Err(AdamError::Shape { .. })
+        ));
     }
 }

@@ -19,7 +19,9 @@ use crate::geometry::so3_grid::random_uniform_quaternion;
 use crate::geometry::{PinholeCamera, Similarity};
 use crate::render::render_depth;
 use crate::shape::fast_vae::{FastVae, VaeLossTerms, VaeSample};
-use crate::shape::{SdfGrid, SdfVae, StateDict, VaeConfig, load_pytorch_vae, load_vae_safetensors, save_safetensors};
+use crate::shape::{
+    SdfGrid, SdfVae, StateDict, VaeConfig, load_pytorch_vae, load_vae_safetensors, save_safetensors,
+};
 use crate::synth::dataset::{ShapeDataset, Split, shape_seed};
 
 /// Distance of the target from the camera in the surface-point render, normalized units (SPEC §1.3).
@@ -77,8 +79,15 @@ pub enum TrainError {
     },
 }
 
-fn io_err<'a>(action: &'static str, path: &'a Path) -> impl FnOnce(std::io::Error) -> TrainError + 'a {
-    move |source| TrainError::Io { action, path: path.to_path_buf(), source }
+fn io_err<'a>(
+    action: &'static str,
+    path: &'a Path,
+) -> impl FnOnce(std::io::Error) -> TrainError + 'a {
+    move |source| TrainError::Io {
+        action,
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 /// Settings of a VAE training run.
@@ -210,7 +219,11 @@ fn batch_indices(n: usize, batch: usize, seed: u64, it: u64) -> Vec<usize> {
     for i in (1..n).rev() {
         perm.swap(i, rng.random_range(0..=i));
     }
-    perm.into_iter().cycle().skip(k * batch).take(batch).collect()
+    perm.into_iter()
+        .cycle()
+        .skip(k * batch)
+        .take(batch)
+        .collect()
 }
 
 fn standard_normal(rng: &mut impl Rng) -> f32 {
@@ -219,34 +232,60 @@ fn standard_normal(rng: &mut impl Rng) -> f32 {
     ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
 }
 
-fn initial_weights(config: &VaeTrainConfig, vae_config: &VaeConfig, device: &Device) -> Result<StateDict, TrainError> {
+fn initial_weights(
+    config: &VaeTrainConfig,
+    vae_config: &VaeConfig,
+    device: &Device,
+) -> Result<StateDict, TrainError> {
     let vae = match &config.init {
-        Some(p) if p.extension().is_some_and(|e| e == "pt" || e == "pth") => load_pytorch_vae(p, vae_config, device)?,
+        Some(p) if p.extension().is_some_and(|e| e == "pt" || e == "pth") => {
+            load_pytorch_vae(p, vae_config, device)?
+        }
         Some(p) => load_vae_safetensors(p, vae_config, device)?,
         None => SdfVae::new(vae_config, device).map_err(crate::shape::CheckpointError::from)?,
     };
     Ok(vae.to_state_dict(vae_config)?)
 }
 
-fn save_weights(state: &StateDict, vae_config: &VaeConfig, device: &Device, path: &Path) -> Result<(), TrainError> {
+fn save_weights(
+    state: &StateDict,
+    vae_config: &VaeConfig,
+    device: &Device,
+    path: &Path,
+) -> Result<(), TrainError> {
     let vae = SdfVae::from_state_dict(state, vae_config, device)?;
     let tmp = path.with_extension("partial.safetensors");
     save_safetensors(&vae, &tmp)?;
     std::fs::rename(&tmp, path).map_err(io_err("rename into", path))
 }
 
-fn write_checkpoint(run: &Path, state: &StateDict, adam: &Adam, meta: &CheckpointState, vae_config: &VaeConfig, device: &Device) -> Result<(), TrainError> {
+fn write_checkpoint(
+    run: &Path,
+    state: &StateDict,
+    adam: &Adam,
+    meta: &CheckpointState,
+    vae_config: &VaeConfig,
+    device: &Device,
+) -> Result<(), TrainError> {
     let final_dir = run.join(CHECKPOINT_DIR);
     let staging = run.join(format!("{CHECKPOINT_DIR}.partial"));
     if staging.exists() {
         std::fs::remove_dir_all(&staging).map_err(io_err("remove", &staging))?;
     }
     std::fs::create_dir_all(&staging).map_err(io_err("create", &staging))?;
-    save_weights(state, vae_config, device, &staging.join("weights.safetensors"))?;
+    save_weights(
+        state,
+        vae_config,
+        device,
+        &staging.join("weights.safetensors"),
+    )?;
     let adam_path = staging.join("adam.bin");
     std::fs::write(&adam_path, adam.to_bytes()).map_err(io_err("write", &adam_path))?;
     let meta_path = staging.join("state.json");
-    let json = serde_json::to_string_pretty(meta).map_err(|e| TrainError::BadCheckpoint { path: meta_path.clone(), reason: e.to_string() })?;
+    let json = serde_json::to_string_pretty(meta).map_err(|e| TrainError::BadCheckpoint {
+        path: meta_path.clone(),
+        reason: e.to_string(),
+    })?;
     std::fs::write(&meta_path, json).map_err(io_err("write", &meta_path))?;
     // Swap in the new checkpoint; the old one is removed only after the new one is in place.
     let old = run.join(format!("{CHECKPOINT_DIR}.old"));
@@ -263,49 +302,86 @@ fn write_checkpoint(run: &Path, state: &StateDict, adam: &Adam, meta: &Checkpoin
     Ok(())
 }
 
-fn read_checkpoint(run: &Path, vae_config: &VaeConfig, device: &Device) -> Result<(StateDict, Adam, CheckpointState), TrainError> {
+fn read_checkpoint(
+    run: &Path,
+    vae_config: &VaeConfig,
+    device: &Device,
+) -> Result<(StateDict, Adam, CheckpointState), TrainError> {
     let dir = run.join(CHECKPOINT_DIR);
     let meta_path = dir.join("state.json");
     let text = std::fs::read_to_string(&meta_path).map_err(io_err("read", &meta_path))?;
-    let meta: CheckpointState = serde_json::from_str(&text).map_err(|e| TrainError::BadCheckpoint { path: meta_path.clone(), reason: e.to_string() })?;
+    let meta: CheckpointState =
+        serde_json::from_str(&text).map_err(|e| TrainError::BadCheckpoint {
+            path: meta_path.clone(),
+            reason: e.to_string(),
+        })?;
     let vae = load_vae_safetensors(dir.join("weights.safetensors"), vae_config, device)?;
     let state = vae.to_state_dict(vae_config)?;
     let adam_path = dir.join("adam.bin");
     let bytes = std::fs::read(&adam_path).map_err(io_err("read", &adam_path))?;
     let sizes: Vec<usize> = state.entries.iter().map(|e| e.values.len()).collect();
-    let adam = Adam::from_bytes(meta.adam_lr, meta.adam_step, &sizes, &bytes)
-        .ok_or_else(|| TrainError::BadCheckpoint { path: adam_path.clone(), reason: "optimizer state does not match the model".into() })?;
+    let adam = Adam::from_bytes(meta.adam_lr, meta.adam_step, &sizes, &bytes).ok_or_else(|| {
+        TrainError::BadCheckpoint {
+            path: adam_path.clone(),
+            reason: "optimizer state does not match the model".into(),
+        }
+    })?;
     Ok((state, adam, meta))
 }
 
 /// Runs (or resumes) VAE training to `config.iterations`. `progress(iteration, last_log)` after each step.
-pub fn train_vae(config: &VaeTrainConfig, resume: bool, progress: &dyn Fn(u64, Option<&LogLine>)) -> Result<TrainSummary, TrainError> {
+pub fn train_vae(
+    config: &VaeTrainConfig,
+    resume: bool,
+    progress: &dyn Fn(u64, Option<&LogLine>),
+) -> Result<TrainSummary, TrainError> {
     if config.batch_size == 0 {
-        return Err(TrainError::Setting { name: "batch_size", reason: "must be at least 1".into() });
+        return Err(TrainError::Setting {
+            name: "batch_size",
+            reason: "must be at least 1".into(),
+        });
     }
     let dataset = ShapeDataset::open(&config.dataset)?;
-    let vae_config = VaeConfig { resolution: dataset.manifest.resolution, ..VaeConfig::default() };
-    vae_config.validate().map_err(|e| TrainError::Setting { name: "dataset resolution", reason: e.to_string() })?;
+    let vae_config = VaeConfig {
+        resolution: dataset.manifest.resolution,
+        ..VaeConfig::default()
+    };
+    vae_config.validate().map_err(|e| TrainError::Setting {
+        name: "dataset resolution",
+        reason: e.to_string(),
+    })?;
     let entries = dataset.entries(Split::Train);
     if entries.len() < config.batch_size {
         return Err(TrainError::Setting {
             name: "dataset",
-            reason: format!("{} training shapes, fewer than one batch of {}", entries.len(), config.batch_size),
+            reason: format!(
+                "{} training shapes, fewer than one batch of {}",
+                entries.len(),
+                config.batch_size
+            ),
         });
     }
-    let targets: Vec<SdfGrid> = entries.iter().map(|e| dataset.load(e)).collect::<Result<_, _>>()?;
+    let targets: Vec<SdfGrid> = entries
+        .iter()
+        .map(|e| dataset.load(e))
+        .collect::<Result<_, _>>()?;
     let device = Device::flex();
     std::fs::create_dir_all(&config.out).map_err(io_err("create", &config.out))?;
-    let (mut state, mut adam, start_iteration) = if resume && config.out.join(CHECKPOINT_DIR).join("state.json").is_file() {
-        let (state, adam, meta) = read_checkpoint(&config.out, &vae_config, &device)?;
-        (state, adam, meta.iteration)
-    } else {
-        let state = initial_weights(config, &vae_config, &device)?;
-        let sizes: Vec<usize> = state.entries.iter().map(|e| e.values.len()).collect();
-        (state, Adam::new(config.learning_rate, &sizes), 0)
-    };
+    let (mut state, mut adam, start_iteration) =
+        if resume && config.out.join(CHECKPOINT_DIR).join("state.json").is_file() {
+            let (state, adam, meta) = read_checkpoint(&config.out, &vae_config, &device)?;
+            (state, adam, meta.iteration)
+        } else {
+            let state = initial_weights(config, &vae_config, &device)?;
+            let sizes: Vec<usize> = state.entries.iter().map(|e| e.values.len()).collect();
+            (state, Adam::new(config.learning_rate, &sizes), 0)
+        };
     let log_path = config.out.join(LOG_FILE);
-    let mut log = std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(io_err("open", &log_path))?;
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .map_err(io_err("open", &log_path))?;
     let started = Instant::now();
     let mut last = None;
     let mut it = start_iteration;
@@ -313,22 +389,55 @@ pub fn train_vae(config: &VaeTrainConfig, resume: bool, progress: &dyn Fn(u64, O
         it += 1;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(shape_seed(config.seed, it));
         let picks = batch_indices(targets.len(), config.batch_size, config.seed, it);
-        let eps: Vec<[f32; 8]> = picks.iter().map(|_| std::array::from_fn(|_| standard_normal(&mut rng))).collect();
-        let rotations: Vec<_> = picks.iter().map(|_| random_uniform_quaternion(&mut rng)).collect();
-        let points: Vec<Vec<[f32; 3]>> = picks.par_iter().zip(&rotations).map(|(&i, q)| surface_points(&targets[i], *q)).collect();
+        let eps: Vec<[f32; 8]> = picks
+            .iter()
+            .map(|_| std::array::from_fn(|_| standard_normal(&mut rng)))
+            .collect();
+        let rotations: Vec<_> = picks
+            .iter()
+            .map(|_| random_uniform_quaternion(&mut rng))
+            .collect();
+        let points: Vec<Vec<[f32; 3]>> = picks
+            .par_iter()
+            .zip(&rotations)
+            .map(|(&i, q)| surface_points(&targets[i], *q))
+            .collect();
         let batch: Vec<VaeSample> = picks
             .iter()
             .zip(&eps)
             .zip(&points)
-            .map(|((&i, e), p)| VaeSample { target: &targets[i], eps: *e, surface_points: p })
+            .map(|((&i, e), p)| VaeSample {
+                target: &targets[i],
+                eps: *e,
+                surface_points: p,
+            })
             .collect();
-        let kld_weight = if it <= config.warm_up_iterations { 0.0 } else { config.kld_weight };
-        let model = FastVae::from_state_dict(&state).map_err(|e| TrainError::Step { iteration: it, reason: e.to_string() })?;
-        let (terms, grads): (VaeLossTerms, StateDict) =
-            model.loss_and_gradients(&batch, kld_weight).map_err(|e| TrainError::Step { iteration: it, reason: e.to_string() })?;
+        let kld_weight = if it <= config.warm_up_iterations {
+            0.0
+        } else {
+            config.kld_weight
+        };
+        let model = FastVae::from_state_dict(&state).map_err(|e| TrainError::Step {
+            iteration: it,
+            reason: e.to_string(),
+        })?;
+        let (terms, grads): (VaeLossTerms, StateDict) = model
+            .loss_and_gradients(&batch, kld_weight)
+            .map_err(|e| TrainError::Step {
+                iteration: it,
+                reason: e.to_string(),
+            })?;
         let grad_refs: Vec<&[f32]> = grads.entries.iter().map(|e| e.values.as_slice()).collect();
-        let mut param_refs: Vec<&mut [f32]> = state.entries.iter_mut().map(|e| e.values.as_mut_slice()).collect();
-        adam.update(&mut param_refs, &grad_refs).map_err(|e| TrainError::Step { iteration: it, reason: e.to_string() })?;
+        let mut param_refs: Vec<&mut [f32]> = state
+            .entries
+            .iter_mut()
+            .map(|e| e.values.as_mut_slice())
+            .collect();
+        adam.update(&mut param_refs, &grad_refs)
+            .map_err(|e| TrainError::Step {
+                iteration: it,
+                reason: e.to_string(),
+            })?;
         if it % config.log_every == 0 || it == config.iterations {
             let line = LogLine {
                 iteration: it,
@@ -339,12 +448,20 @@ pub fn train_vae(config: &VaeTrainConfig, resume: bool, progress: &dyn Fn(u64, O
                 total: terms.total,
                 seconds: started.elapsed().as_secs_f64(),
             };
-            let json = serde_json::to_string(&line).map_err(|e| TrainError::Step { iteration: it, reason: e.to_string() })?;
+            let json = serde_json::to_string(&line).map_err(|e| TrainError::Step {
+                iteration: it,
+                reason: e.to_string(),
+            })?;
             writeln!(log, "{json}").map_err(io_err("write", &log_path))?;
             last = Some(line);
         }
         if it % config.checkpoint_every == 0 || it == config.iterations {
-            let meta = CheckpointState { iteration: it, config: config.clone(), adam_lr: adam.lr, adam_step: adam.step };
+            let meta = CheckpointState {
+                iteration: it,
+                config: config.clone(),
+                adam_lr: adam.lr,
+                adam_step: adam.step,
+            };
             write_checkpoint(&config.out, &state, &adam, &meta, &vae_config, &device)?;
         }
         progress(it, last.as_ref());

@@ -1,0 +1,372 @@
+//! Association of per-frame detections into object tracks across the whole sequence, using the camera
+//! poses: every detection is lifted to world points; candidate tracks are gated by category and 3D
+//! distance and scored by 3D point overlap and by the 2D IoU of the track's projection into the frame; each
+//! frame is assigned with the Hungarian algorithm including a "new track" option. At the end, tracks that
+//! overlap in 3D are merged and tracks seen in too few frames dropped.
+
+pub mod hungarian;
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::{Isometry3, Point3};
+
+use crate::io::Frame;
+use crate::segment::FrameDetections;
+
+/// Settings of the association (metres unless noted).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackerSettings {
+    /// Depth beyond this is ignored (SPEC §5.2 far field).
+    pub far_field: f64,
+    /// Points whose depth differs from the detection's median depth by more than this are boundary
+    /// outliers (background seen through mask edges).
+    pub depth_outlier: f64,
+    /// Points kept per detection (uniform subsample).
+    pub max_points_per_view: usize,
+    /// Points kept per track (uniform subsample of the union).
+    pub max_points_per_track: usize,
+    /// A detection and a track are candidates if their centroids are closer than this plus the track's
+    /// radius.
+    pub gate_distance: f64,
+    /// Point-to-point distance that counts as overlap.
+    pub overlap_radius: f64,
+    /// Smallest association score (0..1) to join an existing track instead of starting a new one.
+    pub min_score: f64,
+    /// Weight of the 3D overlap in the score (the 2D IoU gets the rest).
+    pub overlap_weight: f64,
+    /// Tracks whose points overlap by more than this fraction (of the smaller one) are merged.
+    pub merge_overlap: f64,
+    /// Point distance that counts as overlap when merging tracks (looser than for association: the two
+    /// tracks may have seen different sides of the object).
+    pub merge_radius: f64,
+    /// Tracks seen in fewer frames are dropped.
+    pub min_views: usize,
+    /// Detections with fewer valid points are ignored.
+    pub min_points: usize,
+}
+
+impl Default for TrackerSettings {
+    fn default() -> Self {
+        Self {
+            far_field: 2.0,
+            depth_outlier: 0.15,
+            max_points_per_view: 600,
+            max_points_per_track: 4000,
+            gate_distance: 0.1,
+            overlap_radius: 0.012,
+            min_score: 0.25,
+            overlap_weight: 0.5,
+            merge_overlap: 0.5,
+            merge_radius: 0.03,
+            min_views: 2,
+            min_points: 30,
+        }
+    }
+}
+
+/// One view of a track: which detection of which frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TrackView {
+    /// Frame index.
+    pub frame: usize,
+    /// Label of the detection in that frame's label image.
+    pub label: u16,
+    /// Valid depth pixels of the detection.
+    pub pixels: usize,
+}
+
+/// One physical object: its views and its accumulated world points.
+#[derive(Debug, Clone)]
+pub struct Track {
+    /// Track id (0-based, in order of creation after merging and dropping).
+    pub id: usize,
+    /// Category, if any detection had one (the most frequent).
+    pub category: Option<String>,
+    /// Views, in frame order.
+    pub views: Vec<TrackView>,
+    /// World points (subsampled), metres.
+    pub points: Vec<Point3<f64>>,
+    categories: Vec<String>,
+}
+
+impl Track {
+    /// Centroid of the points, world frame.
+    pub fn centroid(&self) -> Point3<f64> {
+        centroid(&self.points)
+    }
+}
+
+/// A detection lifted to the world.
+struct Lifted {
+    label: u16,
+    category: Option<String>,
+    pixels: usize,
+    points: Vec<Point3<f64>>,
+    mask: Vec<u32>,
+}
+
+fn centroid(points: &[Point3<f64>]) -> Point3<f64> {
+    if points.is_empty() {
+        return Point3::origin();
+    }
+    Point3::from(
+        points
+            .iter()
+            .fold(nalgebra::Vector3::zeros(), |a, p| a + p.coords)
+            / points.len() as f64,
+    )
+}
+
+fn radius(points: &[Point3<f64>], c: &Point3<f64>) -> f64 {
+    points.iter().map(|p| (p - c).norm()).fold(0.0, f64::max)
+}
+
+fn subsample(points: Vec<Point3<f64>>, max: usize) -> Vec<Point3<f64>> {
+    if points.len() <= max {
+        return points;
+    }
+    let step = points.len() as f64 / max as f64;
+    (0..max)
+        .map(|i| points[(i as f64 * step) as usize])
+        .collect()
+}
+
+/// Lifts each detection of a frame to world points (far field, median-depth outlier rejection).
+fn lift(
+    frame: &Frame,
+    detections: &FrameDetections,
+    world_from_camera: &Isometry3<f64>,
+    s: &TrackerSettings,
+) -> Vec<Lifted> {
+    let w = frame.depth.width;
+    detections
+        .detections
+        .iter()
+        .filter_map(|d| {
+            let mut pixels: Vec<(u32, f64)> = detections
+                .labels
+                .data
+                .iter()
+                .enumerate()
+                .filter(|(i, l)| {
+                    **l == d.label
+                        && frame.depth.data[*i] > 0.0
+                        && (frame.depth.data[*i] as f64) <= s.far_field
+                })
+                .map(|(i, _)| (i as u32, frame.depth.data[i] as f64))
+                .collect();
+            if pixels.len() < s.min_points {
+                return None;
+            }
+            let mut depths: Vec<f64> = pixels.iter().map(|p| p.1).collect();
+            let mid = depths.len() / 2;
+            let median = *depths.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
+            pixels.retain(|p| (p.1 - median).abs() <= s.depth_outlier);
+            let mask: Vec<u32> = pixels.iter().map(|p| p.0).collect();
+            let points: Vec<Point3<f64>> = pixels
+                .iter()
+                .map(|&(i, z)| {
+                    world_from_camera * frame.camera.backproject((i % w) as f64, (i / w) as f64, z)
+                })
+                .collect();
+            Some(Lifted {
+                label: d.label,
+                category: d.category.clone(),
+                pixels: mask.len(),
+                points: subsample(points, s.max_points_per_view),
+                mask,
+            })
+        })
+        .collect()
+}
+
+/// Fraction of `points` within `radius` of some point of `tree`.
+fn overlap(tree: &ImmutableKdTree<f64, 3>, points: &[Point3<f64>], radius: f64) -> f64 {
+    if points.is_empty() {
+        return 0.0;
+    }
+    let r2 = radius * radius;
+    let near = points
+        .iter()
+        .filter(|p| {
+            tree.nearest_one::<SquaredEuclidean>(&[p.x, p.y, p.z])
+                .distance
+                <= r2
+        })
+        .count();
+    near as f64 / points.len() as f64
+}
+
+fn tree_of(points: &[Point3<f64>]) -> ImmutableKdTree<f64, 3> {
+    let coords: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
+    ImmutableKdTree::new_from_slice(&coords)
+}
+
+/// 2D IoU of a track's projection (points splatted 3×3) and a detection mask.
+fn projected_iou(
+    track: &Track,
+    frame: &Frame,
+    camera_from_world: &Isometry3<f64>,
+    mask: &[u32],
+) -> f64 {
+    let (w, h) = (frame.camera.width as i64, frame.camera.height as i64);
+    let mut hit = std::collections::HashSet::new();
+    for p in &track.points {
+        let pc = camera_from_world * p;
+        if let Some(uv) = frame.camera.project(&pc) {
+            let (u, v) = (uv.x.round() as i64, uv.y.round() as i64);
+            for dv in -1..=1 {
+                for du in -1..=1 {
+                    let (uu, vv) = (u + du, v + dv);
+                    if uu >= 0 && vv >= 0 && uu < w && vv < h {
+                        hit.insert((vv * w + uu) as u32);
+                    }
+                }
+            }
+        }
+    }
+    if hit.is_empty() {
+        return 0.0;
+    }
+    let inter = mask.iter().filter(|i| hit.contains(i)).count();
+    let union = hit.len() + mask.len() - inter;
+    inter as f64 / union.max(1) as f64
+}
+
+fn compatible(a: &Option<String>, b: &Option<String>) -> bool {
+    match (a, b) {
+        (Some(x), Some(y)) => x == y,
+        _ => true,
+    }
+}
+
+/// Associates the detections of all frames into tracks. `frames` and `detections` are in the same order;
+/// frames without a pose are skipped.
+pub fn associate(frames: &[(Frame, FrameDetections)], settings: &TrackerSettings) -> Vec<Track> {
+    let mut tracks: Vec<Track> = Vec::new();
+    for (frame, dets) in frames {
+        let Some(world_from_camera) = frame.world_from_camera else {
+            continue;
+        };
+        let camera_from_world = world_from_camera.inverse();
+        let lifted = lift(frame, dets, &world_from_camera, settings);
+        if lifted.is_empty() {
+            continue;
+        }
+        let trees: Vec<ImmutableKdTree<f64, 3>> =
+            tracks.iter().map(|t| tree_of(&t.points)).collect();
+        let (n, m) = (lifted.len(), tracks.len());
+        // Columns: the m tracks, then one "new track" column per detection.
+        let cols = m + n;
+        let mut costs = vec![1.0; n * cols];
+        for (i, d) in lifted.iter().enumerate() {
+            let c = centroid(&d.points);
+            for (j, t) in tracks.iter().enumerate() {
+                let tc = t.centroid();
+                let gated = compatible(&d.category, &t.category)
+                    && (c - tc).norm() <= settings.gate_distance + radius(&t.points, &tc);
+                if gated {
+                    let o = overlap(&trees[j], &d.points, settings.overlap_radius);
+                    let iou = projected_iou(t, frame, &camera_from_world, &d.mask);
+                    let score = settings.overlap_weight * o + (1.0 - settings.overlap_weight) * iou;
+                    costs[i * cols + j] = 1.0 - score;
+                } else {
+                    // Impossible pairs cost more than any new track.
+                    costs[i * cols + j] = 2.0;
+                }
+            }
+            for k in 0..n {
+                costs[i * cols + m + k] = if k == i {
+                    1.0 - settings.min_score
+                } else {
+                    3.0
+                };
+            }
+        }
+        let assignment = hungarian::assign(&costs, n, cols);
+        for (i, d) in lifted.into_iter().enumerate() {
+            let j = assignment[i];
+            let view = TrackView {
+                frame: frame.index,
+                label: d.label,
+                pixels: d.pixels,
+            };
+            if j < m && costs[i * cols + j] < 1.0 - settings.min_score {
+                let t = &mut tracks[j];
+                t.views.push(view);
+                t.categories.extend(d.category);
+                let mut pts = std::mem::take(&mut t.points);
+                pts.extend(d.points);
+                t.points = subsample(pts, settings.max_points_per_track);
+            } else {
+                tracks.push(Track {
+                    id: 0,
+                    category: d.category.clone(),
+                    views: vec![view],
+                    points: d.points,
+                    categories: d.category.into_iter().collect(),
+                });
+            }
+        }
+        for t in &mut tracks {
+            t.category = majority(&t.categories);
+        }
+    }
+    let mut tracks = merge_overlapping(tracks, settings);
+    tracks.retain(|t| t.views.len() >= settings.min_views);
+    for (id, t) in tracks.iter_mut().enumerate() {
+        t.id = id;
+        t.views.sort_by_key(|v| v.frame);
+    }
+    tracks
+}
+
+fn majority(categories: &[String]) -> Option<String> {
+    let mut counts: std::collections::BTreeMap<&str, usize> = std::collections::BTreeMap::new();
+    for c in categories {
+        *counts.entry(c).or_default() += 1;
+    }
+    counts
+        .into_iter()
+        .max_by_key(|(_, n)| *n)
+        .map(|(c, _)| c.to_string())
+}
+
+fn merge_overlapping(mut tracks: Vec<Track>, s: &TrackerSettings) -> Vec<Track> {
+    loop {
+        let mut merged = false;
+        'outer: for a in 0..tracks.len() {
+            for b in a + 1..tracks.len() {
+                if !compatible(&tracks[a].category, &tracks[b].category) {
+                    continue;
+                }
+                // Tracks may share frames: an object split into two detections in some frames (a bowl's rim
+                // seen as two arcs) still overlaps the track of the whole object in 3D.
+                let (small, large) = if tracks[a].points.len() <= tracks[b].points.len() {
+                    (b, a)
+                } else {
+                    (a, b)
+                };
+                let o = overlap(
+                    &tree_of(&tracks[large].points),
+                    &tracks[small].points,
+                    s.merge_radius,
+                );
+                if o > s.merge_overlap {
+                    let t = tracks.remove(b);
+                    let keep = &mut tracks[a];
+                    keep.views.extend(t.views);
+                    keep.categories.extend(t.categories);
+                    let mut pts = std::mem::take(&mut keep.points);
+                    pts.extend(t.points);
+                    keep.points = subsample(pts, s.max_points_per_track);
+                    keep.category = majority(&keep.categories);
+                    merged = true;
+                    break 'outer;
+                }
+            }
+        }
+        if !merged {
+            return tracks;
+        }
+    }
+}
