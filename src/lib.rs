@@ -7,10 +7,12 @@
 //! - [`geometry`]: pinhole cameras (OpenCV optical frame), frame-named poses, the SO(3) grid.
 //! - [`shape`]: signed distance field grids in the normalized object frame.
 //! - [`render`]: the differentiable sphere-tracing depth renderer of an SDF grid.
+//! - [`fit`]: the fitting losses (depth, SDF at observed points) and the multi-view chain rule.
 //!
 //! Conventions: SI units (metres, radians); every camera frame in a public type is the OpenCV optical
 //! frame (x right, y down, z forward); poses are named `target_from_source`.
 
+pub mod fit;
 pub mod geometry;
 pub mod io;
 pub mod render;

@@ -378,13 +378,18 @@ fn invisible_objects_trace_nothing() {
     assert!(r.depth.data.iter().all(|&d| d == 0.0));
 }
 
-/// A field that is tiny and positive everywhere never hits with threshold 0: the step cap stops every ray
-/// that enters the cube, and the capped rays are reported.
+/// A field that is tiny and positive almost everywhere (negative only at one corner vertex) with threshold 0:
+/// rays towards that corner creep forward by 1e-9 and the step cap stops them; the capped rays are reported.
+/// A field that is positive everywhere is culled without tracing: no hit is possible.
 #[test]
 fn step_cap_stops_degenerate_fields() {
-    let sdf = SdfGrid::from_fn(8, |_| 1e-9);
     let camera = PinholeCamera::new(16, 12, 16.0, 16.0, 7.5, 5.5);
     let pose = Similarity::new(Isometry3::translation(0.0, 0.0, 1.0), 0.5);
+    let mut sdf = SdfGrid::from_fn(8, |_| 1e-9);
+    let r = render_depth(&sdf, &camera, &pose, 0.0).unwrap();
+    assert!(r.hits().is_empty() && r.traced.is_none() && r.sdf_evaluations == 0);
+    let last = sdf.values().len() - 1;
+    sdf.values_mut()[last] = -1.0;
     let r = render_depth(&sdf, &camera, &pose, 0.0).unwrap();
     assert!(r.hits().is_empty());
     assert!(r.capped_rays > 0);

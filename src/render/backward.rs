@@ -8,6 +8,9 @@ use super::{ObjectGradients, PoseAccumulator, PoseGradient, RenderError, RenderO
 use crate::geometry::{PinholeCamera, Similarity};
 use crate::shape::SdfGrid;
 
+/// One task's pose accumulation and its SDF contributions (corner-000 index, 8 weighted corner values).
+type ChunkGradient = (PoseAccumulator, Vec<(u32, [f32; 8])>);
+
 /// Hits per parallel task of the backward pass (fixed, so that sums do not depend on the thread count).
 const HITS_PER_TASK: usize = 512;
 
@@ -56,12 +59,17 @@ impl Rendering {
         let inv_step = grid.inv_step;
         let hits = self.hits();
 
-        // Pose: one more sphere-tracing step at the hit, D' = d.z (t + s·SDF(Rᵀ(t d − p)/s)).
-        let parts: Vec<PoseAccumulator> = hits
+        let scale = camera_from_object.scale;
+        let cuda = options.cuda_sdf_gradient_bug;
+
+        // Pose: one more sphere-tracing step at the hit, D' = d.z (t + s·SDF(Rᵀ(t d − p)/s)). The per-hit SDF
+        // contributions ∂D/∂sdf[corner] = w_corner · s · d.z are computed here too and scattered afterwards.
+        let parts: Vec<ChunkGradient> = hits
             .par_chunks(HITS_PER_TASK)
             .zip(grad_depth.par_chunks(HITS_PER_TASK))
             .map(|(hits, grads)| {
                 let mut acc = PoseAccumulator::default();
+                let mut scatter = Vec::with_capacity(hits.len());
                 for (hit, &g) in hits.iter().zip(grads) {
                     if g == 0.0 {
                         continue;
@@ -72,33 +80,27 @@ impl Rendering {
                     let n = frame.point(hit.t, &frame.to_object(&d));
                     let v = [hit.t * d[0] - p[0], hit.t * d[1] - p[1], hit.t * d[2] - p[2]];
                     acc.add(g * d[2], value, grad_n, n, v);
+                    let coef = g * scale * d[2];
+                    let weights = if cuda { cuda_corner_weights(hit.cell.frac) } else { corner_weights(hit.cell.frac) };
+                    scatter.push((hit.cell.base, weights.map(|w| (coef * w) as f32)));
                 }
-                acc
+                (acc, scatter)
             })
             .collect();
-        let total = parts.iter().fold(PoseAccumulator::default(), |a, b| a.merge(b));
-        let pose = total.finish(&q, &r);
-
-        // SDF values: ∂D/∂sdf[corner] = w_corner · s · d.z (sequential scatter; a few thousand hits).
         let offsets = grid.corner_offsets();
-        let scale = camera_from_object.scale;
-        for (hit, &g) in hits.iter().zip(grad_depth) {
-            if g == 0.0 {
-                continue;
-            }
-            let coef = g * scale * ray(hit.pixel)[2];
-            let weights = if options.cuda_sdf_gradient_bug {
-                cuda_corner_weights(hit.cell.frac)
-            } else {
-                corner_weights(hit.cell.frac)
-            };
-            let base = hit.cell.base as usize;
-            for (offset, w) in offsets.iter().zip(weights) {
-                if let Some(slot) = grad_sdf.get_mut(base + offset) {
-                    *slot += (coef * w) as f32;
+        let mut total = PoseAccumulator::default();
+        for (acc, scatter) in &parts {
+            total = total.merge(acc);
+            for (base, contributions) in scatter {
+                let base = *base as usize;
+                for (offset, c) in offsets.iter().zip(contributions) {
+                    if let Some(slot) = grad_sdf.get_mut(base + offset) {
+                        *slot += c;
+                    }
                 }
             }
         }
+        let pose = total.finish(&q, &r);
         Ok(pose)
     }
 

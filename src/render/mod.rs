@@ -13,6 +13,7 @@
 //! [`crate::geometry::opengl`] (SPEC camera `cx = 320` with pixel centre 0.5 is `cx = 319.5` here).
 
 mod backward;
+mod culling;
 mod gradients;
 pub(crate) mod sampling;
 mod trace;

@@ -56,8 +56,10 @@ impl<'a> GridView<'a> {
         for a in 0..3 {
             let c = (p[a] + 1.0) * self.inv_step;
             // Clamping in float first makes truncation equal to floor-then-clamp (NaN becomes cell 0).
-            let i = c.max(0.0).min(self.last_cell) as usize;
-            frac[a] = (p[a] - self.origins[i]) * self.inv_step;
+            let c = if c > 0.0 { c } else { 0.0 };
+            // Via i64: one truncating conversion (c is in [0, R-2] here), cheaper than f64 -> usize.
+            let i = (if c < self.last_cell { c } else { self.last_cell }) as i64 as usize;
+            frac[a] = (p[a] - self.origins.get(i).copied().unwrap_or(-1.0)) * self.inv_step;
             base += i * strides[a];
         }
         Cell { base: base as u32, frac }
@@ -76,7 +78,7 @@ impl<'a> GridView<'a> {
             if !(c >= 0.0 && c < self.last_cell + 1.0) {
                 return None;
             }
-            let i = c as usize;
+            let i = c as i64 as usize;
             frac[a] = c - i as f64;
             base += i * strides[a];
         }
@@ -88,16 +90,17 @@ impl<'a> GridView<'a> {
     fn corners(&self, cell: &Cell) -> [f64; 8] {
         let b = cell.base as usize;
         let (dx, dy) = (self.stride_x, self.stride_y);
-        let v = self.values;
+        // One bounds check for the whole cell instead of eight (cells come from clamped indices).
+        let v = &self.values[b..b + dx + dy + 2];
         [
-            v[b] as f64,
-            v[b + 1] as f64,
-            v[b + dy] as f64,
-            v[b + dy + 1] as f64,
-            v[b + dx] as f64,
-            v[b + dx + 1] as f64,
-            v[b + dx + dy] as f64,
-            v[b + dx + dy + 1] as f64,
+            v[0] as f64,
+            v[1] as f64,
+            v[dy] as f64,
+            v[dy + 1] as f64,
+            v[dx] as f64,
+            v[dx + 1] as f64,
+            v[dx + dy] as f64,
+            v[dx + dy + 1] as f64,
         ]
     }
 
@@ -205,13 +208,13 @@ mod tests {
         let weighted: f64 = (0..8).map(|k| w[k] * grid.values()[cell.base as usize + offsets[k]] as f64).sum();
         assert!((weighted - value).abs() < 1e-12);
         let h = 1e-6;
-        for a in 0..3 {
+        for (a, &analytic) in grad.iter().enumerate() {
             let mut plus = cell;
             let mut minus = cell;
             plus.frac[a] += h;
             minus.frac[a] -= h;
             let fd = (view.value(&plus) - view.value(&minus)) / (2.0 * h);
-            assert!((fd - grad[a]).abs() < 1e-8, "axis {a}: fd {fd} analytic {}", grad[a]);
+            assert!((fd - analytic).abs() < 1e-8, "axis {a}: fd {fd} analytic {analytic}");
         }
         let cuda = cuda_corner_weights(cell.frac);
         assert_eq!(cuda[4], w[5]);

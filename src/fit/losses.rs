@@ -1,0 +1,279 @@
+//! The fitting losses of SPEC §5.2 (depth) and §5.3 (SDF at observed points) with their gradients, and the
+//! per-view inlier fraction.
+
+use nalgebra::Point3;
+use rayon::prelude::*;
+
+use crate::geometry::Similarity;
+use crate::io::DepthImage;
+use crate::render::sampling::{GridView, corner_weights};
+use crate::render::{PoseAccumulator, PoseGradient, RenderError, Rendering, rotation_matrix};
+use crate::shape::SdfGrid;
+
+/// An observed pixel is an inlier when `|D − D̂| / D` is below this (SPEC §5.2 step 4, `best_inlier_ratio`).
+pub const INLIER_RELATIVE_DEPTH_ERROR: f64 = 0.03;
+
+/// Observed points per parallel task of the SDF loss (fixed, so that sums do not depend on the thread count).
+const POINTS_PER_TASK: usize = 1024;
+
+/// Errors of the losses.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LossError {
+    /// The observed depth image and the rendering differ in size.
+    #[error(
+        "observed depth is {observed_width}x{observed_height} but the rendering is {rendered_width}x{rendered_height}"
+    )]
+    SizeMismatch {
+        /// Observed width, pixels.
+        observed_width: u32,
+        /// Observed height, pixels.
+        observed_height: u32,
+        /// Rendered width, pixels.
+        rendered_width: u32,
+        /// Rendered height, pixels.
+        rendered_height: u32,
+    },
+    /// An observed point is not finite.
+    #[error("observed point {index} is not finite: {point:?}")]
+    NonFinitePoint {
+        /// Index in the point list.
+        index: usize,
+        /// The point, camera frame, metres.
+        point: [f64; 3],
+    },
+    /// The SDF gradient buffer does not have R³ values.
+    #[error("SDF gradient buffer has {found} values, the grid {expected}")]
+    GradientBuffer {
+        /// Grid value count.
+        expected: usize,
+        /// Buffer length.
+        found: usize,
+    },
+    /// The pose cannot be used (non-finite, non-positive scale, non-unit quaternion).
+    #[error(transparent)]
+    Pose(#[from] RenderError),
+}
+
+/// The depth loss of one view (SPEC §5.2): mean `|D̂ − D|` over the pixels where both the observed depth `D`
+/// and the rendered depth `D̂` are positive.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthLoss {
+    /// Mean absolute depth difference over the overlap, metres; 0 when the overlap is empty (the reference
+    /// gives NaN there).
+    pub loss: f64,
+    /// Number of overlap pixels. 0 means no gradient: the caller should report the view as not overlapping.
+    pub overlap: usize,
+    /// `dL/dD̂` for every hit of the rendering, in [`Rendering::hits`] order (`sign(D̂ − D)/overlap` on overlap
+    /// pixels, 0 elsewhere), per metre; pass it (times the loss weight) to [`Rendering::backward`].
+    pub grad_depth: Vec<f64>,
+}
+
+fn check_size(rendering: &Rendering, observed: &DepthImage) -> Result<(), LossError> {
+    if (observed.width, observed.height) != (rendering.depth.width, rendering.depth.height) {
+        return Err(LossError::SizeMismatch {
+            observed_width: observed.width,
+            observed_height: observed.height,
+            rendered_width: rendering.depth.width,
+            rendered_height: rendering.depth.height,
+        });
+    }
+    Ok(())
+}
+
+#[inline]
+fn valid_depth(d: f32) -> bool {
+    d > 0.0 && d.is_finite()
+}
+
+/// The depth loss of SPEC §5.2 and its gradient with respect to the rendered depths. `observed` is the view's
+/// depth (metres, 0 = invalid; mask and far-field filtering already applied) of the rendering's size.
+pub fn depth_loss(rendering: &Rendering, observed: &DepthImage) -> Result<DepthLoss, LossError> {
+    check_size(rendering, observed)?;
+    let hits = rendering.hits();
+    let mut grad_depth = vec![0.0; hits.len()];
+    let mut sum = 0.0;
+    let mut overlap = 0usize;
+    for (hit, g) in hits.iter().zip(grad_depth.iter_mut()) {
+        let d = observed.data.get(hit.pixel as usize).copied().unwrap_or(0.0);
+        if hit.depth > 0.0 && valid_depth(d) {
+            let diff = hit.depth - d as f64;
+            sum += diff.abs();
+            overlap += 1;
+            // d|x|/dx with 0 at x = 0, as torch does.
+            *g = if diff > 0.0 {
+                1.0
+            } else if diff < 0.0 {
+                -1.0
+            } else {
+                0.0
+            };
+        }
+    }
+    if overlap == 0 {
+        return Ok(DepthLoss { loss: 0.0, overlap, grad_depth });
+    }
+    let inv = 1.0 / overlap as f64;
+    grad_depth.iter_mut().for_each(|g| *g *= inv);
+    Ok(DepthLoss { loss: sum * inv, overlap, grad_depth })
+}
+
+/// Inlier statistics of one view (SPEC §5.2 step 4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct InlierCount {
+    /// Observed valid pixels whose rendered depth is within [`INLIER_RELATIVE_DEPTH_ERROR`] of the observation
+    /// (relative to the observation; pixels the rendering misses are outliers).
+    pub inliers: usize,
+    /// Observed valid pixels (D > 0).
+    pub valid: usize,
+}
+
+impl InlierCount {
+    /// `inliers / valid`, or `None` without valid pixels.
+    pub fn fraction(&self) -> Option<f64> {
+        (self.valid > 0).then(|| self.inliers as f64 / self.valid as f64)
+    }
+}
+
+/// Counts the observed valid pixels with `|D − D̂| / D < INLIER_RELATIVE_DEPTH_ERROR` (the per-view report).
+pub fn inlier_count(rendering: &Rendering, observed: &DepthImage) -> Result<InlierCount, LossError> {
+    check_size(rendering, observed)?;
+    let mut count = InlierCount::default();
+    for (&d, &rendered) in observed.data.iter().zip(&rendering.depth.data) {
+        if valid_depth(d) {
+            count.valid += 1;
+            let d = d as f64;
+            if ((d - rendered as f64) / d).abs() < INLIER_RELATIVE_DEPTH_ERROR {
+                count.inliers += 1;
+            }
+        }
+    }
+    Ok(count)
+}
+
+/// The SDF loss of one view (SPEC §5.3): mean over observed points of `|s · SDF(o)|`, metres.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SdfLoss {
+    /// Mean absolute metric SDF over all points (points outside the grid count as 0), metres; 0 without
+    /// points.
+    pub loss: f64,
+    /// Number of observed points (the mean's denominator).
+    pub points: usize,
+    /// Points inside the grid (the only ones with a gradient).
+    pub inside: usize,
+    /// Gradient of `weight · loss` with respect to `camera_from_object` (camera frame).
+    pub pose: PoseGradient,
+}
+
+/// The SDF loss (SPEC §5.3) with its gradient: observed points in the camera frame (OpenCV optical, metres)
+/// map to the object frame as `o = Rᵀ(x − p)/s`; the loss is the mean of `|s · trilinear(o)|`, with value 0
+/// and no gradient for points outside the grid. Returns the loss with its pose gradient and the dense SDF
+/// gradient (R³ values, `[x][y][z]` C order).
+pub fn sdf_loss(
+    sdf: &SdfGrid,
+    points_camera: &[Point3<f64>],
+    camera_from_object: &Similarity,
+) -> Result<(SdfLoss, Vec<f32>), LossError> {
+    let mut grad_sdf = vec![0.0f32; sdf.values().len()];
+    let loss = accumulate_sdf_loss(sdf, points_camera, camera_from_object, 1.0, &mut grad_sdf)?;
+    Ok((loss, grad_sdf))
+}
+
+/// Like [`sdf_loss`] for a weighted term `weight · L`: adds `weight · dL/dsdf` into `grad_sdf` and returns the
+/// (unweighted) loss with the pose gradient of `weight · L`.
+pub fn accumulate_sdf_loss(
+    sdf: &SdfGrid,
+    points_camera: &[Point3<f64>],
+    camera_from_object: &Similarity,
+    weight: f64,
+    grad_sdf: &mut [f32],
+) -> Result<SdfLoss, LossError> {
+    crate::render::validate_pose(camera_from_object)?;
+    if grad_sdf.len() != sdf.values().len() {
+        return Err(LossError::GradientBuffer { expected: sdf.values().len(), found: grad_sdf.len() });
+    }
+    if let Some(index) = points_camera.iter().position(|p| !p.coords.iter().all(|v| v.is_finite())) {
+        let p = points_camera[index];
+        return Err(LossError::NonFinitePoint { index, point: [p.x, p.y, p.z] });
+    }
+    let q = camera_from_object.isometry.rotation;
+    let r = rotation_matrix(&q);
+    if points_camera.is_empty() {
+        return Ok(SdfLoss { loss: 0.0, points: 0, inside: 0, pose: PoseGradient::default() });
+    }
+    let grid = GridView::new(sdf);
+    let rt = r.transpose();
+    let p = camera_from_object.isometry.translation.vector;
+    let scale = camera_from_object.scale;
+    let inv_step = grid.inv_step;
+    // dL/d(metric value) = sign(value) · weight / N.
+    let coef = weight / points_camera.len() as f64;
+
+    struct Part {
+        acc: PoseAccumulator,
+        sum: f64,
+        inside: usize,
+        /// Corner-000 index and the 8 weighted contributions to the SDF gradient, per point with a gradient.
+        scatter: Vec<(u32, [f32; 8])>,
+    }
+    let parts: Vec<Part> = points_camera
+        .par_chunks(POINTS_PER_TASK)
+        .map(|points| {
+            let mut part = Part {
+                acc: PoseAccumulator::default(),
+                sum: 0.0,
+                inside: 0,
+                scatter: Vec::with_capacity(points.len()),
+            };
+            for x in points {
+                let v = x.coords - p;
+                let o = rt * v;
+                let n = [o.x / scale, o.y / scale, o.z / scale];
+                let Some(cell) = grid.locate_inside(n) else {
+                    continue;
+                };
+                let (value, grad_c) = grid.value_and_gradient(&cell);
+                let metric = value * scale;
+                part.sum += metric.abs();
+                part.inside += 1;
+                let g = if metric > 0.0 {
+                    coef
+                } else if metric < 0.0 {
+                    -coef
+                } else {
+                    0.0
+                };
+                let grad_n = [grad_c[0] * inv_step, grad_c[1] * inv_step, grad_c[2] * inv_step];
+                if g != 0.0 {
+                    part.acc.add(g, value, grad_n, n, [v.x, v.y, v.z]);
+                    let coef = g * scale;
+                    part.scatter.push((cell.base, corner_weights(cell.frac).map(|w| (coef * w) as f32)));
+                }
+            }
+            part
+        })
+        .collect();
+
+    let mut acc = PoseAccumulator::default();
+    let mut sum = 0.0;
+    let mut inside = 0;
+    let offsets = grid.corner_offsets();
+    for part in &parts {
+        acc = acc.merge(&part.acc);
+        sum += part.sum;
+        inside += part.inside;
+        for (base, contributions) in &part.scatter {
+            let base = *base as usize;
+            for (offset, c) in offsets.iter().zip(contributions) {
+                if let Some(slot) = grad_sdf.get_mut(base + offset) {
+                    *slot += c;
+                }
+            }
+        }
+    }
+    Ok(SdfLoss {
+        loss: sum / points_camera.len() as f64,
+        points: points_camera.len(),
+        inside,
+        pose: acc.finish(&q, &r),
+    })
+}

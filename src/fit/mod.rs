@@ -1,0 +1,11 @@
+//! Fitting an object's pose, scale and shape to observed depth: the losses of SPEC §5.2–5.3 with their
+//! gradients, and the chain rule from per-view camera-frame gradients to world-frame parameters.
+
+mod frames;
+pub mod losses;
+
+pub use frames::{camera_from_object, pose_gradient_to_world};
+pub use losses::{
+    DepthLoss, INLIER_RELATIVE_DEPTH_ERROR, InlierCount, LossError, SdfLoss, accumulate_sdf_loss, depth_loss,
+    inlier_count, sdf_loss,
+};
