@@ -4,12 +4,12 @@ use rayon::prelude::*;
 
 use super::sampling::{GridView, corner_weights, cuda_corner_weights};
 use super::trace::{TraceFrame, unit_ray};
-use super::{
-    ObjectGradients, PoseAccumulator, PoseGradient, RenderError, RenderOptions, Rendering,
-    rotation_matrix,
-};
+use super::{ObjectGradients, PoseAccumulator, PoseGradient, RenderError, RenderOptions, Rendering, rotation_matrix};
 use crate::geometry::{PinholeCamera, Similarity};
 use crate::shape::SdfGrid;
+
+/// One task's pose accumulation and its SDF contributions (corner-000 index, 8 weighted corner values).
+type ChunkGradient = (PoseAccumulator, Vec<(u32, [f32; 8])>);
 
 /// Hits per parallel task of the backward pass (fixed, so that sums do not depend on the thread count).
 const HITS_PER_TASK: usize = 512;
@@ -29,18 +29,8 @@ impl Rendering {
         options: &RenderOptions,
     ) -> Result<ObjectGradients, RenderError> {
         let mut grad_sdf = vec![0.0f32; sdf.values().len()];
-        let pose = self.accumulate_backward(
-            sdf,
-            camera,
-            camera_from_object,
-            grad_depth,
-            options,
-            &mut grad_sdf,
-        )?;
-        Ok(ObjectGradients {
-            pose,
-            sdf: grad_sdf,
-        })
+        let pose = self.accumulate_backward(sdf, camera, camera_from_object, grad_depth, options, &mut grad_sdf)?;
+        Ok(ObjectGradients { pose, sdf: grad_sdf })
     }
 
     /// Like [`Rendering::backward`], but adds the SDF gradient into `grad_sdf` (R³ values, `[x][y][z]` C order)
@@ -64,67 +54,53 @@ impl Rendering {
         let width = camera.width;
         let ray = |pixel: u32| -> [f64; 3] {
             let (u, v) = (pixel % width, pixel / width);
-            unit_ray(
-                (u as f64 - camera.cx) / camera.fx,
-                (v as f64 - camera.cy) / camera.fy,
-            )
+            unit_ray((u as f64 - camera.cx) / camera.fx, (v as f64 - camera.cy) / camera.fy)
         };
         let inv_step = grid.inv_step;
         let hits = self.hits();
 
-        // Pose: one more sphere-tracing step at the hit, D' = d.z (t + s·SDF(Rᵀ(t d − p)/s)).
-        let parts: Vec<PoseAccumulator> = hits
+        let scale = camera_from_object.scale;
+        let cuda = options.cuda_sdf_gradient_bug;
+
+        // Pose: one more sphere-tracing step at the hit, D' = d.z (t + s·SDF(Rᵀ(t d − p)/s)). The per-hit SDF
+        // contributions ∂D/∂sdf[corner] = w_corner · s · d.z are computed here too and scattered afterwards.
+        let parts: Vec<ChunkGradient> = hits
             .par_chunks(HITS_PER_TASK)
             .zip(grad_depth.par_chunks(HITS_PER_TASK))
             .map(|(hits, grads)| {
                 let mut acc = PoseAccumulator::default();
+                let mut scatter = Vec::with_capacity(hits.len());
                 for (hit, &g) in hits.iter().zip(grads) {
                     if g == 0.0 {
                         continue;
                     }
                     let d = ray(hit.pixel);
                     let (value, grad_c) = grid.value_and_gradient(&hit.cell);
-                    let grad_n = [
-                        grad_c[0] * inv_step,
-                        grad_c[1] * inv_step,
-                        grad_c[2] * inv_step,
-                    ];
+                    let grad_n = [grad_c[0] * inv_step, grad_c[1] * inv_step, grad_c[2] * inv_step];
                     let n = frame.point(hit.t, &frame.to_object(&d));
-                    let v = [
-                        hit.t * d[0] - p[0],
-                        hit.t * d[1] - p[1],
-                        hit.t * d[2] - p[2],
-                    ];
+                    let v = [hit.t * d[0] - p[0], hit.t * d[1] - p[1], hit.t * d[2] - p[2]];
                     acc.add(g * d[2], value, grad_n, n, v);
+                    let coef = g * scale * d[2];
+                    let weights = if cuda { cuda_corner_weights(hit.cell.frac) } else { corner_weights(hit.cell.frac) };
+                    scatter.push((hit.cell.base, weights.map(|w| (coef * w) as f32)));
                 }
-                acc
+                (acc, scatter)
             })
             .collect();
-        let total = parts
-            .iter()
-            .fold(PoseAccumulator::default(), |a, b| a.merge(b));
-        let pose = total.finish(&q, &r);
-
-        // SDF values: ∂D/∂sdf[corner] = w_corner · s · d.z (sequential scatter; a few thousand hits).
         let offsets = grid.corner_offsets();
-        let scale = camera_from_object.scale;
-        for (hit, &g) in hits.iter().zip(grad_depth) {
-            if g == 0.0 {
-                continue;
-            }
-            let coef = g * scale * ray(hit.pixel)[2];
-            let weights = if options.cuda_sdf_gradient_bug {
-                cuda_corner_weights(hit.cell.frac)
-            } else {
-                corner_weights(hit.cell.frac)
-            };
-            let base = hit.cell.base as usize;
-            for (offset, w) in offsets.iter().zip(weights) {
-                if let Some(slot) = grad_sdf.get_mut(base + offset) {
-                    *slot += (coef * w) as f32;
+        let mut total = PoseAccumulator::default();
+        for (acc, scatter) in &parts {
+            total = total.merge(acc);
+            for (base, contributions) in scatter {
+                let base = *base as usize;
+                for (offset, c) in offsets.iter().zip(contributions) {
+                    if let Some(slot) = grad_sdf.get_mut(base + offset) {
+                        *slot += c;
+                    }
                 }
             }
         }
+        let pose = total.finish(&q, &r);
         Ok(pose)
     }
 
@@ -137,10 +113,7 @@ impl Rendering {
         grad_sdf: &[f32],
     ) -> Result<(), RenderError> {
         if grad_depth.len() != self.hits().len() {
-            return Err(RenderError::GradientLength {
-                expected: self.hits().len(),
-                found: grad_depth.len(),
-            });
+            return Err(RenderError::GradientLength { expected: self.hits().len(), found: grad_depth.len() });
         }
         if sdf.resolution() != self.resolution {
             return Err(RenderError::Mismatch(format!(
@@ -163,9 +136,7 @@ impl Rendering {
             )));
         }
         if *camera_from_object != self.camera_from_object {
-            return Err(RenderError::Mismatch(
-                "camera_from_object differs from the forward pass".into(),
-            ));
+            return Err(RenderError::Mismatch("camera_from_object differs from the forward pass".into()));
         }
         Ok(())
     }
