@@ -23,7 +23,7 @@ use super::grid::SdfGrid;
 pub use super::kernels::ConvKernel;
 use super::kernels::{
     Conv, RowTaps, TAPS, Vol, WGradJob, conv_backward, conv_forward, conv1x1, dense_relu,
-    dense_transpose, mask_pad, nonzero_rows, relu_mask, resize, resize_transpose,
+    dense_transpose, dot_f64, mask_pad, nonzero_rows, relu_mask, resize, resize_transpose, sum_f64,
 };
 use super::vae::{ResizeTap, SdfDecoder, resize_taps};
 
@@ -400,16 +400,11 @@ impl FastDecoder {
             for x in 0..a3.n {
                 let gs = &g_s.data[x * plane..][..plane];
                 for (c, w) in w3.iter_mut().enumerate() {
-                    let a = &a3.data[a3.idx(x, c, 0, 0)..][..plane];
-                    *w += a
-                        .iter()
-                        .zip(gs)
-                        .map(|(&x, &g)| x as f64 * g as f64)
-                        .sum::<f64>();
+                    *w += dot_f64(&a3.data[a3.idx(x, c, 0, 0)..][..plane], gs);
                 }
             }
             conv_w[3] = w3.iter().map(|&v| v as f32).collect();
-            conv_b[3] = vec![grad_sdf.iter().map(|&g| g as f64).sum::<f64>() as f32];
+            conv_b[3] = vec![sum_f64(grad_sdf) as f32];
         }
         // Then conv2's ReLU; padded by 2 for the full conv.
         let g_p3 = mask_pad(&g_s, &tape.a3, Some(&self.w3), W2 + 2);

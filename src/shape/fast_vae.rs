@@ -13,6 +13,7 @@
 //!   they are reduced in sample order, so results do not depend on the thread count. The fc weight
 //!   gradients are formed once per batch as sums of outer products of the per-sample vectors.
 
+use multiversion::multiversion;
 use nalgebra::Point3;
 use rayon::prelude::*;
 
@@ -357,9 +358,12 @@ impl FastVae {
         // Flatten C order (channel, x, y, z).
         let n = E_N[3];
         let mut feat = vec![0.0f32; FEATURES];
-        for (i, f) in feat.iter_mut().enumerate() {
-            let (c, x, y, z) = (i / (n * n * n), (i / (n * n)) % n, (i / n) % n, i % n);
-            *f = a2.data[a2.idx(x, c, y, z)];
+        for (c, fc) in feat.chunks_exact_mut(n * n * n).enumerate() {
+            for (x, fx) in fc.chunks_exact_mut(n * n).enumerate() {
+                for (y, fy) in fx.chunks_exact_mut(n).enumerate() {
+                    fy.copy_from_slice(&a2.data[a2.idx(x, c, y, 0)..][..n]);
+                }
+            }
         }
         let head = |w: &[f32], b: &[f32]| -> [f32; FAST_LATENT] {
             std::array::from_fn(|o| dot(&w[o * FEATURES..(o + 1) * FEATURES], &feat) + b[o])
@@ -494,11 +498,23 @@ impl FastVae {
         }
         let n = E_N[3];
         let mut g2 = Vol::zeros(E_CH[3], n, E_LANES[2]);
-        for (i, &d) in df.iter().enumerate() {
-            let (c, x, y, z) = (i / (n * n * n), (i / (n * n)) % n, (i / n) % n, i % n);
-            if t.feat[i] > 0.0 {
-                let j = g2.idx(x, c, y, z);
-                g2.data[j] = d;
+        for (c, (dc, fc)) in df
+            .chunks_exact(n * n * n)
+            .zip(t.feat.chunks_exact(n * n * n))
+            .enumerate()
+        {
+            for x in 0..n {
+                for y in 0..n {
+                    let src = (x * n + y) * n;
+                    let j = g2.idx(x, c, y, 0);
+                    for ((g, &d), &f) in g2.data[j..j + n]
+                        .iter_mut()
+                        .zip(&dc[src..src + n])
+                        .zip(&fc[src..src + n])
+                    {
+                        *g = if f > 0.0 { d } else { 0.0 };
+                    }
+                }
             }
         }
         let nz_g2 = nonzero_rows(&g2);
@@ -668,18 +684,49 @@ fn total(terms: &[VaeLossTerms], kld_weight: f32) -> VaeLossTerms {
 }
 
 /// `(L2_small, L2_large)` of one sample, and their gradient with respect to the reconstruction
-/// written into `grad`.
+/// written into `grad`. The squares are summed in f32 over 16 lanes per block of 256 voxels, and the
+/// block sums in f64 (vectorised; the f32 partial sums hold at most 16 terms each).
+#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
 fn grid_loss(recon: &[f32], target: &[f32], grad: &mut [f32]) -> (f64, f64) {
+    const L: usize = 16;
+    const BLOCK: usize = 256;
+    let (ws, wl) = (
+        (2.0 * L2_SMALL_WEIGHT) as f32,
+        (2.0 * L2_LARGE_WEIGHT) as f32,
+    );
     let (mut small, mut large) = (0.0f64, 0.0f64);
-    for ((&r, &t), g) in recon.iter().zip(target).zip(grad.iter_mut()) {
-        let e = r as f64 - t as f64;
-        if t.abs() < SMALL_SDF_THRESHOLD {
-            small += e * e;
-            *g = (2.0 * L2_SMALL_WEIGHT * e) as f32;
-        } else {
-            large += e * e;
-            *g = (2.0 * L2_LARGE_WEIGHT * e) as f32;
+    for ((r, t), g) in recon
+        .chunks(BLOCK)
+        .zip(target.chunks(BLOCK))
+        .zip(grad.chunks_mut(BLOCK))
+    {
+        let mut s = [0.0f32; L];
+        let mut l = [0.0f32; L];
+        let (rc, tc, gc) = (r.chunks_exact(L), t.chunks_exact(L), g.chunks_exact_mut(L));
+        let (rr, tr) = (rc.remainder(), tc.remainder());
+        let done = r.len() - rr.len();
+        for ((r, t), g) in rc.zip(tc).zip(gc) {
+            for k in 0..L {
+                let e = r[k] - t[k];
+                let is_small = t[k].abs() < SMALL_SDF_THRESHOLD;
+                // Adding 0 rather than branching keeps the loop vectorisable.
+                s[k] += if is_small { e * e } else { 0.0 };
+                l[k] += if is_small { 0.0 } else { e * e };
+                g[k] = e * if is_small { ws } else { wl };
+            }
         }
+        for ((&r, &t), g) in rr.iter().zip(tr).zip(g.iter_mut().skip(done)) {
+            let e = r - t;
+            if t.abs() < SMALL_SDF_THRESHOLD {
+                s[0] += e * e;
+                *g = e * ws;
+            } else {
+                l[0] += e * e;
+                *g = e * wl;
+            }
+        }
+        small += s.iter().map(|&v| v as f64).sum::<f64>();
+        large += l.iter().map(|&v| v as f64).sum::<f64>();
     }
     (small, large)
 }
@@ -703,13 +750,23 @@ fn point_loss(recon: &SdfGrid, points: &[[f32; 3]], grad: &mut [f32]) -> f64 {
 }
 
 /// The 64³ target as phase-split rows for the first stride-2 conv.
+#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
 fn split_input(target: &[f32]) -> Vol {
-    let (n, lanes) = (E_N[0], E_LANES[0]);
-    let h = split_h(lanes);
-    let mut x = Vol::zeros(1, n, split_rs(lanes));
-    for (src, dst) in target.chunks_exact(n).zip(x.data.chunks_exact_mut(x.rs)) {
-        for (z, &v) in src.iter().enumerate() {
-            dst[if z % 2 == 0 { z / 2 } else { h + z / 2 }] = v;
+    const N: usize = E_N[0];
+    const H: usize = split_h(E_LANES[0]);
+    let mut x = Vol::zeros(1, N, split_rs(E_LANES[0]));
+    for (src, dst) in target.chunks_exact(N).zip(x.data.chunks_exact_mut(x.rs)) {
+        let (even, odd) = dst.split_at_mut(H);
+        // Fixed sizes so that the deinterleave compiles to shuffles.
+        if let (Ok(src), Some(even), Some(odd)) = (
+            <&[f32; N]>::try_from(src),
+            even.first_chunk_mut::<{ N / 2 }>(),
+            odd.first_chunk_mut::<{ N / 2 }>(),
+        ) {
+            for k in 0..N / 2 {
+                even[k] = src[2 * k];
+                odd[k] = src[2 * k + 1];
+            }
         }
     }
     x
@@ -742,13 +799,22 @@ fn mask_split(g: &mut Vol, act: &Vol, h: usize) {
             for y in 0..n {
                 let gi = g.idx(x, c, y, 0);
                 let ai = act.idx(x, c, y, 0);
-                let a = &act.data[ai..ai + act.rs];
-                for (z, gv) in g.data[gi..gi + n].iter_mut().enumerate() {
-                    let j = if z % 2 == 0 { z / 2 } else { h + z / 2 };
-                    if a.get(j).is_none_or(|&v| v <= 0.0) {
+                let (even, odd) = act.data[ai..ai + act.rs].split_at(h.min(act.rs));
+                let row = &mut g.data[gi..gi + n];
+                let mask = |gv: &mut f32, &a: &f32| {
+                    if a <= 0.0 {
                         *gv = 0.0;
                     }
-                }
+                };
+                row.iter_mut()
+                    .step_by(2)
+                    .zip(even)
+                    .for_each(|(g, a)| mask(g, a));
+                row.iter_mut()
+                    .skip(1)
+                    .step_by(2)
+                    .zip(odd)
+                    .for_each(|(g, a)| mask(g, a));
             }
         }
     }

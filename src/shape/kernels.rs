@@ -22,9 +22,6 @@ use super::vae::ResizeTap;
 pub(crate) const TAPS: usize = 27;
 /// Widest output row (z lanes) the conv kernels handle.
 const MAX_LANES: usize = 64;
-/// Number of fixed x chunks a weight gradient is split into (each with its own partial sums, reduced in
-/// order, so that the result does not depend on the thread count).
-const WGRAD_CHUNKS: usize = 4;
 
 /// Which conv kernel the fast decoder and the fast VAE may use. [`ConvKernel::Auto`] picks the widest
 /// the CPU supports; the others exist so that every code path can be tested on one machine.
@@ -302,10 +299,12 @@ fn isa(kernel: ConvKernel, wide: bool) -> Isa {
 // Forward / input-gradient conv.
 
 /// Per row of `v` (`(x, c, y)` order): whether any value is nonzero (rows of zeros are skipped).
+/// Each row is scanned without an early exit (vectorised; rows are short).
+#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
 pub(crate) fn nonzero_rows(v: &Vol) -> Vec<bool> {
     v.data
         .chunks_exact(v.rs.max(1))
-        .map(|row| row.iter().any(|&x| x != 0.0))
+        .map(|row| row.iter().fold(false, |any, &x| any | (x != 0.0)))
         .collect()
 }
 
@@ -594,29 +593,28 @@ impl WGradJob<'_> {
             // layer); the gradient stays zero rather than reading out of bounds.
             return (dw, db);
         }
-        let chunk = self.n_out.div_ceil(WGRAD_CHUNKS).max(1);
-        let parts: Vec<Vec<f32>> = (0..self.n_out)
-            .step_by(chunk)
-            .collect::<Vec<_>>()
+        // One task per input channel: each writes its own `dW[·][ci][·]`, so the result does not depend
+        // on the thread count, and its per-lane partial sums (`co · 27 · lanes` values) stay in L1.
+        let per_ci: Vec<Vec<f32>> = (0..c_in)
             .into_par_iter()
-            .map(|x0| {
-                let mut part = vec![0.0f32; n_w * lanes];
-                let xs = x0..(x0 + chunk).min(self.n_out);
+            .map(|ci| {
+                let mut part = vec![0.0f32; co * TAPS * lanes];
                 // SAFETY: the ISA was detected (`isa`) and the bounds checked (`fits`) for this
-                // configuration; the partial buffer has `n_w · lanes` values.
+                // configuration; `ci < c_in` and the partial buffer has `co · 27 · lanes` values.
                 match isa {
                     #[cfg(target_arch = "x86_64")]
-                    Isa::Avx512 if wide => unsafe { wgrad_avx512::<CBZ, NZ>(self, xs, &mut part) },
+                    Isa::Avx512 if wide => unsafe { wgrad_avx512::<CBZ, NZ>(self, ci, &mut part) },
                     #[cfg(target_arch = "x86_64")]
-                    Isa::Avx512 | Isa::Avx2 => unsafe { wgrad_avx2::<CB, NV>(self, xs, &mut part) },
-                    _ => unsafe { wgrad_rows::<Portable, CB, NV>(self, xs, &mut part) },
+                    Isa::Avx512 | Isa::Avx2 => unsafe { wgrad_avx2::<CB, NV>(self, ci, &mut part) },
+                    _ => unsafe { wgrad_rows::<Portable, CB, NV>(self, ci, &mut part) },
                 }
-                part
+                part.chunks_exact(lanes).map(lane_sum).collect()
             })
             .collect();
-        for part in &parts {
-            for (d, p) in dw.iter_mut().zip(part.chunks_exact(lanes)) {
-                *d += p.iter().sum::<f32>();
+        for (ci, sums) in per_ci.iter().enumerate() {
+            for o in 0..co {
+                let d = &mut dw[(o * c_in + ci) * TAPS..][..TAPS];
+                d.copy_from_slice(&sums[o * TAPS..(o + 1) * TAPS]);
             }
         }
         (dw, db)
@@ -631,7 +629,7 @@ impl WGradJob<'_> {
                     for y in 0..self.n_out {
                         let i = g.idx(x + self.pad, co, y + self.pad, self.pad);
                         if let Some(row) = g.data.get(i..i + self.n_out) {
-                            s += row.iter().map(|&v| v as f64).sum::<f64>();
+                            s += lane_sum(row) as f64;
                         }
                     }
                 }
@@ -662,35 +660,35 @@ impl WGradJob<'_> {
 #[target_feature(enable = "avx512f")]
 unsafe fn wgrad_avx512<const CB: usize, const NV: usize>(
     job: &WGradJob<'_>,
-    xs: std::ops::Range<usize>,
+    ci: usize,
     part: &mut [f32],
 ) {
     // SAFETY: forwarded from the caller.
-    unsafe { wgrad_rows::<x86::Avx512, CB, NV>(job, xs, part) }
+    unsafe { wgrad_rows::<x86::Avx512, CB, NV>(job, ci, part) }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn wgrad_avx2<const CB: usize, const NV: usize>(
     job: &WGradJob<'_>,
-    xs: std::ops::Range<usize>,
+    ci: usize,
     part: &mut [f32],
 ) {
     // SAFETY: forwarded from the caller.
-    unsafe { wgrad_rows::<x86::Avx2, CB, NV>(job, xs, part) }
+    unsafe { wgrad_rows::<x86::Avx2, CB, NV>(job, ci, part) }
 }
 
-/// Partial weight-gradient sums of output slabs `xs` into `part` (`[co][ci][tap]` × lanes): per output
-/// slab, channel block, input channel and (dx, dy), the `CB × 3 × NV` per-tap accumulators stay in
-/// registers over the output rows y.
+/// Partial weight-gradient sums of input channel `ci` into `part` (`[co][tap]` × lanes): per output
+/// slab x, channel block and (dx, dy), the `CB × 3 × NV` per-tap accumulators stay in registers over the
+/// output rows y.
 ///
 /// # Safety
-/// `job.fits(S::L·NV, CB)` must hold, `xs ⊆ 0..n_out`, `part.len() ≥ co·ci·27·S::L·NV`, and `S`'s CPU
+/// `job.fits(S::L·NV, CB)` must hold, `ci < input.c`, `part.len() ≥ co·27·S::L·NV`, and `S`'s CPU
 /// features must be available.
 #[inline(always)]
 unsafe fn wgrad_rows<S: Simd, const CB: usize, const NV: usize>(
     job: &WGradJob<'_>,
-    xs: std::ops::Range<usize>,
+    ci: usize,
     part: &mut [f32],
 ) {
     let (inp, g) = (job.input, job.grad);
@@ -700,59 +698,54 @@ unsafe fn wgrad_rows<S: Simd, const CB: usize, const NV: usize>(
     let lanes = S::L * NV;
     let (ip, gp, pp) = (inp.data.as_ptr(), g.data.as_ptr(), part.as_mut_ptr());
     let g_row = |x: usize, co: usize, y: usize| ((x + pad) * co_total + co) * g.n + y + pad;
-    for x in xs {
+    for x in 0..n_out {
         for co0 in (0..co_total).step_by(CB) {
             let mut gnz = [false; MAX_LANES];
             for (y, f) in gnz.iter_mut().enumerate().take(n_out) {
                 *f = (0..CB).any(|cb| job.nz_g[g_row(x, co0 + cb, y)]);
             }
-            for ci in 0..c_in {
-                for dx in 0..3 {
-                    for dy in 0..3 {
-                        // SAFETY (all vector calls): `S`'s features are available (caller contract).
-                        let mut acc = [[[unsafe { S::zero() }; NV]; 3]; CB];
-                        let mut any = false;
-                        for (y, &gy) in gnz.iter().enumerate().take(n_out) {
-                            let in_row = ((x * s + dx) * c_in + ci) * n_in + y * s + dy;
-                            if !gy || !job.nz_in[in_row] {
-                                continue;
-                            }
-                            any = true;
-                            for k in 0..NV {
-                                let mut gv = [unsafe { S::zero() }; CB];
-                                for (cb, gv) in gv.iter_mut().enumerate() {
-                                    // SAFETY: `g_row` is a row of `grad` (`fits`: n_out + pad ≤ g.n)
-                                    // and `pad + lanes ≤ g.rs`.
-                                    *gv = unsafe {
-                                        S::load(
-                                            gp.add(g_row(x, co0 + cb, y) * g.rs + pad + S::L * k),
-                                        )
-                                    };
-                                }
-                                for (tz, &off) in dz.iter().enumerate() {
-                                    // SAFETY: `in_row` is a row of the input (`fits`) and
-                                    // `off + lanes ≤ max_dz + lanes ≤ rs_in`.
-                                    let v =
-                                        unsafe { S::load(ip.add(in_row * rs_in + off + S::L * k)) };
-                                    for (a, &gv) in acc.iter_mut().zip(&gv) {
-                                        a[tz][k] = unsafe { S::fma(gv, v, a[tz][k]) };
-                                    }
-                                }
-                            }
-                        }
-                        if !any {
+            for dx in 0..3 {
+                for dy in 0..3 {
+                    // SAFETY (all vector calls): `S`'s features are available (caller contract).
+                    let mut acc = [[[unsafe { S::zero() }; NV]; 3]; CB];
+                    let mut any = false;
+                    for (y, &gy) in gnz.iter().enumerate().take(n_out) {
+                        let in_row = ((x * s + dx) * c_in + ci) * n_in + y * s + dy;
+                        if !gy || !job.nz_in[in_row] {
                             continue;
                         }
-                        for (cb, a) in acc.iter().enumerate() {
-                            for (tz, a) in a.iter().enumerate() {
-                                let tap = (dx * 3 + dy) * 3 + tz;
-                                let base = (((co0 + cb) * c_in + ci) * TAPS + tap) * lanes;
-                                for (k, &a) in a.iter().enumerate() {
-                                    // SAFETY: `base + lanes ≤ co·ci·27·lanes ≤ part.len()`.
-                                    unsafe {
-                                        let p = pp.add(base + S::L * k);
-                                        S::store(p, S::add(S::load(p), a));
-                                    }
+                        any = true;
+                        for k in 0..NV {
+                            let mut gv = [unsafe { S::zero() }; CB];
+                            for (cb, gv) in gv.iter_mut().enumerate() {
+                                // SAFETY: `g_row` is a row of `grad` (`fits`: n_out + pad ≤ g.n) and
+                                // `pad + lanes ≤ g.rs`.
+                                *gv = unsafe {
+                                    S::load(gp.add(g_row(x, co0 + cb, y) * g.rs + pad + S::L * k))
+                                };
+                            }
+                            for (tz, &off) in dz.iter().enumerate() {
+                                // SAFETY: `in_row` is a row of the input (`fits`) and
+                                // `off + lanes ≤ max_dz + lanes ≤ rs_in`.
+                                let v = unsafe { S::load(ip.add(in_row * rs_in + off + S::L * k)) };
+                                for (a, &gv) in acc.iter_mut().zip(&gv) {
+                                    a[tz][k] = unsafe { S::fma(gv, v, a[tz][k]) };
+                                }
+                            }
+                        }
+                    }
+                    if !any {
+                        continue;
+                    }
+                    for (cb, a) in acc.iter().enumerate() {
+                        for (tz, a) in a.iter().enumerate() {
+                            let tap = (dx * 3 + dy) * 3 + tz;
+                            let base = ((co0 + cb) * TAPS + tap) * lanes;
+                            for (k, &a) in a.iter().enumerate() {
+                                // SAFETY: `base + lanes ≤ co·27·lanes ≤ part.len()`.
+                                unsafe {
+                                    let p = pp.add(base + S::L * k);
+                                    S::store(p, S::add(S::load(p), a));
                                 }
                             }
                         }
@@ -789,28 +782,15 @@ pub(crate) fn conv1x1(a: &Vol, w: &[f32; 4], b: f32) -> Vol {
 /// z and y are resized per input x slab (the smaller volume), then each output x slab blends two of those
 /// slabs (contiguous, vectorised).
 pub(crate) fn resize(input: &Vol, n_out: usize, rs_out: usize, taps: &[ResizeTap]) -> Vol {
-    let (c, n, rs) = (input.c, input.n, input.rs);
+    let (c, n) = (input.c, input.n);
     let slab = c * n_out * rs_out;
     let in_slab = input.slab_len();
     let mut yz = vec![0.0f32; n * slab];
+    let mz = z_matrix(taps, n, ZL_OUT, false);
     yz.par_chunks_mut(slab).enumerate().for_each(|(xi, dst)| {
         let src = &input.data[xi * in_slab..][..in_slab];
-        // Along z: two taps per output, for every input row of the slab.
         let mut zr = vec![0.0f32; c * n * n_out];
-        for (row, out) in src.chunks_exact(rs).zip(zr.chunks_exact_mut(n_out)) {
-            for (d, tz) in out.iter_mut().zip(taps) {
-                *d = (1.0 - tz.lambda) * row[tz.i0] + tz.lambda * row[tz.i1];
-            }
-        }
-        // Along y: blend two rows.
-        for ch in 0..c {
-            for (yo, ty) in taps.iter().enumerate() {
-                let r0 = &zr[(ch * n + ty.i0) * n_out..][..n_out];
-                let r1 = &zr[(ch * n + ty.i1) * n_out..][..n_out];
-                let d = &mut dst[(ch * n_out + yo) * rs_out..][..n_out];
-                blend(d, r0, r1, ty.lambda);
-            }
-        }
+        resize_slab(src, input, taps, &mz, n_out, rs_out, &mut zr, dst);
     });
     let mut out = Vol::zeros(c, n_out, rs_out);
     out.data
@@ -827,8 +807,80 @@ pub(crate) fn resize(input: &Vol, n_out: usize, rs_out: usize, taps: &[ResizeTap
     out
 }
 
+/// Lanes of a z-resize output row (`n_out ≤ 64`).
+const ZL_OUT: usize = 64;
+/// Lanes of a transposed z-resize output row (`n_in ≤ 32`).
+const ZL_IN: usize = 32;
+
+/// The z interpolation matrix as rows of `lanes` values: `m[i][o]` (input i, output o) for the
+/// forward resize, or `m[o][i]` (`transpose`), zero beyond the other side.
+fn z_matrix(taps: &[ResizeTap], n_in: usize, lanes: usize, transpose: bool) -> Vec<f32> {
+    let rows = if transpose { taps.len() } else { n_in };
+    let mut m = vec![0.0f32; rows * lanes];
+    for (o, t) in taps.iter().enumerate() {
+        for (i, w) in [(t.i0, 1.0 - t.lambda), (t.i1, t.lambda)] {
+            let (r, l) = if transpose { (o, i) } else { (i, o) };
+            if l < lanes
+                && let Some(v) = m.get_mut(r * lanes + l)
+            {
+                *v += w;
+            }
+        }
+    }
+    m
+}
+
+/// `Σ_k row[k] · m[k]` over the `lanes`-wide rows of `m` (a small dense matrix product, vectorised
+/// along the output; the interpolation matrix has two nonzeros per column).
+#[inline(always)]
+fn row_times_matrix<const L: usize>(row: &[f32], m: &[f32], out: &mut [f32]) {
+    let mut acc = [0.0f32; L];
+    for (&g, mk) in row.iter().zip(m.chunks_exact(L)) {
+        if let Ok(mk) = <&[f32; L]>::try_from(mk) {
+            for (a, &w) in acc.iter_mut().zip(mk) {
+                *a += g * w;
+            }
+        }
+    }
+    let n = out.len().min(L);
+    out[..n].copy_from_slice(&acc[..n]);
+}
+
+/// z then y resize of one input x slab `src` of `shape` into `dst` (`(c, n_out)` rows of `rs_out`);
+/// `mz` is [`z_matrix`] and `zr` scratch for `c · n · n_out` values.
+#[allow(clippy::too_many_arguments)]
+#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
+fn resize_slab(
+    src: &[f32],
+    shape: &Vol,
+    taps: &[ResizeTap],
+    mz: &[f32],
+    n_out: usize,
+    rs_out: usize,
+    zr: &mut [f32],
+    dst: &mut [f32],
+) {
+    let (c, n, rs) = (shape.c, shape.n, shape.rs);
+    // Along z, for every input row of the slab.
+    for (row, out) in src.chunks_exact(rs).zip(zr.chunks_exact_mut(n_out)) {
+        row_times_matrix::<ZL_OUT>(&row[..n], mz, out);
+    }
+    // Along y: blend two rows.
+    for ch in 0..c {
+        for (yo, ty) in taps.iter().enumerate() {
+            let r0 = &zr[(ch * n + ty.i0) * n_out..][..n_out];
+            let r1 = &zr[(ch * n + ty.i1) * n_out..][..n_out];
+            let d = &mut dst[(ch * n_out + yo) * rs_out..][..n_out];
+            let (mu, la) = (1.0 - ty.lambda, ty.lambda);
+            for ((d, &a), &b) in d.iter_mut().zip(r0).zip(r1) {
+                *d = mu * a + la * b;
+            }
+        }
+    }
+}
+
 /// `d = (1−λ)·a + λ·b`.
-#[inline]
+#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
 fn blend(d: &mut [f32], a: &[f32], b: &[f32], lambda: f32) {
     let mu = 1.0 - lambda;
     for ((d, &a), &b) in d.iter_mut().zip(a).zip(b) {
@@ -837,7 +889,7 @@ fn blend(d: &mut [f32], a: &[f32], b: &[f32], lambda: f32) {
 }
 
 /// `d += w·a`.
-#[inline]
+#[inline(always)]
 fn accumulate(d: &mut [f32], a: &[f32], w: f32) {
     for (d, &a) in d.iter_mut().zip(a) {
         *d += w * a;
@@ -855,73 +907,102 @@ pub(crate) fn resize_transpose(
 ) -> Vol {
     let (c, n_out, rs) = dims;
     let g_slab = c * n_out * rs;
+    // For every input index, the outputs that read it and their weights (the same along x, y, z).
     let mut sources: Vec<Vec<(usize, f32)>> = vec![Vec::new(); n_in];
     for (xo, t) in taps.iter().enumerate() {
         sources[t.i0].push((xo, 1.0 - t.lambda));
         sources[t.i1].push((xo, t.lambda));
     }
+    let mz = z_matrix(taps, n_in, ZL_IN, true);
     let plane = c * n_in * n_in;
     let mut out = Vol::zeros(c, n_in, n_in);
     out.data
         .par_chunks_mut(plane)
         .zip(&sources)
         .for_each(|(dst, src)| {
-            // Along x.
             let mut gx = vec![0.0f32; g_slab];
-            for &(xo, wgt) in src {
-                accumulate(&mut gx, &grad[xo * g_slab..][..g_slab], wgt);
-            }
             let mut gy = vec![0.0f32; n_in * rs];
-            for ch in 0..c {
-                // Along y: each output row goes to two input rows.
-                gy.fill(0.0);
-                for (yo, ty) in taps.iter().enumerate() {
-                    let r = &gx[(ch * n_out + yo) * rs..][..rs];
-                    accumulate(&mut gy[ty.i0 * rs..][..rs], r, 1.0 - ty.lambda);
-                    accumulate(&mut gy[ty.i1 * rs..][..rs], r, ty.lambda);
-                }
-                // Along z: scatter each value to two inputs.
-                for (yi, r) in gy.chunks_exact(rs).enumerate() {
-                    let d = &mut dst[(ch * n_in + yi) * n_in..][..n_in];
-                    for (&g, tz) in r.iter().zip(taps) {
-                        d[tz.i0] += (1.0 - tz.lambda) * g;
-                        d[tz.i1] += tz.lambda * g;
-                    }
-                }
-            }
+            resize_transpose_slab(grad, dims, n_in, taps, &mz, src, &mut gx, &mut gy, dst);
         });
     out
+}
+
+/// One input x slab of [`resize_transpose`]: gather the output slabs `src` along x into `gx`, then per
+/// channel scatter rows along y into `gy` and multiply by the transposed z matrix `mz` into `dst`.
+#[allow(clippy::too_many_arguments)]
+#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
+fn resize_transpose_slab(
+    grad: &[f32],
+    dims: (usize, usize, usize),
+    n_in: usize,
+    taps: &[ResizeTap],
+    mz: &[f32],
+    src: &[(usize, f32)],
+    gx: &mut [f32],
+    gy: &mut [f32],
+    dst: &mut [f32],
+) {
+    let (c, n_out, rs) = dims;
+    let g_slab = c * n_out * rs;
+    // Along x.
+    for &(xo, wgt) in src {
+        accumulate(gx, &grad[xo * g_slab..][..g_slab], wgt);
+    }
+    for ch in 0..c {
+        // Along y: each output row goes to two input rows.
+        gy.fill(0.0);
+        for (yo, ty) in taps.iter().enumerate() {
+            let r = &gx[(ch * n_out + yo) * rs..][..rs];
+            accumulate(&mut gy[ty.i0 * rs..][..rs], r, 1.0 - ty.lambda);
+            accumulate(&mut gy[ty.i1 * rs..][..rs], r, ty.lambda);
+        }
+        // Along z.
+        for (yi, r) in gy.chunks_exact(rs).enumerate() {
+            let d = &mut dst[(ch * n_in + yi) * n_in..][..n_in];
+            row_times_matrix::<ZL_IN>(&r[..n_out], mz, d);
+        }
+    }
 }
 
 /// `grad ⊙ (act > 0)`, optionally broadcast from one channel with per-channel scales (the 1×1 conv),
 /// zero-padded by 2 on every side with row stride `rs` (the input of a backward conv).
 pub(crate) fn mask_pad(grad: &Vol, act: &Vol, scales: Option<&[f32; 4]>, rs: usize) -> Vol {
-    let (c, n) = (act.c, act.n);
-    let mut out = Vol::zeros(c, n + 4, rs);
+    let n = act.n;
+    let mut out = Vol::zeros(act.c, n + 4, rs);
     let slab = out.slab_len();
     out.data
         .par_chunks_mut(slab)
         .enumerate()
         .skip(2)
         .take(n)
-        .for_each(|(xp, dst)| {
-            let x = xp - 2;
-            for ch in 0..c {
-                let (gc, scale) = match scales {
-                    Some(s) => (0, s[ch]),
-                    None => (ch, 1.0),
-                };
-                for y in 0..n {
-                    let g = &grad.data[grad.idx(x, gc, y, 0)..][..n];
-                    let a = &act.data[act.idx(x, ch, y, 0)..][..n];
-                    let d = &mut dst[(ch * (n + 4) + y + 2) * rs + 2..][..n];
-                    for ((d, &g), &a) in d.iter_mut().zip(g).zip(a) {
-                        *d = if a > 0.0 { scale * g } else { 0.0 };
-                    }
-                }
-            }
-        });
+        .for_each(|(xp, dst)| mask_pad_slab(grad, act, scales, rs, xp - 2, dst));
     out
+}
+
+#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
+fn mask_pad_slab(
+    grad: &Vol,
+    act: &Vol,
+    scales: Option<&[f32; 4]>,
+    rs: usize,
+    x: usize,
+    dst: &mut [f32],
+) {
+    let (c, n) = (act.c, act.n);
+    for ch in 0..c {
+        let (gc, scale) = match scales {
+            Some(s) => (0, s[ch]),
+            None => (ch, 1.0),
+        };
+        for y in 0..n {
+            let g = &grad.data[grad.idx(x, gc, y, 0)..][..n];
+            let a = &act.data[act.idx(x, ch, y, 0)..][..n];
+            let d = &mut dst[(ch * (n + 4) + y + 2) * rs + 2..][..n];
+            for ((d, &g), &a) in d.iter_mut().zip(g).zip(a) {
+                *d = if a > 0.0 { scale * g } else { 0.0 };
+            }
+        }
+    }
 }
 
 // ---------------------------------------------------------------------------------------------------------
@@ -957,6 +1038,55 @@ pub(crate) fn relu_mask(g: &mut [f32], act: &[f32]) {
             *g = 0.0;
         }
     }
+}
+
+/// `Σ a` in 8 independent lanes (vectorisable; rows here are at most a few dozen values).
+#[inline]
+pub(crate) fn lane_sum(a: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let chunks = a.chunks_exact(8);
+    let tail: f32 = chunks.remainder().iter().sum();
+    for c in chunks {
+        for (s, &v) in acc.iter_mut().zip(c) {
+            *s += v;
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
+/// `Σ a·b` in f64 with 8 independent lanes.
+#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
+pub(crate) fn dot_f64(a: &[f32], b: &[f32]) -> f64 {
+    const L: usize = 8;
+    let mut acc = [0.0f64; L];
+    let (ac, bc) = (a.chunks_exact(L), b.chunks_exact(L));
+    let tail: f64 = ac
+        .remainder()
+        .iter()
+        .zip(bc.remainder())
+        .map(|(&x, &y)| x as f64 * y as f64)
+        .sum();
+    for (x, y) in ac.zip(bc) {
+        for l in 0..L {
+            acc[l] += x[l] as f64 * y[l] as f64;
+        }
+    }
+    acc.iter().sum::<f64>() + tail
+}
+
+/// `Σ a` in f64 with 8 independent lanes.
+#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
+pub(crate) fn sum_f64(a: &[f32]) -> f64 {
+    const L: usize = 8;
+    let mut acc = [0.0f64; L];
+    let chunks = a.chunks_exact(L);
+    let tail: f64 = chunks.remainder().iter().map(|&x| x as f64).sum();
+    for x in chunks {
+        for l in 0..L {
+            acc[l] += x[l] as f64;
+        }
+    }
+    acc.iter().sum::<f64>() + tail
 }
 
 /// `y += a·x`.
