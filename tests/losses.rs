@@ -28,7 +28,10 @@ fn camera() -> PinholeCamera {
 /// A generic camera_from_object pose looking at the object from 0.6 m.
 fn pose() -> Similarity {
     let q = UnitQuaternion::from_quaternion(Quaternion::new(0.3, 0.9, -0.2, 0.25));
-    Similarity::new(Isometry3::from_parts(Translation3::new(0.02, 0.01, 0.6), q), 0.1)
+    Similarity::new(
+        Isometry3::from_parts(Translation3::new(0.02, 0.01, 0.6), q),
+        0.1,
+    )
 }
 
 fn render() -> Rendering {
@@ -48,7 +51,11 @@ fn depth_loss_value_gradient_and_overlap() {
         if i % 3 == 0 {
             continue;
         }
-        let offset = if i % 2 == 0 { 0.001 * (i % 4 + 1) as f64 } else { -0.002 };
+        let offset = if i % 2 == 0 {
+            0.001 * (i % 4 + 1) as f64
+        } else {
+            -0.002
+        };
         let d = (h.depth + offset) as f32;
         observed.data[h.pixel as usize] = d;
         expected_sum += (h.depth - d as f64).abs();
@@ -68,10 +75,19 @@ fn depth_loss_value_gradient_and_overlap() {
         let h = 1e-4f32;
         plus.data[pixel] += h;
         minus.data[pixel] -= h;
-        let step = if observed.data[pixel] > 0.0 { (plus.data[pixel] - minus.data[pixel]) as f64 } else { 1.0 };
-        let fd = (depth_loss(&rendering, &plus).unwrap().loss - depth_loss(&rendering, &minus).unwrap().loss) / step;
+        let step = if observed.data[pixel] > 0.0 {
+            (plus.data[pixel] - minus.data[pixel]) as f64
+        } else {
+            1.0
+        };
+        let fd = (depth_loss(&rendering, &plus).unwrap().loss
+            - depth_loss(&rendering, &minus).unwrap().loss)
+            / step;
         if observed.data[pixel] > 0.0 {
-            assert!((-fd - loss.grad_depth[i]).abs() < 1e-6 / expected_overlap as f64, "hit {i}: {fd}");
+            assert!(
+                (-fd - loss.grad_depth[i]).abs() < 1e-6 / expected_overlap as f64,
+                "hit {i}: {fd}"
+            );
             assert!((loss.grad_depth[i].abs() - 1.0 / expected_overlap as f64).abs() < 1e-15);
         } else {
             assert_eq!(loss.grad_depth[i], 0.0);
@@ -95,7 +111,11 @@ fn inlier_fraction_counts_relative_errors() {
     let hits = rendering.hits();
     for (i, h) in hits.iter().enumerate() {
         // Rendered = observed · (1 ± e): inlier when e < 3 %.
-        let e = if i % 2 == 0 { 0.5 * INLIER_RELATIVE_DEPTH_ERROR } else { 2.0 * INLIER_RELATIVE_DEPTH_ERROR };
+        let e = if i % 2 == 0 {
+            0.5 * INLIER_RELATIVE_DEPTH_ERROR
+        } else {
+            2.0 * INLIER_RELATIVE_DEPTH_ERROR
+        };
         observed.data[h.pixel as usize] = (h.depth / (1.0 + e)) as f32;
     }
     // Ten observed pixels where nothing is rendered are outliers.
@@ -107,7 +127,12 @@ fn inlier_fraction_counts_relative_errors() {
     assert_eq!(count.inliers, hits.len().div_ceil(2));
     let f = count.fraction().unwrap();
     assert!((f - hits.len().div_ceil(2) as f64 / (hits.len() + 10) as f64).abs() < 1e-12);
-    assert_eq!(inlier_count(&rendering, &DepthImage::zeros(640, 480)).unwrap().fraction(), None);
+    assert_eq!(
+        inlier_count(&rendering, &DepthImage::zeros(640, 480))
+            .unwrap()
+            .fraction(),
+        None
+    );
 }
 
 /// Observed points near the surface (rendered hit points moved by up to ±1 cm), plus points outside the cube.
@@ -118,7 +143,10 @@ fn observed_points(rendering: &Rendering, camera: &PinholeCamera) -> Vec<Point3<
         .iter()
         .step_by(3)
         .map(|h| {
-            let (u, v) = ((h.pixel % camera.width) as f64, (h.pixel / camera.width) as f64);
+            let (u, v) = (
+                (h.pixel % camera.width) as f64,
+                (h.pixel / camera.width) as f64,
+            );
             let x = camera.backproject(u, v, h.depth);
             x + Vector3::new(
                 rng.random_range(-0.01..0.01),
@@ -127,14 +155,21 @@ fn observed_points(rendering: &Rendering, camera: &PinholeCamera) -> Vec<Point3<
             )
         })
         .collect();
-    points.extend([Point3::new(0.5, 0.0, 0.6), Point3::new(0.0, 0.0, 2.0), Point3::new(0.02, 0.01, 0.45)]);
+    points.extend([
+        Point3::new(0.5, 0.0, 0.6),
+        Point3::new(0.0, 0.0, 2.0),
+        Point3::new(0.02, 0.01, 0.45),
+    ]);
     points
 }
 
 fn brute_force_sdf_loss(sdf: &SdfGrid, points: &[Point3<f64>], pose: &Similarity) -> f64 {
     let sum: f64 = points
         .iter()
-        .map(|x| sdf.sample_inside(&pose.inverse_transform_point(x)).map_or(0.0, |s| (s.value * pose.scale).abs()))
+        .map(|x| {
+            sdf.sample_inside(&pose.inverse_transform_point(x))
+                .map_or(0.0, |s| (s.value * pose.scale).abs())
+        })
         .sum();
     sum / points.len() as f64
 }
@@ -146,7 +181,13 @@ fn tangents(q: &UnitQuaternion<f64>) -> [Vector4<f64>; 3] {
 
 /// Central differences of `f` along the position axes, three quaternion tangents and the scale, compared to
 /// `gradient` relative to the norm of each parameter group.
-fn check_pose_fd(pose: &Similarity, gradient: &PoseGradient, h: f64, tol: f64, f: impl Fn(&Similarity) -> f64) {
+fn check_pose_fd(
+    pose: &Similarity,
+    gradient: &PoseGradient,
+    h: f64,
+    tol: f64,
+    f: impl Fn(&Similarity) -> f64,
+) {
     let central = |plus: Similarity, minus: Similarity| (f(&plus) - f(&minus)) / (2.0 * h);
     let gp = gradient.position.norm();
     for a in 0..3 {
@@ -155,7 +196,10 @@ fn check_pose_fd(pose: &Similarity, gradient: &PoseGradient, h: f64, tol: f64, f
         minus.isometry.translation.vector[a] -= h;
         let fd = central(plus, minus);
         let err = (fd - gradient.position[a]).abs() / gp;
-        println!("position[{a}]: fd {fd:.8e} analytic {:.8e} (rel {err:.1e})", gradient.position[a]);
+        println!(
+            "position[{a}]: fd {fd:.8e} analytic {:.8e} (rel {err:.1e})",
+            gradient.position[a]
+        );
         assert!(err < tol);
     }
     let q = pose.isometry.rotation;
@@ -163,8 +207,10 @@ fn check_pose_fd(pose: &Similarity, gradient: &PoseGradient, h: f64, tol: f64, f
     assert!(gradient.orientation.dot(&q.coords).abs() < 1e-9 * gq.max(1.0));
     for (i, tau) in tangents(&q).iter().enumerate() {
         let (mut plus, mut minus) = (*pose, *pose);
-        plus.isometry.rotation = UnitQuaternion::from_quaternion(q.into_inner() + Quaternion::from(tau * h));
-        minus.isometry.rotation = UnitQuaternion::from_quaternion(q.into_inner() - Quaternion::from(tau * h));
+        plus.isometry.rotation =
+            UnitQuaternion::from_quaternion(q.into_inner() + Quaternion::from(tau * h));
+        minus.isometry.rotation =
+            UnitQuaternion::from_quaternion(q.into_inner() - Quaternion::from(tau * h));
         let fd = central(plus, minus);
         let analytic = gradient.orientation.dot(tau);
         let err = (fd - analytic).abs() / gq;
@@ -176,7 +222,10 @@ fn check_pose_fd(pose: &Similarity, gradient: &PoseGradient, h: f64, tol: f64, f
     minus.scale -= h;
     let fd = central(plus, minus);
     let err = (fd - gradient.scale).abs() / gradient.scale.abs();
-    println!("scale: fd {fd:.8e} analytic {:.8e} (rel {err:.1e})", gradient.scale);
+    println!(
+        "scale: fd {fd:.8e} analytic {:.8e} (rel {err:.1e})",
+        gradient.scale
+    );
     assert!(err < tol);
 }
 
@@ -192,7 +241,9 @@ fn sdf_loss_value_and_gradients_match_finite_differences() {
     assert!((loss.loss - brute_force_sdf_loss(&sdf, &points, &pose)).abs() < 1e-12);
     assert!(loss.loss > 1e-3);
     // Exact gradient of a piecewise-trilinear function: agreement to ~1e-7 of the group norm.
-    check_pose_fd(&pose, &loss.pose, 1e-7, 1e-5, |p| sdf_loss(&sdf, &points, p).unwrap().0.loss);
+    check_pose_fd(&pose, &loss.pose, 1e-7, 1e-5, |p| {
+        sdf_loss(&sdf, &points, p).unwrap().0.loss
+    });
 
     let mut order: Vec<usize> = (0..grad_sdf.len()).collect();
     order.sort_by(|&a, &b| grad_sdf[b].abs().total_cmp(&grad_sdf[a].abs()));
@@ -202,11 +253,15 @@ fn sdf_loss_value_and_gradients_match_finite_differences() {
         plus.values_mut()[k] += h;
         minus.values_mut()[k] -= h;
         let step = (plus.values()[k] - minus.values()[k]) as f64;
-        let fd =
-            (sdf_loss(&plus, &points, &pose).unwrap().0.loss - sdf_loss(&minus, &points, &pose).unwrap().0.loss) / step;
+        let fd = (sdf_loss(&plus, &points, &pose).unwrap().0.loss
+            - sdf_loss(&minus, &points, &pose).unwrap().0.loss)
+            / step;
         let analytic = grad_sdf[k] as f64;
         println!("sdf[{k}]: fd {fd:.8e} analytic {analytic:.8e}");
-        assert!((fd - analytic).abs() <= 1e-4 * analytic.abs(), "sdf[{k}]: {fd} vs {analytic}");
+        assert!(
+            (fd - analytic).abs() <= 1e-4 * analytic.abs(),
+            "sdf[{k}]: {fd} vs {analytic}"
+        );
     }
 }
 
@@ -219,7 +274,10 @@ fn weighted_accumulation_scales_and_adds() {
     let mut buffer = vec![0.5f32; grad.len()];
     let weighted = accumulate_sdf_loss(&sdf, &points, &pose, 3.0, &mut buffer).unwrap();
     assert_eq!(weighted.loss, loss.loss);
-    assert!((weighted.pose.position - loss.pose.position * 3.0).norm() < 1e-9 * loss.pose.position.norm());
+    assert!(
+        (weighted.pose.position - loss.pose.position * 3.0).norm()
+            < 1e-9 * loss.pose.position.norm()
+    );
     assert!((weighted.pose.scale - 3.0 * loss.pose.scale).abs() < 1e-9 * loss.pose.scale.abs());
     for (b, g) in buffer.iter().zip(&grad) {
         assert!((b - (0.5 + 3.0 * g)).abs() < 1e-5);
@@ -244,13 +302,28 @@ fn chain_rule_to_world_matches_finite_differences() {
         UnitQuaternion::from_quaternion(Quaternion::new(0.7, -0.3, 0.5, 0.2)),
     );
     // The same object pose, expressed in the world.
-    let world_from_object = Similarity::new(camera_from_world.inverse() * camera_pose.isometry, camera_pose.scale);
+    let world_from_object = Similarity::new(
+        camera_from_world.inverse() * camera_pose.isometry,
+        camera_pose.scale,
+    );
     let rendered = camera_from_object(&camera_from_world, &world_from_object);
-    assert!((rendered.isometry.translation.vector - camera_pose.isometry.translation.vector).norm() < 1e-12);
+    assert!(
+        (rendered.isometry.translation.vector - camera_pose.isometry.translation.vector).norm()
+            < 1e-12
+    );
     let (loss, _) = sdf_loss(&sdf, &points, &rendered).unwrap();
     let world_gradient = pose_gradient_to_world(&loss.pose, &camera_from_world);
-    assert!(world_gradient.orientation.dot(&world_from_object.isometry.rotation.coords).abs() < 1e-9);
+    assert!(
+        world_gradient
+            .orientation
+            .dot(&world_from_object.isometry.rotation.coords)
+            .abs()
+            < 1e-9
+    );
     check_pose_fd(&world_from_object, &world_gradient, 1e-7, 1e-5, |w| {
-        sdf_loss(&sdf, &points, &camera_from_object(&camera_from_world, w)).unwrap().0.loss
+        sdf_loss(&sdf, &points, &camera_from_object(&camera_from_world, w))
+            .unwrap()
+            .0
+            .loss
     });
 }

@@ -94,7 +94,11 @@ pub fn depth_loss(rendering: &Rendering, observed: &DepthImage) -> Result<DepthL
     let mut sum = 0.0;
     let mut overlap = 0usize;
     for (hit, g) in hits.iter().zip(grad_depth.iter_mut()) {
-        let d = observed.data.get(hit.pixel as usize).copied().unwrap_or(0.0);
+        let d = observed
+            .data
+            .get(hit.pixel as usize)
+            .copied()
+            .unwrap_or(0.0);
         if hit.depth > 0.0 && valid_depth(d) {
             let diff = hit.depth - d as f64;
             sum += diff.abs();
@@ -110,11 +114,19 @@ pub fn depth_loss(rendering: &Rendering, observed: &DepthImage) -> Result<DepthL
         }
     }
     if overlap == 0 {
-        return Ok(DepthLoss { loss: 0.0, overlap, grad_depth });
+        return Ok(DepthLoss {
+            loss: 0.0,
+            overlap,
+            grad_depth,
+        });
     }
     let inv = 1.0 / overlap as f64;
     grad_depth.iter_mut().for_each(|g| *g *= inv);
-    Ok(DepthLoss { loss: sum * inv, overlap, grad_depth })
+    Ok(DepthLoss {
+        loss: sum * inv,
+        overlap,
+        grad_depth,
+    })
 }
 
 /// Inlier statistics of one view (SPEC §5.2 step 4).
@@ -135,7 +147,10 @@ impl InlierCount {
 }
 
 /// Counts the observed valid pixels with `|D − D̂| / D < INLIER_RELATIVE_DEPTH_ERROR` (the per-view report).
-pub fn inlier_count(rendering: &Rendering, observed: &DepthImage) -> Result<InlierCount, LossError> {
+pub fn inlier_count(
+    rendering: &Rendering,
+    observed: &DepthImage,
+) -> Result<InlierCount, LossError> {
     check_size(rendering, observed)?;
     let mut count = InlierCount::default();
     for (&d, &rendered) in observed.data.iter().zip(&rendering.depth.data) {
@@ -189,16 +204,30 @@ pub fn accumulate_sdf_loss(
 ) -> Result<SdfLoss, LossError> {
     crate::render::validate_pose(camera_from_object)?;
     if grad_sdf.len() != sdf.values().len() {
-        return Err(LossError::GradientBuffer { expected: sdf.values().len(), found: grad_sdf.len() });
+        return Err(LossError::GradientBuffer {
+            expected: sdf.values().len(),
+            found: grad_sdf.len(),
+        });
     }
-    if let Some(index) = points_camera.iter().position(|p| !p.coords.iter().all(|v| v.is_finite())) {
+    if let Some(index) = points_camera
+        .iter()
+        .position(|p| !p.coords.iter().all(|v| v.is_finite()))
+    {
         let p = points_camera[index];
-        return Err(LossError::NonFinitePoint { index, point: [p.x, p.y, p.z] });
+        return Err(LossError::NonFinitePoint {
+            index,
+            point: [p.x, p.y, p.z],
+        });
     }
     let q = camera_from_object.isometry.rotation;
     let r = rotation_matrix(&q);
     if points_camera.is_empty() {
-        return Ok(SdfLoss { loss: 0.0, points: 0, inside: 0, pose: PoseGradient::default() });
+        return Ok(SdfLoss {
+            loss: 0.0,
+            points: 0,
+            inside: 0,
+            pose: PoseGradient::default(),
+        });
     }
     let grid = GridView::new(sdf);
     let rt = r.transpose();
@@ -242,11 +271,18 @@ pub fn accumulate_sdf_loss(
                 } else {
                     0.0
                 };
-                let grad_n = [grad_c[0] * inv_step, grad_c[1] * inv_step, grad_c[2] * inv_step];
+                let grad_n = [
+                    grad_c[0] * inv_step,
+                    grad_c[1] * inv_step,
+                    grad_c[2] * inv_step,
+                ];
                 if g != 0.0 {
                     part.acc.add(g, value, grad_n, n, [v.x, v.y, v.z]);
                     let coef = g * scale;
-                    part.scatter.push((cell.base, corner_weights(cell.frac).map(|w| (coef * w) as f32)));
+                    part.scatter.push((
+                        cell.base,
+                        corner_weights(cell.frac).map(|w| (coef * w) as f32),
+                    ));
                 }
             }
             part

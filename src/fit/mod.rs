@@ -6,6 +6,7 @@ pub mod losses;
 
 pub use frames::{camera_from_object, pose_gradient_to_world};
 pub use losses::{
-    DepthLoss, INLIER_RELATIVE_DEPTH_ERROR, InlierCount, LossError, SdfLoss, accumulate_sdf_loss, depth_loss,
-    inlier_count, sdf_loss,
+    DepthLoss, INLIER_RELATIVE_DEPTH_ERROR, InlierCount, LossError, SdfLoss, accumulate_sdf_loss,
+    depth_loss, inlier_count, sdf_loss,
 };
+pub mod optimize;

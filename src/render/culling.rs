@@ -43,7 +43,10 @@ impl SliceMinima {
             }
             *x_min = per_x.iter().fold(f32::INFINITY, |m, &v| m.min(v));
         }
-        let y = per_y.chunks_exact(r).map(|row| row.iter().fold(f32::INFINITY, |m, &v| m.min(v))).collect();
+        let y = per_y
+            .chunks_exact(r)
+            .map(|row| row.iter().fold(f32::INFINITY, |m, &v| m.min(v)))
+            .collect();
         let mut z = vec![f32::INFINITY; r];
         for row in per_y.chunks_exact(r) {
             for (m, &v) in z.iter_mut().zip(row) {
@@ -66,8 +69,16 @@ impl SliceMinima {
             let spacing = 2.0 / (r as f64 - 1.0);
             // Grown by one cell: cells with a corner inside the low range. At the grid border the box stays
             // open (well past the cube), since clamped border cells also serve points just outside it.
-            let lo = if first == 0 { -OPEN_BOUND } else { -1.0 + (first - 1) as f64 * spacing };
-            let hi = if last + 1 >= r { OPEN_BOUND } else { -1.0 + (last + 1) as f64 * spacing };
+            let lo = if first == 0 {
+                -OPEN_BOUND
+            } else {
+                -1.0 + (first - 1) as f64 * spacing
+            };
+            let hi = if last + 1 >= r {
+                OPEN_BOUND
+            } else {
+                -1.0 + (last + 1) as f64 * spacing
+            };
             *b = [lo - BOX_SLACK, hi + BOX_SLACK];
         }
         Some(bounds)

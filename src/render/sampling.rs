@@ -36,8 +36,17 @@ impl<'a> GridView<'a> {
     pub fn new(grid: &'a SdfGrid) -> Self {
         let r = grid.resolution();
         let inv_step = (r as f64 - 1.0) / 2.0;
-        let origins = (0..r.saturating_sub(1)).map(|i| i as f64 / inv_step - 1.0).collect();
-        Self { values: grid.values(), stride_x: r * r, stride_y: r, inv_step, last_cell: r as f64 - 2.0, origins }
+        let origins = (0..r.saturating_sub(1))
+            .map(|i| i as f64 / inv_step - 1.0)
+            .collect();
+        Self {
+            values: grid.values(),
+            stride_x: r * r,
+            stride_y: r,
+            inv_step,
+            last_cell: r as f64 - 2.0,
+            origins,
+        }
     }
 
     /// Flat offsets of the 8 corners from corner 000, in the order 000, 001, …, 111 (x, y, z offsets).
@@ -58,11 +67,18 @@ impl<'a> GridView<'a> {
             // Clamping in float first makes truncation equal to floor-then-clamp (NaN becomes cell 0).
             let c = if c > 0.0 { c } else { 0.0 };
             // Via i64: one truncating conversion (c is in [0, R-2] here), cheaper than f64 -> usize.
-            let i = (if c < self.last_cell { c } else { self.last_cell }) as i64 as usize;
+            let i = (if c < self.last_cell {
+                c
+            } else {
+                self.last_cell
+            }) as i64 as usize;
             frac[a] = (p[a] - self.origins.get(i).copied().unwrap_or(-1.0)) * self.inv_step;
             base += i * strides[a];
         }
-        Cell { base: base as u32, frac }
+        Cell {
+            base: base as u32,
+            frac,
+        }
     }
 
     /// The cell of normalized point `p`, or `None` outside the grid (`floor` of the cell coordinate below 0
@@ -82,7 +98,10 @@ impl<'a> GridView<'a> {
             frac[a] = c - i as f64;
             base += i * strides[a];
         }
-        Some(Cell { base: base as u32, frac })
+        Some(Cell {
+            base: base as u32,
+            frac,
+        })
     }
 
     /// The 8 corner values of `cell`, in corner order.
@@ -171,19 +190,30 @@ mod tests {
     use nalgebra::Point3;
 
     fn test_grid() -> SdfGrid {
-        SdfGrid::from_fn(9, |p| (p.x * 1.3).sin() + p.y * p.z - 0.2 * p.x * p.y + (p.z * 0.7).cos())
+        SdfGrid::from_fn(9, |p| {
+            (p.x * 1.3).sin() + p.y * p.z - 0.2 * p.x * p.y + (p.z * 0.7).cos()
+        })
     }
 
     #[test]
     fn matches_grid_sampling_in_both_conventions() {
         let grid = test_grid();
         let view = GridView::new(&grid);
-        let points = [[0.13, -0.42, 0.77], [-0.999, 0.999, 0.0], [1.3, -1.2, 0.4], [-2.0, 0.1, 1.0], [1.0, 1.0, 1.0]];
+        let points = [
+            [0.13, -0.42, 0.77],
+            [-0.999, 0.999, 0.0],
+            [1.3, -1.2, 0.4],
+            [-2.0, 0.1, 1.0],
+            [1.0, 1.0, 1.0],
+        ];
         for p in points {
             let reference = grid.sample_extrapolated(&Point3::from(p));
             let cell = view.locate_extrapolated(p);
             assert_eq!(cell.base as usize, reference.corners[0]);
-            assert_eq!(cell.frac, [reference.frac.x, reference.frac.y, reference.frac.z]);
+            assert_eq!(
+                cell.frac,
+                [reference.frac.x, reference.frac.y, reference.frac.z]
+            );
             assert!((view.value(&cell) - reference.value).abs() < 1e-12);
             match (grid.sample_inside(&Point3::from(p)), view.locate_inside(p)) {
                 (None, None) => {}
@@ -205,7 +235,9 @@ mod tests {
         let (value, grad) = view.value_and_gradient(&cell);
         let w = corner_weights(cell.frac);
         let offsets = view.corner_offsets();
-        let weighted: f64 = (0..8).map(|k| w[k] * grid.values()[cell.base as usize + offsets[k]] as f64).sum();
+        let weighted: f64 = (0..8)
+            .map(|k| w[k] * grid.values()[cell.base as usize + offsets[k]] as f64)
+            .sum();
         assert!((weighted - value).abs() < 1e-12);
         let h = 1e-6;
         for (a, &analytic) in grad.iter().enumerate() {
@@ -214,7 +246,10 @@ mod tests {
             plus.frac[a] += h;
             minus.frac[a] -= h;
             let fd = (view.value(&plus) - view.value(&minus)) / (2.0 * h);
-            assert!((fd - analytic).abs() < 1e-8, "axis {a}: fd {fd} analytic {analytic}");
+            assert!(
+                (fd - analytic).abs() < 1e-8,
+                "axis {a}: fd {fd} analytic {analytic}"
+            );
         }
         let cuda = cuda_corner_weights(cell.frac);
         assert_eq!(cuda[4], w[5]);

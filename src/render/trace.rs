@@ -128,7 +128,15 @@ impl TraceFrame {
             origin_object[i] = dot(axis, &[-p.x, -p.y, -p.z]);
         }
         let scale = camera_from_object.scale;
-        Self { axes, axis_offsets, origin_object, scale, inv_scale: 1.0 / scale, threshold, culling: None }
+        Self {
+            axes,
+            axis_offsets,
+            origin_object,
+            scale,
+            inv_scale: 1.0 / scale,
+            threshold,
+            culling: None,
+        }
     }
 
     /// Restricts tracing to a culling box given in normalized object coordinates.
@@ -140,7 +148,13 @@ impl TraceFrame {
     /// The part `[t_min, t_max]` of the ray interval inside the culling box (unchanged `t_min`: the step
     /// sequence starts at the cube), or `None` when the ray misses the box.
     #[inline(always)]
-    fn cull(&self, t_min: f64, t_max: f64, d_object: &[f64; 3], inv_d_object: &[f64; 3]) -> Option<f64> {
+    fn cull(
+        &self,
+        t_min: f64,
+        t_max: f64,
+        d_object: &[f64; 3],
+        inv_d_object: &[f64; 3],
+    ) -> Option<f64> {
         let Some(bounds) = &self.culling else {
             return Some(t_max);
         };
@@ -168,7 +182,11 @@ impl TraceFrame {
     /// A ray direction rotated into the object frame, `Rᵀ d`.
     #[inline(always)]
     pub fn to_object(&self, d: &[f64; 3]) -> [f64; 3] {
-        [dot(&self.axes[0], d), dot(&self.axes[1], d), dot(&self.axes[2], d)]
+        [
+            dot(&self.axes[0], d),
+            dot(&self.axes[1], d),
+            dot(&self.axes[2], d),
+        ]
     }
 
     /// Normalized object coordinates of the ray point at parameter `t`, `(o + t·d_o) / s`.
@@ -357,7 +375,13 @@ impl<'a> PixelStream<'a> {
             };
             if let Some(t_max) = self.frame.cull(t, t_max, &d_object, &inv_d_object) {
                 let pixel = self.v * self.camera.width + self.u_min + j as u32;
-                return Some(Lane { pixel, dz, d_object, t, t_max });
+                return Some(Lane {
+                    pixel,
+                    dz,
+                    d_object,
+                    t,
+                    t_max,
+                });
             }
         }
     }
@@ -439,11 +463,18 @@ fn trace_interleaved(frame: &TraceFrame, grid: &GridView, mut pixels: PixelStrea
     for k in 0..LANES {
         live += batch.refill(k, &mut pixels) as usize;
     }
-    let mut cells = [Cell { base: 0, frac: [0.0; 3] }; LANES];
+    let mut cells = [Cell {
+        base: 0,
+        frac: [0.0; 3],
+    }; LANES];
     let mut dist = [0.0; LANES];
     while live > 0 {
         for k in 0..LANES {
-            let d = [batch.d_object[0][k], batch.d_object[1][k], batch.d_object[2][k]];
+            let d = [
+                batch.d_object[0][k],
+                batch.d_object[1][k],
+                batch.d_object[2][k],
+            ];
             let cell = grid.locate_extrapolated(frame.point(batch.t[k], &d));
             dist[k] = grid.value(&cell) * frame.scale;
             cells[k] = cell;
@@ -456,7 +487,13 @@ fn trace_interleaved(frame: &TraceFrame, grid: &GridView, mut pixels: PixelStrea
             let t = batch.t[k];
             let steps = batch.steps[k];
             let finished = if dist[k] < frame.threshold * t {
-                out.hits.push(Hit { pixel: batch.pixel[k], steps, t, depth: t * batch.dz[k], cell: cells[k] });
+                out.hits.push(Hit {
+                    pixel: batch.pixel[k],
+                    steps,
+                    t,
+                    depth: t * batch.dz[k],
+                    cell: cells[k],
+                });
                 true
             } else {
                 let t = t + dist[k];
@@ -492,16 +529,30 @@ fn traced_region(
     camera_from_object: &Similarity,
     normalized_box: &[[f64; 2]; 3],
 ) -> Option<PixelBox> {
-    let full = PixelBox { u_min: 0, u_max: camera.width - 1, v_min: 0, v_max: camera.height - 1 };
+    let full = PixelBox {
+        u_min: 0,
+        u_max: camera.width - 1,
+        v_min: 0,
+        v_max: camera.height - 1,
+    };
     let r = rotation_matrix(&camera_from_object.isometry.rotation);
     let p = camera_from_object.isometry.translation.vector;
     let s = camera_from_object.scale;
-    let (mut u_lo, mut u_hi, mut v_lo, mut v_hi) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut u_lo, mut u_hi, mut v_lo, mut v_hi) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     let (mut any_near, mut all_behind) = (false, true);
     for k in 0..8 {
         let side = |axis: usize, bit: usize| {
             let [lo, hi] = normalized_box[axis];
-            s * if k & bit != 0 { hi.min(1.0) } else { lo.max(-1.0) }
+            s * if k & bit != 0 {
+                hi.min(1.0)
+            } else {
+                lo.max(-1.0)
+            }
         };
         let corner = nalgebra::Vector3::new(side(0, 4), side(1, 2), side(2, 1));
         let c = p + r * corner;
@@ -532,7 +583,12 @@ fn traced_region(
     };
     let (u_min, u_max) = clip(u_lo, u_hi, camera.width)?;
     let (v_min, v_max) = clip(v_lo, v_hi, camera.height)?;
-    Some(PixelBox { u_min, u_max, v_min, v_max })
+    Some(PixelBox {
+        u_min,
+        u_max,
+        v_min,
+        v_max,
+    })
 }
 
 /// Renders the depth image of an SDF grid seen by `camera` (SPEC §4.1, OpenCV optical frame).
@@ -555,7 +611,8 @@ pub fn render_depth(
         return Err(RenderError::InvalidThreshold(threshold));
     }
     // Largest ray parameter inside the cube: |p| + s·√3.
-    let max_t = (camera_from_object.isometry.translation.vector.norm() + camera_from_object.scale * 3f64.sqrt())
+    let max_t = (camera_from_object.isometry.translation.vector.norm()
+        + camera_from_object.scale * 3f64.sqrt())
         * (1.0 + 1e-12);
     let culling = SliceMinima::new(sdf).surface_box(threshold, max_t, camera_from_object.scale);
     // Only rays through the culling box can hit (no vertex low enough: none can).
@@ -575,7 +632,9 @@ pub fn render_depth(
     };
     let grid = GridView::new(sdf);
     let frame = TraceFrame::new(camera_from_object, threshold).with_culling(culling);
-    let ray_x: Vec<f64> = (region.u_min..=region.u_max).map(|u| (u as f64 - camera.cx) / camera.fx).collect();
+    let ray_x: Vec<f64> = (region.u_min..=region.u_max)
+        .map(|u| (u as f64 - camera.cx) / camera.fx)
+        .collect();
     let rows = region.v_max - region.v_min + 1;
     let tasks = rows.div_ceil(ROWS_PER_TASK);
     let parts: Vec<TaskResult> = (0..tasks)
@@ -617,7 +676,10 @@ mod tests {
         });
         let camera = PinholeCamera::new(160, 120, 160.0, 160.0, 79.5, 59.5);
         let q = UnitQuaternion::from_euler_angles(0.3, -0.5, 0.9);
-        let pose = Similarity::new(Isometry3::from_parts(Translation3::new(0.01, -0.02, 0.4), q), 0.1);
+        let pose = Similarity::new(
+            Isometry3::from_parts(Translation3::new(0.01, -0.02, 0.4), q),
+            0.1,
+        );
         let rendering = render_depth(&sdf, &camera, &pose, 0.005).unwrap();
         let grid = GridView::new(&sdf);
         let frame = TraceFrame::new(&pose, 0.005);
@@ -625,11 +687,20 @@ mod tests {
         let mut evaluations = 0;
         for v in 0..camera.height {
             for u in 0..camera.width {
-                let d = unit_ray((u as f64 - camera.cx) / camera.fx, (v as f64 - camera.cy) / camera.fy);
+                let d = unit_ray(
+                    (u as f64 - camera.cx) / camera.fx,
+                    (v as f64 - camera.cy) / camera.fy,
+                );
                 match frame.trace(&grid, &d) {
                     Trace::Hit { t, cell, steps } => {
                         evaluations += steps as u64;
-                        expected.push(Hit { pixel: v * camera.width + u, steps, t, depth: t * d[2], cell });
+                        expected.push(Hit {
+                            pixel: v * camera.width + u,
+                            steps,
+                            t,
+                            depth: t * d[2],
+                            cell,
+                        });
                     }
                     Trace::Miss { steps } => evaluations += steps as u64,
                     Trace::Capped => panic!("capped"),

@@ -1,0 +1,91 @@
+//! One full optimization iteration of SPEC §5.2 (decode + latent VJP + render + depth and SDF losses +
+//! backward + Adam) for 1 and 10 views: 640×480, a mug-sized object (scale 0.07 m) at 0.5 m, with the mug
+//! VAE of this repository. `cargo bench --bench fit`
+use std::path::Path;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use sdfest::fit::optimize::{FitSettings, FitState, FitView, Optimizer};
+use sdfest::geometry::{PinholeCamera, Similarity};
+use sdfest::render::render_depth;
+use sdfest::shape::{FastDecoder, VaeConfig, load_vae_safetensors};
+
+fn decoder() -> FastDecoder {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/mug");
+    let path = [
+        root.join("vae.safetensors"),
+        root.join("vae_training/checkpoint/weights.safetensors"),
+    ]
+    .into_iter()
+    .find(|p| p.is_file())
+    .expect("models/mug has VAE weights");
+    let vae = load_vae_safetensors(&path, &VaeConfig::default(), &burn::prelude::Device::flex())
+        .expect("weights load");
+    FastDecoder::from_decoder(&vae.decoder).expect("mug decoder")
+}
+
+fn views(decoder: &FastDecoder, n: usize, object: &Similarity) -> Vec<FitView> {
+    let sdf = decoder.forward(&[0.0; 8]).expect("decode");
+    let camera = PinholeCamera::new(640, 480, 525.0, 525.0, 319.5, 239.5);
+    (0..n)
+        .map(|k| {
+            let a = k as f64 * std::f64::consts::TAU / n as f64;
+            let eye = Point3::new(0.5 * a.cos(), 0.5 * a.sin(), 0.1);
+            let z = (Point3::origin() - eye).normalize();
+            let x = z.cross(&Vector3::z()).normalize();
+            let y = z.cross(&x);
+            let r = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+                x, y, z,
+            ]));
+            let world_from_camera = Isometry3::from_parts(
+                Translation3::from(eye.coords),
+                UnitQuaternion::from_rotation_matrix(&r),
+            );
+            let depth = render_depth(
+                &sdf,
+                &camera,
+                &object.premultiply(&world_from_camera.inverse()),
+                0.005,
+            )
+            .expect("render")
+            .depth;
+            FitView::new(camera, &world_from_camera, depth)
+        })
+        .collect()
+}
+
+fn bench(c: &mut Criterion) {
+    let decoder = decoder();
+    let truth = Similarity::new(
+        Isometry3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_euler_angles(1.5, 0.0, 0.4),
+        ),
+        0.07,
+    );
+    let start = Similarity::new(
+        Isometry3::from_parts(
+            Translation3::new(0.005, -0.004, 0.003),
+            UnitQuaternion::from_euler_angles(1.45, 0.05, 0.4),
+        ),
+        0.073,
+    );
+    let mut group = c.benchmark_group("fit_iteration");
+    for n in [1usize, 10] {
+        let views = views(&decoder, n, &truth);
+        let initial = FitState {
+            world_from_object: start,
+            latent: [0.05; 8],
+        };
+        let settings = FitSettings::default();
+        group.bench_function(format!("{n}_views"), |b| {
+            let mut optimizer =
+                Optimizer::new(&decoder, &views, &initial, &settings).expect("optimizer");
+            b.iter(|| optimizer.step().expect("step"))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

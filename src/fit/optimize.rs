@@ -1,0 +1,444 @@
+//! Joint optimization of one object's pose, scale and shape over all its views (SPEC §5.2): Adam with
+//! per-group learning rates on the world-frame position, the (unnormalized) orientation quaternion, the
+//! linear scale and the latent code; per iteration the latent is decoded once, every view is rendered and
+//! its depth loss and SDF loss are summed, and one backward pass through the decoder gives the latent
+//! gradient. The quaternion is renormalized after every step.
+
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3, Vector4};
+
+use super::{
+    accumulate_sdf_loss, camera_from_object, depth_loss, inlier_count, pose_gradient_to_world,
+};
+use crate::geometry::{PinholeCamera, Similarity};
+use crate::io::DepthImage;
+use crate::render::{PoseGradient, RenderOptions, render_depth};
+use crate::shape::FastDecoder;
+use crate::train::adam::Adam;
+
+/// Latent size of the fast decoder.
+pub const LATENT: usize = 8;
+
+/// One observed view of the object: masked depth (metres, 0 outside the mask and beyond the far field), its
+/// camera and pose, and the back-projected points of that depth (camera frame).
+#[derive(Debug, Clone)]
+pub struct FitView {
+    /// Intrinsics.
+    pub camera: PinholeCamera,
+    /// Pose of the world in this camera (inverse of `world_from_camera`).
+    pub camera_from_world: Isometry3<f64>,
+    /// Observed masked depth, metres.
+    pub depth: DepthImage,
+    /// Observed points, camera frame (OpenCV optical), metres.
+    pub points: Vec<Point3<f64>>,
+}
+
+impl FitView {
+    /// A view from masked depth: back-projects its valid pixels.
+    pub fn new(
+        camera: PinholeCamera,
+        world_from_camera: &Isometry3<f64>,
+        depth: DepthImage,
+    ) -> Self {
+        let points = crate::geometry::camera::backproject_depth(&camera, &depth, |_, _| true);
+        Self {
+            camera,
+            camera_from_world: world_from_camera.inverse(),
+            depth,
+            points,
+        }
+    }
+}
+
+/// Settings of the optimization (SPEC §5.2 defaults).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitSettings {
+    /// Adam steps.
+    pub iterations: usize,
+    /// Learning rate of the position (metres).
+    pub lr_position: f64,
+    /// Learning rate of the orientation quaternion.
+    pub lr_orientation: f64,
+    /// Learning rate of the scale (metres).
+    pub lr_scale: f64,
+    /// Learning rate of the latent code.
+    pub lr_latent: f64,
+    /// Weight of the depth loss.
+    pub depth_weight: f64,
+    /// Weight of the SDF loss.
+    pub sdf_weight: f64,
+    /// Relative hit threshold of the renderer.
+    pub threshold: f64,
+    /// Whether the latent is optimized (else it stays at its initial value).
+    pub shape_optimization: bool,
+    /// Renderer options.
+    pub render: RenderOptions,
+}
+
+impl Default for FitSettings {
+    fn default() -> Self {
+        Self {
+            iterations: 50,
+            lr_position: 1e-3,
+            lr_orientation: 1e-2,
+            lr_scale: 1e-3,
+            lr_latent: 1e-2,
+            depth_weight: 1.0,
+            sdf_weight: 3.0,
+            threshold: 0.005,
+            shape_optimization: true,
+            render: RenderOptions::default(),
+        }
+    }
+}
+
+/// The optimized variables.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitState {
+    /// Pose and scale of the normalized SDF frame in the world (scale = half the SDF cube side, metres).
+    pub world_from_object: Similarity,
+    /// Latent shape code.
+    pub latent: [f32; LATENT],
+}
+
+/// Residuals of one view at a state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ViewResidual {
+    /// Depth L1 over the overlap, metres (0 without overlap).
+    pub depth_loss: f64,
+    /// Pixels valid in both the observed and the rendered depth.
+    pub overlap: usize,
+    /// Mean |SDF| at the observed points, metres.
+    pub sdf_loss: f64,
+    /// Fraction of observed pixels with |D − D̂|/D < 0.03 (`None` without observed pixels).
+    pub inlier_fraction: Option<f64>,
+}
+
+/// What the optimization returns.
+#[derive(Debug, Clone)]
+pub struct FitResult {
+    /// Final state (the last iterate, as the reference does).
+    pub state: FitState,
+    /// Weighted total loss at each iteration (before its step).
+    pub losses: Vec<f64>,
+    /// Residuals of every view at the final state.
+    pub residuals: Vec<ViewResidual>,
+}
+
+/// Errors of the optimization.
+#[derive(Debug, thiserror::Error)]
+pub enum FitError {
+    /// No view to fit.
+    #[error("no view to fit")]
+    NoViews,
+    /// The loss or a variable became NaN or infinite.
+    #[error("optimization diverged at iteration {iteration} (loss {loss})")]
+    Diverged {
+        /// Iteration.
+        iteration: usize,
+        /// The loss then.
+        loss: f64,
+    },
+    /// Rendering failed (invalid pose, e.g. a non-positive scale).
+    #[error("iteration {iteration}: {source}")]
+    Render {
+        /// Iteration.
+        iteration: usize,
+        /// Cause.
+        source: crate::render::RenderError,
+    },
+    /// A loss failed.
+    #[error("iteration {iteration}: {source}")]
+    Loss {
+        /// Iteration.
+        iteration: usize,
+        /// Cause.
+        source: super::LossError,
+    },
+    /// The decoder failed (non-finite latent).
+    #[error("iteration {iteration}: {source}")]
+    Decoder {
+        /// Iteration.
+        iteration: usize,
+        /// Cause.
+        source: crate::shape::FastDecoderError,
+    },
+}
+
+fn similarity(position: &Vector3<f64>, orientation: &Vector4<f64>, scale: f64) -> Similarity {
+    let q = UnitQuaternion::new_normalize(Quaternion::from(*orientation));
+    Similarity::new(
+        Isometry3::from_parts(Translation3::from(*position), q),
+        scale,
+    )
+}
+
+/// Loss and gradients of the current variables over all views.
+struct Evaluation {
+    loss: f64,
+    pose: PoseGradient,
+    grad_sdf: Vec<f32>,
+}
+
+fn evaluate(
+    sdf: &crate::shape::SdfGrid,
+    views: &[FitView],
+    world_from_object: &Similarity,
+    settings: &FitSettings,
+    iteration: usize,
+) -> Result<Evaluation, FitError> {
+    let mut grad_sdf = vec![0.0f32; sdf.values().len()];
+    let mut pose = PoseGradient::default();
+    let mut loss = 0.0;
+    for view in views {
+        let cfo = camera_from_object(&view.camera_from_world, world_from_object);
+        let rendering = render_depth(sdf, &view.camera, &cfo, settings.threshold)
+            .map_err(|source| FitError::Render { iteration, source })?;
+        let dl = depth_loss(&rendering, &view.depth)
+            .map_err(|source| FitError::Loss { iteration, source })?;
+        let weighted: Vec<f64> = dl
+            .grad_depth
+            .iter()
+            .map(|g| g * settings.depth_weight)
+            .collect();
+        let gp = rendering
+            .accumulate_backward(
+                sdf,
+                &view.camera,
+                &cfo,
+                &weighted,
+                &settings.render,
+                &mut grad_sdf,
+            )
+            .map_err(|source| FitError::Render { iteration, source })?;
+        let sl = accumulate_sdf_loss(sdf, &view.points, &cfo, settings.sdf_weight, &mut grad_sdf)
+            .map_err(|source| FitError::Loss { iteration, source })?;
+        loss += settings.depth_weight * dl.loss + settings.sdf_weight * sl.loss;
+        pose.add_scaled(&pose_gradient_to_world(&gp, &view.camera_from_world), 1.0);
+        pose.add_scaled(
+            &pose_gradient_to_world(&sl.pose, &view.camera_from_world),
+            1.0,
+        );
+    }
+    Ok(Evaluation {
+        loss,
+        pose,
+        grad_sdf,
+    })
+}
+
+/// Residuals of every view for a decoded shape and pose.
+pub fn residuals(
+    sdf: &crate::shape::SdfGrid,
+    views: &[FitView],
+    world_from_object: &Similarity,
+    threshold: f64,
+) -> Result<Vec<ViewResidual>, FitError> {
+    views
+        .iter()
+        .map(|view| {
+            let cfo = camera_from_object(&view.camera_from_world, world_from_object);
+            let rendering = render_depth(sdf, &view.camera, &cfo, threshold).map_err(|source| {
+                FitError::Render {
+                    iteration: 0,
+                    source,
+                }
+            })?;
+            let dl = depth_loss(&rendering, &view.depth).map_err(|source| FitError::Loss {
+                iteration: 0,
+                source,
+            })?;
+            let mut scratch = vec![0.0f32; sdf.values().len()];
+            let sl = accumulate_sdf_loss(sdf, &view.points, &cfo, 1.0, &mut scratch).map_err(
+                |source| FitError::Loss {
+                    iteration: 0,
+                    source,
+                },
+            )?;
+            let inl = inlier_count(&rendering, &view.depth).map_err(|source| FitError::Loss {
+                iteration: 0,
+                source,
+            })?;
+            Ok(ViewResidual {
+                depth_loss: dl.loss,
+                overlap: dl.overlap,
+                sdf_loss: sl.loss,
+                inlier_fraction: inl.fraction(),
+            })
+        })
+        .collect()
+}
+
+/// The optimizer of one object: its variables and Adam states. [`fit_object`] runs it; it is public so that
+/// callers (and the benchmarks) can drive single iterations.
+pub struct Optimizer<'a> {
+    decoder: &'a FastDecoder,
+    views: &'a [FitView],
+    settings: FitSettings,
+    position: Vector3<f64>,
+    orientation: Vector4<f64>,
+    scale: f64,
+    latent: [f32; LATENT],
+    adam: [Adam; 4],
+    fixed_shape: Option<crate::shape::SdfGrid>,
+    iteration: usize,
+}
+
+impl<'a> Optimizer<'a> {
+    /// An optimizer starting at `initial`.
+    pub fn new(
+        decoder: &'a FastDecoder,
+        views: &'a [FitView],
+        initial: &FitState,
+        settings: &FitSettings,
+    ) -> Result<Self, FitError> {
+        if views.is_empty() {
+            return Err(FitError::NoViews);
+        }
+        let fixed_shape = if settings.shape_optimization {
+            None
+        } else {
+            Some(
+                decoder
+                    .forward(&initial.latent)
+                    .map_err(|source| FitError::Decoder {
+                        iteration: 0,
+                        source,
+                    })?,
+            )
+        };
+        Ok(Self {
+            decoder,
+            views,
+            settings: *settings,
+            position: initial.world_from_object.isometry.translation.vector,
+            orientation: initial
+                .world_from_object
+                .isometry
+                .rotation
+                .into_inner()
+                .coords,
+            scale: initial.world_from_object.scale,
+            latent: initial.latent,
+            adam: [
+                Adam::new(settings.lr_position, &[3]),
+                Adam::new(settings.lr_orientation, &[4]),
+                Adam::new(settings.lr_scale, &[1]),
+                Adam::new(settings.lr_latent, &[LATENT]),
+            ],
+            fixed_shape,
+            iteration: 0,
+        })
+    }
+
+    /// The current variables.
+    pub fn state(&self) -> FitState {
+        FitState {
+            world_from_object: similarity(&self.position, &self.orientation, self.scale),
+            latent: self.latent,
+        }
+    }
+
+    /// One iteration: decode, render and score every view, back-propagate, one Adam step per group,
+    /// renormalize the quaternion. Returns the weighted loss before the step.
+    pub fn step(&mut self) -> Result<f64, FitError> {
+        self.iteration += 1;
+        let iteration = self.iteration;
+        let world_from_object = similarity(&self.position, &self.orientation, self.scale);
+        let (sdf, tape) = match &self.fixed_shape {
+            Some(sdf) => (sdf.clone(), None),
+            None => {
+                let (sdf, tape) = self
+                    .decoder
+                    .forward_with_tape(&self.latent)
+                    .map_err(|source| FitError::Decoder { iteration, source })?;
+                (sdf, Some(tape))
+            }
+        };
+        let eval = evaluate(
+            &sdf,
+            self.views,
+            &world_from_object,
+            &self.settings,
+            iteration,
+        )?;
+        if !eval.loss.is_finite() {
+            return Err(FitError::Diverged {
+                iteration,
+                loss: eval.loss,
+            });
+        }
+        let diverged = || FitError::Diverged {
+            iteration,
+            loss: eval.loss,
+        };
+        let to32 = |v: &[f64]| -> Vec<f32> { v.iter().map(|&x| x as f32).collect() };
+        // The renderer's quaternion gradient is taken at |q| = 1; for q̃ it is divided by |q̃|.
+        let qn = self.orientation.norm();
+        let grad_q: Vec<f64> = eval.pose.orientation.iter().map(|g| g / qn).collect();
+        let step = |adam: &mut Adam, values: &mut [f64], grads: Vec<f32>| -> Result<(), FitError> {
+            let mut v32: Vec<f32> = values.iter().map(|&x| x as f32).collect();
+            adam.update(&mut [&mut v32], &[&grads])
+                .map_err(|_| diverged())?;
+            for (dst, src) in values.iter_mut().zip(v32) {
+                *dst = src as f64;
+            }
+            Ok(())
+        };
+        let [adam_p, adam_q, adam_s, adam_z] = &mut self.adam;
+        step(
+            adam_p,
+            self.position.as_mut_slice(),
+            to32(eval.pose.position.as_slice()),
+        )?;
+        step(adam_q, self.orientation.as_mut_slice(), to32(&grad_q))?;
+        let mut s = [self.scale];
+        step(adam_s, &mut s, vec![eval.pose.scale as f32])?;
+        self.scale = s[0];
+        if let Some(tape) = tape {
+            let grad_z = self
+                .decoder
+                .backward(&tape, &eval.grad_sdf)
+                .map_err(|source| FitError::Decoder { iteration, source })?;
+            adam_z
+                .update(&mut [&mut self.latent], &[&grad_z])
+                .map_err(|_| diverged())?;
+        }
+        let n = self.orientation.norm();
+        if !(n.is_finite()
+            && n > 0.0
+            && self.scale.is_finite()
+            && self.scale > 0.0
+            && self.position.iter().all(|v| v.is_finite()))
+        {
+            return Err(diverged());
+        }
+        self.orientation /= n;
+        Ok(eval.loss)
+    }
+}
+
+/// Optimizes `initial` against `views` (SPEC §5.2) and reports the residuals of every view at the result.
+pub fn fit_object(
+    decoder: &FastDecoder,
+    views: &[FitView],
+    initial: &FitState,
+    settings: &FitSettings,
+) -> Result<FitResult, FitError> {
+    let mut optimizer = Optimizer::new(decoder, views, initial, settings)?;
+    let losses = (0..settings.iterations)
+        .map(|_| optimizer.step())
+        .collect::<Result<Vec<f64>, _>>()?;
+    let state = optimizer.state();
+    let sdf = decoder
+        .forward(&state.latent)
+        .map_err(|source| FitError::Decoder {
+            iteration: settings.iterations,
+            source,
+        })?;
+    let residuals = residuals(&sdf, views, &state.world_from_object, settings.threshold)?;
+    Ok(FitResult {
+        state,
+        losses,
+        residuals,
+    })
+}

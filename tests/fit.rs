@@ -1,0 +1,109 @@
+//! Joint multi-view fit (SPEC §5.2) on views rendered from the decoder's own shape: from a perturbed start,
+//! the optimization must reduce the loss and move the pose and scale toward the truth.
+
+use std::path::Path;
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use sdfest::fit::optimize::{FitSettings, FitState, FitView, fit_object};
+use sdfest::geometry::{PinholeCamera, Similarity};
+use sdfest::render::render_depth;
+use sdfest::shape::{FastDecoder, VaeConfig, load_vae_safetensors};
+
+/// The mug VAE of this repository (the training checkpoint, or the shipped weights once trained).
+fn mug_decoder() -> FastDecoder {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/mug");
+    let path = [
+        root.join("vae.safetensors"),
+        root.join("vae_training/checkpoint/weights.safetensors"),
+    ]
+    .into_iter()
+    .find(|p| p.is_file())
+    .expect("models/mug has VAE weights");
+    let vae =
+        load_vae_safetensors(&path, &VaeConfig::default(), &burn::prelude::Device::flex()).unwrap();
+    FastDecoder::from_decoder(&vae.decoder).unwrap()
+}
+
+fn look_at(eye: Point3<f64>, target: Point3<f64>) -> Isometry3<f64> {
+    let z = (target - eye).normalize();
+    let x = z.cross(&Vector3::z()).normalize();
+    let y = z.cross(&x);
+    let r = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x, y, z]));
+    Isometry3::from_parts(
+        Translation3::from(eye.coords),
+        UnitQuaternion::from_rotation_matrix(&r),
+    )
+}
+
+#[test]
+fn multi_view_fit_recovers_a_perturbed_pose() {
+    let decoder = mug_decoder();
+    let latent = [0.0f32; 8];
+    let sdf = decoder.forward(&latent).unwrap();
+    let truth = Similarity::new(
+        Isometry3::from_parts(
+            Translation3::new(0.05, -0.02, 0.06),
+            UnitQuaternion::from_euler_angles(1.4, 0.1, 0.7),
+        ),
+        0.07,
+    );
+    let camera = PinholeCamera::new(320, 240, 262.5, 262.5, 159.5, 119.5);
+    let views: Vec<FitView> = [0.0f64, 1.2, 2.4]
+        .iter()
+        .map(|a| {
+            let world_from_camera = look_at(
+                Point3::new(0.5 * a.cos(), 0.5 * a.sin(), 0.35),
+                Point3::new(0.05, -0.02, 0.06),
+            );
+            let camera_from_object = truth.premultiply(&world_from_camera.inverse());
+            let depth = render_depth(&sdf, &camera, &camera_from_object, 0.005)
+                .unwrap()
+                .depth;
+            assert!(depth.valid_count() > 300, "the object must be visible");
+            FitView::new(camera, &world_from_camera, depth)
+        })
+        .collect();
+    let start = Similarity::new(
+        Isometry3::from_parts(
+            Translation3::from(
+                truth.isometry.translation.vector + Vector3::new(0.012, -0.008, 0.006),
+            ),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 5f64.to_radians())
+                * truth.isometry.rotation,
+        ),
+        truth.scale * 1.06,
+    );
+    let initial = FitState {
+        world_from_object: start,
+        latent,
+    };
+    let settings = FitSettings {
+        iterations: 60,
+        shape_optimization: false,
+        ..Default::default()
+    };
+    let result = fit_object(&decoder, &views, &initial, &settings).unwrap();
+    let err =
+        |s: &Similarity| (s.isometry.translation.vector - truth.isometry.translation.vector).norm();
+    let (e0, e1) = (err(&start), err(&result.state.world_from_object));
+    assert!(e1 < 0.5 * e0, "position error {e0:.4} -> {e1:.4} m");
+    let (s0, s1) = (
+        (start.scale - truth.scale).abs(),
+        (result.state.world_from_object.scale - truth.scale).abs(),
+    );
+    assert!(s1 < 0.5 * s0, "scale error {s0:.4} -> {s1:.4} m");
+    let first = result.losses[0];
+    let last = *result.losses.last().unwrap();
+    assert!(last < 0.5 * first, "loss {first} -> {last}");
+    for r in &result.residuals {
+        assert!(r.inlier_fraction.unwrap() > 0.8, "{r:?}");
+    }
+    // With shape optimization on, the latent moves and the loss still goes down.
+    let settings = FitSettings {
+        iterations: 20,
+        ..Default::default()
+    };
+    let result = fit_object(&decoder, &views, &initial, &settings).unwrap();
+    assert!(result.losses.last().unwrap() < &result.losses[0]);
+    assert!(result.state.latent.iter().any(|z| *z != 0.0));
+}
