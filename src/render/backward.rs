@@ -53,7 +53,8 @@ impl Rendering {
         let p = [p.x, p.y, p.z];
         let width = camera.width;
         let ray = |pixel: u32| -> [f64; 3] {
-            let (u, v) = (pixel % width, pixel / width);
+            let v = pixel / width;
+            let u = pixel - v * width;
             unit_ray((u as f64 - camera.cx) / camera.fx, (v as f64 - camera.cy) / camera.fy)
         };
         let inv_step = grid.inv_step;

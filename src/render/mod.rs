@@ -2,8 +2,13 @@
 //!
 //! Forward ([`render_depth`]): per pixel, a ray `d = normalize((u−cx)/fx, (v−cy)/fy, 1)` is clipped to the
 //! object's cube (slab test), then sphere-traced in object coordinates until the metric SDF drops below
-//! `threshold · t` (a threshold relative to the ray parameter). The depth is `t · d.z`. Only pixels inside the
-//! projected bounding box of the cube are traced; the result is identical to tracing every pixel.
+//! `threshold · t` (a threshold relative to the ray parameter). The depth is `t · d.z`.
+//!
+//! Speed without changing a single hit: rays are culled and cut short where no step can hit (a box around
+//! the grid vertices whose value is below the largest possible `threshold · t / s`, see `culling.rs`), only
+//! the pixels inside that box's projected bounding rectangle are set up, and 8 rays are traced interleaved
+//! per task so that their dependency chains overlap. Hits, their `t` and step counts equal the plain
+//! per-pixel loop of SPEC §4.1 (tested).
 //!
 //! Backward ([`Rendering::backward`]): the reference's analytic first-order approximation (SPEC §4.2). The hit
 //! parameter `t` is a constant and the depth derivative is that of one more sphere-tracing step at the hit

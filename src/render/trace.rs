@@ -84,6 +84,16 @@ impl Rendering {
         &self.hits
     }
 
+    /// The camera of the forward pass.
+    pub fn camera(&self) -> &PinholeCamera {
+        &self.camera
+    }
+
+    /// The `camera_from_object` pose of the forward pass.
+    pub fn camera_from_object(&self) -> &Similarity {
+        &self.camera_from_object
+    }
+
     /// Rendered depth of every hit, metres, in [`Rendering::hits`] order (full f64 precision, unlike
     /// [`Rendering::depth`]).
     pub fn hit_depths(&self) -> impl ExactSizeIterator<Item = f64> + '_ {
