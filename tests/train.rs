@@ -1,0 +1,63 @@
+//! VAE training smoke test: a tiny procedural dataset, `sdfest train vae --iterations 50` end to end, then a
+//! resume that continues where the checkpoint left off.
+
+use sdfest::synth::ShapeFamily;
+use sdfest::synth::dataset::generate_procedural;
+
+#[test]
+fn train_vae_runs_checkpoints_and_resumes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dataset = tmp.path().join("cans");
+    generate_procedural(ShapeFamily::Can, 16, 1, 3, 64, &dataset, &|_, _| {}).unwrap();
+    let models = tmp.path().join("models");
+    let run = |iterations: &str, resume: bool| {
+        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_sdfest"));
+        cmd.args([
+            "train",
+            "vae",
+            "--category",
+            "can",
+            "--iterations",
+            iterations,
+            "--checkpoint-every",
+            "25",
+        ])
+        .arg("--dataset")
+        .arg(&dataset)
+        .arg("--models")
+        .arg(&models);
+        if resume {
+            cmd.arg("--resume");
+        }
+        let out = cmd.output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let first = run("50", false);
+    assert!(first.contains("iteration 50 (50 this run)"), "{first}");
+    let log = std::fs::read_to_string(models.join("can/vae_training/log.jsonl")).unwrap();
+    let totals: Vec<f64> = log
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["total"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(totals.len(), 5);
+    assert!(totals[4] < 0.5 * totals[0], "loss must fall: {totals:?}");
+    assert!(
+        models.join("can/vae.safetensors").is_file() && models.join("can/category.toml").is_file()
+    );
+    let second = run("60", true);
+    assert!(second.contains("iteration 60 (10 this run)"), "{second}");
+    // The shipped weights load back as a model.
+    let config = sdfest::shape::registry::ModelRegistry::new(&models)
+        .config("can")
+        .unwrap();
+    assert_eq!(config.symmetry, sdfest::shape::registry::Symmetry::Y);
+}
