@@ -264,6 +264,15 @@ fn parse_intrinsics(s: &str) -> Result<PinholeCamera> {
     Ok(camera)
 }
 
+/// Writes to stdout, returning write errors (a closed pipe) instead of panicking like `print!`.
+fn emit(text: &str) -> Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    out.write_all(text.as_bytes())?;
+    out.flush()?;
+    Ok(())
+}
+
 fn progress_bar(len: u64, what: &str) -> ProgressBar {
     let bar = ProgressBar::new(len);
     bar.set_style(
@@ -281,6 +290,15 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        // A closed stdout (`sdfest inspect … | head`) is not an error of the command.
+        Err(e)
+            if e.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            }) =>
+        {
+            std::process::ExitCode::SUCCESS
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             std::process::ExitCode::FAILURE
@@ -299,11 +317,12 @@ fn run(cli: Cli) -> Result<()> {
             })
             .with_context(|| format!("inspecting {}", path.display()))?;
             bar.finish_and_clear();
-            if json {
-                println!("{}", serde_json::to_string_pretty(&report)?);
+            let text = if json {
+                format!("{}\n", serde_json::to_string_pretty(&report)?)
             } else {
-                print!("{report}");
-            }
+                report.to_string()
+            };
+            emit(&text)?;
         }
         Command::Synth(SynthCommand::Shapes {
             category,

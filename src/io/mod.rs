@@ -11,6 +11,7 @@ mod text;
 pub mod folder;
 pub mod inspect;
 pub mod mcap;
+pub mod png_sequence;
 pub mod redwood;
 pub mod single;
 pub mod tum;

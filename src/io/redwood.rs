@@ -8,11 +8,9 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
 use serde::Deserialize;
 
+use super::png_sequence::{PngFrame, PngSequence};
 use super::text::{parse_numbers, read_json, read_lines};
-use super::{
-    ColorImage, DepthImage, Frame, FrameMeta, FrameSource, ReadOptions, SequenceError,
-    SequenceFormat,
-};
+use super::{ReadOptions, SequenceError, SequenceFormat};
 use crate::geometry::PinholeCamera;
 
 /// Depth units per metre of Redwood depth PNGs (millimetres).
@@ -29,24 +27,12 @@ struct Open3dIntrinsics {
     intrinsic_matrix: [f64; 9],
 }
 
-struct RedwoodFrame {
-    depth: PathBuf,
-    color: Option<PathBuf>,
-    world_from_camera: Option<Isometry3<f64>>,
-}
-
 /// Reader of Redwood `.log` sequences.
-pub struct RedwoodSource {
-    root: PathBuf,
-    camera: PinholeCamera,
-    depth_scale: f64,
-    trajectory: Option<PathBuf>,
-    frames: Vec<RedwoodFrame>,
-}
+pub struct RedwoodSource;
 
 impl RedwoodSource {
     /// Indexes a Redwood folder.
-    pub fn open(root: &Path, options: &ReadOptions) -> Result<Self, SequenceError> {
+    pub fn open(root: &Path, options: &ReadOptions) -> Result<PngSequence, SequenceError> {
         let match_path = root.join("rgbd.match");
         let mut pairs = Vec::new();
         for line in read_lines(&match_path)? {
@@ -72,21 +58,29 @@ impl RedwoodSource {
             Some(c) => c,
             None => read_camera(root)?,
         };
-        let frames = pairs
+        let frames: Vec<PngFrame> = pairs
             .into_iter()
             .enumerate()
-            .map(|(i, (depth, color))| RedwoodFrame {
+            .map(|(i, (depth, color))| PngFrame {
+                stamp: i as f64,
                 depth,
                 color,
                 world_from_camera: poses.iter().find(|(id, _)| *id == i).map(|(_, p)| *p),
             })
             .collect();
-        Ok(Self {
+        let notes = vec![format!(
+            "rgbd.match pairs; trajectory {}",
+            trajectory
+                .as_ref()
+                .map_or("none".into(), |p| p.display().to_string())
+        )];
+        Ok(PngSequence {
+            format: SequenceFormat::Redwood,
             root: root.to_path_buf(),
             camera,
             depth_scale: options.depth_units_per_metre.unwrap_or(REDWOOD_DEPTH_SCALE),
-            trajectory,
             frames,
+            notes,
         })
     }
 }
@@ -200,59 +194,4 @@ fn isometry_from_matrix(m: &Matrix4<f64>) -> Result<Isometry3<f64>, String> {
         Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
         rotation,
     ))
-}
-
-impl FrameSource for RedwoodSource {
-    fn format(&self) -> SequenceFormat {
-        SequenceFormat::Redwood
-    }
-    fn path(&self) -> &Path {
-        &self.root
-    }
-    fn len(&self) -> usize {
-        self.frames.len()
-    }
-    fn meta(&self, i: usize) -> FrameMeta {
-        FrameMeta {
-            timestamp: i as f64,
-            has_pose: self
-                .frames
-                .get(i)
-                .is_some_and(|f| f.world_from_camera.is_some()),
-        }
-    }
-    fn load(&self, i: usize) -> Result<Frame, SequenceError> {
-        let f = self.frames.get(i).ok_or(SequenceError::OutOfRange {
-            index: i,
-            len: self.frames.len(),
-        })?;
-        Ok(Frame {
-            index: i,
-            timestamp: i as f64,
-            depth: DepthImage::read_png(&f.depth, self.depth_scale)?,
-            color: f.color.as_deref().map(ColorImage::read).transpose()?,
-            camera: self.camera,
-            world_from_camera: f.world_from_camera,
-            masks: None,
-        })
-    }
-    fn describe(&self) -> Vec<String> {
-        let n = self.frames.len();
-        vec![
-            format!(
-                "rgbd.match: {n} depth/color pairs, depth 16-bit PNG, {} units/m",
-                self.depth_scale
-            ),
-            format!(
-                "trajectory: {} ({} of {n} frames posed)",
-                self.trajectory
-                    .as_ref()
-                    .map_or("none".into(), |p| p.display().to_string()),
-                self.frames
-                    .iter()
-                    .filter(|f| f.world_from_camera.is_some())
-                    .count()
-            ),
-        ]
-    }
 }

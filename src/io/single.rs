@@ -3,29 +3,21 @@
 //! is the camera frame (OpenCV optical). Depth units default to 5000 per metre (the TUM RGB-D sensors, as
 //! in the Open3D sample layout this mirrors); `camera.json`'s `depth_scale` or `ReadOptions` override it.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::Isometry3;
 
+use super::png_sequence::{PngFrame, PngSequence};
 use super::text::read_json;
 use super::tum::{TUM_DEPTH_SCALE, ros_default_camera};
-use super::{
-    ColorImage, DepthImage, Frame, FrameMeta, FrameSource, ReadOptions, SequenceError,
-    SequenceFormat,
-};
-use crate::geometry::PinholeCamera;
+use super::{ReadOptions, SequenceError, SequenceFormat};
 
 /// Reader of one RGB-D pair.
-pub struct SinglePairSource {
-    root: PathBuf,
-    camera: PinholeCamera,
-    depth_scale: f64,
-    notes: Vec<String>,
-}
+pub struct SinglePairSource;
 
 impl SinglePairSource {
     /// Checks the folder and resolves intrinsics and depth units.
-    pub fn open(root: &Path, options: &ReadOptions) -> Result<Self, SequenceError> {
+    pub fn open(root: &Path, options: &ReadOptions) -> Result<PngSequence, SequenceError> {
         let json = root.join("camera.json");
         let file: Option<super::folder::CameraFile> = if json.is_file() {
             Some(read_json(&json)?)
@@ -49,66 +41,20 @@ impl SinglePairSource {
                 TUM_DEPTH_SCALE
             }
         };
-        Ok(Self {
+        let color = root.join("color.png");
+        let frame = PngFrame {
+            stamp: 0.0,
+            depth: root.join("depth.png"),
+            color: color.is_file().then_some(color),
+            world_from_camera: Some(Isometry3::identity()),
+        };
+        Ok(PngSequence {
+            format: SequenceFormat::SinglePair,
             root: root.to_path_buf(),
             camera,
             depth_scale,
+            frames: vec![frame],
             notes,
         })
-    }
-}
-
-impl FrameSource for SinglePairSource {
-    fn format(&self) -> SequenceFormat {
-        SequenceFormat::SinglePair
-    }
-    fn path(&self) -> &Path {
-        &self.root
-    }
-    fn len(&self) -> usize {
-        1
-    }
-    fn meta(&self, _i: usize) -> FrameMeta {
-        FrameMeta {
-            timestamp: 0.0,
-            has_pose: true,
-        }
-    }
-    fn load(&self, i: usize) -> Result<Frame, SequenceError> {
-        if i != 0 {
-            return Err(SequenceError::OutOfRange { index: i, len: 1 });
-        }
-        let depth = DepthImage::read_png(&self.root.join("depth.png"), self.depth_scale)?;
-        let color_path = self.root.join("color.png");
-        let color = if color_path.is_file() {
-            Some(ColorImage::read(&color_path)?)
-        } else {
-            None
-        };
-        Ok(Frame {
-            index: 0,
-            timestamp: 0.0,
-            depth,
-            color,
-            camera: self.camera,
-            world_from_camera: Some(Isometry3::identity()),
-            masks: None,
-        })
-    }
-    fn describe(&self) -> Vec<String> {
-        let mut lines = vec![format!(
-            "depth.png: 16-bit PNG, {} units/m",
-            self.depth_scale
-        )];
-        lines.push(format!(
-            "color.png: {}",
-            if self.root.join("color.png").is_file() {
-                "present"
-            } else {
-                "absent"
-            }
-        ));
-        lines.extend(self.notes.iter().cloned());
-        lines
     }
 }

@@ -8,15 +8,13 @@
 //! calibration of the `freiburg1/2/3` sensor named in the folder name, else the ROS default (525, 525, 319.5,
 //! 239.5); `ReadOptions::camera` overrides all of them.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::Isometry3;
 
+use super::png_sequence::{PngFrame, PngSequence};
 use super::text::{parse_numbers, parse_stamped_files, read_json, read_lines};
-use super::{
-    ColorImage, DepthImage, Frame, FrameMeta, FrameSource, ReadOptions, SequenceError,
-    SequenceFormat,
-};
+use super::{ReadOptions, SequenceError, SequenceFormat};
 use crate::geometry::pose::interpolate_isometry;
 use crate::geometry::{PinholeCamera, isometry_from_xyzw};
 
@@ -48,26 +46,12 @@ pub fn tum_sensor_camera(folder_name: &str) -> Option<PinholeCamera> {
     }
 }
 
-struct TumFrame {
-    stamp: f64,
-    depth: PathBuf,
-    color: Option<PathBuf>,
-    world_from_camera: Option<Isometry3<f64>>,
-}
-
 /// Reader of TUM RGB-D folders.
-pub struct TumSource {
-    root: PathBuf,
-    camera: PinholeCamera,
-    camera_origin: String,
-    depth_scale: f64,
-    frames: Vec<TumFrame>,
-    trajectory_samples: usize,
-}
+pub struct TumSource;
 
 impl TumSource {
     /// Indexes a TUM RGB-D folder.
-    pub fn open(root: &Path, options: &ReadOptions) -> Result<Self, SequenceError> {
+    pub fn open(root: &Path, options: &ReadOptions) -> Result<PngSequence, SequenceError> {
         let depth_list = parse_stamped_files(&root.join("depth.txt"))?;
         let rgb_list = parse_stamped_files(&root.join("rgb.txt"))?;
         let gt_path = root.join("groundtruth.txt");
@@ -78,22 +62,32 @@ impl TumSource {
         };
         let (camera, camera_origin) = resolve_camera(root, options)?;
         let depth_scale = options.depth_units_per_metre.unwrap_or(TUM_DEPTH_SCALE);
-        let frames = depth_list
+        let frames: Vec<PngFrame> = depth_list
             .into_iter()
-            .map(|(stamp, file)| TumFrame {
+            .map(|(stamp, file)| PngFrame {
                 stamp,
                 depth: root.join(file),
                 color: nearest(&rgb_list, stamp, |e| e.0).map(|e| root.join(&e.1)),
                 world_from_camera: pose_at(&trajectory, stamp),
             })
             .collect();
-        Ok(Self {
+        let paired = frames.iter().filter(|f| f.color.is_some()).count();
+        let notes = vec![
+            format!(
+                "rgb.txt: {paired} of {} depth frames paired within {} ms",
+                frames.len(),
+                ASSOCIATION_TOLERANCE_S * 1e3
+            ),
+            format!("groundtruth.txt: {} samples", trajectory.len()),
+            format!("intrinsics: {camera_origin}"),
+        ];
+        Ok(PngSequence {
+            format: SequenceFormat::Tum,
             root: root.to_path_buf(),
             camera,
-            camera_origin,
             depth_scale,
             frames,
-            trajectory_samples: trajectory.len(),
+            notes,
         })
     }
 }
@@ -164,66 +158,4 @@ pub(crate) fn pose_at(trajectory: &[(f64, Isometry3<f64>)], t: f64) -> Option<Is
         }
     }
     nearest(trajectory, t, |e| e.0).map(|e| e.1)
-}
-
-impl FrameSource for TumSource {
-    fn format(&self) -> SequenceFormat {
-        SequenceFormat::Tum
-    }
-    fn path(&self) -> &Path {
-        &self.root
-    }
-    fn len(&self) -> usize {
-        self.frames.len()
-    }
-    fn meta(&self, i: usize) -> FrameMeta {
-        self.frames.get(i).map_or(
-            FrameMeta {
-                timestamp: 0.0,
-                has_pose: false,
-            },
-            |f| FrameMeta {
-                timestamp: f.stamp,
-                has_pose: f.world_from_camera.is_some(),
-            },
-        )
-    }
-    fn load(&self, i: usize) -> Result<Frame, SequenceError> {
-        let f = self.frames.get(i).ok_or(SequenceError::OutOfRange {
-            index: i,
-            len: self.frames.len(),
-        })?;
-        Ok(Frame {
-            index: i,
-            timestamp: f.stamp,
-            depth: DepthImage::read_png(&f.depth, self.depth_scale)?,
-            color: f.color.as_deref().map(ColorImage::read).transpose()?,
-            camera: self.camera,
-            world_from_camera: f.world_from_camera,
-            masks: None,
-        })
-    }
-    fn describe(&self) -> Vec<String> {
-        let n = self.frames.len();
-        vec![
-            format!(
-                "depth.txt: {n} frames, 16-bit PNG, {} units/m",
-                self.depth_scale
-            ),
-            format!(
-                "rgb.txt: {} of {n} depth frames paired within {} ms",
-                self.frames.iter().filter(|f| f.color.is_some()).count(),
-                ASSOCIATION_TOLERANCE_S * 1e3
-            ),
-            format!(
-                "groundtruth.txt: {} samples; {} of {n} frames posed",
-                self.trajectory_samples,
-                self.frames
-                    .iter()
-                    .filter(|f| f.world_from_camera.is_some())
-                    .count()
-            ),
-            format!("intrinsics: {}", self.camera_origin),
-        ]
-    }
 }

@@ -4,7 +4,10 @@ use rayon::prelude::*;
 
 use super::sampling::{GridView, corner_weights, cuda_corner_weights};
 use super::trace::{TraceFrame, unit_ray};
-use super::{ObjectGradients, PoseAccumulator, PoseGradient, RenderError, RenderOptions, Rendering, rotation_matrix};
+use super::{
+    ObjectGradients, PoseAccumulator, PoseGradient, RenderError, RenderOptions, Rendering,
+    rotation_matrix,
+};
 use crate::geometry::{PinholeCamera, Similarity};
 use crate::shape::SdfGrid;
 
@@ -29,8 +32,18 @@ impl Rendering {
         options: &RenderOptions,
     ) -> Result<ObjectGradients, RenderError> {
         let mut grad_sdf = vec![0.0f32; sdf.values().len()];
-        let pose = self.accumulate_backward(sdf, camera, camera_from_object, grad_depth, options, &mut grad_sdf)?;
-        Ok(ObjectGradients { pose, sdf: grad_sdf })
+        let pose = self.accumulate_backward(
+            sdf,
+            camera,
+            camera_from_object,
+            grad_depth,
+            options,
+            &mut grad_sdf,
+        )?;
+        Ok(ObjectGradients {
+            pose,
+            sdf: grad_sdf,
+        })
     }
 
     /// Like [`Rendering::backward`], but adds the SDF gradient into `grad_sdf` (R³ values, `[x][y][z]` C order)
@@ -55,7 +68,10 @@ impl Rendering {
         let ray = |pixel: u32| -> [f64; 3] {
             let v = pixel / width;
             let u = pixel - v * width;
-            unit_ray((u as f64 - camera.cx) / camera.fx, (v as f64 - camera.cy) / camera.fy)
+            unit_ray(
+                (u as f64 - camera.cx) / camera.fx,
+                (v as f64 - camera.cy) / camera.fy,
+            )
         };
         let inv_step = grid.inv_step;
         let hits = self.hits();
@@ -77,12 +93,24 @@ impl Rendering {
                     }
                     let d = ray(hit.pixel);
                     let (value, grad_c) = grid.value_and_gradient(&hit.cell);
-                    let grad_n = [grad_c[0] * inv_step, grad_c[1] * inv_step, grad_c[2] * inv_step];
+                    let grad_n = [
+                        grad_c[0] * inv_step,
+                        grad_c[1] * inv_step,
+                        grad_c[2] * inv_step,
+                    ];
                     let n = frame.point(hit.t, &frame.to_object(&d));
-                    let v = [hit.t * d[0] - p[0], hit.t * d[1] - p[1], hit.t * d[2] - p[2]];
+                    let v = [
+                        hit.t * d[0] - p[0],
+                        hit.t * d[1] - p[1],
+                        hit.t * d[2] - p[2],
+                    ];
                     acc.add(g * d[2], value, grad_n, n, v);
                     let coef = g * scale * d[2];
-                    let weights = if cuda { cuda_corner_weights(hit.cell.frac) } else { corner_weights(hit.cell.frac) };
+                    let weights = if cuda {
+                        cuda_corner_weights(hit.cell.frac)
+                    } else {
+                        corner_weights(hit.cell.frac)
+                    };
                     scatter.push((hit.cell.base, weights.map(|w| (coef * w) as f32)));
                 }
                 (acc, scatter)
@@ -114,7 +142,10 @@ impl Rendering {
         grad_sdf: &[f32],
     ) -> Result<(), RenderError> {
         if grad_depth.len() != self.hits().len() {
-            return Err(RenderError::GradientLength { expected: self.hits().len(), found: grad_depth.len() });
+            return Err(RenderError::GradientLength {
+                expected: self.hits().len(),
+                found: grad_depth.len(),
+            });
         }
         if sdf.resolution() != self.resolution {
             return Err(RenderError::Mismatch(format!(
@@ -137,7 +168,9 @@ impl Rendering {
             )));
         }
         if *camera_from_object != self.camera_from_object {
-            return Err(RenderError::Mismatch("camera_from_object differs from the forward pass".into()));
+            return Err(RenderError::Mismatch(
+                "camera_from_object differs from the forward pass".into(),
+            ));
         }
         Ok(())
     }
