@@ -12,13 +12,8 @@ use sdfest::shape::{FastDecoder, VaeConfig, load_vae_safetensors};
 
 fn decoder() -> FastDecoder {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/mug");
-    let path = [
-        root.join("vae.safetensors"),
-        root.join("vae_training/checkpoint/weights.safetensors"),
-    ]
-    .into_iter()
-    .find(|p| p.is_file())
-    .expect("models/mug has VAE weights");
+    let path =
+        sdfest::shape::registry::latest_vae_weights(&root).expect("models/mug has VAE weights");
     let vae = load_vae_safetensors(&path, &VaeConfig::default(), &burn::prelude::Device::flex())
         .expect("weights load");
     FastDecoder::from_decoder(&vae.decoder).expect("mug decoder")
