@@ -520,15 +520,13 @@ impl FastVae {
         let nz_g2 = nonzero_rows(&g2);
         let (w2, b2) = enc_wgrad(k, 2, &t.a1, &t.nz_a1, &g2, &nz_g2).run::<4, 1, 4, 0>();
         // conv 2's input gradient, masked by conv 1's ReLU.
-        let d2 = dilate_pad(&g2, E_N[2] + 3);
-        let nz_d2 = nonzero_rows(&d2);
+        let (d2, nz_d2) = dilate_pad(&g2, &nz_g2, E_N[2] + 3);
         let mut g1 = conv_backward::<4, 2, 8, 1>(k, &d2, &nz_d2, &enc.conv[2], E_N[2], E_LANES[1]);
         mask_split(&mut g1, &t.a1, split_h(E_LANES[2]));
         let nz_g1 = nonzero_rows(&g1);
         let (w1, b1) = enc_wgrad(k, 1, &t.a0, &t.nz_a0, &g1, &nz_g1).run::<2, 2, 4, 1>();
         // conv 1's input gradient, masked by conv 0's ReLU.
-        let d1 = dilate_pad(&g1, E_N[1] + 3);
-        let nz_d1 = nonzero_rows(&d1);
+        let (d1, nz_d1) = dilate_pad(&g1, &nz_g1, E_N[1] + 3);
         let mut g0 = conv_backward::<2, 4, 4, 2>(k, &d1, &nz_d1, &enc.conv[1], E_N[1], E_LANES[0]);
         mask_split(&mut g0, &t.a0, split_h(E_LANES[1]));
         let nz_g0 = nonzero_rows(&g0);
@@ -774,21 +772,28 @@ fn split_input(target: &[f32]) -> Vol {
 
 /// The gradient of a stride-2 conv's output, zero-dilated (value `(x, y, z)` at `2·(x, y, z) + 2`) and
 /// padded by 2, with row stride `rs`: the input of the full correlation that gives the input gradient.
-fn dilate_pad(g: &Vol, rs: usize) -> Vol {
+/// Also its nonzero-row flags, from those of `g` (`nz_g`).
+fn dilate_pad(g: &Vol, nz_g: &[bool], rs: usize) -> (Vol, Vec<bool>) {
     let n = g.n;
     let mut d = Vol::zeros(g.c, 2 * n + 3, rs);
+    let mut nz = vec![false; d.n * d.c * d.n];
     for x in 0..n {
         for c in 0..g.c {
             for y in 0..n {
+                let row = (x * g.c + c) * n + y;
+                if !nz_g.get(row).copied().unwrap_or(true) {
+                    continue;
+                }
                 let src = &g.data[g.idx(x, c, y, 0)..][..n];
                 let base = d.idx(2 + 2 * x, c, 2 + 2 * y, 2);
                 for (z, &v) in src.iter().enumerate() {
                     d.data[base + 2 * z] = v;
                 }
+                nz[((2 + 2 * x) * d.c + c) * d.n + 2 + 2 * y] = true;
             }
         }
     }
-    d
+    (d, nz)
 }
 
 /// Zeroes the gradient `g` (rows in z order) where the phase-split ReLU output `act` is not positive.

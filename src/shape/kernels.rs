@@ -620,20 +620,21 @@ impl WGradJob<'_> {
         (dw, db)
     }
 
+    /// `Σ_p g[co, p]`: everything outside the outputs (padding, row tails) is zero, so each channel's
+    /// contiguous `(y, z)` block of every x slab is summed whole.
     fn bias_grad(&self) -> Vec<f32> {
         let g = self.grad;
+        let block = g.n * g.rs;
         (0..g.c)
             .map(|co| {
-                let mut s = 0.0f64;
-                for x in 0..self.n_out {
-                    for y in 0..self.n_out {
-                        let i = g.idx(x + self.pad, co, y + self.pad, self.pad);
-                        if let Some(row) = g.data.get(i..i + self.n_out) {
-                            s += lane_sum(row) as f64;
-                        }
-                    }
-                }
-                s as f32
+                (0..g.n)
+                    .filter_map(|x| {
+                        g.data
+                            .get(g.idx(x, co, 0, 0)..)
+                            .and_then(|d| d.get(..block))
+                    })
+                    .map(sum_f64)
+                    .sum::<f64>() as f32
             })
             .collect()
     }
