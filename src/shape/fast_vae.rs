@@ -19,8 +19,7 @@ use rayon::prelude::*;
 
 use super::checkpoint::{StateDict, StateEntry, vae_keys};
 use super::fast_decoder::{
-    DecoderGrads, DecoderTape, FAST_LATENT, FAST_RESOLUTION, FAST_VOXELS, FastDecoder,
-    FastDecoderError,
+    DecoderGrads, DecoderTape, FAST_LATENT, FAST_RESOLUTION, FastDecoder, FastDecoderError,
 };
 use super::grid::{GridError, SdfGrid};
 use super::kernels::{
@@ -410,7 +409,7 @@ impl FastVae {
             .decoder
             .forward_with_tape(&z)
             .map_err(|source| FastVaeError::Decoder { sample, source })?;
-        let mut grad_recon = vec![0.0f32; FAST_VOXELS];
+        let mut grad_recon = Vec::new();
         let (l2_small, l2_large) = grid_loss(recon.values(), s.target.values(), &mut grad_recon);
         let pc = point_loss(&recon, s.surface_points, &mut grad_recon);
         let kld = mean
@@ -682,22 +681,23 @@ fn total(terms: &[VaeLossTerms], kld_weight: f32) -> VaeLossTerms {
 }
 
 /// `(L2_small, L2_large)` of one sample, and their gradient with respect to the reconstruction
-/// written into `grad`. The squares are summed in f32 over 16 lanes per block of 256 voxels, and the
+/// written into `grad` (replacing its contents). The squares are summed in f32 over 16 lanes per block of 256 voxels, and the
 /// block sums in f64 (vectorised; the f32 partial sums hold at most 16 terms each).
 #[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
-fn grid_loss(recon: &[f32], target: &[f32], grad: &mut [f32]) -> (f64, f64) {
+fn grid_loss(recon: &[f32], target: &[f32], grad: &mut Vec<f32>) -> (f64, f64) {
     const L: usize = 16;
     const BLOCK: usize = 256;
+    // Appended block by block (the 64³ gradient is written once, not zeroed first).
+    grad.clear();
+    grad.reserve(recon.len());
+    let mut block = [0.0f32; BLOCK];
     let (ws, wl) = (
         (2.0 * L2_SMALL_WEIGHT) as f32,
         (2.0 * L2_LARGE_WEIGHT) as f32,
     );
     let (mut small, mut large) = (0.0f64, 0.0f64);
-    for ((r, t), g) in recon
-        .chunks(BLOCK)
-        .zip(target.chunks(BLOCK))
-        .zip(grad.chunks_mut(BLOCK))
-    {
+    for (r, t) in recon.chunks(BLOCK).zip(target.chunks(BLOCK)) {
+        let g = &mut block[..r.len().min(t.len())];
         let mut s = [0.0f32; L];
         let mut l = [0.0f32; L];
         let (rc, tc, gc) = (r.chunks_exact(L), t.chunks_exact(L), g.chunks_exact_mut(L));
@@ -723,6 +723,7 @@ fn grid_loss(recon: &[f32], target: &[f32], grad: &mut [f32]) -> (f64, f64) {
                 *g = e * wl;
             }
         }
+        grad.extend_from_slice(g);
         small += s.iter().map(|&v| v as f64).sum::<f64>();
         large += l.iter().map(|&v| v as f64).sum::<f64>();
     }
@@ -752,22 +753,28 @@ fn point_loss(recon: &SdfGrid, points: &[[f32; 3]], grad: &mut [f32]) -> f64 {
 fn split_input(target: &[f32]) -> Vol {
     const N: usize = E_N[0];
     const H: usize = split_h(E_LANES[0]);
-    let mut x = Vol::zeros(1, N, split_rs(E_LANES[0]));
-    for (src, dst) in target.chunks_exact(N).zip(x.data.chunks_exact_mut(x.rs)) {
-        let (even, odd) = dst.split_at_mut(H);
+    const RS: usize = split_rs(E_LANES[0]);
+    // Appended row by row (written once, not zeroed first).
+    let mut data = Vec::with_capacity(N * N * RS);
+    let mut row = [0.0f32; RS];
+    for src in target.chunks_exact(N) {
         // Fixed sizes so that the deinterleave compiles to shuffles.
-        if let (Ok(src), Some(even), Some(odd)) = (
-            <&[f32; N]>::try_from(src),
-            even.first_chunk_mut::<{ N / 2 }>(),
-            odd.first_chunk_mut::<{ N / 2 }>(),
-        ) {
+        if let Ok(src) = <&[f32; N]>::try_from(src) {
+            let (even, odd) = row.split_at_mut(H);
             for k in 0..N / 2 {
                 even[k] = src[2 * k];
                 odd[k] = src[2 * k + 1];
             }
         }
+        data.extend_from_slice(&row);
     }
-    x
+    data.resize(N * N * RS, 0.0);
+    Vol {
+        c: 1,
+        n: N,
+        rs: RS,
+        data,
+    }
 }
 
 /// The gradient of a stride-2 conv's output, zero-dilated (value `(x, y, z)` at `2·(x, y, z) + 2`) and

@@ -786,26 +786,86 @@ pub(crate) fn resize(input: &Vol, n_out: usize, rs_out: usize, taps: &[ResizeTap
     let (c, n) = (input.c, input.n);
     let slab = c * n_out * rs_out;
     let in_slab = input.slab_len();
-    let mut yz = vec![0.0f32; n * slab];
     let mz = z_matrix(taps, n, ZL_OUT, false);
-    yz.par_chunks_mut(slab).enumerate().for_each(|(xi, dst)| {
+    let yz = written_slabs(n, slab, |xi, dst| {
         let src = &input.data[xi * in_slab..][..in_slab];
         let mut zr = vec![0.0f32; c * n * n_out];
         resize_slab(src, input, taps, &mz, n_out, rs_out, &mut zr, dst);
     });
-    let mut out = Vol::zeros(c, n_out, rs_out);
-    out.data
-        .par_chunks_mut(slab)
-        .zip(taps)
-        .for_each(|(dst, t)| {
-            blend(
-                dst,
-                &yz[t.i0 * slab..][..slab],
-                &yz[t.i1 * slab..][..slab],
-                t.lambda,
-            );
+    let data = written_slabs(n_out, slab, |xo, dst| {
+        let t = taps[xo];
+        blend(
+            dst,
+            &yz[t.i0 * slab..][..slab],
+            &yz[t.i1 * slab..][..slab],
+            t.lambda,
+        );
+    });
+    Vol {
+        c,
+        n: n_out,
+        rs: rs_out,
+        data,
+    }
+}
+
+/// `slabs · len` values, each slab written by `fill(index, slab)` (in parallel), without zeroing the
+/// memory first: the large intermediate volumes are written whole, and zeroing them first would double
+/// their memory traffic. `fill` writes through [`WriteOnce`], which only appends; whatever it leaves is
+/// zeroed.
+fn written_slabs(
+    slabs: usize,
+    len: usize,
+    fill: impl Fn(usize, &mut WriteOnce<'_>) + Sync,
+) -> Vec<f32> {
+    let total = slabs * len;
+    let mut v: Vec<f32> = Vec::with_capacity(total);
+    v.spare_capacity_mut()[..total]
+        .par_chunks_mut(len.max(1))
+        .enumerate()
+        .for_each(|(i, chunk)| {
+            let mut w = WriteOnce { chunk, written: 0 };
+            fill(i, &mut w);
+            // Anything `fill` did not write is zeroed, so every element is initialised.
+            for d in &mut w.chunk[w.written..] {
+                d.write(0.0);
+            }
         });
-    out
+    // SAFETY: every element of the first `total` was initialised above: each chunk's prefix
+    // `..written` by `WriteOnce`'s appends (each counts exactly the elements it wrote) and the rest by
+    // the zero fill.
+    unsafe { v.set_len(total) };
+    v
+}
+
+/// A slab of uninitialised values, written front to back by appends.
+pub(crate) struct WriteOnce<'a> {
+    chunk: &'a mut [std::mem::MaybeUninit<f32>],
+    written: usize,
+}
+
+impl WriteOnce<'_> {
+    /// Appends `f(a[i], b[i])` for every `i` (as many as fit).
+    #[inline(always)]
+    fn extend_map2(&mut self, a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) {
+        let rest = &mut self.chunk[self.written..];
+        let n = rest.len().min(a.len()).min(b.len());
+        for ((d, &x), &y) in rest[..n].iter_mut().zip(&a[..n]).zip(&b[..n]) {
+            d.write(f(x, y));
+        }
+        self.written += n;
+    }
+
+    /// Appends `n` zeros (as many as fit).
+    #[inline(always)]
+    fn extend_zeros(&mut self, n: usize) {
+        let rest = &mut self.chunk[self.written..];
+        let n = n.min(rest.len());
+        for d in &mut rest[..n] {
+            d.write(0.0);
+        }
+        self.written += n;
+    }
 }
 
 /// Lanes of a z-resize output row (`n_out ≤ 64`).
@@ -847,11 +907,11 @@ fn row_times_matrix<const L: usize>(row: &[f32], m: &[f32], out: &mut [f32]) {
     out[..n].copy_from_slice(&acc[..n]);
 }
 
-/// z then y resize of one input x slab `src` of `shape` into `dst` (`(c, n_out)` rows of `rs_out`);
-/// `mz` is [`z_matrix`] and `zr` scratch for `c · n · n_out` values.
+/// z then y resize of one input x slab `src` of `shape` into `dst` (`(c, n_out)` rows of `rs_out`, zero
+/// tails); `mz` is [`z_matrix`] and `zr` scratch for `c · n · n_out` values.
 #[allow(clippy::too_many_arguments)]
 #[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
-fn resize_slab(
+fn resize_slab<'a>(
     src: &[f32],
     shape: &Vol,
     taps: &[ResizeTap],
@@ -859,34 +919,30 @@ fn resize_slab(
     n_out: usize,
     rs_out: usize,
     zr: &mut [f32],
-    dst: &mut [f32],
+    dst: &mut WriteOnce<'a>,
 ) {
-    let (c, n, rs) = (shape.c, shape.n, shape.rs);
+    let (n, rs) = (shape.n, shape.rs);
     // Along z, for every input row of the slab.
     for (row, out) in src.chunks_exact(rs).zip(zr.chunks_exact_mut(n_out)) {
         row_times_matrix::<ZL_OUT>(&row[..n], mz, out);
     }
-    // Along y: blend two rows.
-    for ch in 0..c {
-        for (yo, ty) in taps.iter().enumerate() {
+    // Along y: blend two rows; zero row tails.
+    for ch in 0..shape.c {
+        for ty in taps {
             let r0 = &zr[(ch * n + ty.i0) * n_out..][..n_out];
             let r1 = &zr[(ch * n + ty.i1) * n_out..][..n_out];
-            let d = &mut dst[(ch * n_out + yo) * rs_out..][..n_out];
             let (mu, la) = (1.0 - ty.lambda, ty.lambda);
-            for ((d, &a), &b) in d.iter_mut().zip(r0).zip(r1) {
-                *d = mu * a + la * b;
-            }
+            dst.extend_map2(r0, r1, |a, b| mu * a + la * b);
+            dst.extend_zeros(rs_out - n_out);
         }
     }
 }
 
-/// `d = (1−λ)·a + λ·b`.
+/// `d = (1−λ)·a + λ·b`, every element of `d` written.
 #[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
-fn blend(d: &mut [f32], a: &[f32], b: &[f32], lambda: f32) {
+fn blend<'a>(d: &mut WriteOnce<'a>, a: &[f32], b: &[f32], lambda: f32) {
     let mu = 1.0 - lambda;
-    for ((d, &a), &b) in d.iter_mut().zip(a).zip(b) {
-        *d = mu * a + lambda * b;
-    }
+    d.extend_map2(a, b, |a, b| mu * a + lambda * b);
 }
 
 /// `d += w·a`.
