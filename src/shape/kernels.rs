@@ -786,7 +786,7 @@ pub(crate) fn resize(input: &Vol, n_out: usize, rs_out: usize, taps: &[ResizeTap
     let (c, n) = (input.c, input.n);
     let slab = c * n_out * rs_out;
     let in_slab = input.slab_len();
-    let mz = z_matrix(taps, n, ZL_OUT, false);
+    let mz = z_matrix(taps, n, z_lanes(n_out), false);
     let yz = written_slabs(n, slab, |xi, dst| {
         let src = &input.data[xi * in_slab..][..in_slab];
         let mut zr = vec![0.0f32; c * n * n_out];
@@ -868,10 +868,24 @@ impl WriteOnce<'_> {
     }
 }
 
-/// Lanes of a z-resize output row (`n_out ≤ 64`).
-const ZL_OUT: usize = 64;
-/// Lanes of a transposed z-resize output row (`n_in ≤ 32`).
-const ZL_IN: usize = 32;
+/// Lanes of a z-resize output row of `n` values: 16, 32 or 64 (the resizes here have at most 64).
+fn z_lanes(n: usize) -> usize {
+    match n {
+        0..=16 => 16,
+        17..=32 => 32,
+        _ => 64,
+    }
+}
+
+/// [`row_times_matrix`] with the lane count of [`z_lanes`]`(out.len())`.
+#[inline(always)]
+fn row_times_z(row: &[f32], m: &[f32], out: &mut [f32]) {
+    match z_lanes(out.len()) {
+        16 => row_times_matrix::<16>(row, m, out),
+        32 => row_times_matrix::<32>(row, m, out),
+        _ => row_times_matrix::<64>(row, m, out),
+    }
+}
 
 /// The z interpolation matrix as rows of `lanes` values: `m[i][o]` (input i, output o) for the
 /// forward resize, or `m[o][i]` (`transpose`), zero beyond the other side.
@@ -924,7 +938,7 @@ fn resize_slab<'a>(
     let (n, rs) = (shape.n, shape.rs);
     // Along z, for every input row of the slab.
     for (row, out) in src.chunks_exact(rs).zip(zr.chunks_exact_mut(n_out)) {
-        row_times_matrix::<ZL_OUT>(&row[..n], mz, out);
+        row_times_z(&row[..n], mz, out);
     }
     // Along y: blend two rows; zero row tails.
     for ch in 0..shape.c {
@@ -970,7 +984,7 @@ pub(crate) fn resize_transpose(
         sources[t.i0].push((xo, 1.0 - t.lambda));
         sources[t.i1].push((xo, t.lambda));
     }
-    let mz = z_matrix(taps, n_in, ZL_IN, true);
+    let mz = z_matrix(taps, n_in, z_lanes(n_in), true);
     let plane = c * n_in * n_in;
     let mut out = Vol::zeros(c, n_in, n_in);
     out.data
@@ -1016,7 +1030,7 @@ fn resize_transpose_slab(
         // Along z.
         for (yi, r) in gy.chunks_exact(rs).enumerate() {
             let d = &mut dst[(ch * n_in + yi) * n_in..][..n_in];
-            row_times_matrix::<ZL_IN>(&r[..n_out], mz, d);
+            row_times_z(&r[..n_out], mz, d);
         }
     }
 }
