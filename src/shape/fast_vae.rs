@@ -216,7 +216,8 @@ struct SampleGrads {
 
 impl FastVae {
     /// The VAE from a full-VAE PyTorch-layout state dict (every key of [`vae_keys`], SPEC §1.2, with its
-    /// shape; values finite). Extra keys are ignored.
+    /// shape; values finite). Extra keys are ignored. This copies and repacks every weight (about 3 ms),
+    /// which is what a trainer does after each optimizer step.
     pub fn from_state_dict(dict: &StateDict) -> Result<Self, FastVaeError> {
         let keys = vae_keys(&VaeConfig::default());
         let mut entries = Vec::with_capacity(keys.len());
