@@ -19,8 +19,7 @@ use rayon::prelude::*;
 
 use super::checkpoint::{StateDict, StateEntry, vae_keys};
 use super::fast_decoder::{
-    DecoderGrads, DecoderTape, FAST_LATENT, FAST_RESOLUTION, FAST_VOXELS, FastDecoder,
-    FastDecoderError,
+    DecoderGrads, DecoderTape, FAST_LATENT, FAST_RESOLUTION, FastDecoder, FastDecoderError,
 };
 use super::grid::{GridError, SdfGrid};
 use super::kernels::{
@@ -217,7 +216,8 @@ struct SampleGrads {
 
 impl FastVae {
     /// The VAE from a full-VAE PyTorch-layout state dict (every key of [`vae_keys`], SPEC §1.2, with its
-    /// shape; values finite). Extra keys are ignored.
+    /// shape; values finite). Extra keys are ignored. This copies and repacks every weight (about 3 ms),
+    /// which is what a trainer does after each optimizer step.
     pub fn from_state_dict(dict: &StateDict) -> Result<Self, FastVaeError> {
         let keys = vae_keys(&VaeConfig::default());
         let mut entries = Vec::with_capacity(keys.len());
@@ -410,7 +410,7 @@ impl FastVae {
             .decoder
             .forward_with_tape(&z)
             .map_err(|source| FastVaeError::Decoder { sample, source })?;
-        let mut grad_recon = vec![0.0f32; FAST_VOXELS];
+        let mut grad_recon = Vec::new();
         let (l2_small, l2_large) = grid_loss(recon.values(), s.target.values(), &mut grad_recon);
         let pc = point_loss(&recon, s.surface_points, &mut grad_recon);
         let kld = mean
@@ -520,15 +520,13 @@ impl FastVae {
         let nz_g2 = nonzero_rows(&g2);
         let (w2, b2) = enc_wgrad(k, 2, &t.a1, &t.nz_a1, &g2, &nz_g2).run::<4, 1, 4, 0>();
         // conv 2's input gradient, masked by conv 1's ReLU.
-        let d2 = dilate_pad(&g2, E_N[2] + 3);
-        let nz_d2 = nonzero_rows(&d2);
+        let (d2, nz_d2) = dilate_pad(&g2, &nz_g2, E_N[2] + 3);
         let mut g1 = conv_backward::<4, 2, 8, 1>(k, &d2, &nz_d2, &enc.conv[2], E_N[2], E_LANES[1]);
         mask_split(&mut g1, &t.a1, split_h(E_LANES[2]));
         let nz_g1 = nonzero_rows(&g1);
         let (w1, b1) = enc_wgrad(k, 1, &t.a0, &t.nz_a0, &g1, &nz_g1).run::<2, 2, 4, 1>();
         // conv 1's input gradient, masked by conv 0's ReLU.
-        let d1 = dilate_pad(&g1, E_N[1] + 3);
-        let nz_d1 = nonzero_rows(&d1);
+        let (d1, nz_d1) = dilate_pad(&g1, &nz_g1, E_N[1] + 3);
         let mut g0 = conv_backward::<2, 4, 4, 2>(k, &d1, &nz_d1, &enc.conv[1], E_N[1], E_LANES[0]);
         mask_split(&mut g0, &t.a0, split_h(E_LANES[1]));
         let nz_g0 = nonzero_rows(&g0);
@@ -684,22 +682,23 @@ fn total(terms: &[VaeLossTerms], kld_weight: f32) -> VaeLossTerms {
 }
 
 /// `(L2_small, L2_large)` of one sample, and their gradient with respect to the reconstruction
-/// written into `grad`. The squares are summed in f32 over 16 lanes per block of 256 voxels, and the
+/// written into `grad` (replacing its contents). The squares are summed in f32 over 16 lanes per block of 256 voxels, and the
 /// block sums in f64 (vectorised; the f32 partial sums hold at most 16 terms each).
 #[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma", "aarch64+neon"))]
-fn grid_loss(recon: &[f32], target: &[f32], grad: &mut [f32]) -> (f64, f64) {
+fn grid_loss(recon: &[f32], target: &[f32], grad: &mut Vec<f32>) -> (f64, f64) {
     const L: usize = 16;
     const BLOCK: usize = 256;
+    // Appended block by block (the 64³ gradient is written once, not zeroed first).
+    grad.clear();
+    grad.reserve(recon.len());
+    let mut block = [0.0f32; BLOCK];
     let (ws, wl) = (
         (2.0 * L2_SMALL_WEIGHT) as f32,
         (2.0 * L2_LARGE_WEIGHT) as f32,
     );
     let (mut small, mut large) = (0.0f64, 0.0f64);
-    for ((r, t), g) in recon
-        .chunks(BLOCK)
-        .zip(target.chunks(BLOCK))
-        .zip(grad.chunks_mut(BLOCK))
-    {
+    for (r, t) in recon.chunks(BLOCK).zip(target.chunks(BLOCK)) {
+        let g = &mut block[..r.len().min(t.len())];
         let mut s = [0.0f32; L];
         let mut l = [0.0f32; L];
         let (rc, tc, gc) = (r.chunks_exact(L), t.chunks_exact(L), g.chunks_exact_mut(L));
@@ -725,6 +724,7 @@ fn grid_loss(recon: &[f32], target: &[f32], grad: &mut [f32]) -> (f64, f64) {
                 *g = e * wl;
             }
         }
+        grad.extend_from_slice(g);
         small += s.iter().map(|&v| v as f64).sum::<f64>();
         large += l.iter().map(|&v| v as f64).sum::<f64>();
     }
@@ -754,41 +754,54 @@ fn point_loss(recon: &SdfGrid, points: &[[f32; 3]], grad: &mut [f32]) -> f64 {
 fn split_input(target: &[f32]) -> Vol {
     const N: usize = E_N[0];
     const H: usize = split_h(E_LANES[0]);
-    let mut x = Vol::zeros(1, N, split_rs(E_LANES[0]));
-    for (src, dst) in target.chunks_exact(N).zip(x.data.chunks_exact_mut(x.rs)) {
-        let (even, odd) = dst.split_at_mut(H);
+    const RS: usize = split_rs(E_LANES[0]);
+    // Appended row by row (written once, not zeroed first).
+    let mut data = Vec::with_capacity(N * N * RS);
+    let mut row = [0.0f32; RS];
+    for src in target.chunks_exact(N) {
         // Fixed sizes so that the deinterleave compiles to shuffles.
-        if let (Ok(src), Some(even), Some(odd)) = (
-            <&[f32; N]>::try_from(src),
-            even.first_chunk_mut::<{ N / 2 }>(),
-            odd.first_chunk_mut::<{ N / 2 }>(),
-        ) {
+        if let Ok(src) = <&[f32; N]>::try_from(src) {
+            let (even, odd) = row.split_at_mut(H);
             for k in 0..N / 2 {
                 even[k] = src[2 * k];
                 odd[k] = src[2 * k + 1];
             }
         }
+        data.extend_from_slice(&row);
     }
-    x
+    data.resize(N * N * RS, 0.0);
+    Vol {
+        c: 1,
+        n: N,
+        rs: RS,
+        data,
+    }
 }
 
 /// The gradient of a stride-2 conv's output, zero-dilated (value `(x, y, z)` at `2·(x, y, z) + 2`) and
 /// padded by 2, with row stride `rs`: the input of the full correlation that gives the input gradient.
-fn dilate_pad(g: &Vol, rs: usize) -> Vol {
+/// Also its nonzero-row flags, from those of `g` (`nz_g`).
+fn dilate_pad(g: &Vol, nz_g: &[bool], rs: usize) -> (Vol, Vec<bool>) {
     let n = g.n;
     let mut d = Vol::zeros(g.c, 2 * n + 3, rs);
+    let mut nz = vec![false; d.n * d.c * d.n];
     for x in 0..n {
         for c in 0..g.c {
             for y in 0..n {
+                let row = (x * g.c + c) * n + y;
+                if !nz_g.get(row).copied().unwrap_or(true) {
+                    continue;
+                }
                 let src = &g.data[g.idx(x, c, y, 0)..][..n];
                 let base = d.idx(2 + 2 * x, c, 2 + 2 * y, 2);
                 for (z, &v) in src.iter().enumerate() {
                     d.data[base + 2 * z] = v;
                 }
+                nz[((2 + 2 * x) * d.c + c) * d.n + 2 + 2 * y] = true;
             }
         }
     }
-    d
+    (d, nz)
 }
 
 /// Zeroes the gradient `g` (rows in z order) where the phase-split ReLU output `act` is not positive.
