@@ -38,6 +38,54 @@ enum Command {
     /// Train the per-category models.
     #[command(subcommand)]
     Train(TrainCommand),
+    /// Convert your own meshes (OBJ, STL, PLY, glTF/GLB; files or folders) into an SDF training dataset
+    /// for a new category.
+    Sdf {
+        /// Mesh files or folders (searched recursively).
+        #[arg(required = true)]
+        meshes: Vec<PathBuf>,
+        /// Category name stored in the dataset.
+        #[arg(long)]
+        category: String,
+        /// Every N-th mesh (sorted by path) is held out; 0 holds out none.
+        #[arg(long, default_value_t = 10)]
+        held_out_every: usize,
+        /// SDF grid resolution.
+        #[arg(long, default_value_t = 64)]
+        resolution: usize,
+        /// Output dataset folder (must not exist).
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+/// Mesh files under the given paths (folders searched recursively), by extension.
+fn collect_meshes(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    const EXTENSIONS: [&str; 5] = ["obj", "stl", "ply", "gltf", "glb"];
+    let mut out = Vec::new();
+    let mut stack: Vec<PathBuf> = paths.to_vec();
+    while let Some(p) = stack.pop() {
+        if p.is_dir() {
+            for e in std::fs::read_dir(&p).with_context(|| format!("listing {}", p.display()))? {
+                stack.push(
+                    e.with_context(|| format!("listing {}", p.display()))?
+                        .path(),
+                );
+            }
+        } else if p
+            .extension()
+            .is_some_and(|e| EXTENSIONS.contains(&e.to_string_lossy().to_lowercase().as_str()))
+        {
+            out.push(p);
+        } else if paths.contains(&p) {
+            bail!(
+                "{}: not a mesh file (expected .obj, .stl, .ply, .gltf or .glb) or folder",
+                p.display()
+            );
+        }
+    }
+    out.sort();
+    Ok(out)
 }
 
 #[derive(Subcommand)]
@@ -151,6 +199,29 @@ enum SynthCommand {
         /// Arc of the orbit, degrees.
         #[arg(long, default_value_t = 150.0)]
         arc: f64,
+        /// Intrinsics "fx,fy,cx,cy,width,height" (pixels, pixel centres at integers); overrides --size.
+        #[arg(long)]
+        intrinsics: Option<String>,
+    },
+    /// The single-object multi-view protocol of SPEC §8: held-out shapes at the origin, 1–3 views each from
+    /// uniform random directions at 0.30 m (640×480, fx = fy = 320), exact depth and masks; one folder
+    /// sequence with groundtruth.json per shape and view count.
+    Multiview {
+        /// Category (procedural family).
+        #[arg(long)]
+        category: String,
+        /// Held-out shapes.
+        #[arg(long, default_value_t = 10)]
+        shapes: usize,
+        /// View counts, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
+        views: Vec<usize>,
+        /// Seed of the view directions (one stream over all shapes and view counts, as SPEC §8).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder (must not exist): OUT/<shape>_<views>v/.
+        #[arg(long)]
+        out: PathBuf,
     },
 }
 
@@ -381,6 +452,7 @@ fn run(cli: Cli) -> Result<()> {
             orbit_radius,
             orbit_height,
             arc,
+            intrinsics,
         }) => {
             if out.is_none() && mcap.is_none() {
                 bail!("nothing to write: give --out FOLDER and/or --mcap FILE");
@@ -408,7 +480,12 @@ fn run(cli: Cli) -> Result<()> {
                 orbit_radius_m: orbit_radius,
                 orbit_height_m: orbit_height,
                 orbit_arc_deg: arc,
-                camera: PinholeCamera::new(w as u32, h as u32, f, f, w / 2.0 - 0.5, h / 2.0 - 0.5),
+                camera: match intrinsics.as_deref() {
+                    Some(s) => parse_intrinsics(s)?,
+                    None => {
+                        PinholeCamera::new(w as u32, h as u32, f, f, w / 2.0 - 0.5, h / 2.0 - 0.5)
+                    }
+                },
                 sensor: if exact_depth {
                     sdfest::synth::sensor::SensorModel::exact()
                 } else {
@@ -538,6 +615,121 @@ fn run(cli: Cli) -> Result<()> {
             println!(
                 "  weights -> {}, checkpoints and log -> {}",
                 weights.display(),
+                out.display()
+            );
+        }
+        Command::Synth(SynthCommand::Multiview {
+            category,
+            shapes,
+            views,
+            seed,
+            out,
+        }) => {
+            use rand::SeedableRng;
+            let family = parse_family(&category)?;
+            if out.exists() {
+                bail!("{} already exists; remove it first", out.display());
+            }
+            let staging = out.with_extension("partial");
+            let _ = std::fs::remove_dir_all(&staging);
+            std::fs::create_dir_all(&staging)?;
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let bar = progress_bar((shapes * views.len()) as u64, "sequences");
+            for k in 0..shapes {
+                let index = sdfest::synth::dataset::HELD_OUT_OFFSET + k as u64;
+                let mesh = sdfest::synth::dataset::procedural_shape(family, 0, index);
+                for &n in &views {
+                    let frames =
+                        sdfest::synth::multiview::render_views(&mesh, &category, n, &mut rng)
+                            .with_context(|| {
+                                format!("{category} shape {index}: no non-empty view")
+                            })?;
+                    let dir = staging.join(format!("{index}_{n}v"));
+                    let mut writer = sdfest::io::folder::FolderWriter::create(
+                        &dir,
+                        &sdfest::synth::multiview::protocol_camera(),
+                        4000.0,
+                    )?;
+                    for f in &frames {
+                        writer.write_frame(f)?;
+                    }
+                    let (lo, hi) = mesh.bounds().context("empty mesh")?;
+                    let e = hi - lo;
+                    let gt = sdfest::synth::groundtruth::GroundTruth {
+                        version: sdfest::synth::groundtruth::GROUNDTRUTH_VERSION,
+                        world_frame: "the object frame (identity pose at the origin), SPEC §8"
+                            .into(),
+                        support_plane: None,
+                        objects: vec![sdfest::synth::groundtruth::GroundTruthObject {
+                            id: 1,
+                            category: category.clone(),
+                            world_from_object:
+                                sdfest::synth::groundtruth::PoseRecord::from_isometry(
+                                    &nalgebra::Isometry3::identity(),
+                                ),
+                            scale: e.max() / (2.0 * sdfest::synth::mesh_sdf::NORMALIZED_EXTENT),
+                            extents: [e.x, e.y, e.z],
+                            mesh: "meshes/001.obj".into(),
+                            shape_seed: 0,
+                            shape_index: index,
+                        }],
+                        generator: serde_json::json!({"protocol": "SPEC §8", "views": n, "seed": seed}),
+                    };
+                    let mesh_dir = writer.staging_dir().join("meshes");
+                    std::fs::create_dir_all(&mesh_dir)?;
+                    let plain = sdfest::mesh::TriangleMesh {
+                        normals: Vec::new(),
+                        ..mesh.clone()
+                    };
+                    sdfest::mesh::io::write_obj(&mesh_dir.join("001.obj"), &plain)?;
+                    std::fs::write(
+                        writer.staging_dir().join("groundtruth.json"),
+                        serde_json::to_string_pretty(&gt)?,
+                    )?;
+                    writer.finish()?;
+                    bar.inc(1);
+                }
+            }
+            bar.finish_and_clear();
+            std::fs::rename(&staging, &out)?;
+            println!(
+                "{} sequences ({shapes} held-out {category} shapes × views {views:?}) -> {}",
+                shapes * views.len(),
+                out.display()
+            );
+        }
+        Command::Sdf {
+            meshes,
+            category,
+            held_out_every,
+            resolution,
+            out,
+        } => {
+            let files = collect_meshes(&meshes)?;
+            if files.is_empty() {
+                bail!("no mesh files (.obj, .stl, .ply, .gltf, .glb) under the given paths");
+            }
+            let bar = progress_bar(files.len() as u64, "meshes");
+            let start = std::time::Instant::now();
+            let manifest = sdfest::synth::dataset::generate_from_meshes(
+                &category,
+                &files,
+                held_out_every,
+                resolution,
+                &out,
+                &|d, _| bar.set_position(d as u64),
+            )?;
+            bar.finish_and_clear();
+            let secs = start.elapsed().as_secs_f64();
+            for (name, reason) in &manifest.rejected {
+                println!("  skipped {name}: {reason}");
+            }
+            println!(
+                "{} of {} meshes converted to {resolution}³ SDFs ({} rejected) in {secs:.1} s ({:.2} s per mesh) -> {}",
+                manifest.shapes.len(),
+                files.len(),
+                manifest.rejected.len(),
+                secs / files.len() as f64,
                 out.display()
             );
         }

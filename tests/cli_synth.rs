@@ -1,0 +1,97 @@
+//! The `sdf` and `synth multiview` commands end to end.
+
+use std::process::Command;
+
+fn sdfest() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sdfest"))
+}
+
+#[test]
+fn sdf_converts_user_meshes_and_reports_bad_ones() {
+    let tmp = tempfile::tempdir().unwrap();
+    let meshes = tmp.path().join("meshes");
+    std::fs::create_dir_all(&meshes).unwrap();
+    std::fs::copy(
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/meshes/cube.obj"
+        ),
+        meshes.join("a.obj"),
+    )
+    .unwrap();
+    std::fs::write(meshes.join("broken.obj"), "v 0 0 0\nf 1 2 3\n").unwrap();
+    let out = tmp.path().join("dataset");
+    let run = sdfest()
+        .args([
+            "sdf",
+            "--category",
+            "box",
+            "--held-out-every",
+            "0",
+            "--resolution",
+            "32",
+            "--out",
+        ])
+        .arg(&out)
+        .arg(&meshes)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(
+        stdout.contains("1 of 2 meshes converted") && stdout.contains("broken.obj"),
+        "{stdout}"
+    );
+    let ds = sdfest::synth::dataset::ShapeDataset::open(&out).unwrap();
+    assert_eq!(ds.manifest.shapes.len(), 1);
+    assert_eq!(ds.manifest.rejected.len(), 1);
+    assert_eq!(ds.load(&ds.manifest.shapes[0]).unwrap().resolution(), 32);
+    // An empty set is an error.
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let run = sdfest()
+        .args(["sdf", "--category", "box", "--out"])
+        .arg(tmp.path().join("d2"))
+        .arg(&empty)
+        .output()
+        .unwrap();
+    assert!(!run.status.success());
+    assert!(String::from_utf8_lossy(&run.stderr).contains("no mesh files"));
+}
+
+#[test]
+fn multiview_protocol_writes_sequences_with_ground_truth() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("mv");
+    let run = sdfest()
+        .args([
+            "synth",
+            "multiview",
+            "--category",
+            "mug",
+            "--shapes",
+            "1",
+            "--views",
+            "1,3",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let seq = sdfest::io::Sequence::open(out.join("1000000_3v"), &Default::default()).unwrap();
+    assert_eq!(seq.len(), 3);
+    let gt =
+        sdfest::synth::groundtruth::GroundTruth::read(&out.join("1000000_3v/groundtruth.json"))
+            .unwrap();
+    assert_eq!(gt.objects[0].category, "mug");
+    assert!(out.join("1000000_1v/meshes/001.obj").is_file());
+}
