@@ -163,6 +163,17 @@ pub fn paper_category(name: &str) -> Option<CategoryConfig> {
     })
 }
 
+/// The newest VAE weights of a category folder: the shipped `vae.safetensors`, else the latest training
+/// checkpoint (`vae_training/checkpoint/weights.safetensors`, intermediate weights).
+pub fn latest_vae_weights(category_dir: &Path) -> Option<PathBuf> {
+    [
+        category_dir.join("vae.safetensors"),
+        category_dir.join("vae_training/checkpoint/weights.safetensors"),
+    ]
+    .into_iter()
+    .find(|p| p.is_file())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -188,15 +199,4 @@ mod tests {
         );
         std::fs::remove_dir_all(&tmp).unwrap();
     }
-}
-
-/// The newest VAE weights of a category folder: the shipped `vae.safetensors`, else the latest training
-/// checkpoint (`vae_training/checkpoint/weights.safetensors`, intermediate weights).
-pub fn latest_vae_weights(category_dir: &Path) -> Option<PathBuf> {
-    [
-        category_dir.join("vae.safetensors"),
-        category_dir.join("vae_training/checkpoint/weights.safetensors"),
-    ]
-    .into_iter()
-    .find(|p| p.is_file())
 }
