@@ -90,6 +90,25 @@ fn collect_meshes(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
 
 #[derive(Subcommand)]
 enum TrainCommand {
+    /// Reconstruction quality of a VAE on held-out procedural shapes (encode → decode → marching cubes →
+    /// chamfer and F@1cm at the category's nominal size).
+    EvalVae {
+        /// Category.
+        #[arg(long)]
+        category: String,
+        /// Dataset with the held-out split (default: data/shapes/CATEGORY).
+        #[arg(long)]
+        dataset: Option<PathBuf>,
+        /// Weights (default: the newest in MODELS/CATEGORY).
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        /// Models folder.
+        #[arg(long, default_value = "models")]
+        models: PathBuf,
+        /// Held-out shapes evaluated at most.
+        #[arg(long, default_value_t = 30)]
+        shapes: usize,
+    },
     /// Train (or fine-tune, or resume) the SDF VAE of a category (SPEC §1.3).
     Vae {
         /// Category name; the model goes to MODELS/CATEGORY/.
@@ -696,6 +715,37 @@ fn run(cli: Cli) -> Result<()> {
                 "{} sequences ({shapes} held-out {category} shapes × views {views:?}) -> {}",
                 shapes * views.len(),
                 out.display()
+            );
+        }
+        Command::Train(TrainCommand::EvalVae {
+            category,
+            dataset,
+            weights,
+            models,
+            shapes,
+        }) => {
+            let dataset = dataset.unwrap_or_else(|| PathBuf::from("data/shapes").join(&category));
+            let ds = sdfest::synth::dataset::ShapeDataset::open(&dataset)?;
+            let weights = weights
+                .or_else(|| sdfest::shape::registry::latest_vae_weights(&models.join(&category)))
+                .with_context(|| {
+                    format!("no VAE weights in {}", models.join(&category).display())
+                })?;
+            let device = burn::prelude::Device::flex();
+            let config = sdfest::shape::VaeConfig::default();
+            let state = sdfest::shape::load_vae_safetensors(&weights, &config, &device)?
+                .to_state_dict(&config)?;
+            let nominal = sdfest::shape::registry::paper_category(&category)
+                .map_or(0.055, |c| c.extent_mean_m / 2.0);
+            let q = sdfest::train::quality::vae_quality(&state, &ds, nominal, shapes)
+                .map_err(anyhow::Error::msg)?;
+            println!(
+                "{category} VAE ({}) on {} held-out shapes at scale {nominal:.3} m: mean chamfer {:.2} mm, mean F@1cm {:.3} ({} without surface)",
+                weights.display(),
+                q.shapes.len(),
+                1e3 * q.mean_chamfer_m,
+                q.mean_fscore_1cm,
+                q.empty
             );
         }
         Command::Sdf {

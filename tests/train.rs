@@ -61,3 +61,34 @@ fn train_vae_runs_checkpoints_and_resumes() {
         .unwrap();
     assert_eq!(config.symmetry, sdfest::shape::registry::Symmetry::Y);
 }
+
+#[test]
+fn vae_quality_separates_the_right_category_from_a_wrong_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/mug");
+    let weights = sdfest::shape::registry::latest_vae_weights(&models)
+        .expect("mug VAE weights in the repository");
+    let config = sdfest::shape::VaeConfig::default();
+    let state =
+        sdfest::shape::load_vae_safetensors(&weights, &config, &burn::prelude::Device::flex())
+            .unwrap()
+            .to_state_dict(&config)
+            .unwrap();
+    let quality = |family: ShapeFamily| {
+        let dir = tmp.path().join(family.name());
+        generate_procedural(family, 0, 2, 0, 64, &dir, &|_, _| {}).unwrap();
+        let ds = sdfest::synth::dataset::ShapeDataset::open(&dir).unwrap();
+        sdfest::train::quality::vae_quality(&state, &ds, 0.055, 2).unwrap()
+    };
+    let mugs = quality(ShapeFamily::Mug);
+    let bottles = quality(ShapeFamily::Bottle);
+    assert_eq!(mugs.shapes.len(), 2);
+    assert!(
+        mugs.mean_fscore_1cm > 0.9,
+        "mug VAE on held-out mugs: {mugs:?}"
+    );
+    assert!(
+        bottles.mean_fscore_1cm < mugs.mean_fscore_1cm - 0.2,
+        "a mug VAE must not fit bottles as well: {bottles:?}"
+    );
+}

@@ -2,4 +2,5 @@
 //! the initialization network (SPEC §3.4–3.5).
 
 pub mod adam;
+pub mod quality;
 pub mod vae;
