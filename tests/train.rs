@@ -55,6 +55,20 @@ fn train_vae_runs_checkpoints_and_resumes() {
     );
     let second = run("60", true);
     assert!(second.contains("iteration 60 (10 this run)"), "{second}");
+    let log = std::fs::read_to_string(models.join("can/vae_training/log.jsonl")).unwrap();
+    let iterations: Vec<u64> = log
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["iteration"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(
+        iterations,
+        vec![10, 20, 30, 40, 50, 60],
+        "each iteration logged once"
+    );
     // The shipped weights load back as a model.
     let config = sdfest::shape::registry::ModelRegistry::new(&models)
         .config("can")

@@ -329,6 +329,27 @@ fn read_checkpoint(
     Ok((state, adam, meta))
 }
 
+/// Drops log lines past `iteration` (written after the checkpoint a resumed run restarts from), so the log
+/// holds each iteration once.
+fn truncate_log(path: &Path, iteration: u64) -> Result<(), TrainError> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let kept: Vec<&str> = text
+        .lines()
+        .filter(|l| {
+            serde_json::from_str::<LogLine>(l)
+                .map(|x| x.iteration <= iteration)
+                .unwrap_or(false)
+        })
+        .collect();
+    if kept.len() != text.lines().count() {
+        let body: String = kept.iter().map(|l| format!("{l}\n")).collect();
+        std::fs::write(path, body).map_err(io_err("write", path))?;
+    }
+    Ok(())
+}
+
 /// Runs (or resumes) VAE training to `config.iterations`. `progress(iteration, last_log)` after each step.
 pub fn train_vae(
     config: &VaeTrainConfig,
@@ -377,6 +398,7 @@ pub fn train_vae(
             (state, Adam::new(config.learning_rate, &sizes), 0)
         };
     let log_path = config.out.join(LOG_FILE);
+    truncate_log(&log_path, start_iteration)?;
     let mut log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
