@@ -18,6 +18,7 @@
 pub mod eval;
 pub mod fit;
 pub mod geometry;
+pub mod init;
 pub mod io;
 pub mod mesh;
 pub mod render;
