@@ -740,11 +740,12 @@ fn run(cli: Cli) -> Result<()> {
             let q = sdfest::train::quality::vae_quality(&state, &ds, nominal, shapes)
                 .map_err(anyhow::Error::msg)?;
             println!(
-                "{category} VAE ({}) on {} held-out shapes at scale {nominal:.3} m: mean chamfer {:.2} mm, mean F@1cm {:.3} ({} without surface)",
+                "{category} VAE ({}) on {} held-out shapes at scale {nominal:.3} m: mean chamfer {:.2} mm, mean F@1cm {:.3}, mean F@5mm {:.3} ({} without surface)",
                 weights.display(),
                 q.shapes.len(),
                 1e3 * q.mean_chamfer_m,
                 q.mean_fscore_1cm,
+                q.mean_fscore_5mm,
                 q.empty
             );
         }

@@ -11,6 +11,8 @@ use crate::shape::{FastVae, StateDict};
 use crate::synth::dataset::{ShapeDataset, Split, procedural_shape};
 use crate::synth::mesh_sdf::normalization;
 
+/// The stricter F-score threshold reported beside F@1cm, metres.
+pub const STRICT_THRESHOLD_M: f64 = 0.005;
 /// Surface samples per mesh (cpas `num_points`).
 pub const QUALITY_SAMPLES: usize = 10_000;
 
@@ -23,6 +25,8 @@ pub struct ShapeQuality {
     pub chamfer_m: f64,
     /// F-score at 1 cm.
     pub fscore_1cm: f64,
+    /// F-score at 5 mm (stricter: F@1cm saturates for small objects).
+    pub fscore_5mm: f64,
 }
 
 /// Aggregate quality.
@@ -36,6 +40,8 @@ pub struct VaeQuality {
     pub mean_chamfer_m: f64,
     /// Mean F@1cm.
     pub mean_fscore_1cm: f64,
+    /// Mean F@5mm.
+    pub mean_fscore_5mm: f64,
     /// Shapes whose reconstruction had no surface (counted as F = 0).
     pub empty: usize,
 }
@@ -72,17 +78,24 @@ pub fn vae_quality(
                 index: entry.index,
                 chamfer_m: f64::NAN,
                 fscore_1cm: 0.0,
+                fscore_5mm: 0.0,
             });
             continue;
         };
         let rec_points = sample_surface(&rec_mesh, QUALITY_SAMPLES, entry.index + 1)
             .map_err(|e| e.to_string())?;
-        let m = PointMetrics::compute(&gt_points, &rec_points, &[], DistanceScale::Metric)
-            .map_err(|e| e.to_string())?;
+        let m = PointMetrics::compute(
+            &gt_points,
+            &rec_points,
+            &[STRICT_THRESHOLD_M],
+            DistanceScale::Metric,
+        )
+        .map_err(|e| e.to_string())?;
         shapes.push(ShapeQuality {
             index: entry.index,
             chamfer_m: m.symmetric_chamfer,
             fscore_1cm: m.at_1cm.fscore,
+            fscore_5mm: m.thresholds.first().map_or(0.0, |t| t.fscore),
         });
     }
     if shapes.is_empty() {
@@ -97,6 +110,7 @@ pub fn vae_quality(
         nominal_scale_m,
         mean_chamfer_m: finite.iter().sum::<f64>() / finite.len().max(1) as f64,
         mean_fscore_1cm: shapes.iter().map(|s| s.fscore_1cm).sum::<f64>() / shapes.len() as f64,
+        mean_fscore_5mm: shapes.iter().map(|s| s.fscore_5mm).sum::<f64>() / shapes.len() as f64,
         shapes,
         empty,
     })
