@@ -28,6 +28,8 @@ use crate::synth::dataset::{ShapeDataset, Split, shape_seed};
 const PC_RENDER_DISTANCE: f64 = 5.0;
 /// Relative hit threshold of the surface-point render (SPEC §1.3).
 const PC_RENDER_THRESHOLD: f64 = 0.01;
+/// From this iteration on, every checkpoint checks that the decoded mean shape still has a surface.
+const COLLAPSE_CHECK_AFTER: u64 = 1000;
 /// File names inside a run folder.
 const CHECKPOINT_DIR: &str = "checkpoint";
 const LOG_FILE: &str = "log.jsonl";
@@ -68,6 +70,15 @@ pub enum TrainError {
         path: PathBuf,
         /// Why.
         reason: String,
+    },
+    /// The decoder output became constant (dead ReLUs), from which training does not recover.
+    #[error(
+        "training collapsed at iteration {iteration}: the decoded mean shape has no surface (constant output); \
+         delete the run folder and restart with another --seed"
+    )]
+    Collapsed {
+        /// Iteration of the check.
+        iteration: u64,
     },
     /// Invalid settings.
     #[error("invalid setting {name}: {reason}")]
@@ -329,6 +340,24 @@ fn read_checkpoint(
     Ok((state, adam, meta))
 }
 
+/// Whether the decoded mean latent has both signs (a surface).
+fn has_surface(model: &FastVae) -> Result<bool, TrainError> {
+    let sdf = model
+        .decoder()
+        .forward(&[0.0; 8])
+        .map_err(|e| TrainError::Step {
+            iteration: 0,
+            reason: e.to_string(),
+        })?;
+    let (lo, hi) = sdf
+        .values()
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    Ok(lo < 0.0 && hi > 0.0)
+}
+
 /// Drops log lines past `iteration` (written after the checkpoint a resumed run restarts from), so the log
 /// holds each iteration once.
 fn truncate_log(path: &Path, iteration: u64) -> Result<(), TrainError> {
@@ -478,6 +507,9 @@ pub fn train_vae(
             last = Some(line);
         }
         if it % config.checkpoint_every == 0 || it == config.iterations {
+            if it >= COLLAPSE_CHECK_AFTER && !has_surface(&model)? {
+                return Err(TrainError::Collapsed { iteration: it });
+            }
             let meta = CheckpointState {
                 iteration: it,
                 config: config.clone(),
@@ -497,4 +529,24 @@ pub fn train_vae(
         last,
         weights,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn collapse_check_sees_a_shape_without_surface() {
+        // The SPEC §3.6 test weights decode to a field that is positive everywhere (min 0.4765).
+        let dict =
+            crate::shape::checkpoint::deterministic_state_dict(&VaeConfig::default()).unwrap();
+        assert!(!has_surface(&FastVae::from_state_dict(&dict).unwrap()).unwrap());
+        let mug = crate::shape::registry::latest_vae_weights(
+            &Path::new(env!("CARGO_MANIFEST_DIR")).join("models/mug"),
+        )
+        .unwrap();
+        let vae = load_vae_safetensors(mug, &VaeConfig::default(), &Device::flex()).unwrap();
+        let state = vae.to_state_dict(&VaeConfig::default()).unwrap();
+        assert!(has_surface(&FastVae::from_state_dict(&state).unwrap()).unwrap());
+    }
 }
