@@ -106,3 +106,26 @@ fn vae_quality_separates_the_right_category_from_a_wrong_one() {
         "a mug VAE must not fit bottles as well: {bottles:?}"
     );
 }
+
+#[test]
+fn training_is_deterministic_for_a_seed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dataset = tmp.path().join("cans");
+    generate_procedural(ShapeFamily::Can, 16, 1, 5, 64, &dataset, &|_, _| {}).unwrap();
+    let run = |name: &str, seed: u64| {
+        let config = sdfest::train::vae::VaeTrainConfig {
+            dataset: dataset.clone(),
+            out: tmp.path().join(name),
+            iterations: 20,
+            log_every: 10,
+            checkpoint_every: 20,
+            seed,
+            ..Default::default()
+        };
+        let summary = sdfest::train::vae::train_vae(&config, false, &|_, _| {}).unwrap();
+        summary.last.unwrap().total
+    };
+    let (a, b, c) = (run("a", 7), run("b", 7), run("c", 8));
+    assert_eq!(a, b, "same seed, same losses");
+    assert_ne!(a, c, "another seed, other initial weights and batches");
+}

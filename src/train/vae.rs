@@ -253,7 +253,11 @@ fn initial_weights(
             load_pytorch_vae(p, vae_config, device)?
         }
         Some(p) => load_vae_safetensors(p, vae_config, device)?,
-        None => SdfVae::new(vae_config, device).map_err(crate::shape::CheckpointError::from)?,
+        None => {
+            // burn's initializers draw from the device RNG: seed it so a run is reproducible from its seed.
+            device.seed(config.seed);
+            SdfVae::new(vae_config, device).map_err(crate::shape::CheckpointError::from)?
+        }
     };
     Ok(vae.to_state_dict(vae_config)?)
 }
