@@ -16,10 +16,12 @@
 //! frame (x right, y down, z forward); poses are named `target_from_source`.
 
 pub mod eval;
+pub mod export;
 pub mod fit;
 pub mod geometry;
 pub mod init;
 pub mod io;
+pub mod map;
 pub mod mesh;
 pub mod render;
 pub mod segment;

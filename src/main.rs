@@ -32,6 +32,26 @@ enum Command {
         #[command(flatten)]
         input: InputArgs,
     },
+    /// Map a posed RGB-D recording: detect, track, initialize and fit every object; write scene.json and
+    /// the meshes to the output folder.
+    Map(MapArgs),
+    /// Compare a map (scene.json or its run folder) with a ground truth (groundtruth.json or a synthetic
+    /// sequence folder): pose and shape metrics per object; writes metrics.json and metrics.md.
+    Eval {
+        /// scene.json, or the run folder holding it.
+        pred: PathBuf,
+        /// groundtruth.json, or the sequence folder holding it.
+        gt: PathBuf,
+        /// Folder for metrics.json and metrics.md (default: beside the scene file).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Points sampled per mesh for the shape metrics (0 skips them).
+        #[arg(long, default_value_t = sdfest::eval::scene::DEFAULT_POINTS)]
+        points: usize,
+        /// Sampling seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Generate synthetic data: procedural shape datasets, tabletop scenes and sequences.
     #[command(subcommand)]
     Synth(SynthCommand),
@@ -269,6 +289,178 @@ fn parse_family(name: &str) -> Result<sdfest::synth::ShapeFamily> {
     })
 }
 
+/// Options of `sdfest map`.
+#[derive(Args)]
+struct MapArgs {
+    /// An .mcap file or a sequence folder (sdfest, TUM RGB-D, Redwood .log, single RGB-D pair).
+    input: PathBuf,
+    /// Output folder (default: outputs/<input name>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Replace the output folder if it exists.
+    #[arg(long)]
+    force: bool,
+    /// Models folder.
+    #[arg(long, default_value = "models")]
+    models: PathBuf,
+    /// Category of objects found by the embedded detector (default: the best-fitting model per object).
+    #[arg(long)]
+    category: Option<String>,
+    /// Views per object used by the fit.
+    #[arg(long, default_value_t = sdfest::map::MapSettings::default().max_views)]
+    views: usize,
+    /// Which view seeds each object: best (highest SO(3)-grid peak) or first.
+    #[arg(long, default_value = "best", value_parser = ["best", "first"])]
+    init_view: String,
+    /// Orientation prior for every object: it stands upright on the support plane (by default only
+    /// objects found by the embedded detector get it).
+    #[arg(long, conflicts_with = "no_upright")]
+    upright: bool,
+    /// No upright prior, not even for objects found by the embedded detector.
+    #[arg(long)]
+    no_upright: bool,
+    /// Iterations of the joint optimization (SPEC §5.2 default 50).
+    #[arg(long, default_value_t = sdfest::fit::optimize::FitSettings::default().iterations)]
+    iterations: usize,
+    /// Orientation hypotheses refined by a short fit per object (1 = the seed view's best cell only).
+    #[arg(long, default_value_t = sdfest::map::MapSettings::default().hypotheses)]
+    hypotheses: usize,
+    /// Use every N-th frame.
+    #[arg(long, default_value_t = 1)]
+    stride: usize,
+    /// Keep the latent at the mean shape (no shape optimization).
+    #[arg(long)]
+    no_shape_optimization: bool,
+    #[command(flatten)]
+    input_args: InputArgs,
+}
+
+/// Progress bars of the mapping stages.
+struct MapBars {
+    bar: std::sync::Mutex<Option<ProgressBar>>,
+}
+
+impl sdfest::map::MapProgress for MapBars {
+    fn start(&self, stage: &'static str, total: u64) {
+        if let Ok(mut b) = self.bar.lock() {
+            *b = Some(progress_bar(total, stage));
+        }
+    }
+    fn step(&self) {
+        if let Ok(b) = self.bar.lock()
+            && let Some(b) = b.as_ref()
+        {
+            b.inc(1);
+        }
+    }
+    fn finish(&self) {
+        if let Ok(mut b) = self.bar.lock()
+            && let Some(b) = b.take()
+        {
+            b.finish_and_clear();
+        }
+    }
+}
+
+fn run_map(args: MapArgs) -> Result<()> {
+    use sdfest::map::{InitView, MapSettings};
+    let started = std::time::Instant::now();
+    let mut options = args.input_args.read_options()?;
+    // Frames without a pose are skipped by the pipeline (a lone unposed frame defines the world).
+    if options.missing_pose == MissingPose::Skip {
+        options.missing_pose = MissingPose::Keep;
+    }
+    let out = match args.out {
+        Some(o) => o,
+        None => {
+            let stem = args
+                .input
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "map".into());
+            PathBuf::from("outputs").join(stem)
+        }
+    };
+    let run_dir = sdfest::export::RunDir::create(&out, args.force)?;
+    let sequence = sdfest::io::Sequence::open(&args.input, &options)
+        .with_context(|| format!("opening {}", args.input.display()))?;
+    let defaults = MapSettings::default();
+    let settings = MapSettings {
+        max_views: args.views,
+        init_view: if args.init_view == "first" {
+            InitView::First
+        } else {
+            InitView::Best
+        },
+        upright: if args.upright {
+            sdfest::map::UprightPrior::Always
+        } else if args.no_upright {
+            sdfest::map::UprightPrior::Off
+        } else {
+            sdfest::map::UprightPrior::Detected
+        },
+        category: args.category,
+        hypotheses: args.hypotheses,
+        frame_stride: args.stride,
+        fit: sdfest::fit::optimize::FitSettings {
+            iterations: args.iterations,
+            shape_optimization: !args.no_shape_optimization,
+            ..defaults.fit
+        },
+        ..defaults
+    };
+    let registry = sdfest::shape::registry::ModelRegistry::new(&args.models);
+    let bars = MapBars {
+        bar: std::sync::Mutex::new(None),
+    };
+    let mut result = sdfest::map::map_sequence(&sequence, &registry, &settings, &bars)
+        .with_context(|| format!("mapping {}", args.input.display()))?;
+    sdfest::export::write_map(run_dir.path(), &mut result, &args.input.display().to_string())?;
+    let dest = run_dir.commit()?;
+    let mut text = String::new();
+    text += &format!(
+        "mapped {} ({} frames, {} tracks): {} objects\n",
+        args.input.display(),
+        result.frames,
+        result.tracks,
+        result.objects.len()
+    );
+    for o in &result.objects {
+        let p = o.fit.state.world_from_object.isometry.translation.vector;
+        let used = o.fit.residuals.iter().filter(|r| !r.dropped).count();
+        text += &format!(
+            "  {:<8} track {:>2}  at ({:+.3}, {:+.3}, {:+.3}) m  scale {:.3} m  score {:.2}  views {}/{}\n",
+            o.category,
+            o.track_id,
+            p.x,
+            p.y,
+            p.z,
+            o.fit.state.world_from_object.scale,
+            o.fit.score,
+            used,
+            o.fit.residuals.len()
+        );
+    }
+    for s in &result.skipped {
+        text += &format!("  skipped track {}: {}\n", s.track_id, s.reason);
+    }
+    for w in &result.warnings {
+        text += &format!("  warning: {w}\n");
+    }
+    let t = &result.timings;
+    text += &format!(
+        "time: detect {:.2} s, track {:.2} s, init {:.2} s, fit {:.2} s, export {:.2} s (total {:.2} s)\n",
+        t.detect_s,
+        t.track_s,
+        t.init_s,
+        t.fit_s,
+        t.export_s,
+        started.elapsed().as_secs_f64()
+    );
+    text += &format!("wrote {}/scene.json and objects/*.obj\n", dest.display());
+    emit(&text)
+}
+
 /// Options for reading a recording.
 #[derive(Args, Clone)]
 struct InputArgs {
@@ -398,6 +590,56 @@ fn main() -> std::process::ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Map(args) => run_map(args)?,
+        Command::Eval {
+            pred,
+            gt,
+            out,
+            points,
+            seed,
+        } => {
+            let scene_path = if pred.is_dir() {
+                pred.join(sdfest::export::SCENE_FILE)
+            } else {
+                pred.clone()
+            };
+            let gt_path = if gt.is_dir() {
+                gt.join("groundtruth.json")
+            } else {
+                gt.clone()
+            };
+            let scene = sdfest::export::SceneFile::read(&scene_path)?;
+            let truth = sdfest::synth::groundtruth::GroundTruth::read(&gt_path)?;
+            let dir_of = |p: &std::path::Path| {
+                p.parent()
+                    .map(|d| d.to_path_buf())
+                    .unwrap_or_else(|| PathBuf::from("."))
+            };
+            let evaluation = sdfest::eval::scene::evaluate_scene(
+                &scene,
+                &dir_of(&scene_path),
+                &truth,
+                &dir_of(&gt_path),
+                points,
+                seed,
+            );
+            let out = out.unwrap_or_else(|| dir_of(&scene_path));
+            std::fs::create_dir_all(&out)
+                .with_context(|| format!("creating {}", out.display()))?;
+            let json = out.join("metrics.json");
+            let md = out.join("metrics.md");
+            let markdown = evaluation.to_markdown();
+            sdfest::io::write_atomically(&json, |tmp| {
+                std::fs::write(tmp, serde_json::to_string_pretty(&evaluation).unwrap_or_default())
+            })?;
+            sdfest::io::write_atomically(&md, |tmp| std::fs::write(tmp, &markdown))?;
+            let mut text = markdown;
+            for w in &evaluation.warnings {
+                text += &format!("warning: {w}\n");
+            }
+            text += &format!("wrote {} and {}\n", json.display(), md.display());
+            emit(&text)?;
+        }
         Command::Inspect { path, json, input } => {
             let options = input.read_options()?;
             let bar = progress_bar(0, "frames");

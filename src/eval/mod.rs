@@ -19,6 +19,7 @@ mod error;
 pub mod metrics;
 pub mod pose;
 pub mod sampling;
+pub mod scene;
 
 pub use aggregate::{CellCounts, CorrectnessCounts};
 pub use error::EvalError;

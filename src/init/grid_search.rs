@@ -34,6 +34,8 @@ pub struct ViewEstimate {
     pub peak: f64,
     /// Mean |SDF| of the points at the best cell, metres.
     pub best_loss_m: f64,
+    /// Best position of every cell (camera frame, metres): the centroid pushed back along the ray.
+    pub positions: Vec<Point3<f64>>,
 }
 
 /// Errors of the grid search.
@@ -132,5 +134,6 @@ pub fn initialize_view(
         best_cell,
         peak,
         best_loss_m: losses[best_cell],
+        positions,
     })
 }

@@ -207,10 +207,16 @@ fn mug(rng: &mut impl Rng) -> TriangleMesh {
     mesh
 }
 
+/// Bowl wall thickness as a fraction of the rim radius (6–10 % gives 3.6–10.5 mm).
+const BOWL_WALL_FRACTION: (f64, f64) = (0.06, 0.1);
+
 fn bowl(rng: &mut impl Rng) -> TriangleMesh {
     let radius = u(rng, 0.06, 0.105);
     let height = radius * u(rng, 0.45, 0.85);
-    let wall = u(rng, 0.003, 0.008);
+    // Relative to the radius, as thick as a mug's wall relative to its size: a bowl wall thinner than about
+    // one grid cell (3 mm at the largest bowls) vanishes from the 64³ SDF, and a VAE trained on 3–8 mm walls
+    // reached only F@1cm 0.64 on held-out bowls.
+    let wall = radius * u(rng, BOWL_WALL_FRACTION.0, BOWL_WALL_FRACTION.1);
     let base_r = radius * u(rng, 0.3, 0.6);
     // Curvature: control point between a cone (straight) and a round bowl.
     let roundness = u(rng, 0.0, 1.0);

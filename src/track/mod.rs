@@ -9,7 +9,7 @@ pub mod hungarian;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Isometry3, Point3};
 
-use crate::io::Frame;
+use crate::io::{DepthImage, Frame, LabelImage};
 use crate::segment::FrameDetections;
 
 /// Settings of the association (metres unless noted).
@@ -130,6 +130,33 @@ fn subsample(points: Vec<Point3<f64>>, max: usize) -> Vec<Point3<f64>> {
         .collect()
 }
 
+/// Pixels (row-major index, depth in metres) of the detections `labels` in `label_image` that an object's
+/// view keeps: valid depth within the far field, and within `depth_outlier` of the view's median depth
+/// (background seen through the mask edges is dropped). The same cleaning serves association and fitting.
+pub fn clean_view_pixels(
+    depth: &DepthImage,
+    label_image: &LabelImage,
+    labels: &[u16],
+    s: &TrackerSettings,
+) -> Vec<(u32, f64)> {
+    let mut pixels: Vec<(u32, f64)> = label_image
+        .data
+        .iter()
+        .zip(&depth.data)
+        .enumerate()
+        .filter(|(_, (l, d))| labels.contains(l) && **d > 0.0 && (**d as f64) <= s.far_field)
+        .map(|(i, (_, d))| (i as u32, *d as f64))
+        .collect();
+    if pixels.is_empty() {
+        return pixels;
+    }
+    let mut depths: Vec<f64> = pixels.iter().map(|p| p.1).collect();
+    let mid = depths.len() / 2;
+    let median = *depths.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
+    pixels.retain(|p| (p.1 - median).abs() <= s.depth_outlier);
+    pixels
+}
+
 /// Lifts each detection of a frame to world points (far field, median-depth outlier rejection).
 fn lift(
     frame: &Frame,
@@ -142,25 +169,10 @@ fn lift(
         .detections
         .iter()
         .filter_map(|d| {
-            let mut pixels: Vec<(u32, f64)> = detections
-                .labels
-                .data
-                .iter()
-                .enumerate()
-                .filter(|(i, l)| {
-                    **l == d.label
-                        && frame.depth.data[*i] > 0.0
-                        && (frame.depth.data[*i] as f64) <= s.far_field
-                })
-                .map(|(i, _)| (i as u32, frame.depth.data[i] as f64))
-                .collect();
+            let pixels = clean_view_pixels(&frame.depth, &detections.labels, &[d.label], s);
             if pixels.len() < s.min_points {
                 return None;
             }
-            let mut depths: Vec<f64> = pixels.iter().map(|p| p.1).collect();
-            let mid = depths.len() / 2;
-            let median = *depths.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
-            pixels.retain(|p| (p.1 - median).abs() <= s.depth_outlier);
             let mask: Vec<u32> = pixels.iter().map(|p| p.0).collect();
             let points: Vec<Point3<f64>> = pixels
                 .iter()
@@ -242,15 +254,51 @@ fn compatible(a: &Option<String>, b: &Option<String>) -> bool {
 /// Associates the detections of all frames into tracks. `frames` and `detections` are in the same order;
 /// frames without a pose are skipped.
 pub fn associate(frames: &[(Frame, FrameDetections)], settings: &TrackerSettings) -> Vec<Track> {
-    let mut tracks: Vec<Track> = Vec::new();
+    let mut tracker = Tracker::new(*settings);
     for (frame, dets) in frames {
+        tracker.push(frame, dets);
+    }
+    tracker.finish()
+}
+
+/// Incremental association: frames are pushed one at a time (in sequence order), so a long recording never
+/// has to be held in memory; [`Tracker::finish`] merges and filters the tracks.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    settings: TrackerSettings,
+    tracks: Vec<Track>,
+}
+
+impl Tracker {
+    /// An empty tracker.
+    pub fn new(settings: TrackerSettings) -> Self {
+        Self {
+            settings,
+            tracks: Vec::new(),
+        }
+    }
+
+    /// Tracks so far (before merging).
+    pub fn len(&self) -> usize {
+        self.tracks.len()
+    }
+
+    /// Whether no track was started yet.
+    pub fn is_empty(&self) -> bool {
+        self.tracks.is_empty()
+    }
+
+    /// Assigns the detections of one frame; a frame without a pose is ignored.
+    pub fn push(&mut self, frame: &Frame, dets: &FrameDetections) {
+        let settings = &self.settings;
+        let tracks = &mut self.tracks;
         let Some(world_from_camera) = frame.world_from_camera else {
-            continue;
+            return;
         };
         let camera_from_world = world_from_camera.inverse();
         let lifted = lift(frame, dets, &world_from_camera, settings);
         if lifted.is_empty() {
-            continue;
+            return;
         }
         let trees: Vec<ImmutableKdTree<f64, 3>> =
             tracks.iter().map(|t| tree_of(&t.points)).collect();
@@ -307,17 +355,22 @@ pub fn associate(frames: &[(Frame, FrameDetections)], settings: &TrackerSettings
                 });
             }
         }
-        for t in &mut tracks {
+        for t in tracks.iter_mut() {
             t.category = majority(&t.categories);
         }
     }
-    let mut tracks = merge_overlapping(tracks, settings);
-    tracks.retain(|t| t.views.len() >= settings.min_views);
-    for (id, t) in tracks.iter_mut().enumerate() {
-        t.id = id;
-        t.views.sort_by_key(|v| v.frame);
+
+    /// Merges tracks that overlap in 3D, drops those seen in too few frames and numbers the rest.
+    pub fn finish(self) -> Vec<Track> {
+        let settings = &self.settings;
+        let mut tracks = merge_overlapping(self.tracks, settings);
+        tracks.retain(|t| t.views.len() >= settings.min_views);
+        for (id, t) in tracks.iter_mut().enumerate() {
+            t.id = id;
+            t.views.sort_by_key(|v| v.frame);
+        }
+        tracks
     }
-    tracks
 }
 
 fn majority(categories: &[String]) -> Option<String> {

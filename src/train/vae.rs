@@ -73,7 +73,7 @@ pub enum TrainError {
     },
     /// The decoder output became constant (dead ReLUs), from which training does not recover.
     #[error(
-        "training collapsed at iteration {iteration}: the decoded mean shape has no surface (constant output); \
+        "training collapsed at iteration {iteration}: the decoder output is constant (dead ReLUs); \
          delete the run folder and restart with another --seed"
     )]
     Collapsed {
@@ -345,22 +345,30 @@ fn read_checkpoint(
 }
 
 /// Whether the decoded mean latent has both signs (a surface).
-fn has_surface(model: &FastVae) -> Result<bool, TrainError> {
+fn is_alive(model: &FastVae, target: &SdfGrid) -> Result<bool, TrainError> {
+    let step_err = |e: String| TrainError::Step {
+        iteration: 0,
+        reason: e,
+    };
+    // The reconstruction of a training shape, not the decoded latent 0: before the KL term pulls the
+    // codes to the prior, latent 0 can lie where every ReLU is off without anything being wrong.
+    let (mean, _) = model.encode(target).map_err(|e| step_err(e.to_string()))?;
     let sdf = model
         .decoder()
-        .forward(&[0.0; 8])
-        .map_err(|e| TrainError::Step {
-            iteration: 0,
-            reason: e.to_string(),
-        })?;
+        .forward(&mean)
+        .map_err(|e| step_err(e.to_string()))?;
     let (lo, hi) = sdf
         .values()
         .iter()
         .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
             (a.min(v), b.max(v))
         });
-    Ok(lo < 0.0 && hi > 0.0)
+    // A collapsed decoder (dead ReLUs) outputs one value everywhere whatever its input.
+    Ok(hi - lo > COLLAPSE_SPREAD)
 }
+
+/// Spread (max − min, normalized units) of the decoded mean shape below which the decoder has collapsed.
+const COLLAPSE_SPREAD: f32 = 1e-3;
 
 /// Drops log lines past `iteration` (written after the checkpoint a resumed run restarts from), so the log
 /// holds each iteration once.
@@ -511,7 +519,7 @@ pub fn train_vae(
             last = Some(line);
         }
         if it % config.checkpoint_every == 0 || it == config.iterations {
-            if it >= COLLAPSE_CHECK_AFTER && !has_surface(&model)? {
+            if it >= COLLAPSE_CHECK_AFTER && !is_alive(&model, &targets[picks[0]])? {
                 return Err(TrainError::Collapsed { iteration: it });
             }
             let meta = CheckpointState {
@@ -540,17 +548,24 @@ mod tests {
     use super::*;
 
     #[test]
-    fn collapse_check_sees_a_shape_without_surface() {
-        // The SPEC §3.6 test weights decode to a field that is positive everywhere (min 0.4765).
-        let dict =
+    fn collapse_check_sees_a_constant_decoder() {
+        // Dead ReLUs after the last fc layer: zero the weights of the layer before the convs, so every
+        // voxel sees the same input and the output is one constant.
+        let mut dict =
             crate::shape::checkpoint::deterministic_state_dict(&VaeConfig::default()).unwrap();
-        assert!(!has_surface(&FastVae::from_state_dict(&dict).unwrap()).unwrap());
+        for e in &mut dict.entries {
+            if e.key.starts_with("decoder._fc_layers.2.") {
+                e.values.iter_mut().for_each(|v| *v = 0.0);
+            }
+        }
+        let sphere = SdfGrid::from_fn(64, |p| p.coords.norm() - 0.5);
+        assert!(!is_alive(&FastVae::from_state_dict(&dict).unwrap(), &sphere).unwrap());
         let mug = crate::shape::registry::latest_vae_weights(
             &Path::new(env!("CARGO_MANIFEST_DIR")).join("models/mug"),
         )
         .unwrap();
         let vae = load_vae_safetensors(mug, &VaeConfig::default(), &Device::flex()).unwrap();
         let state = vae.to_state_dict(&VaeConfig::default()).unwrap();
-        assert!(has_surface(&FastVae::from_state_dict(&state).unwrap()).unwrap());
+        assert!(is_alive(&FastVae::from_state_dict(&state).unwrap(), &sphere).unwrap());
     }
 }

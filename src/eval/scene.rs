@@ -1,0 +1,314 @@
+//! A map's `scene.json` against a synthetic `groundtruth.json`: objects are matched by category and
+//! nearest position (Hungarian assignment, gated); matched pairs get the pose errors of SPEC §7 (world
+//! frame) and, when both meshes can be read, the posed point metrics at 1 cm; the rest count as misses and
+//! false positives.
+
+use std::path::Path;
+
+use nalgebra::{Isometry3, Point3};
+use serde::{Deserialize, Serialize};
+
+use super::metrics::PointMetrics;
+use super::pose::{AxisAngle, PoseErrors, SymmetryAxis};
+use super::sampling::sample_surface;
+use crate::export::SceneFile;
+use crate::synth::groundtruth::GroundTruth;
+use crate::track::hungarian;
+
+/// Predictions farther than this from a ground-truth object of their category are not matched to it,
+/// metres.
+pub const MATCH_RADIUS_M: f64 = 0.15;
+/// The paper's named correctness criteria (SPEC §7).
+pub const NAMED_CRITERIA: [(&str, super::Thresholds); 4] = [
+    ("10° 2 cm", super::pose::CORRECT_10DEG_2CM),
+    ("5° 1 cm", super::pose::CORRECT_5DEG_1CM),
+    ("10° 2 cm F@1cm ≥ 0.6", super::pose::CORRECT_10DEG_2CM_F06),
+    ("5° 1 cm F@1cm ≥ 0.8", super::pose::CORRECT_5DEG_1CM_F08),
+];
+/// Points sampled per mesh for the shape metrics (SPEC §7: 10,000).
+pub const DEFAULT_POINTS: usize = 10_000;
+
+/// One matched pair.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MatchedPair {
+    /// Ground-truth object id.
+    pub gt_id: u16,
+    /// Predicted track id.
+    pub track_id: usize,
+    /// Category.
+    pub category: String,
+    /// Position error, metres.
+    pub position_error_m: f64,
+    /// Orientation error (symmetry-aware for bottle, bowl, can), degrees.
+    pub orientation_error_deg: f64,
+    /// Ratio of predicted to true SDF scale.
+    pub scale_ratio: f64,
+    /// Posed point metrics at 1 cm, if both meshes were available.
+    pub shape: Option<ShapeMetrics>,
+}
+
+/// Shape metrics of a matched pair (posed point sets, metres).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ShapeMetrics {
+    /// Symmetric chamfer distance (mean of accuracy and completeness), metres.
+    pub chamfer_m: f64,
+    /// Mean accuracy, metres.
+    pub accuracy_m: f64,
+    /// Mean completeness, metres.
+    pub completeness_m: f64,
+    /// Precision at 1 cm.
+    pub precision_1cm: f64,
+    /// Recall at 1 cm.
+    pub recall_1cm: f64,
+    /// F-score at 1 cm.
+    pub fscore_1cm: f64,
+}
+
+/// An unmatched object.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Unmatched {
+    /// Ground-truth id or track id.
+    pub id: usize,
+    /// Category.
+    pub category: String,
+}
+
+/// The comparison of one scene.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneEvaluation {
+    /// Matched pairs.
+    pub matched: Vec<MatchedPair>,
+    /// Ground-truth objects without a prediction.
+    pub missed: Vec<Unmatched>,
+    /// Predictions without a ground-truth object.
+    pub false_positives: Vec<Unmatched>,
+    /// Warnings (meshes that could not be read).
+    pub warnings: Vec<String>,
+}
+
+impl SceneEvaluation {
+    /// The pose errors of each matched pair (with its F-score when computed), for the aggregate tables.
+    pub fn pose_errors(&self) -> Vec<(String, PoseErrors)> {
+        self.matched
+            .iter()
+            .map(|m| {
+                let e = PoseErrors {
+                    position_m: m.position_error_m,
+                    orientation_rad: m.orientation_error_deg.to_radians(),
+                    fscore: m.shape.map(|s| s.fscore_1cm),
+                };
+                (m.category.clone(), e)
+            })
+            .collect()
+    }
+}
+
+fn load_posed_points(
+    path: &Path,
+    pose: &Isometry3<f64>,
+    scale: f64,
+    n: usize,
+    seed: u64,
+) -> Result<Vec<Point3<f64>>, String> {
+    let mesh = crate::mesh::io::load_mesh(path).map_err(|e| e.to_string())?;
+    let pts = sample_surface(&mesh, n, seed).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(pts.into_iter().map(|p| pose * (p * scale)).collect())
+}
+
+/// Compares `scene` (its meshes relative to `scene_dir`) with `gt` (meshes relative to `gt_dir`).
+/// `points` per mesh for the shape metrics (0 skips them); `seed` makes the sampling reproducible.
+pub fn evaluate_scene(
+    scene: &SceneFile,
+    scene_dir: &Path,
+    gt: &GroundTruth,
+    gt_dir: &Path,
+    points: usize,
+    seed: u64,
+) -> SceneEvaluation {
+    let (n, m) = (gt.objects.len(), scene.objects.len());
+    let mut warnings = Vec::new();
+    // Cost: distance for same-category pairs within the gate; the "no match" columns cost the gate.
+    let cols = m + n;
+    let mut costs = vec![f64::INFINITY; n * cols];
+    for (i, g) in gt.objects.iter().enumerate() {
+        let gp = g.world_from_object.translation;
+        for (j, p) in scene.objects.iter().enumerate() {
+            let pp = p.world_from_object.translation;
+            let d = ((gp[0] - pp[0]).powi(2) + (gp[1] - pp[1]).powi(2) + (gp[2] - pp[2]).powi(2))
+                .sqrt();
+            costs[i * cols + j] = if p.category == g.category && d <= MATCH_RADIUS_M {
+                d
+            } else {
+                1e6
+            };
+        }
+        for k in 0..n {
+            costs[i * cols + m + k] = if k == i { MATCH_RADIUS_M } else { 1e6 };
+        }
+    }
+    let assignment = if n > 0 {
+        hungarian::assign(&costs, n, cols)
+    } else {
+        Vec::new()
+    };
+    let mut matched = Vec::new();
+    let mut missed = Vec::new();
+    let mut used = vec![false; m];
+    for (i, g) in gt.objects.iter().enumerate() {
+        let j = assignment[i];
+        if j >= m || costs[i * cols + j] > MATCH_RADIUS_M {
+            missed.push(Unmatched {
+                id: g.id as usize,
+                category: g.category.clone(),
+            });
+            continue;
+        }
+        used[j] = true;
+        let p = &scene.objects[j];
+        let (Some(gt_pose), Some(pred_pose)) = (
+            g.world_from_object.to_isometry(),
+            p.world_from_object.to_isometry(),
+        ) else {
+            continue;
+        };
+        let errors = PoseErrors::new(
+            &gt_pose,
+            &pred_pose,
+            SymmetryAxis::for_category(&g.category).unwrap_or(SymmetryAxis::Asymmetric),
+            AxisAngle::Robust,
+        );
+        let shape = if points > 0 {
+            let gt_points = load_posed_points(&gt_dir.join(&g.mesh), &gt_pose, 1.0, points, seed);
+            let pred_points = match &p.mesh {
+                Some(mesh) => load_posed_points(
+                    &scene_dir.join(mesh),
+                    &pred_pose,
+                    1.0,
+                    points,
+                    seed.wrapping_add(1),
+                ),
+                None => Err(format!("track {}: no mesh in the scene file", p.track_id)),
+            };
+            match (gt_points, pred_points) {
+                (Ok(a), Ok(b)) => match PointMetrics::compute(
+                    &a,
+                    &b,
+                    &[super::FSCORE_THRESHOLD_M],
+                    super::DistanceScale::Metric,
+                ) {
+                    Ok(pm) => pm.at(super::FSCORE_THRESHOLD_M).map(|t| ShapeMetrics {
+                        chamfer_m: pm.symmetric_chamfer,
+                        accuracy_m: pm.mean_accuracy,
+                        completeness_m: pm.mean_completeness,
+                        precision_1cm: t.precision,
+                        recall_1cm: t.recall,
+                        fscore_1cm: t.fscore,
+                    }),
+                    Err(e) => {
+                        warnings.push(format!("object {}: {e}", g.id));
+                        None
+                    }
+                },
+                (Err(e), _) | (_, Err(e)) => {
+                    warnings.push(format!("object {}: shape metrics skipped: {e}", g.id));
+                    None
+                }
+            }
+        } else {
+            None
+        };
+        matched.push(MatchedPair {
+            gt_id: g.id,
+            track_id: p.track_id,
+            category: g.category.clone(),
+            position_error_m: errors.position_m,
+            orientation_error_deg: errors.orientation_deg(),
+            scale_ratio: p.scale_m / g.scale,
+            shape,
+        });
+    }
+    let false_positives = scene
+        .objects
+        .iter()
+        .zip(&used)
+        .filter(|(_, u)| !**u)
+        .map(|(p, _)| Unmatched {
+            id: p.track_id,
+            category: p.category.clone(),
+        })
+        .collect();
+    SceneEvaluation {
+        matched,
+        missed,
+        false_positives,
+        warnings,
+    }
+}
+
+impl SceneEvaluation {
+    /// Fraction of ground-truth objects that were found and meet `thresholds` (misses count as wrong).
+    pub fn correct_fraction(&self, thresholds: &super::Thresholds) -> f64 {
+        let total = self.matched.len() + self.missed.len();
+        if total == 0 {
+            return 0.0;
+        }
+        let ok = self
+            .pose_errors()
+            .iter()
+            .filter(|(_, e)| super::correct(e, thresholds).unwrap_or(false))
+            .count();
+        ok as f64 / total as f64
+    }
+
+    /// A Markdown report: one row per matched object, then misses, false positives and the correct
+    /// fractions of the paper's criteria.
+    pub fn to_markdown(&self) -> String {
+        let mut s = String::from(
+            "| GT | track | category | position error (mm) | orientation error (°) | scale ratio | CD (mm) | P@1cm | R@1cm | F@1cm |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        );
+        for m in &self.matched {
+            let shape = m.shape.map_or("| – | – | – | – |".to_string(), |x| {
+                format!(
+                    "| {:.1} | {:.3} | {:.3} | {:.3} |",
+                    x.chamfer_m * 1e3,
+                    x.precision_1cm,
+                    x.recall_1cm,
+                    x.fscore_1cm
+                )
+            });
+            s += &format!(
+                "| {} | {} | {} | {:.1} | {:.1} | {:.3} {}\n",
+                m.gt_id,
+                m.track_id,
+                m.category,
+                m.position_error_m * 1e3,
+                m.orientation_error_deg,
+                m.scale_ratio,
+                shape
+            );
+        }
+        s += "\n";
+        for (what, list) in [
+            ("missed", &self.missed),
+            ("false positives", &self.false_positives),
+        ] {
+            let names: Vec<String> = list
+                .iter()
+                .map(|u| format!("{} {}", u.category, u.id))
+                .collect();
+            s += &format!(
+                "{what}: {}\n",
+                if names.is_empty() {
+                    "none".into()
+                } else {
+                    names.join(", ")
+                }
+            );
+        }
+        s += "\n| criterion | correct |\n|---|---|\n";
+        for (name, t) in NAMED_CRITERIA {
+            s += &format!("| {name} | {:.3} |\n", self.correct_fraction(&t));
+        }
+        s
+    }
+}

@@ -1,0 +1,194 @@
+//! `scene.json`: the fitted objects of a map in the world frame, machine-readable and versioned. `sdfest
+//! eval` reads it; evaluation scripts can too.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::synth::groundtruth::PoseRecord;
+
+/// Schema identifier written in every file.
+pub const SCENE_SCHEMA: &str = "sdfest.scene";
+/// Schema version this build writes and reads.
+pub const SCENE_VERSION: u32 = 1;
+
+/// Residuals of one view at the final fit.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ViewResidualRecord {
+    /// Frame index (0-based, among the posed frames of the recording).
+    pub frame: usize,
+    /// Depth L1 over the pixels valid in both the observed and the rendered depth, metres.
+    pub depth_loss_m: f64,
+    /// Mean |SDF| of the observed points, metres.
+    pub sdf_loss_m: f64,
+    /// Fraction of observed pixels with |D − D̂|/D < 0.03.
+    pub inlier_fraction: Option<f64>,
+    /// Whether the view was dropped as an outlier before the final refinement.
+    pub dropped: bool,
+}
+
+/// How the track was initialized.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InitRecord {
+    /// Initializer (`grid_search` or `network`).
+    pub method: String,
+    /// Frame of the view that seeded the track.
+    pub seed_frame: usize,
+    /// Peak SO(3)-grid probability of that view.
+    pub peak_probability: f64,
+    /// Orientation hypotheses refined by a short fit.
+    pub hypotheses: usize,
+}
+
+/// Wall time spent on one object, seconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ObjectTimings {
+    /// Initialization (grid scores and hypotheses).
+    pub init_s: f64,
+    /// Joint optimization (all passes).
+    pub fit_s: f64,
+}
+
+/// One fitted object.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneObject {
+    /// Track id (0-based).
+    pub track_id: usize,
+    /// Category name.
+    pub category: String,
+    /// Pose of the object's canonical frame (y up, centred on the SDF grid) in the world, metres.
+    pub world_from_object: PoseRecord,
+    /// SDF scale: half the side of the normalized SDF cube, metres.
+    pub scale_m: f64,
+    /// Latent shape code of the category's VAE.
+    pub latent: Vec<f32>,
+    /// Size of the fitted mesh's bounding box in the object frame (x, y, z), metres.
+    pub extents_m: [f64; 3],
+    /// The fitted mesh (OBJ, object frame, metres), relative to the scene file's folder.
+    pub mesh: Option<String>,
+    /// Fit quality in [0, 1]: the mean inlier fraction of the views used.
+    pub score: f64,
+    /// Frames of the views used in the final fit.
+    pub views_used: Vec<usize>,
+    /// Per-view residuals of all selected views (dropped ones included, marked).
+    pub residuals: Vec<ViewResidualRecord>,
+    /// Weighted total loss of the last iteration.
+    pub final_loss: f64,
+    /// Initialization.
+    pub init: InitRecord,
+    /// Time spent.
+    pub timings: ObjectTimings,
+}
+
+/// A track that produced no object, and why.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SkippedTrack {
+    /// Track id.
+    pub track_id: usize,
+    /// Category, if known.
+    pub category: Option<String>,
+    /// Why it was left out.
+    pub reason: String,
+}
+
+/// Wall time per pipeline stage, seconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct StageTimings {
+    /// Reading frames and detecting objects.
+    pub detect_s: f64,
+    /// Associating detections into tracks (inside the detection loop; the merge at the end).
+    pub track_s: f64,
+    /// Initialization of all tracks.
+    pub init_s: f64,
+    /// Joint optimization of all tracks.
+    pub fit_s: f64,
+    /// Meshing and export.
+    pub export_s: f64,
+}
+
+/// `scene.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneFile {
+    /// Always [`SCENE_SCHEMA`].
+    pub schema: String,
+    /// Always [`SCENE_VERSION`] for files this build writes.
+    pub version: u32,
+    /// The recording mapped.
+    pub source: String,
+    /// Frames read (posed frames, after the stride).
+    pub frames: usize,
+    /// Unit up direction of the world frame, if a support plane was found.
+    pub up: Option<[f64; 3]>,
+    /// Fitted objects.
+    pub objects: Vec<SceneObject>,
+    /// Tracks left out (diverged, empty mesh, ...).
+    pub skipped: Vec<SkippedTrack>,
+    /// Time per stage.
+    pub timings: StageTimings,
+}
+
+/// Errors reading `scene.json`.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneFileError {
+    /// The file cannot be read.
+    #[error("cannot read {}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// Not a valid scene file.
+    #[error("{}: {reason}", path.display())]
+    Invalid {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        reason: String,
+    },
+}
+
+impl SceneFile {
+    /// Reads and validates a `scene.json`.
+    pub fn read(path: &Path) -> Result<Self, SceneFileError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SceneFileError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let invalid = |reason: String| SceneFileError::Invalid {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let scene: SceneFile =
+            serde_json::from_str(&text).map_err(|e| invalid(format!("not a scene file: {e}")))?;
+        if scene.schema != SCENE_SCHEMA {
+            return Err(invalid(format!(
+                "schema '{}' (expected '{SCENE_SCHEMA}')",
+                scene.schema
+            )));
+        }
+        if scene.version != SCENE_VERSION {
+            return Err(invalid(format!(
+                "version {} (this build reads {SCENE_VERSION})",
+                scene.version
+            )));
+        }
+        for o in &scene.objects {
+            if o.world_from_object.to_isometry().is_none()
+                || !(o.scale_m > 0.0 && o.scale_m.is_finite())
+            {
+                return Err(invalid(format!(
+                    "object {} ({}): invalid pose or scale",
+                    o.track_id, o.category
+                )));
+            }
+        }
+        Ok(scene)
+    }
+
+    /// Serializes to pretty JSON.
+    pub fn to_json(&self) -> String {
+        // Plain data with finite floats: serialization cannot fail.
+        serde_json::to_string_pretty(self).unwrap_or_default()
+    }
+}

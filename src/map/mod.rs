@@ -1,0 +1,612 @@
+//! The mapping pipeline (`sdfest map`): a posed RGB-D [`Sequence`] in, fitted objects in the world frame
+//! out. Stages: detections per frame (the recording's instance masks, else the embedded support-plane
+//! detector), association into tracks, view selection, initialization from the best view, joint multi-view
+//! optimization (rayon across tracks), outlier-view rejection and a final refinement.
+//!
+//! [`map_sequence`] is the library entry point; the CLI adds progress bars and writes the outputs.
+
+pub mod models;
+pub mod object;
+pub mod views;
+
+use std::collections::{BTreeMap, HashMap};
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Vector3};
+use rayon::prelude::*;
+
+use crate::export::scene_json::{SceneFile, SceneObject, SkippedTrack, StageTimings};
+use crate::fit::optimize::{FitSettings, FitView};
+use crate::geometry::So3Grid;
+use crate::io::{DepthImage, Frame, LabelImage, Sequence, SequenceError};
+use crate::segment::{DetectorSettings, FrameDetections, detect_on_support, from_masks};
+use crate::synth::groundtruth::PoseRecord;
+use crate::track::{Track, Tracker, TrackerSettings, clean_view_pixels};
+pub use models::{CategoryModel, ModelError};
+pub use object::{ObjectFit, ObservedView, fit_track};
+pub use views::{ViewCandidate, select_views};
+
+/// Frames read and detected in parallel per batch (then associated in order).
+const DETECTION_BATCH: usize = 8;
+/// Frames the support plane is estimated from when the recording has masks and `upright` is asked for.
+const UP_FRAMES: usize = 3;
+/// Smallest number of valid depth pixels of a view that is fitted.
+pub const MIN_VIEW_PIXELS: usize = 50;
+
+/// Which view seeds a track (SPEC §5.2 `init_view`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InitView {
+    /// The view whose SO(3)-grid probability peaks highest.
+    Best,
+    /// The first selected view.
+    First,
+}
+
+/// When the orientation prior "the object stands upright on the support plane" is applied.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UprightPrior {
+    /// Never.
+    Off,
+    /// For objects found by the embedded detector, which by construction stand on the support plane
+    /// (the default).
+    Detected,
+    /// For every object (`--upright`); for recordings with masks the plane is fitted to a few frames.
+    Always,
+}
+
+/// Settings of the pipeline.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MapSettings {
+    /// Embedded detector (frames without masks).
+    pub detector: DetectorSettings,
+    /// Association.
+    pub tracker: TrackerSettings,
+    /// Views per track used by the fit (K).
+    pub max_views: usize,
+    /// Which view seeds the track.
+    pub init_view: InitView,
+    /// Multiply the grid probabilities by an upright prior from the support plane's normal (SPEC §5.2
+    /// prior, without retraining).
+    pub upright: UprightPrior,
+    /// Category of detector clusters (else chosen per track by the lowest normalized residual).
+    pub category: Option<String>,
+    /// Distinct best cells of the seed view taken as orientation hypotheses.
+    pub seed_cells: usize,
+    /// Hypotheses (after ranking by the mean-shape SDF of all views) refined by a short fit; 1 = the seed
+    /// view's best cell only.
+    pub hypotheses: usize,
+    /// Headings (turns about the object's up axis, evenly spaced) tried per hypothesis for categories
+    /// without rotational symmetry.
+    pub headings: usize,
+    /// Iterations of each hypothesis's short fit.
+    pub hypothesis_iterations: usize,
+    /// The joint optimization (SPEC §5.2 defaults).
+    pub fit: FitSettings,
+    /// Views whose inlier fraction after the fit is below this are dropped before the refinement.
+    pub min_inlier_fraction: f64,
+    /// Iterations of the refinement without the dropped views.
+    pub refine_iterations: usize,
+    /// Use every n-th frame.
+    pub frame_stride: usize,
+}
+
+impl Default for MapSettings {
+    fn default() -> Self {
+        Self {
+            detector: DetectorSettings::default(),
+            tracker: TrackerSettings::default(),
+            max_views: 8,
+            init_view: InitView::Best,
+            upright: UprightPrior::Detected,
+            category: None,
+            seed_cells: 6,
+            hypotheses: 2,
+            headings: 4,
+            hypothesis_iterations: 30,
+            fit: FitSettings::default(),
+            min_inlier_fraction: 0.3,
+            refine_iterations: 20,
+            frame_stride: 1,
+        }
+    }
+}
+
+/// Progress reports of the pipeline (the CLI draws bars; the default does nothing).
+pub trait MapProgress: Sync {
+    /// A stage starts with `total` steps.
+    fn start(&self, _stage: &'static str, _total: u64) {}
+    /// One step of the current stage is done.
+    fn step(&self) {}
+    /// The current stage is done.
+    fn finish(&self) {}
+}
+
+/// Reports nothing.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoProgress;
+impl MapProgress for NoProgress {}
+
+/// Why a run produced no map.
+#[derive(Debug, thiserror::Error)]
+pub enum MapError {
+    /// Reading the recording failed.
+    #[error(transparent)]
+    Sequence(#[from] SequenceError),
+    /// No frame can be placed in the world.
+    #[error(
+        "{path}: none of its {frames} frames has a camera pose (a single frame without a pose is mapped in its camera frame; a sequence needs poses)"
+    )]
+    NoPoses {
+        /// The recording.
+        path: String,
+        /// Frames in it.
+        frames: usize,
+    },
+    /// No frame has valid depth.
+    #[error("{path}: no frame has valid depth")]
+    NoDepth {
+        /// The recording.
+        path: String,
+    },
+    /// Nothing was found.
+    #[error("{path}: no object found in {frames} frames ({detail})")]
+    NoObjects {
+        /// The recording.
+        path: String,
+        /// Frames read.
+        frames: usize,
+        /// What the stages saw.
+        detail: String,
+    },
+    /// No category model can be loaded.
+    #[error("no usable category model: {0}")]
+    NoModels(String),
+    /// A requested category cannot be loaded.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// Invalid settings.
+    #[error("invalid setting: {0}")]
+    Settings(String),
+}
+
+/// One fitted object.
+#[derive(Debug, Clone)]
+pub struct MappedObject {
+    /// Track id.
+    pub track_id: usize,
+    /// Category.
+    pub category: String,
+    /// The fit.
+    pub fit: ObjectFit,
+    /// Frames of the selected views.
+    pub views: Vec<usize>,
+    /// Normalized residual of every category tried, when the category was chosen by fitting.
+    pub category_residuals: Vec<(String, f64)>,
+}
+
+/// What a run found.
+#[derive(Debug, Clone)]
+pub struct MapResult {
+    /// Fitted objects, by track id.
+    pub objects: Vec<MappedObject>,
+    /// Tracks that produced no object.
+    pub skipped: Vec<SkippedTrack>,
+    /// Tracks after association.
+    pub tracks: usize,
+    /// Unit up direction of the world (support-plane normal), when estimated.
+    pub up: Option<Vector3<f64>>,
+    /// Frames used.
+    pub frames: usize,
+    /// Time per stage.
+    pub timings: StageTimings,
+    /// Things a user should know (frames without a plane, unknown categories, ...).
+    pub warnings: Vec<String>,
+}
+
+impl MapResult {
+    /// The `scene.json` of this result; `source` names the recording.
+    pub fn to_scene_file(&self, source: &str) -> SceneFile {
+        SceneFile {
+            schema: crate::export::SCENE_SCHEMA.into(),
+            version: crate::export::SCENE_VERSION,
+            source: source.into(),
+            frames: self.frames,
+            up: self.up.map(|u| [u.x, u.y, u.z]),
+            objects: self.objects.iter().map(scene_object).collect(),
+            skipped: self.skipped.clone(),
+            timings: self.timings,
+        }
+    }
+}
+
+fn scene_object(o: &MappedObject) -> SceneObject {
+    let (lo, hi) = o.fit.mesh.bounds().unwrap_or_default();
+    let e = hi - lo;
+    SceneObject {
+        track_id: o.track_id,
+        category: o.category.clone(),
+        world_from_object: PoseRecord::from_isometry(&o.fit.state.world_from_object.isometry),
+        scale_m: o.fit.state.world_from_object.scale,
+        latent: o.fit.state.latent.to_vec(),
+        extents_m: [e.x, e.y, e.z],
+        mesh: Some(format!(
+            "{}/{}.obj",
+            crate::export::OBJECTS_DIR,
+            crate::export::object_name(&o.category, o.track_id)
+        )),
+        score: o.fit.score,
+        views_used: o
+            .fit
+            .residuals
+            .iter()
+            .filter(|r| !r.dropped)
+            .map(|r| r.frame)
+            .collect(),
+        residuals: o.fit.residuals.clone(),
+        final_loss: o.fit.final_loss,
+        init: o.fit.init.clone(),
+        timings: o.fit.timings,
+    }
+}
+
+/// What the detection stage keeps of a frame.
+struct KeptFrame {
+    world_from_camera: Isometry3<f64>,
+    labels: LabelImage,
+}
+
+/// Detections of one frame: the recording's masks if it has them, else the embedded detector.
+fn detect(frame: &Frame, settings: &DetectorSettings) -> Result<FrameDetections, String> {
+    if frame.masks.is_some() {
+        return from_masks(frame).ok_or_else(|| "masks without instances".to_string());
+    }
+    detect_on_support(frame, settings).map_err(|e| e.to_string())
+}
+
+/// Maps a sequence with the category models of `registry`.
+pub fn map_sequence(
+    sequence: &Sequence,
+    registry: &crate::shape::registry::ModelRegistry,
+    settings: &MapSettings,
+    progress: &dyn MapProgress,
+) -> Result<MapResult, MapError> {
+    if settings.max_views == 0 || settings.frame_stride == 0 {
+        return Err(MapError::Settings(
+            "views per track and frame stride must be at least 1".into(),
+        ));
+    }
+    let path = sequence.info().path.display().to_string();
+    let posed = (0..sequence.len())
+        .filter(|&i| sequence.meta(i).is_some_and(|m| m.has_pose))
+        .count();
+    // A single unposed frame (one RGB-D pair) is mapped in its own camera frame.
+    let identity_world = posed == 0 && sequence.len() == 1;
+    if posed == 0 && !identity_world {
+        return Err(MapError::NoPoses {
+            path,
+            frames: sequence.len(),
+        });
+    }
+    let mut warnings = Vec::new();
+    if identity_world {
+        warnings.push("the recording has no camera pose: its one frame defines the world".into());
+    }
+    let frames: Vec<usize> = (0..sequence.len())
+        .step_by(settings.frame_stride)
+        .filter(|&i| identity_world || sequence.meta(i).is_some_and(|m| m.has_pose))
+        .collect();
+
+    // Stage 1: detections per frame (parallel), association in frame order.
+    let t0 = Instant::now();
+    let mut track_s = 0.0;
+    progress.start("detect", frames.len() as u64);
+    // A recording shorter than the track-length filter keeps what every frame sees.
+    let tracker_settings = TrackerSettings {
+        min_views: settings.tracker.min_views.min(frames.len()).max(1),
+        ..settings.tracker
+    };
+    let mut tracker = Tracker::new(tracker_settings);
+    let mut kept: HashMap<usize, KeptFrame> = HashMap::new();
+    let mut up_normals: Vec<Vector3<f64>> = Vec::new();
+    let (mut with_depth, mut detections, mut failures) = (0usize, 0usize, Vec::new());
+    for batch in frames.chunks(DETECTION_BATCH) {
+        let results: Vec<Result<(Frame, Result<FrameDetections, String>), SequenceError>> = batch
+            .par_iter()
+            .map(|&i| {
+                let mut frame = sequence.frame(i)?;
+                if identity_world {
+                    frame.world_from_camera = Some(Isometry3::identity());
+                }
+                let dets = detect(&frame, &settings.detector);
+                progress.step();
+                Ok((frame, dets))
+            })
+            .collect();
+        for r in results {
+            let (frame, dets) = r?;
+            let Some(world_from_camera) = frame.world_from_camera else {
+                continue;
+            };
+            if frame.depth.valid_count() > 0 {
+                with_depth += 1;
+            }
+            match dets {
+                Ok(d) => {
+                    if let Some(plane) = &d.support_plane {
+                        up_normals.push(world_from_camera.rotation * plane.normal);
+                    }
+                    detections += d.detections.len();
+                    let t = Instant::now();
+                    tracker.push(&frame, &d);
+                    track_s += t.elapsed().as_secs_f64();
+                    kept.insert(
+                        frame.index,
+                        KeptFrame {
+                            world_from_camera,
+                            labels: d.labels,
+                        },
+                    );
+                }
+                Err(reason) => failures.push((frame.index, reason)),
+            }
+            if settings.upright == UprightPrior::Always
+                && frame.masks.is_some()
+                && up_normals.len() < UP_FRAMES
+            {
+                if let Ok(d) = detect_on_support(&frame, &settings.detector)
+                    && let Some(plane) = d.support_plane
+                {
+                    up_normals.push(world_from_camera.rotation * plane.normal);
+                }
+            }
+        }
+    }
+    progress.finish();
+    if with_depth == 0 {
+        return Err(MapError::NoDepth { path });
+    }
+    if !failures.is_empty() {
+        warnings.push(format!(
+            "{} of {} frames gave no detections (first: frame {}: {})",
+            failures.len(),
+            frames.len(),
+            failures[0].0,
+            failures[0].1
+        ));
+    }
+    let t = Instant::now();
+    let tracks = tracker.finish();
+    track_s += t.elapsed().as_secs_f64();
+    let detect_s = t0.elapsed().as_secs_f64() - track_s;
+    if tracks.is_empty() {
+        return Err(MapError::NoObjects {
+            path,
+            frames: frames.len(),
+            detail: format!(
+                "{detections} detections, none seen in {} or more frames",
+                tracker_settings.min_views
+            ),
+        });
+    }
+    let up = if settings.upright == UprightPrior::Off {
+        None
+    } else {
+        let sum: Vector3<f64> = up_normals.iter().sum();
+        let up = sum.try_normalize(1e-9);
+        if up.is_none() && settings.upright == UprightPrior::Always {
+            warnings.push("no support plane found: the upright prior is not applied".into());
+        }
+        up
+    };
+
+    // Stage 2: models.
+    let needed: Vec<String> = match &settings.category {
+        Some(c) => vec![c.clone()],
+        None => registry.categories(),
+    };
+    let mut models: BTreeMap<String, CategoryModel> = BTreeMap::new();
+    for name in &needed {
+        match CategoryModel::load(registry, name) {
+            Ok(m) => {
+                models.insert(name.clone(), m);
+            }
+            // A category fixed by the user must load.
+            Err(e) if settings.category.is_some() => return Err(e.into()),
+            Err(e) => warnings.push(format!("category model not used: {e}")),
+        }
+    }
+    if models.is_empty() {
+        return Err(MapError::NoModels(format!(
+            "none of [{}] in {} loads",
+            needed.join(", "),
+            registry.root().display()
+        )));
+    }
+
+    // Stage 3: views per track, then fit (rayon across tracks).
+    let t_fit = Instant::now();
+    let grid = So3Grid::new(1).map_err(|e| MapError::Settings(e.to_string()))?;
+    let selections: Vec<Vec<(usize, Vec<u16>)>> = tracks
+        .iter()
+        .map(|t| select_track_views(t, &kept, settings.max_views))
+        .collect();
+    let mut needed_frames: Vec<usize> = selections.iter().flatten().map(|v| v.0).collect();
+    needed_frames.sort_unstable();
+    needed_frames.dedup();
+    let depths: HashMap<usize, (DepthImage, crate::geometry::PinholeCamera)> = needed_frames
+        .par_iter()
+        .map(|&i| sequence.frame(i).map(|f| (i, (f.depth, f.camera))))
+        .collect::<Result<_, _>>()?;
+    progress.start("fit", tracks.len() as u64);
+    let outcomes: Vec<Result<MappedObject, SkippedTrack>> = tracks
+        .par_iter()
+        .zip(&selections)
+        .map(|(track, selection)| {
+            let r = fit_one(
+                track, selection, &kept, &depths, &models, up, &grid, settings,
+            );
+            progress.step();
+            r
+        })
+        .collect();
+    progress.finish();
+    let fit_total = t_fit.elapsed().as_secs_f64();
+    let (mut objects, mut skipped) = (Vec::new(), Vec::new());
+    for o in outcomes {
+        match o {
+            Ok(m) => objects.push(m),
+            Err(s) => skipped.push(s),
+        }
+    }
+    // Split the fit stage's wall time by the objects' own init/fit shares.
+    let (init_sum, fit_sum) = objects.iter().fold((0.0, 0.0), |a, o| {
+        (a.0 + o.fit.timings.init_s, a.1 + o.fit.timings.fit_s)
+    });
+    let init_share = if init_sum + fit_sum > 0.0 {
+        init_sum / (init_sum + fit_sum)
+    } else {
+        0.0
+    };
+    Ok(MapResult {
+        objects,
+        skipped,
+        tracks: tracks.len(),
+        up,
+        frames: frames.len(),
+        timings: StageTimings {
+            detect_s,
+            track_s,
+            init_s: fit_total * init_share,
+            fit_s: fit_total * (1.0 - init_share),
+            export_s: 0.0,
+        },
+        warnings,
+    })
+}
+
+/// Up to `k` views of a track (frame, its labels), diverse in direction and large in area.
+fn select_track_views(
+    track: &Track,
+    kept: &HashMap<usize, KeptFrame>,
+    k: usize,
+) -> Vec<(usize, Vec<u16>)> {
+    // A merged track can have two detections in one frame: the view is their union.
+    let mut by_frame: BTreeMap<usize, (Vec<u16>, usize)> = BTreeMap::new();
+    for v in &track.views {
+        let e = by_frame.entry(v.frame).or_default();
+        e.0.push(v.label);
+        e.1 += v.pixels;
+    }
+    let centroid = track.centroid();
+    let frames: Vec<(usize, Vec<u16>, usize)> = by_frame
+        .into_iter()
+        .filter(|(f, _)| kept.contains_key(f))
+        .map(|(f, (l, p))| (f, l, p))
+        .collect();
+    let candidates: Vec<ViewCandidate> = frames
+        .iter()
+        .map(|(f, _, p)| {
+            let eye = kept[f].world_from_camera.translation.vector;
+            ViewCandidate {
+                frame: *f,
+                direction: (eye - centroid.coords)
+                    .try_normalize(1e-9)
+                    .unwrap_or_else(Vector3::z),
+                pixels: *p,
+            }
+        })
+        .collect();
+    let mut picked = select_views(&candidates, k);
+    picked.sort_unstable();
+    picked
+        .into_iter()
+        .map(|i| (frames[i].0, frames[i].1.clone()))
+        .collect()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn fit_one(
+    track: &Track,
+    selection: &[(usize, Vec<u16>)],
+    kept: &HashMap<usize, KeptFrame>,
+    depths: &HashMap<usize, (DepthImage, crate::geometry::PinholeCamera)>,
+    models: &BTreeMap<String, CategoryModel>,
+    up: Option<Vector3<f64>>,
+    grid: &So3Grid,
+    settings: &MapSettings,
+) -> Result<MappedObject, SkippedTrack> {
+    let skip = |reason: String| SkippedTrack {
+        track_id: track.id,
+        category: track.category.clone(),
+        reason,
+    };
+    let mut views = Vec::new();
+    for (frame, labels) in selection {
+        let (Some(k), Some((depth, camera))) = (kept.get(frame), depths.get(frame)) else {
+            continue;
+        };
+        let pixels = clean_view_pixels(depth, &k.labels, labels, &settings.tracker);
+        if pixels.len() < MIN_VIEW_PIXELS {
+            continue;
+        }
+        let mut masked = DepthImage::zeros(depth.width, depth.height);
+        for (i, d) in pixels {
+            masked.data[i as usize] = d as f32;
+        }
+        views.push(ObservedView {
+            frame: *frame,
+            world_from_camera: k.world_from_camera,
+            fit: FitView::new(*camera, &k.world_from_camera, masked),
+        });
+    }
+    if views.is_empty() {
+        return Err(skip(format!(
+            "no view with at least {MIN_VIEW_PIXELS} valid depth pixels"
+        )));
+    }
+    let candidates: Vec<&CategoryModel> = match (&track.category, &settings.category) {
+        (Some(c), _) | (None, Some(c)) => match models.get(c) {
+            Some(m) => vec![m],
+            None => {
+                return Err(skip(format!(
+                    "no model for category '{c}' (available: {})",
+                    models.keys().cloned().collect::<Vec<_>>().join(", ")
+                )));
+            }
+        },
+        (None, None) => models.values().collect(),
+    };
+    // Detector clusters stand on the support plane by construction; tracks from masks only on request.
+    let up = match settings.upright {
+        UprightPrior::Always => up,
+        UprightPrior::Detected if track.category.is_none() => up,
+        _ => None,
+    };
+    let mut best: Option<(String, ObjectFit)> = None;
+    let mut tried = Vec::new();
+    let mut reasons = Vec::new();
+    for model in candidates {
+        match fit_track(model, &views, up, grid, settings) {
+            Ok(fit) => {
+                tried.push((model.config.name.clone(), fit.normalized_residual));
+                if best
+                    .as_ref()
+                    .is_none_or(|b| fit.normalized_residual < b.1.normalized_residual)
+                {
+                    best = Some((model.config.name.clone(), fit));
+                }
+            }
+            Err(reason) => reasons.push(format!("{}: {reason}", model.config.name)),
+        }
+    }
+    let Some((category, fit)) = best else {
+        return Err(skip(reasons.join("; ")));
+    };
+    Ok(MappedObject {
+        track_id: track.id,
+        category,
+        fit,
+        views: selection.iter().map(|s| s.0).collect(),
+        category_residuals: if tried.len() > 1 { tried } else { Vec::new() },
+    })
+}

@@ -1,0 +1,375 @@
+//! Fitting one track: initialization from its views (SO(3)-grid probabilities, best view), a few
+//! orientation hypotheses refined by short fits, the joint multi-view optimization of SPEC §5.2, and a
+//! final refinement without the views whose residuals mark them as outliers.
+
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+
+use super::models::CategoryModel;
+use super::{InitView, MapSettings};
+use crate::export::scene_json::{InitRecord, ObjectTimings, ViewResidualRecord};
+use crate::fit::optimize::{FitSettings, FitState, FitView, fit_object, residuals};
+use crate::geometry::so3_grid::upright_prior;
+use crate::geometry::{Similarity, So3Grid};
+use crate::init::grid_search::{ViewEstimate, initialize_view};
+use crate::mesh::TriangleMesh;
+use crate::shape::SdfGrid;
+use crate::synth::mesh_sdf::NORMALIZED_EXTENT;
+
+/// Concentration of the upright prior (SPEC §5.2 prior; see `so3_grid::DEFAULT_UPRIGHT_KAPPA`).
+pub const UPRIGHT_KAPPA: f64 = crate::geometry::so3_grid::DEFAULT_UPRIGHT_KAPPA;
+/// Percentiles of the track points used for its size (robust to stray points), fraction.
+pub const EXTENT_PERCENTILE: f64 = 0.02;
+/// The scale estimated from the points is kept within this many prior standard deviations of the mean.
+pub const SCALE_PRIOR_SIGMAS: f64 = 2.0;
+/// Distance that makes one unit of the normalized residual, metres (mean |SDF| of the observed points).
+pub const RESIDUAL_DISTANCE_M: f64 = 0.01;
+/// Iso level of the mesh, normalized SDF units (SPEC §5.4).
+pub const MESH_ISO_LEVEL: f64 = 0.02;
+
+/// One observed view of a track, ready to fit.
+#[derive(Debug, Clone)]
+pub struct ObservedView {
+    /// Frame index.
+    pub frame: usize,
+    /// Pose of the camera (OpenCV optical) in the world.
+    pub world_from_camera: Isometry3<f64>,
+    /// Masked depth, camera and points.
+    pub fit: FitView,
+}
+
+/// The result of fitting one track with one category model.
+#[derive(Debug, Clone)]
+pub struct ObjectFit {
+    /// Final pose, scale and latent.
+    pub state: FitState,
+    /// Decoded SDF of the final latent, normalized units.
+    pub sdf: SdfGrid,
+    /// Surface mesh (SPEC §5.4, iso 0.02) in the object frame, metres.
+    pub mesh: TriangleMesh,
+    /// Residuals of every view (dropped ones marked).
+    pub residuals: Vec<ViewResidualRecord>,
+    /// Mean (1 − inlier fraction) of the kept views plus their mean |SDF| over [`RESIDUAL_DISTANCE_M`]:
+    /// lower is better; compares categories.
+    pub normalized_residual: f64,
+    /// Mean inlier fraction of the kept views.
+    pub score: f64,
+    /// Weighted total loss of the last iteration.
+    pub final_loss: f64,
+    /// Initialization.
+    pub init: InitRecord,
+    /// Time spent.
+    pub timings: ObjectTimings,
+}
+
+/// Scale (half the SDF cube side, metres) from the spread of the observed points: the largest 2–98 %
+/// percentile range along the principal axes fills `2 × NORMALIZED_EXTENT` of the cube; clamped to the
+/// category prior ± [`SCALE_PRIOR_SIGMAS`] σ.
+pub fn scale_from_points(points: &[Point3<f64>], extent_mean_m: f64, extent_std_m: f64) -> f64 {
+    let prior = extent_mean_m / 2.0;
+    let lo = ((extent_mean_m - SCALE_PRIOR_SIGMAS * extent_std_m) / 2.0).max(prior * 0.25);
+    let hi = (extent_mean_m + SCALE_PRIOR_SIGMAS * extent_std_m) / 2.0;
+    if points.len() < 10 {
+        return prior;
+    }
+    let n = points.len() as f64;
+    let mean = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+    let cov = points.iter().fold(nalgebra::Matrix3::zeros(), |a, p| {
+        let d = p.coords - mean;
+        a + d * d.transpose()
+    }) / n;
+    let eig = cov.symmetric_eigen();
+    let mut largest: f64 = 0.0;
+    for axis in eig.eigenvectors.column_iter() {
+        let mut t: Vec<f64> = points.iter().map(|p| (p.coords - mean).dot(&axis)).collect();
+        t.sort_by(f64::total_cmp);
+        let k = ((t.len() as f64 - 1.0) * EXTENT_PERCENTILE).round() as usize;
+        largest = largest.max(t[t.len() - 1 - k] - t[k]);
+    }
+    (largest / 2.0 / NORMALIZED_EXTENT).clamp(lo, hi)
+}
+
+/// The most probable cells of a view, skipping cells that touch one already taken (non-maximum
+/// suppression), at most `n`.
+fn top_cells(estimate: &ViewEstimate, grid: &So3Grid, n: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..estimate.probabilities.len()).collect();
+    order.sort_by(|a, b| estimate.probabilities[*b].total_cmp(&estimate.probabilities[*a]));
+    let mut taken: Vec<usize> = Vec::new();
+    for c in order {
+        if taken.len() >= n {
+            break;
+        }
+        if taken.iter().all(|&t| t != c && !grid.neighbours(t).contains(&c)) {
+            taken.push(c);
+        }
+    }
+    taken
+}
+
+/// Mean |SDF| (metres) of the points of all views against `sdf` placed at `world_from_object`.
+fn multi_view_sdf_score(
+    sdf: &SdfGrid,
+    world_points: &[Point3<f64>],
+    world_from_object: &Similarity,
+) -> f64 {
+    if world_points.is_empty() {
+        return f64::INFINITY;
+    }
+    let s = world_from_object.scale;
+    world_points
+        .iter()
+        .map(|p| {
+            let o = world_from_object.inverse_transform_point(p);
+            (sdf.sample_extrapolated(&o).value as f64 * s).abs()
+        })
+        .sum::<f64>()
+        / world_points.len() as f64
+}
+
+fn fit_error(e: impl std::fmt::Display) -> String {
+    e.to_string()
+}
+
+/// Fits one track's views with one category model. Errors are reasons for leaving the track out
+/// (divergence, no points, empty mesh).
+pub fn fit_track(
+    model: &CategoryModel,
+    views: &[ObservedView],
+    up: Option<Vector3<f64>>,
+    grid: &So3Grid,
+    settings: &MapSettings,
+) -> Result<ObjectFit, String> {
+    let started = Instant::now();
+    if views.is_empty() {
+        return Err("no view with depth".into());
+    }
+    let world_points: Vec<Point3<f64>> = views
+        .iter()
+        .flat_map(|v| v.fit.points.iter().map(|p| v.world_from_camera * p))
+        .collect();
+    let scale = scale_from_points(
+        &world_points,
+        model.config.extent_mean_m,
+        model.config.extent_std_m,
+    );
+    // Per-view grid probabilities, moved to the world with each view's pose.
+    let mut estimates: Vec<(usize, ViewEstimate)> = Vec::new();
+    for (i, v) in views.iter().enumerate() {
+        if v.fit.points.is_empty() {
+            continue;
+        }
+        let prior = match up {
+            Some(u) => Some(
+                upright_prior(grid, &(v.fit.camera_from_world.rotation * u), UPRIGHT_KAPPA)
+                    .map_err(fit_error)?,
+            ),
+            None => None,
+        };
+        let est = initialize_view(
+            &v.fit.points,
+            &model.mean_shape,
+            scale,
+            grid,
+            prior.as_deref(),
+        )
+        .map_err(fit_error)?;
+        estimates.push((i, est));
+    }
+    let seed = match settings.init_view {
+        InitView::First => estimates.first(),
+        // Strictly greater, starting from 0 (SPEC §5.2 "best").
+        InitView::Best => estimates
+            .iter()
+            .fold(None, |b: Option<&(usize, ViewEstimate)>, e| match b {
+                Some(b) if b.1.peak >= e.1.peak => Some(b),
+                _ => Some(e),
+            }),
+    }
+    .ok_or("no view with points")?;
+    let to_world = |view: usize, est: &ViewEstimate, cell: usize| -> Similarity {
+        let camera_from_object = Similarity::new(
+            Isometry3::from_parts(
+                Translation3::from(est.positions[cell].coords),
+                grid.quaternion(cell),
+            ),
+            scale,
+        );
+        camera_from_object.premultiply(&views[view].world_from_camera)
+    };
+    // Hypotheses: the seed view's best distinct cells, then every other view's best cell.
+    let mut hypotheses: Vec<Similarity> = top_cells(&seed.1, grid, settings.seed_cells)
+        .into_iter()
+        .map(|c| to_world(seed.0, &seed.1, c))
+        .collect();
+    if settings.hypotheses > 1 {
+        hypotheses.extend(
+            estimates
+                .iter()
+                .filter(|(i, _)| *i != seed.0)
+                .map(|(i, e)| to_world(*i, e, e.best_cell)),
+        );
+    }
+    let mut scored: Vec<(f64, Similarity)> = hypotheses
+        .into_iter()
+        .map(|h| (multi_view_sdf_score(&model.mean_shape, &world_points, &h), h))
+        .collect();
+    scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+    scored.truncate(settings.hypotheses.max(1));
+    // The heading about the object's up axis is what one view of the mean shape gets wrong most (a mug
+    // seen with its handle hidden): every hypothesis is also tried turned by multiples of 360°/headings
+    // about its own y axis. Rotationally symmetric categories need no turns.
+    let headings = if model.config.symmetry == crate::shape::registry::Symmetry::Y {
+        1
+    } else {
+        settings.headings.max(1)
+    };
+    let scored: Vec<(f64, Similarity)> = scored
+        .into_iter()
+        .flat_map(|(score, h)| {
+            (0..headings).map(move |k| {
+                let turn = nalgebra::UnitQuaternion::from_axis_angle(
+                    &Vector3::y_axis(),
+                    k as f64 * std::f64::consts::TAU / headings as f64,
+                );
+                let mut turned = h;
+                turned.isometry.rotation = h.isometry.rotation * turn;
+                (score, turned)
+            })
+        })
+        .collect();
+    let fit_views: Vec<FitView> = views.iter().map(|v| v.fit.clone()).collect();
+    let initial = |pose: Similarity| FitState {
+        world_from_object: pose,
+        latent: [0.0; crate::fit::optimize::LATENT],
+    };
+    let n_hypotheses = scored.len();
+    let init_s = started.elapsed().as_secs_f64();
+    let fit_started = Instant::now();
+    let mut start = initial(scored[0].1);
+    if n_hypotheses > 1 && settings.hypothesis_iterations > 0 {
+        // Shape and pose, as in the final fit: measured on synthetic mug scenes, 15 pose-only iterations
+        // picked the wrong heading for 3 of 4 mugs, 30 iterations with the shape free for 1 of 4 (whose
+        // handle may be hidden in every view).
+        let short = FitSettings {
+            iterations: settings.hypothesis_iterations,
+            ..settings.fit
+        };
+        let mut best: Option<(f64, FitState)> = None;
+        for (_, h) in &scored {
+            // A hypothesis that diverges is just a bad hypothesis.
+            if let Ok(r) = fit_object(&model.decoder, &fit_views, &initial(*h), &short) {
+                let loss = normalized_residual(r.residuals.iter().map(|v| (v.inlier_fraction, v.sdf_loss)));
+                if loss.is_finite() && best.as_ref().is_none_or(|b| loss < b.0) {
+                    best = Some((loss, r.state));
+                }
+            }
+        }
+        start = best.ok_or("every orientation hypothesis diverged")?.1;
+    }
+    let mut result = fit_object(&model.decoder, &fit_views, &start, &settings.fit)
+        .map_err(|e| format!("joint optimization failed: {e}"))?;
+    // Views that the fit does not explain (wrong association, occlusion) are dropped, then the rest refined.
+    let mut kept: Vec<bool> = result
+        .residuals
+        .iter()
+        .map(|r| r.inlier_fraction.unwrap_or(0.0) >= settings.min_inlier_fraction)
+        .collect();
+    if !kept.iter().any(|k| *k) {
+        kept = vec![true; views.len()];
+    }
+    if kept.iter().any(|k| !k) && settings.refine_iterations > 0 {
+        let kept_views: Vec<FitView> = fit_views
+            .iter()
+            .zip(&kept)
+            .filter(|(_, k)| **k)
+            .map(|(v, _)| v.clone())
+            .collect();
+        let refine = FitSettings {
+            iterations: settings.refine_iterations,
+            ..settings.fit
+        };
+        let refined = fit_object(&model.decoder, &kept_views, &result.state, &refine)
+            .map_err(|e| format!("refinement failed: {e}"))?;
+        result.state = refined.state;
+        result.losses = refined.losses;
+    }
+    let sdf = model
+        .decoder
+        .forward(&result.state.latent)
+        .map_err(fit_error)?;
+    let all = residuals(
+        &sdf,
+        &fit_views,
+        &result.state.world_from_object,
+        settings.fit.threshold,
+    )
+    .map_err(fit_error)?;
+    let records: Vec<ViewResidualRecord> = all
+        .iter()
+        .zip(views)
+        .zip(&kept)
+        .map(|((r, v), k)| ViewResidualRecord {
+            frame: v.frame,
+            depth_loss_m: r.depth_loss,
+            sdf_loss_m: r.sdf_loss,
+            inlier_fraction: r.inlier_fraction,
+            dropped: !k,
+        })
+        .collect();
+    let used: Vec<&ViewResidualRecord> = records.iter().filter(|r| !r.dropped).collect();
+    let n = used.len().max(1) as f64;
+    let score = used
+        .iter()
+        .map(|r| r.inlier_fraction.unwrap_or(0.0))
+        .sum::<f64>()
+        / n;
+    let final_loss = result.losses.last().copied().unwrap_or(f64::NAN);
+    if !final_loss.is_finite() || !score.is_finite() {
+        return Err("the optimization diverged (non-finite loss)".into());
+    }
+    let mesh = crate::mesh::extract_surface(
+        &sdf,
+        MESH_ISO_LEVEL,
+        result.state.world_from_object.scale,
+    )
+    .map_err(fit_error)?;
+    if mesh.triangles.is_empty() {
+        return Err("the fitted shape has no surface (empty mesh)".into());
+    }
+    let normalized = normalized_residual(used.iter().map(|r| (r.inlier_fraction, r.sdf_loss_m)));
+    Ok(ObjectFit {
+        state: result.state,
+        sdf,
+        mesh,
+        residuals: records,
+        normalized_residual: normalized,
+        score,
+        final_loss,
+        init: InitRecord {
+            method: "grid_search".into(),
+            seed_frame: views[seed.0].frame,
+            peak_probability: seed.1.peak,
+            hypotheses: n_hypotheses,
+        },
+        timings: ObjectTimings {
+            init_s,
+            fit_s: fit_started.elapsed().as_secs_f64(),
+        },
+    })
+}
+
+/// Mean (1 − inlier fraction) plus mean |SDF| / [`RESIDUAL_DISTANCE_M`] over views given as
+/// (inlier fraction, SDF loss in metres); a view without observed pixels counts as no inliers.
+pub fn normalized_residual(views: impl Iterator<Item = (Option<f64>, f64)>) -> f64 {
+    let (mut n, mut outliers, mut sdf) = (0usize, 0.0, 0.0);
+    for (inliers, sdf_loss) in views {
+        n += 1;
+        outliers += 1.0 - inliers.unwrap_or(0.0);
+        sdf += sdf_loss;
+    }
+    if n == 0 {
+        return f64::INFINITY;
+    }
+    (outliers + sdf / RESIDUAL_DISTANCE_M) / n as f64
+}

@@ -1,0 +1,173 @@
+//! The mapping pipeline end to end: synthetic tabletop scenes (recording masks, and the embedded detector
+//! without them) against their ground truth, the shipped sample, and bad input.
+
+use std::path::{Path, PathBuf};
+
+use sdfest::eval::scene::evaluate_scene;
+use sdfest::geometry::PinholeCamera;
+use sdfest::io::{ReadOptions, Sequence};
+use sdfest::map::{MapError, MapSettings, NoProgress, map_sequence};
+use sdfest::shape::registry::ModelRegistry;
+use sdfest::synth::ShapeFamily;
+use sdfest::synth::groundtruth::GroundTruth;
+use sdfest::synth::scene::{Scene, SceneSpec};
+
+/// Position and orientation bars of the issue (orientation symmetry-aware).
+const MAX_POSITION_M: f64 = 0.02;
+const MAX_ORIENTATION_DEG: f64 = 10.0;
+
+fn models() -> ModelRegistry {
+    ModelRegistry::new(Path::new(env!("CARGO_MANIFEST_DIR")).join("models"))
+}
+
+/// A registry with only the given categories (the others may still be training in `models/`).
+fn models_with(categories: &[&str]) -> (tempfile::TempDir, ModelRegistry) {
+    let dir = tempfile::tempdir().unwrap();
+    for c in categories {
+        let from = Path::new(env!("CARGO_MANIFEST_DIR")).join("models").join(c);
+        std::fs::create_dir_all(dir.path().join(c)).unwrap();
+        for f in ["category.toml", "vae.safetensors"] {
+            std::fs::copy(from.join(f), dir.path().join(c).join(f)).unwrap();
+        }
+    }
+    let reg = ModelRegistry::new(dir.path());
+    (dir, reg)
+}
+
+fn mug_scene(dir: &Path, seed: u64) -> PathBuf {
+    let spec = SceneSpec {
+        categories: vec![ShapeFamily::Mug],
+        objects: 2,
+        frames: 16,
+        seed,
+        camera: PinholeCamera::new(320, 240, 262.5, 262.5, 159.5, 119.5),
+        ..SceneSpec::default()
+    };
+    let scene = Scene::generate(&spec).unwrap();
+    let folder = dir.join("scene");
+    scene.write(Some(&folder), None, &|_, _| {}).unwrap();
+    folder
+}
+
+/// Maps `folder`, writes the result beside it and checks every ground-truth object against the bars.
+fn map_and_check(folder: &Path, registry: &ModelRegistry, settings: &MapSettings) {
+    let seq = Sequence::open(folder, &ReadOptions::default()).unwrap();
+    let mut result = map_sequence(&seq, registry, settings, &NoProgress).unwrap();
+    let out = folder.parent().unwrap().join("map");
+    std::fs::create_dir_all(&out).unwrap();
+    let scene = sdfest::export::write_map(&out, &mut result, "test").unwrap();
+    let gt = GroundTruth::read(&folder.join("groundtruth.json")).unwrap();
+    let eval = evaluate_scene(&scene, &out, &gt, folder, 2000, 0);
+    eprintln!("{}", eval.to_markdown());
+    assert!(eval.missed.is_empty(), "missed {:?}", eval.missed);
+    assert!(
+        eval.false_positives.is_empty(),
+        "false positives {:?}",
+        eval.false_positives
+    );
+    for m in &eval.matched {
+        assert!(
+            m.position_error_m <= MAX_POSITION_M && m.orientation_error_deg <= MAX_ORIENTATION_DEG,
+            "{} {}: {:.1} mm, {:.1}°",
+            m.category,
+            m.gt_id,
+            m.position_error_m * 1e3,
+            m.orientation_error_deg
+        );
+    }
+    // Every object reports its residuals per view, and the scene file reads back.
+    for o in &scene.objects {
+        assert!(!o.residuals.is_empty() && o.score > 0.5, "{o:?}");
+    }
+    let back = sdfest::export::SceneFile::read(&out.join("scene.json")).unwrap();
+    assert_eq!(back, scene);
+}
+
+#[test]
+fn maps_mugs_from_recorded_masks() {
+    let tmp = tempfile::tempdir().unwrap();
+    let folder = mug_scene(tmp.path(), 3);
+    let (_models, registry) = models_with(&["mug"]);
+    map_and_check(&folder, &registry, &MapSettings::default());
+}
+
+#[test]
+fn maps_mugs_with_the_embedded_detector() {
+    let tmp = tempfile::tempdir().unwrap();
+    let folder = mug_scene(tmp.path(), 3);
+    // Without masks the support-plane detector must find the objects.
+    std::fs::remove_dir_all(folder.join("masks")).unwrap();
+    let _ = std::fs::remove_file(folder.join("detections.jsonl"));
+    let (_models, registry) = models_with(&["mug"]);
+    map_and_check(&folder, &registry, &MapSettings::default());
+}
+
+#[test]
+fn a_recording_without_poses_is_a_clear_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let folder = mug_scene(tmp.path(), 7);
+    let poses = folder.join("poses.txt");
+    let text = std::fs::read_to_string(&poses).unwrap();
+    // Keep the frame numbers, drop the poses: the folder reader then has frames without a pose.
+    let stripped: String = text
+        .lines()
+        .filter(|l| l.starts_with('#'))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&poses, stripped).unwrap();
+    let opened = Sequence::open(
+        &folder,
+        &ReadOptions {
+            missing_pose: sdfest::io::MissingPose::Keep,
+            ..ReadOptions::default()
+        },
+    );
+    // Either the reader refuses the folder, or the pipeline does; both must name the problem.
+    match opened {
+        Err(e) => assert!(e.to_string().contains("pose"), "{e}"),
+        Ok(seq) => {
+            let e = map_sequence(&seq, &models(), &MapSettings::default(), &NoProgress)
+                .unwrap_err();
+            assert!(matches!(e, MapError::NoPoses { .. }), "{e}");
+            assert!(e.to_string().contains("camera pose"), "{e}");
+        }
+    }
+}
+
+#[test]
+fn an_empty_table_finds_no_object() {
+    let tmp = tempfile::tempdir().unwrap();
+    let spec = SceneSpec {
+        categories: vec![ShapeFamily::Mug],
+        objects: 1,
+        frames: 4,
+        camera: PinholeCamera::new(160, 120, 131.25, 131.25, 79.5, 59.5),
+        ..SceneSpec::default()
+    };
+    let folder = tmp.path().join("empty");
+    Scene::generate(&spec)
+        .unwrap()
+        .write(Some(&folder), None, &|_, _| {})
+        .unwrap();
+    // Erase the one object from the depth (its mask pixels become invalid): only the table remains.
+    let camera: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(folder.join("camera.json")).unwrap()).unwrap();
+    let units = camera["depth_scale"].as_f64().unwrap();
+    for k in 0..spec.frames {
+        let name = format!("{k:06}.png");
+        let mask = sdfest::io::LabelImage::read_png(&folder.join("masks").join(&name)).unwrap();
+        let path = folder.join("depth").join(&name);
+        let mut depth = sdfest::io::DepthImage::read_png(&path, units).unwrap();
+        for (d, l) in depth.data.iter_mut().zip(&mask.data) {
+            if *l != 0 {
+                *d = 0.0;
+            }
+        }
+        depth.write_png(&path, units).unwrap();
+    }
+    std::fs::remove_dir_all(folder.join("masks")).unwrap();
+    let _ = std::fs::remove_file(folder.join("detections.jsonl"));
+    let seq = Sequence::open(&folder, &ReadOptions::default()).unwrap();
+    let e = map_sequence(&seq, &models(), &MapSettings::default(), &NoProgress).unwrap_err();
+    assert!(matches!(e, MapError::NoObjects { .. }), "{e}");
+}
