@@ -415,7 +415,15 @@ fn run_map(args: MapArgs) -> Result<()> {
     };
     let mut result = sdfest::map::map_sequence(&sequence, &registry, &settings, &bars)
         .with_context(|| format!("mapping {}", args.input.display()))?;
-    sdfest::export::write_map(run_dir.path(), &mut result, &args.input.display().to_string())?;
+    let bar = progress_bar(0, "export");
+    bar.tick();
+    let (_, report) = sdfest::export::write_map(
+        run_dir.path(),
+        &mut result,
+        Some(&sequence),
+        &args.input.display().to_string(),
+    )?;
+    bar.finish_and_clear();
     let dest = run_dir.commit()?;
     let mut text = String::new();
     text += &format!(
@@ -444,7 +452,7 @@ fn run_map(args: MapArgs) -> Result<()> {
     for s in &result.skipped {
         text += &format!("  skipped track {}: {}\n", s.track_id, s.reason);
     }
-    for w in &result.warnings {
+    for w in result.warnings.iter().chain(&report.warnings) {
         text += &format!("  warning: {w}\n");
     }
     let t = &result.timings;
@@ -457,7 +465,11 @@ fn run_map(args: MapArgs) -> Result<()> {
         t.export_s,
         started.elapsed().as_secs_f64()
     );
-    text += &format!("wrote {}/scene.json and objects/*.obj\n", dest.display());
+    text += &format!(
+        "wrote {} ({} files: scene.json, scene.glb, scene.xml, scene.urdf, objects/, collision/, urdf/, overlays/)\n",
+        dest.display(),
+        report.files.len()
+    );
     emit(&text)
 }
 

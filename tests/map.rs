@@ -55,7 +55,7 @@ fn map_and_check(folder: &Path, registry: &ModelRegistry, settings: &MapSettings
     let mut result = map_sequence(&seq, registry, settings, &NoProgress).unwrap();
     let out = folder.parent().unwrap().join("map");
     std::fs::create_dir_all(&out).unwrap();
-    let scene = sdfest::export::write_map(&out, &mut result, "test").unwrap();
+    let (scene, _) = sdfest::export::write_map(&out, &mut result, Some(&seq), "test").unwrap();
     let gt = GroundTruth::read(&folder.join("groundtruth.json")).unwrap();
     let eval = evaluate_scene(&scene, &out, &gt, folder, 2000, 0);
     eprintln!("{}", eval.to_markdown());

@@ -1,6 +1,10 @@
 //! Outputs of a map run (`outputs/<run>/`): `scene.json` (this module's schema, what `eval` reads) and the
 //! scene files for viewers and simulators.
 
+pub mod appearance;
+pub mod glb;
+pub mod physics;
+pub mod sidecars;
 pub mod scene_json;
 
 pub use scene_json::{SCENE_SCHEMA, SCENE_VERSION, SceneFile, SceneObject};
@@ -35,32 +39,300 @@ pub enum ExportError {
     },
 }
 
-/// Writes a map's outputs into `dir` (a [`RunDir`] staging folder): `scene.json` and
-/// `objects/<category>_<track>.obj` (object frame, metres); sets the result's export time. Returns the
-/// scene file written.
+/// Folder of the convex collision pieces.
+pub const COLLISION_DIR: &str = "collision";
+/// Folder of the per-object URDFs.
+pub const URDF_DIR: &str = "urdf";
+/// Folder of the overlay pictures.
+pub const OVERLAYS_DIR: &str = "overlays";
+/// Overlay pictures per object (its first, middle and last fitted view).
+pub const OVERLAY_VIEWS: usize = 3;
+/// Thickness of the exported support box, metres.
+pub const SUPPORT_THICKNESS_M: f64 = 0.05;
+/// Margin of the support box around the objects, metres.
+pub const SUPPORT_MARGIN_M: f64 = 0.3;
+
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> ExportError + '_ {
+    move |source| ExportError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn mkdir(path: &Path) -> Result<(), ExportError> {
+    std::fs::create_dir_all(path).map_err(io_error(path))
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> Result<(), ExportError> {
+    std::fs::write(path, bytes).map_err(io_error(path))
+}
+
+/// The support box below the objects: centred under their centroid, its top face on the plane.
+fn support_box(
+    plane: &crate::segment::Plane,
+    positions: &[nalgebra::Point3<f64>],
+) -> (nalgebra::Isometry3<f64>, [f64; 3]) {
+    use nalgebra::{Point3, Vector3};
+    let n = plane.normal;
+    let c = positions.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / positions.len().max(1) as f64;
+    let on_plane = c - n * (n.dot(&c) - plane.offset);
+    let rotation = nalgebra::UnitQuaternion::rotation_between(&Vector3::z(), &n)
+        .unwrap_or_else(|| nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+    let local: Vec<Point3<f64>> = positions
+        .iter()
+        .map(|p| Point3::from(rotation.inverse() * (p.coords - on_plane)))
+        .collect();
+    let half = local
+        .iter()
+        .fold([0.0f64; 2], |a, p| [a[0].max(p.x.abs()), a[1].max(p.y.abs())]);
+    let size = [
+        2.0 * (half[0] + SUPPORT_MARGIN_M),
+        2.0 * (half[1] + SUPPORT_MARGIN_M),
+        SUPPORT_THICKNESS_M,
+    ];
+    let centre = on_plane - n * (SUPPORT_THICKNESS_M / 2.0);
+    (
+        nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(centre), rotation),
+        size,
+    )
+}
+
+/// What the export wrote besides `scene.json`.
+#[derive(Debug, Clone, Default)]
+pub struct ExportReport {
+    /// Files written, relative to the run folder.
+    pub files: Vec<String>,
+    /// Things a user should know (fallbacks, skipped objects).
+    pub warnings: Vec<String>,
+}
+
+/// Writes a map's outputs into `dir` (a [`RunDir`] staging folder): per object the visual mesh
+/// (`objects/<name>.obj`, object frame, metres), its convex pieces (`collision/<name>_hull<k>.obj`), a URDF
+/// (`urdf/<name>.urdf`) and overlay pictures (`overlays/`, when `sequence` is given: it also colors the
+/// meshes); `scene.glb`, `scene.urdf` (support), `scene.xml` (MJCF), and last `scene.json`. Objects whose
+/// mesh is degenerate move to the scene's skipped list. Sets the result's export time.
 pub fn write_map(
     dir: &Path,
     result: &mut MapResult,
+    sequence: Option<&crate::io::Sequence>,
     source: &str,
-) -> Result<SceneFile, ExportError> {
+) -> Result<(SceneFile, ExportReport), ExportError> {
+    use appearance::ObservedImage;
     let started = std::time::Instant::now();
-    let objects = dir.join(OBJECTS_DIR);
-    std::fs::create_dir_all(&objects).map_err(|source| ExportError::Io {
-        path: objects.clone(),
-        source,
-    })?;
-    for o in &result.objects {
-        let path = objects.join(format!("{}.obj", object_name(&o.category, o.track_id)));
-        crate::mesh::io::write_obj(&path, &o.fit.mesh)?;
+    let mut report = ExportReport::default();
+    for d in [OBJECTS_DIR, COLLISION_DIR, URDF_DIR] {
+        mkdir(&dir.join(d))?;
+    }
+    // Frames of the views the objects used, loaded once.
+    let mut frames: std::collections::BTreeMap<usize, crate::io::Frame> = Default::default();
+    if let Some(seq) = sequence {
+        let mut needed: Vec<usize> = result
+            .objects
+            .iter()
+            .flat_map(|o| o.observed.iter().map(|v| v.0))
+            .collect();
+        needed.sort_unstable();
+        needed.dedup();
+        for i in needed {
+            match seq.frame(i) {
+                Ok(mut f) => {
+                    if f.world_from_camera.is_none() {
+                        f.world_from_camera = Some(nalgebra::Isometry3::identity());
+                    }
+                    frames.insert(i, f);
+                }
+                Err(e) => report.warnings.push(format!("frame {i} not reloaded: {e}")),
+            }
+        }
+    }
+    let mut glb_objects = Vec::new();
+    let mut sim_objects = Vec::new();
+    let mut kept = Vec::new();
+    for o in std::mem::take(&mut result.objects) {
+        let name = object_name(&o.category, o.track_id);
+        let pose = o.fit.state.world_from_object.isometry;
+        let Some(shape) = physics::collision_shape(&o.fit.mesh) else {
+            result.skipped.push(scene_json::SkippedTrack {
+                track_id: o.track_id,
+                category: Some(o.category.clone()),
+                reason: "degenerate mesh: no convex hull".into(),
+            });
+            report.warnings.push(format!("{name}: degenerate mesh, skipped"));
+            continue;
+        };
+        if let Some(note) = &shape.note {
+            report.warnings.push(format!("{name}: {note}"));
+        }
+        let density = o.density_kg_m3;
+        let mass = physics::mass_properties(&o.fit.mesh, density).or_else(|| {
+            // An open visual mesh: the pieces' union stands in for the solid.
+            let parts: Vec<physics::MassProperties> = shape
+                .pieces
+                .iter()
+                .filter_map(|p| physics::mass_properties(p, density))
+                .collect();
+            let m: f64 = parts.iter().map(|p| p.mass_kg).sum();
+            (m > 0.0).then(|| {
+                let com = parts
+                    .iter()
+                    .fold(nalgebra::Vector3::zeros(), |a, p| a + p.center_of_mass.coords * p.mass_kg)
+                    / m;
+                let inertia = parts.iter().fold(nalgebra::Matrix3::zeros(), |a, p| {
+                    let d = p.center_of_mass.coords - com;
+                    a + p.inertia
+                        + p.mass_kg * (nalgebra::Matrix3::identity() * d.dot(&d) - d * d.transpose())
+                });
+                physics::MassProperties {
+                    volume_m3: parts.iter().map(|p| p.volume_m3).sum(),
+                    mass_kg: m,
+                    center_of_mass: nalgebra::Point3::from(com),
+                    inertia,
+                }
+            })
+        });
+        let Some(mass) = mass else {
+            result.skipped.push(scene_json::SkippedTrack {
+                track_id: o.track_id,
+                category: Some(o.category.clone()),
+                reason: "degenerate mesh: no volume".into(),
+            });
+            report.warnings.push(format!("{name}: mesh without volume, skipped"));
+            continue;
+        };
+        let visual_obj = format!("{OBJECTS_DIR}/{name}.obj");
+        crate::mesh::io::write_obj(&dir.join(&visual_obj), &o.fit.mesh)?;
+        let mut hull_objs = Vec::new();
+        for (k, piece) in shape.pieces.iter().enumerate() {
+            let rel = format!("{COLLISION_DIR}/{name}_hull{k}.obj");
+            crate::mesh::io::write_obj(&dir.join(&rel), piece)?;
+            hull_objs.push(rel);
+        }
+        let views: Vec<ObservedImage> = o
+            .observed
+            .iter()
+            .filter_map(|(i, mask)| {
+                let f = frames.get(i)?;
+                Some(ObservedImage {
+                    camera: f.camera,
+                    world_from_camera: f.world_from_camera?,
+                    depth: &f.depth,
+                    color: f.color.as_ref(),
+                    mask,
+                })
+            })
+            .collect();
+        let colors = appearance::vertex_colors(&o.fit.mesh, &pose, &views);
+        if !views.is_empty() {
+            mkdir(&dir.join(OVERLAYS_DIR))?;
+            let n = views.len();
+            let mut picks = vec![0, n / 2, n - 1];
+            picks.dedup();
+            for k in picks.into_iter().take(OVERLAY_VIEWS) {
+                let frame = o.observed[k].0;
+                if let Ok(image) = appearance::overlay(
+                    &views[k],
+                    &o.fit.sdf,
+                    &o.fit.state.world_from_object,
+                    crate::fit::optimize::FitSettings::default().threshold,
+                ) {
+                    let rel = format!("{OVERLAYS_DIR}/{name}_frame{frame:06}.png");
+                    image
+                        .write_png(&dir.join(&rel))
+                        .map_err(|e| ExportError::Io {
+                            path: dir.join(&rel),
+                            source: std::io::Error::other(e.to_string()),
+                        })?;
+                    report.files.push(rel);
+                }
+            }
+        }
+        let eig = mass.inertia.symmetric_eigen();
+        let mut axes = eig.eigenvectors;
+        if axes.determinant() < 0.0 {
+            axes.column_mut(2).neg_mut();
+        }
+        let com = mass.center_of_mass.coords;
+        glb_objects.push(glb::GlbObject {
+            name: name.clone(),
+            world_from_object: pose,
+            visual: o.fit.mesh.clone(),
+            colors,
+            hulls: shape.pieces.clone(),
+            mass: Some((
+                mass.mass_kg,
+                [com.x, com.y, com.z],
+                [eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]],
+                nalgebra::UnitQuaternion::from_matrix(&axes),
+            )),
+            extras: serde_json::json!({
+                "category": o.category,
+                "track_id": o.track_id,
+                "latent": o.fit.state.latent,
+                "scale_m": o.fit.state.world_from_object.scale,
+                "score": o.fit.score,
+                "views_used": o.fit.residuals.iter().filter(|r| !r.dropped).map(|r| r.frame).collect::<Vec<_>>(),
+                "residuals": o.fit.residuals,
+                "collision": shape.method,
+                "mass_kg": mass.mass_kg,
+            }),
+        });
+        let sim = sidecars::SimObject {
+            name: name.clone(),
+            world_from_object: pose,
+            visual_obj: visual_obj.clone(),
+            hull_objs,
+            mass_kg: mass.mass_kg,
+            center_of_mass: [com.x, com.y, com.z],
+            inertia: mass.inertia,
+        };
+        let urdf = format!("{URDF_DIR}/{name}.urdf");
+        write_file(&dir.join(&urdf), sidecars::object_urdf(&sim).as_bytes())?;
+        report.files.push(urdf);
+        sim_objects.push(sim);
+        kept.push(o);
+    }
+    result.objects = kept;
+    let up = result
+        .support
+        .map(|p| p.normal)
+        .unwrap_or_else(nalgebra::Vector3::z);
+    let positions: Vec<nalgebra::Point3<f64>> = result
+        .objects
+        .iter()
+        .map(|o| nalgebra::Point3::from(o.fit.state.world_from_object.isometry.translation.vector))
+        .collect();
+    let support = result.support.map(|p| support_box(&p, &positions));
+    let glb_support = support.map(|(pose, size)| glb::GlbSupport {
+        world_from_box: pose,
+        size,
+    });
+    let sim_support = support.map(|(pose, size)| sidecars::SimSupport {
+        world_from_box: pose,
+        size,
+    });
+    write_file(
+        &dir.join("scene.glb"),
+        &glb::scene_glb(&glb_objects, glb_support.as_ref(), &up),
+    )?;
+    write_file(
+        &dir.join("scene.xml"),
+        sidecars::scene_mjcf(&sim_objects, sim_support.as_ref(), &up).as_bytes(),
+    )?;
+    report.files.extend(["scene.glb".into(), "scene.xml".into()]);
+    if let Some(s) = &sim_support {
+        write_file(&dir.join("scene.urdf"), sidecars::support_urdf(s).as_bytes())?;
+        report.files.push("scene.urdf".into());
+    } else {
+        report
+            .warnings
+            .push("no support plane: scene.urdf and the static collider are not written".into());
     }
     result.timings.export_s = started.elapsed().as_secs_f64();
     let scene = result.to_scene_file(source);
     let path = dir.join(SCENE_FILE);
-    std::fs::write(&path, scene.to_json() + "\n").map_err(|source| ExportError::Io {
-        path: path.clone(),
-        source,
-    })?;
-    Ok(scene)
+    write_file(&path, (scene.to_json() + "\n").as_bytes())?;
+    report.files.push(SCENE_FILE.into());
+    Ok((scene, report))
 }
 
 /// Errors writing a run folder.

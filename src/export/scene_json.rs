@@ -27,6 +27,15 @@ pub struct ViewResidualRecord {
     pub dropped: bool,
 }
 
+/// A plane in files.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlaneRecord {
+    /// Unit normal.
+    pub normal: [f64; 3],
+    /// Offset along the normal, metres.
+    pub offset_m: f64,
+}
+
 /// How the track was initialized.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct InitRecord {
@@ -117,8 +126,8 @@ pub struct SceneFile {
     pub source: String,
     /// Frames read (posed frames, after the stride).
     pub frames: usize,
-    /// Unit up direction of the world frame, if a support plane was found.
-    pub up: Option<[f64; 3]>,
+    /// The support plane `normal · x = offset` in the world (unit normal pointing up), if found.
+    pub support_plane: Option<PlaneRecord>,
     /// Fitted objects.
     pub objects: Vec<SceneObject>,
     /// Tracks left out (diverged, empty mesh, ...).

@@ -182,6 +182,10 @@ pub struct MappedObject {
     pub views: Vec<usize>,
     /// Normalized residual of every category tried, when the category was chosen by fitting.
     pub category_residuals: Vec<(String, f64)>,
+    /// Density of the category for the exported mass, kg/m³.
+    pub density_kg_m3: f64,
+    /// Per view fitted: frame and the row-major pixel indices of the object's cleaned mask.
+    pub observed: Vec<(usize, Vec<u32>)>,
 }
 
 /// What a run found.
@@ -193,8 +197,8 @@ pub struct MapResult {
     pub skipped: Vec<SkippedTrack>,
     /// Tracks after association.
     pub tracks: usize,
-    /// Unit up direction of the world (support-plane normal), when estimated.
-    pub up: Option<Vector3<f64>>,
+    /// The support plane in the world (unit normal pointing up), when one was found.
+    pub support: Option<crate::segment::Plane>,
     /// Frames used.
     pub frames: usize,
     /// Time per stage.
@@ -211,7 +215,10 @@ impl MapResult {
             version: crate::export::SCENE_VERSION,
             source: source.into(),
             frames: self.frames,
-            up: self.up.map(|u| [u.x, u.y, u.z]),
+            support_plane: self.support.map(|p| crate::export::scene_json::PlaneRecord {
+                normal: [p.normal.x, p.normal.y, p.normal.z],
+                offset_m: p.offset,
+            }),
             objects: self.objects.iter().map(scene_object).collect(),
             skipped: self.skipped.clone(),
             timings: self.timings,
@@ -307,7 +314,8 @@ pub fn map_sequence(
     };
     let mut tracker = Tracker::new(tracker_settings);
     let mut kept: HashMap<usize, KeptFrame> = HashMap::new();
-    let mut up_normals: Vec<Vector3<f64>> = Vec::new();
+    // Support planes seen, world frame (normal toward the camera = up).
+    let mut planes: Vec<crate::segment::Plane> = Vec::new();
     let (mut with_depth, mut detections, mut failures) = (0usize, 0usize, Vec::new());
     for batch in frames.chunks(DETECTION_BATCH) {
         let results: Vec<Result<(Frame, Result<FrameDetections, String>), SequenceError>> = batch
@@ -333,7 +341,7 @@ pub fn map_sequence(
             match dets {
                 Ok(d) => {
                     if let Some(plane) = &d.support_plane {
-                        up_normals.push(world_from_camera.rotation * plane.normal);
+                        planes.push(plane_to_world(plane, &world_from_camera));
                     }
                     detections += d.detections.len();
                     let t = Instant::now();
@@ -349,15 +357,13 @@ pub fn map_sequence(
                 }
                 Err(reason) => failures.push((frame.index, reason)),
             }
-            if settings.upright == UprightPrior::Always
-                && frame.masks.is_some()
-                && up_normals.len() < UP_FRAMES
+            // Recordings with masks: the plane from a few frames, for the upright prior and the export.
+            if frame.masks.is_some()
+                && planes.len() < UP_FRAMES
+                && let Ok(d) = detect_on_support(&frame, &settings.detector)
+                && let Some(plane) = d.support_plane
             {
-                if let Ok(d) = detect_on_support(&frame, &settings.detector)
-                    && let Some(plane) = d.support_plane
-                {
-                    up_normals.push(world_from_camera.rotation * plane.normal);
-                }
+                planes.push(plane_to_world(&plane, &world_from_camera));
             }
         }
     }
@@ -388,15 +394,13 @@ pub fn map_sequence(
             ),
         });
     }
-    let up = if settings.upright == UprightPrior::Off {
-        None
-    } else {
-        let sum: Vector3<f64> = up_normals.iter().sum();
-        let up = sum.try_normalize(1e-9);
-        if up.is_none() && settings.upright == UprightPrior::Always {
-            warnings.push("no support plane found: the upright prior is not applied".into());
-        }
-        up
+    let support = average_plane(&planes);
+    if support.is_none() && settings.upright == UprightPrior::Always {
+        warnings.push("no support plane found: the upright prior is not applied".into());
+    }
+    let up = match settings.upright {
+        UprightPrior::Off => None,
+        _ => support.map(|p| p.normal),
     };
 
     // Stage 2: models.
@@ -471,7 +475,7 @@ pub fn map_sequence(
         objects,
         skipped,
         tracks: tracks.len(),
-        up,
+        support,
         frames: frames.len(),
         timings: StageTimings {
             detect_s,
@@ -481,6 +485,33 @@ pub fn map_sequence(
             export_s: 0.0,
         },
         warnings,
+    })
+}
+
+fn plane_to_world(
+    plane: &crate::segment::Plane,
+    world_from_camera: &Isometry3<f64>,
+) -> crate::segment::Plane {
+    let normal = world_from_camera.rotation * plane.normal;
+    let point = world_from_camera * nalgebra::Point3::from(plane.normal * plane.offset);
+    crate::segment::Plane {
+        normal,
+        offset: normal.dot(&point.coords),
+    }
+}
+
+/// Mean of planes seen from several frames (normals averaged, offsets by median).
+fn average_plane(planes: &[crate::segment::Plane]) -> Option<crate::segment::Plane> {
+    let normal = planes
+        .iter()
+        .map(|p| p.normal)
+        .sum::<Vector3<f64>>()
+        .try_normalize(1e-9)?;
+    let mut offsets: Vec<f64> = planes.iter().map(|p| p.offset).collect();
+    offsets.sort_by(f64::total_cmp);
+    Some(crate::segment::Plane {
+        normal,
+        offset: offsets[offsets.len() / 2],
     })
 }
 
@@ -582,7 +613,7 @@ fn fit_one(
         UprightPrior::Detected if track.category.is_none() => up,
         _ => None,
     };
-    let mut best: Option<(String, ObjectFit)> = None;
+    let mut best: Option<(String, f64, ObjectFit)> = None;
     let mut tried = Vec::new();
     let mut reasons = Vec::new();
     for model in candidates {
@@ -591,15 +622,15 @@ fn fit_one(
                 tried.push((model.config.name.clone(), fit.normalized_residual));
                 if best
                     .as_ref()
-                    .is_none_or(|b| fit.normalized_residual < b.1.normalized_residual)
+                    .is_none_or(|b| fit.normalized_residual < b.2.normalized_residual)
                 {
-                    best = Some((model.config.name.clone(), fit));
+                    best = Some((model.config.name.clone(), model.config.density_kg_m3, fit));
                 }
             }
             Err(reason) => reasons.push(format!("{}: {reason}", model.config.name)),
         }
     }
-    let Some((category, fit)) = best else {
+    let Some((category, density_kg_m3, fit)) = best else {
         return Err(skip(reasons.join("; ")));
     };
     Ok(MappedObject {
@@ -608,5 +639,21 @@ fn fit_one(
         fit,
         views: selection.iter().map(|s| s.0).collect(),
         category_residuals: if tried.len() > 1 { tried } else { Vec::new() },
+        density_kg_m3,
+        observed: views
+            .iter()
+            .map(|v| {
+                let mask = v
+                    .fit
+                    .depth
+                    .data
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, d)| **d > 0.0)
+                    .map(|(i, _)| i as u32)
+                    .collect();
+                (v.frame, mask)
+            })
+            .collect(),
     })
 }

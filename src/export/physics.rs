@@ -1,0 +1,226 @@
+//! Collision shapes and mass properties for simulators: convex decomposition of the visual mesh with
+//! parry3d's VHACD (falling back to the single convex hull), and the mass, centre of mass and inertia of a
+//! closed mesh of uniform density.
+
+use nalgebra::{Matrix3, Point3, Vector3};
+
+use crate::mesh::TriangleMesh;
+
+/// Voxel resolution of VHACD (parry's default).
+pub const VHACD_RESOLUTION: u32 = 64;
+/// Largest concavity VHACD leaves in a part (fraction of the object's size; parry's default 0.01).
+pub const VHACD_CONCAVITY: f32 = 0.01;
+/// Most convex pieces per object (simulators slow down with many).
+pub const MAX_CONVEX_PIECES: u32 = 16;
+/// Hulls with fewer vertices or less volume than this are dropped, m³.
+pub const MIN_HULL_VOLUME_M3: f64 = 1e-9;
+
+/// How an object's collision shape was made.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CollisionShape {
+    /// Convex pieces, object frame, metres.
+    pub pieces: Vec<TriangleMesh>,
+    /// `"vhacd"` or `"convex_hull"` (the fallback).
+    pub method: &'static str,
+    /// Why the fallback was used, if it was.
+    pub note: Option<String>,
+}
+
+/// Mass properties of a solid of uniform density, object frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MassProperties {
+    /// Volume, m³.
+    pub volume_m3: f64,
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Centre of mass, metres.
+    pub center_of_mass: Point3<f64>,
+    /// Inertia tensor about the centre of mass (axes of the object frame), kg·m².
+    pub inertia: Matrix3<f64>,
+}
+
+fn to_parry(p: &Point3<f64>) -> parry3d::math::Vector {
+    parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32)
+}
+
+fn from_parry(v: &parry3d::math::Vector) -> Point3<f64> {
+    Point3::new(v.x as f64, v.y as f64, v.z as f64)
+}
+
+/// A convex mesh from hull vertices and faces, with per-vertex normals pointing away from its centroid.
+fn hull_mesh(vertices: Vec<Point3<f64>>, triangles: Vec<[u32; 3]>) -> TriangleMesh {
+    let n = vertices.len().max(1) as f64;
+    let c = vertices.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+    let normals = vertices
+        .iter()
+        .map(|p| (p.coords - c).try_normalize(1e-12).unwrap_or_else(Vector3::y))
+        .collect();
+    let mut mesh = TriangleMesh {
+        vertices,
+        triangles,
+        normals,
+    };
+    orient_outward(&mut mesh);
+    mesh
+}
+
+/// Flips triangles whose normal points toward the centroid (convex meshes only).
+fn orient_outward(mesh: &mut TriangleMesh) {
+    let n = mesh.vertices.len().max(1) as f64;
+    let c = mesh
+        .vertices
+        .iter()
+        .fold(Vector3::zeros(), |a, p| a + p.coords)
+        / n;
+    for t in &mut mesh.triangles {
+        let [a, b, d] = t.map(|i| mesh.vertices[i as usize]);
+        let normal = (b - a).cross(&(d - a));
+        if normal.dot(&(a.coords - c)) < 0.0 {
+            t.swap(1, 2);
+        }
+    }
+}
+
+/// The convex hull of a mesh's vertices.
+pub fn convex_hull(mesh: &TriangleMesh) -> Option<TriangleMesh> {
+    if mesh.vertices.len() < 4 {
+        return None;
+    }
+    let points: Vec<parry3d::math::Vector> = mesh.vertices.iter().map(to_parry).collect();
+    let (v, t) = std::panic::catch_unwind(|| parry3d::transformation::convex_hull(&points)).ok()?;
+    if t.is_empty() {
+        return None;
+    }
+    Some(hull_mesh(v.iter().map(from_parry).collect(), t))
+}
+
+/// Convex decomposition of `mesh` (object frame, metres) with VHACD; the convex hull when VHACD fails or
+/// yields nothing usable.
+pub fn collision_shape(mesh: &TriangleMesh) -> Option<CollisionShape> {
+    let points: Vec<parry3d::math::Vector> = mesh.vertices.iter().map(to_parry).collect();
+    let params = parry3d::transformation::vhacd::VHACDParameters {
+        resolution: VHACD_RESOLUTION,
+        concavity: VHACD_CONCAVITY,
+        max_convex_hulls: MAX_CONVEX_PIECES,
+        ..Default::default()
+    };
+    // VHACD asserts on some degenerate inputs: a panic there is a failure to fall back from.
+    let decomposed = std::panic::catch_unwind(|| {
+        parry3d::transformation::vhacd::VHACD::decompose(&params, &points, &mesh.triangles, false)
+            .compute_convex_hulls(params.convex_hull_downsampling)
+    });
+    let (pieces, note) = match decomposed {
+        Ok(hulls) => {
+            let pieces: Vec<TriangleMesh> = hulls
+                .into_iter()
+                .filter(|(v, t)| v.len() >= 4 && !t.is_empty())
+                .map(|(v, t)| hull_mesh(v.iter().map(from_parry).collect(), t))
+                .filter(|m| mass_properties(m, 1.0).is_some_and(|p| p.volume_m3 > MIN_HULL_VOLUME_M3))
+                .collect();
+            if pieces.is_empty() {
+                (pieces, Some("VHACD produced no convex piece".to_string()))
+            } else {
+                (pieces, None)
+            }
+        }
+        Err(_) => (Vec::new(), Some("VHACD failed on this mesh".to_string())),
+    };
+    if note.is_none() {
+        return Some(CollisionShape {
+            pieces,
+            method: "vhacd",
+            note: None,
+        });
+    }
+    convex_hull(mesh).map(|hull| CollisionShape {
+        pieces: vec![hull],
+        method: "convex_hull",
+        note: note.map(|n| format!("{n}; using the convex hull")),
+    })
+}
+
+/// Volume, centre of mass and inertia of the closed, outward-oriented mesh at `density_kg_m3`, from the
+/// signed tetrahedra between the origin and each triangle. `None` for a mesh without positive volume.
+pub fn mass_properties(mesh: &TriangleMesh, density_kg_m3: f64) -> Option<MassProperties> {
+    let mut volume = 0.0;
+    let mut first = Vector3::zeros();
+    // Second moment ∫ x xᵀ dV about the origin.
+    let mut second = Matrix3::zeros();
+    for t in &mesh.triangles {
+        let [a, b, c] = t.map(|i| mesh.vertices[i as usize].coords);
+        let v = a.dot(&b.cross(&c)) / 6.0;
+        volume += v;
+        first += v * (a + b + c) / 4.0;
+        let s = a + b + c;
+        second += v / 20.0 * (a * a.transpose() + b * b.transpose() + c * c.transpose() + s * s.transpose());
+    }
+    if !(volume > 0.0 && volume.is_finite()) {
+        return None;
+    }
+    let com = first / volume;
+    let mass = density_kg_m3 * volume;
+    // Second moment about the centre of mass, then I = tr(C)·1 − C.
+    let c = density_kg_m3 * second - mass * com * com.transpose();
+    let inertia = Matrix3::identity() * c.trace() - c;
+    Some(MassProperties {
+        volume_m3: volume,
+        mass_kg: mass,
+        center_of_mass: Point3::from(com),
+        inertia,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unit_cube() -> TriangleMesh {
+        let v: Vec<Point3<f64>> = (0..8)
+            .map(|i| {
+                Point3::new(
+                    (i & 1) as f64 - 0.5,
+                    ((i >> 1) & 1) as f64 - 0.5,
+                    ((i >> 2) & 1) as f64 - 0.5,
+                )
+            })
+            .collect();
+        let hull = convex_hull(&TriangleMesh {
+            vertices: v,
+            triangles: Vec::new(),
+            normals: Vec::new(),
+        })
+        .unwrap();
+        hull
+    }
+
+    #[test]
+    fn cube_mass_properties_match_the_closed_form() {
+        let cube = unit_cube();
+        let p = mass_properties(&cube, 1000.0).unwrap();
+        assert!((p.volume_m3 - 1.0).abs() < 1e-9, "{p:?}");
+        assert!(p.center_of_mass.coords.norm() < 1e-9);
+        // Solid cube: I = m (a² + a²) / 12 on the diagonal.
+        let expected = 1000.0 * 2.0 / 12.0;
+        for i in 0..3 {
+            assert!((p.inertia[(i, i)] - expected).abs() < 1e-6, "{}", p.inertia);
+            for j in 0..3 {
+                if i != j {
+                    assert!(p.inertia[(i, j)].abs() < 1e-9);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn decomposition_of_a_convex_mesh_covers_its_volume() {
+        let cube = unit_cube();
+        let shape = collision_shape(&cube).unwrap();
+        assert!(!shape.pieces.is_empty());
+        let v: f64 = shape
+            .pieces
+            .iter()
+            .map(|p| mass_properties(p, 1.0).unwrap().volume_m3)
+            .sum();
+        assert!((v - 1.0).abs() < 0.15, "pieces cover {v} m³ of 1 m³");
+    }
+}

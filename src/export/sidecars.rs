@@ -1,0 +1,160 @@
+//! Scene files for simulators that do not read glTF: `scene.xml` (MJCF, MuJoCo) and URDF (PyBullet:
+//! `scene.urdf` holds the static support box, `urdf/<name>.urdf` one free body per object whose link frame
+//! is the world origin, with the object's pose in the origins of its inertial, visual and collision
+//! elements, so loading it at the origin places it). Meshes are the OBJ files of the run folder.
+
+use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
+
+/// One object for the sidecars.
+#[derive(Debug, Clone)]
+pub struct SimObject {
+    /// Name (`<category>_<track>`).
+    pub name: String,
+    /// Pose in the world.
+    pub world_from_object: Isometry3<f64>,
+    /// Visual OBJ, relative to the run folder.
+    pub visual_obj: String,
+    /// Convex-piece OBJs, relative to the run folder.
+    pub hull_objs: Vec<String>,
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Centre of mass, object frame, metres.
+    pub center_of_mass: [f64; 3],
+    /// Inertia tensor about the centre of mass, object frame axes, kg·m².
+    pub inertia: Matrix3<f64>,
+}
+
+/// The static support box: pose of its centre (z along the plane normal) and full size, metres.
+#[derive(Debug, Clone, Copy)]
+pub struct SimSupport {
+    /// Pose of the box centre.
+    pub world_from_box: Isometry3<f64>,
+    /// Full size.
+    pub size: [f64; 3],
+}
+
+fn rpy(q: &UnitQuaternion<f64>) -> (f64, f64, f64) {
+    // URDF rpy: R = Rz(yaw) · Ry(pitch) · Rx(roll), which nalgebra's euler_angles returns.
+    q.euler_angles()
+}
+
+fn origin(pose: &Isometry3<f64>) -> String {
+    let t = pose.translation.vector;
+    let (r, p, y) = rpy(&pose.rotation);
+    format!(
+        "<origin xyz=\"{:.6} {:.6} {:.6}\" rpy=\"{:.6} {:.6} {:.6}\"/>",
+        t.x, t.y, t.z, r, p, y
+    )
+}
+
+fn mjcf_quat(q: &UnitQuaternion<f64>) -> String {
+    let c = q.coords;
+    // MJCF quaternions are w x y z.
+    format!("{:.6} {:.6} {:.6} {:.6}", c.w, c.x, c.y, c.z)
+}
+
+/// `urdf/<name>.urdf` for one object (mesh paths relative to the urdf folder).
+pub fn object_urdf(o: &SimObject) -> String {
+    let com = Isometry3::translation(o.center_of_mass[0], o.center_of_mass[1], o.center_of_mass[2]);
+    let inertial_pose = o.world_from_object * com;
+    let i = &o.inertia;
+    let mut s = format!(
+        "<?xml version=\"1.0\"?>\n<robot name=\"{name}\">\n  <link name=\"{name}\">\n    <inertial>\n      {}\n      <mass value=\"{:.6}\"/>\n      <inertia ixx=\"{:.9}\" ixy=\"{:.9}\" ixz=\"{:.9}\" iyy=\"{:.9}\" iyz=\"{:.9}\" izz=\"{:.9}\"/>\n    </inertial>\n",
+        origin(&inertial_pose),
+        o.mass_kg,
+        i[(0, 0)],
+        i[(0, 1)],
+        i[(0, 2)],
+        i[(1, 1)],
+        i[(1, 2)],
+        i[(2, 2)],
+        name = o.name
+    );
+    s += &format!(
+        "    <visual>\n      {}\n      <geometry><mesh filename=\"../{}\"/></geometry>\n    </visual>\n",
+        origin(&o.world_from_object),
+        o.visual_obj
+    );
+    for h in &o.hull_objs {
+        s += &format!(
+            "    <collision>\n      {}\n      <geometry><mesh filename=\"../{h}\"/></geometry>\n    </collision>\n",
+            origin(&o.world_from_object)
+        );
+    }
+    s += "  </link>\n</robot>\n";
+    s
+}
+
+/// `scene.urdf`: the static support box (load with a fixed base).
+pub fn support_urdf(support: &SimSupport) -> String {
+    let [x, y, z] = support.size;
+    format!(
+        "<?xml version=\"1.0\"?>\n<robot name=\"support_plane\">\n  <link name=\"support_plane\">\n    <inertial>\n      <origin xyz=\"0 0 0\"/>\n      <mass value=\"0\"/>\n      <inertia ixx=\"0\" ixy=\"0\" ixz=\"0\" iyy=\"0\" iyz=\"0\" izz=\"0\"/>\n    </inertial>\n    <visual>\n      {o}\n      <geometry><box size=\"{x:.4} {y:.4} {z:.4}\"/></geometry>\n    </visual>\n    <collision>\n      {o}\n      <geometry><box size=\"{x:.4} {y:.4} {z:.4}\"/></geometry>\n    </collision>\n  </link>\n</robot>\n",
+        o = origin(&support.world_from_box)
+    )
+}
+
+/// `scene.xml` (MJCF): the support box, and each object as a free body with its inertia and the convex
+/// pieces as collision geoms (the visual mesh does not collide). Gravity points along −`up`.
+pub fn scene_mjcf(objects: &[SimObject], support: Option<&SimSupport>, up: &Vector3<f64>) -> String {
+    let g = -9.81 * up;
+    let mut assets = String::new();
+    let mut bodies = String::new();
+    for o in objects {
+        assets += &format!(
+            "    <mesh name=\"{n}-visual\" file=\"{}\"/>\n",
+            o.visual_obj,
+            n = o.name
+        );
+        for (k, h) in o.hull_objs.iter().enumerate() {
+            assets += &format!("    <mesh name=\"{}-hull{k}\" file=\"{h}\"/>\n", o.name);
+        }
+        let t = o.world_from_object.translation.vector;
+        // Principal axes of the inertia for MJCF's diaginertia.
+        let eig = o.inertia.symmetric_eigen();
+        let mut axes = eig.eigenvectors;
+        if axes.determinant() < 0.0 {
+            axes.column_mut(2).neg_mut();
+        }
+        let axes_q = UnitQuaternion::from_matrix(&axes);
+        let c = o.center_of_mass;
+        bodies += &format!(
+            "    <body name=\"{n}\" pos=\"{:.6} {:.6} {:.6}\" quat=\"{}\">\n      <freejoint/>\n      <inertial pos=\"{:.6} {:.6} {:.6}\" quat=\"{}\" mass=\"{:.6}\" diaginertia=\"{:.9} {:.9} {:.9}\"/>\n      <geom type=\"mesh\" mesh=\"{n}-visual\" contype=\"0\" conaffinity=\"0\" group=\"1\" rgba=\"0.8 0.8 0.8 1\"/>\n",
+            t.x,
+            t.y,
+            t.z,
+            mjcf_quat(&o.world_from_object.rotation),
+            c[0],
+            c[1],
+            c[2],
+            mjcf_quat(&axes_q),
+            o.mass_kg,
+            eig.eigenvalues[0].max(1e-12),
+            eig.eigenvalues[1].max(1e-12),
+            eig.eigenvalues[2].max(1e-12),
+            n = o.name
+        );
+        for k in 0..o.hull_objs.len() {
+            bodies += &format!(
+                "      <geom type=\"mesh\" mesh=\"{}-hull{k}\" group=\"3\" friction=\"0.8 0.01 0.001\"/>\n",
+                o.name
+            );
+        }
+        bodies += "    </body>\n";
+    }
+    let support_geom = support.map_or(String::new(), |s| {
+        let t = s.world_from_box.translation.vector;
+        let [x, y, z] = s.size.map(|v| v / 2.0);
+        format!(
+            "    <geom name=\"support_plane\" type=\"box\" pos=\"{:.6} {:.6} {:.6}\" quat=\"{}\" size=\"{x:.4} {y:.4} {z:.4}\" friction=\"0.8 0.01 0.001\"/>\n",
+            t.x,
+            t.y,
+            t.z,
+            mjcf_quat(&s.world_from_box.rotation)
+        )
+    });
+    format!(
+        "<mujoco model=\"sdfest\">\n  <compiler angle=\"radian\"/>\n  <option gravity=\"{:.4} {:.4} {:.4}\" timestep=\"0.002\"/>\n  <asset>\n{assets}  </asset>\n  <worldbody>\n{support_geom}{bodies}  </worldbody>\n</mujoco>\n",
+        g.x, g.y, g.z
+    )
+}
