@@ -35,23 +35,11 @@ enum Command {
     /// Map a posed RGB-D recording: detect, track, initialize and fit every object; write scene.json and
     /// the meshes to the output folder.
     Map(MapArgs),
-    /// Compare a map (scene.json or its run folder) with a ground truth (groundtruth.json or a synthetic
-    /// sequence folder): pose and shape metrics per object; writes metrics.json and metrics.md.
-    Eval {
-        /// scene.json, or the run folder holding it.
-        pred: PathBuf,
-        /// groundtruth.json, or the sequence folder holding it.
-        gt: PathBuf,
-        /// Folder for metrics.json and metrics.md (default: beside the scene file).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Points sampled per mesh for the shape metrics (0 skips them).
-        #[arg(long, default_value_t = sdfest::eval::scene::DEFAULT_POINTS)]
-        points: usize,
-        /// Sampling seed.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-    },
+    /// Evaluate: compare a map (scene.json or its run folder) with a ground truth (groundtruth.json or a
+    /// synthetic sequence folder), writing metrics.json and metrics.md; or run a protocol (`--protocol
+    /// multiview`: SPEC §8 on held-out shapes, the paper's Table IV; `--protocol sequence`: map + eval over
+    /// synthetic tabletop sequences), with the ablations of SPEC §5.5.
+    Eval(EvalArgs),
     /// Generate synthetic data: procedural shape datasets, tabletop scenes and sequences.
     #[command(subcommand)]
     Synth(SynthCommand),
@@ -287,6 +275,196 @@ fn parse_family(name: &str) -> Result<sdfest::synth::ShapeFamily> {
             names.join(", ")
         )
     })
+}
+
+/// Options of `sdfest eval`.
+#[derive(Args)]
+struct EvalArgs {
+    /// scene.json, or the run folder holding it (without --protocol).
+    pred: Option<PathBuf>,
+    /// groundtruth.json, or the sequence folder holding it (without --protocol).
+    gt: Option<PathBuf>,
+    /// Run a protocol instead: multiview or sequence.
+    #[arg(long, value_parser = ["multiview", "sequence"])]
+    protocol: Option<String>,
+    /// Category of the multiview protocol (held-out procedural shapes).
+    #[arg(long, default_value = "mug")]
+    category: String,
+    /// Held-out shapes of the multiview protocol.
+    #[arg(long, default_value_t = 30)]
+    shapes: usize,
+    /// View counts of the multiview protocol, comma-separated.
+    #[arg(long, default_value = "1,2,3", value_delimiter = ',')]
+    views: Vec<usize>,
+    /// Scenes of the sequence protocol (seeds 0..N).
+    #[arg(long, default_value_t = 5)]
+    scenes: u64,
+    /// Categories of the sequence protocol's scenes, comma-separated (default: every category with a model).
+    #[arg(long, value_delimiter = ',')]
+    scene_categories: Vec<String>,
+    /// Frames per sequence of the sequence protocol.
+    #[arg(long, default_value_t = 20)]
+    frames: usize,
+    /// Ablation (SPEC §5.5): standard, best_view, depth_only, sdf_only, init_only, no_shape_opt,
+    /// mean_shape, or all.
+    #[arg(long, default_value = "standard")]
+    ablation: String,
+    /// Models folder.
+    #[arg(long, default_value = "models")]
+    models: PathBuf,
+    /// Output folder for metrics.json and metrics.md (default: beside the scene file, or
+    /// outputs/eval_<protocol>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Points sampled per mesh for the shape metrics (0 skips them).
+    #[arg(long, default_value_t = sdfest::eval::scene::DEFAULT_POINTS)]
+    points: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+fn parse_ablations(text: &str) -> Result<Vec<sdfest::eval::protocol::Ablation>> {
+    use sdfest::eval::protocol::Ablation;
+    if text == "all" {
+        return Ok(Ablation::ALL.to_vec());
+    }
+    text.split(',')
+        .map(|a| {
+            serde_json::from_value(serde_json::Value::String(a.trim().to_string())).map_err(|_| {
+                anyhow::anyhow!(
+                    "unknown ablation '{a}': standard, best_view, depth_only, sdf_only, init_only, no_shape_opt, mean_shape, all"
+                )
+            })
+        })
+        .collect()
+}
+
+fn write_metrics(out: &std::path::Path, json: &impl serde::Serialize, markdown: &str) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let json_path = out.join("metrics.json");
+    let md_path = out.join("metrics.md");
+    let text = serde_json::to_string_pretty(json)?;
+    sdfest::io::write_atomically(&json_path, |tmp| std::fs::write(tmp, &text))?;
+    sdfest::io::write_atomically(&md_path, |tmp| std::fs::write(tmp, markdown))?;
+    Ok(())
+}
+
+fn run_eval(args: EvalArgs) -> Result<()> {
+    use sdfest::eval::protocol;
+    let registry = sdfest::shape::registry::ModelRegistry::new(&args.models);
+    let ablations = parse_ablations(&args.ablation)?;
+    match args.protocol.as_deref() {
+        Some("multiview") => {
+            let out = args
+                .out
+                .unwrap_or_else(|| PathBuf::from(format!("outputs/eval_multiview_{}", args.category)));
+            let total = (args.shapes * args.views.len() * ablations.len()) as u64;
+            let bar = progress_bar(total, "views");
+            let mut markdown = String::new();
+            let mut all = Vec::new();
+            for a in &ablations {
+                let settings = a.apply(protocol::multiview_settings());
+                let rows = protocol::multiview(
+                    &args.category,
+                    args.shapes,
+                    &args.views,
+                    &settings,
+                    &registry,
+                    args.seed,
+                    &|| bar.inc(1),
+                )?;
+                markdown += &format!("### {a:?}\n\n{}\n", protocol::multiview_markdown(&args.category, &rows));
+                all.push(serde_json::json!({"ablation": a, "rows": rows}));
+            }
+            bar.finish_and_clear();
+            write_metrics(&out, &all, &markdown)?;
+            emit(&format!("{markdown}wrote {}/metrics.json and metrics.md\n", out.display()))
+        }
+        Some(_) => {
+            let out = args
+                .out
+                .unwrap_or_else(|| PathBuf::from("outputs/eval_sequence"));
+            let categories: Vec<sdfest::synth::ShapeFamily> = if args.scene_categories.is_empty() {
+                registry
+                    .categories()
+                    .iter()
+                    .filter(|c| registry.dir(c).join("vae.safetensors").is_file())
+                    .filter_map(|c| sdfest::synth::ShapeFamily::from_name(c))
+                    .collect()
+            } else {
+                args.scene_categories
+                    .iter()
+                    .map(|c| parse_family(c))
+                    .collect::<Result<_>>()?
+            };
+            if categories.is_empty() {
+                bail!("no category with a trained model in {}", args.models.display());
+            }
+            let spec = sdfest::synth::scene::SceneSpec {
+                categories,
+                frames: args.frames,
+                camera: PinholeCamera::new(320, 240, 262.5, 262.5, 159.5, 119.5),
+                ..Default::default()
+            };
+            let proto = protocol::SequenceProtocol {
+                seeds: (args.seed..args.seed + args.scenes).collect(),
+                scene: spec,
+                points: args.points,
+            };
+            let bar = progress_bar(args.scenes * ablations.len() as u64, "scenes");
+            let mut markdown = String::new();
+            let mut all = Vec::new();
+            for a in &ablations {
+                let settings = a.apply(sdfest::map::MapSettings::default());
+                let results = protocol::sequences(&proto, &settings, &registry, &|| bar.inc(1))?;
+                markdown += &format!("### {a:?}\n\n{}\n", protocol::sequences_markdown(&results));
+                all.push(serde_json::json!({"ablation": a, "scenes": results}));
+            }
+            bar.finish_and_clear();
+            write_metrics(&out, &all, &markdown)?;
+            emit(&format!("{markdown}wrote {}/metrics.json and metrics.md\n", out.display()))
+        }
+        None => {
+            let (Some(pred), Some(gt)) = (args.pred, args.gt) else {
+                bail!("give PRED and GT (a scene.json and a groundtruth.json), or --protocol");
+            };
+            let scene_path = if pred.is_dir() {
+                pred.join(sdfest::export::SCENE_FILE)
+            } else {
+                pred.clone()
+            };
+            let gt_path = if gt.is_dir() {
+                gt.join("groundtruth.json")
+            } else {
+                gt.clone()
+            };
+            let scene = sdfest::export::SceneFile::read(&scene_path)?;
+            let truth = sdfest::synth::groundtruth::GroundTruth::read(&gt_path)?;
+            let dir_of = |p: &std::path::Path| {
+                p.parent()
+                    .map(|d| d.to_path_buf())
+                    .unwrap_or_else(|| PathBuf::from("."))
+            };
+            let evaluation = sdfest::eval::scene::evaluate_scene(
+                &scene,
+                &dir_of(&scene_path),
+                &truth,
+                &dir_of(&gt_path),
+                args.points,
+                args.seed,
+            );
+            let out = args.out.unwrap_or_else(|| dir_of(&scene_path));
+            let markdown = evaluation.to_markdown();
+            write_metrics(&out, &evaluation, &markdown)?;
+            let mut text = markdown;
+            for w in &evaluation.warnings {
+                text += &format!("warning: {w}\n");
+            }
+            text += &format!("wrote {}/metrics.json and metrics.md\n", out.display());
+            emit(&text)
+        }
+    }
 }
 
 /// Options of `sdfest map`.
@@ -603,55 +781,7 @@ fn main() -> std::process::ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Map(args) => run_map(args)?,
-        Command::Eval {
-            pred,
-            gt,
-            out,
-            points,
-            seed,
-        } => {
-            let scene_path = if pred.is_dir() {
-                pred.join(sdfest::export::SCENE_FILE)
-            } else {
-                pred.clone()
-            };
-            let gt_path = if gt.is_dir() {
-                gt.join("groundtruth.json")
-            } else {
-                gt.clone()
-            };
-            let scene = sdfest::export::SceneFile::read(&scene_path)?;
-            let truth = sdfest::synth::groundtruth::GroundTruth::read(&gt_path)?;
-            let dir_of = |p: &std::path::Path| {
-                p.parent()
-                    .map(|d| d.to_path_buf())
-                    .unwrap_or_else(|| PathBuf::from("."))
-            };
-            let evaluation = sdfest::eval::scene::evaluate_scene(
-                &scene,
-                &dir_of(&scene_path),
-                &truth,
-                &dir_of(&gt_path),
-                points,
-                seed,
-            );
-            let out = out.unwrap_or_else(|| dir_of(&scene_path));
-            std::fs::create_dir_all(&out)
-                .with_context(|| format!("creating {}", out.display()))?;
-            let json = out.join("metrics.json");
-            let md = out.join("metrics.md");
-            let markdown = evaluation.to_markdown();
-            sdfest::io::write_atomically(&json, |tmp| {
-                std::fs::write(tmp, serde_json::to_string_pretty(&evaluation).unwrap_or_default())
-            })?;
-            sdfest::io::write_atomically(&md, |tmp| std::fs::write(tmp, &markdown))?;
-            let mut text = markdown;
-            for w in &evaluation.warnings {
-                text += &format!("warning: {w}\n");
-            }
-            text += &format!("wrote {} and {}\n", json.display(), md.display());
-            emit(&text)?;
-        }
+        Command::Eval(args) => run_eval(args)?,
         Command::Inspect { path, json, input } => {
             let options = input.read_options()?;
             let bar = progress_bar(0, "frames");

@@ -18,6 +18,7 @@ pub mod aggregate;
 mod error;
 pub mod metrics;
 pub mod pose;
+pub mod protocol;
 pub mod sampling;
 pub mod scene;
 

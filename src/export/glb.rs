@@ -287,6 +287,8 @@ pub fn scene_glb(objects: &[GlbObject], support: Option<&GlbSupport>, up: &Vecto
             let mesh = b.mesh(hull, None, Some(collider_material), &name);
             shapes.push(js!({"type": "convex", "convex": {"mesh": mesh.value()}}));
             let mut node = empty_node(format!("{name}{COLLISION_SUFFIX}"));
+            // Godot's importer turns the mesh of a `-convcolonly` node into its collision shape.
+            node.mesh = Some(mesh);
             node_extension(&mut node, js!({"collider": {"shape": shapes.len() - 1}}));
             kids.push(b.node(node));
         }

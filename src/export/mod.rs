@@ -151,6 +151,11 @@ pub fn write_map(
     for o in std::mem::take(&mut result.objects) {
         let name = object_name(&o.category, o.track_id);
         let pose = o.fit.state.world_from_object.isometry;
+        // Simulator files get the object resting on the support plane.
+        let mut sim_pose = pose;
+        if let Some(p) = &result.support {
+            sim_pose.translation.vector += p.normal * o.contact_shift_m;
+        }
         let Some(shape) = physics::collision_shape(&o.fit.mesh) else {
             result.skipped.push(scene_json::SkippedTrack {
                 track_id: o.track_id,
@@ -254,7 +259,7 @@ pub fn write_map(
         let com = mass.center_of_mass.coords;
         glb_objects.push(glb::GlbObject {
             name: name.clone(),
-            world_from_object: pose,
+            world_from_object: sim_pose,
             visual: o.fit.mesh.clone(),
             colors,
             hulls: shape.pieces.clone(),
@@ -274,11 +279,12 @@ pub fn write_map(
                 "residuals": o.fit.residuals,
                 "collision": shape.method,
                 "mass_kg": mass.mass_kg,
+                "contact_shift_m": o.contact_shift_m,
             }),
         });
         let sim = sidecars::SimObject {
             name: name.clone(),
-            world_from_object: pose,
+            world_from_object: sim_pose,
             visual_obj: visual_obj.clone(),
             hull_objs,
             mass_kg: mass.mass_kg,

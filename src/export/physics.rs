@@ -12,8 +12,30 @@ pub const VHACD_RESOLUTION: u32 = 64;
 pub const VHACD_CONCAVITY: f32 = 0.01;
 /// Most convex pieces per object (simulators slow down with many).
 pub const MAX_CONVEX_PIECES: u32 = 16;
-/// Hulls with fewer vertices or less volume than this are dropped, m³.
-pub const MIN_HULL_VOLUME_M3: f64 = 1e-9;
+/// Hulls thinner than this along any principal axis are dropped (MuJoCo rejects a whole model with a flat
+/// hull: 0.1 µm failed, 1 µm compiled), metres.
+pub const MIN_HULL_THICKNESS_M: f64 = 1e-4;
+
+/// Smallest extent of a point set along its principal axes, metres.
+fn thickness(mesh: &TriangleMesh) -> f64 {
+    let n = mesh.vertices.len().max(1) as f64;
+    let c = mesh.vertices.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+    let cov = mesh.vertices.iter().fold(Matrix3::zeros(), |a, p| {
+        let d = p.coords - c;
+        a + d * d.transpose()
+    });
+    cov.symmetric_eigen()
+        .eigenvectors
+        .column_iter()
+        .map(|axis| {
+            let (lo, hi) = mesh.vertices.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                let t = (p.coords - c).dot(&axis);
+                (lo.min(t), hi.max(t))
+            });
+            hi - lo
+        })
+        .fold(f64::INFINITY, f64::min)
+}
 
 /// How an object's collision shape was made.
 #[derive(Debug, Clone, PartialEq)]
@@ -115,7 +137,7 @@ pub fn collision_shape(mesh: &TriangleMesh) -> Option<CollisionShape> {
                 .into_iter()
                 .filter(|(v, t)| v.len() >= 4 && !t.is_empty())
                 .map(|(v, t)| hull_mesh(v.iter().map(from_parry).collect(), t))
-                .filter(|m| mass_properties(m, 1.0).is_some_and(|p| p.volume_m3 > MIN_HULL_VOLUME_M3))
+                .filter(|m| thickness(m) >= MIN_HULL_THICKNESS_M && mass_properties(m, 1.0).is_some())
                 .collect();
             if pieces.is_empty() {
                 (pieces, Some("VHACD produced no convex piece".to_string()))

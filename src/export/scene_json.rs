@@ -83,6 +83,10 @@ pub struct SceneObject {
     pub residuals: Vec<ViewResidualRecord>,
     /// Weighted total loss of the last iteration.
     pub final_loss: f64,
+    /// Shift along the support normal (`up`) that puts the object on the support plane in the simulator
+    /// files (`scene.glb`, URDF, MJCF), metres; 0 if it does not rest on it. `world_from_object` is the
+    /// fitted pose without it.
+    pub contact_shift_m: f64,
     /// Initialization.
     pub init: InitRecord,
     /// Time spent.
@@ -126,6 +130,8 @@ pub struct SceneFile {
     pub source: String,
     /// Frames read (posed frames, after the stride).
     pub frames: usize,
+    /// Unit up direction of the world (the support-plane normal), if found.
+    pub up: Option<[f64; 3]>,
     /// The support plane `normal · x = offset` in the world (unit normal pointing up), if found.
     pub support_plane: Option<PlaneRecord>,
     /// Fitted objects.

@@ -33,10 +33,23 @@ pub struct SimSupport {
     pub size: [f64; 3],
 }
 
+/// URDF roll-pitch-yaw (R = Rz(yaw)·Ry(pitch)·Rx(roll)). At pitch ±90° (an object on its side) roll and
+/// yaw are coupled: nalgebra switches to that case only when |r20| is exactly 1, so a rotation a rounding
+/// error away got a noisy roll (12 mm misplacement seen in PyBullet); this takes the case within 1e-9.
 fn rpy(q: &UnitQuaternion<f64>) -> (f64, f64, f64) {
-    // URDF rpy: R = Rz(yaw) · Ry(pitch) · Rx(roll), which nalgebra's euler_angles returns.
-    q.euler_angles()
+    let r = q.to_rotation_matrix();
+    let m = r.matrix();
+    let r20 = m[(2, 0)].clamp(-1.0, 1.0);
+    let pitch = (-r20).asin();
+    if 1.0 - r20.abs() < GIMBAL_TOLERANCE {
+        (0.0, pitch, (-m[(0, 1)]).atan2(m[(1, 1)]))
+    } else {
+        (m[(2, 1)].atan2(m[(2, 2)]), pitch, m[(1, 0)].atan2(m[(0, 0)]))
+    }
 }
+
+/// How close to ±1 the matrix entry r20 must be for the pitch-±90° case of [`rpy`].
+const GIMBAL_TOLERANCE: f64 = 1e-9;
 
 fn origin(pose: &Isometry3<f64>) -> String {
     let t = pose.translation.vector;
@@ -154,7 +167,28 @@ pub fn scene_mjcf(objects: &[SimObject], support: Option<&SimSupport>, up: &Vect
         )
     });
     format!(
-        "<mujoco model=\"sdfest\">\n  <compiler angle=\"radian\"/>\n  <option gravity=\"{:.4} {:.4} {:.4}\" timestep=\"0.002\"/>\n  <asset>\n{assets}  </asset>\n  <worldbody>\n{support_geom}{bodies}  </worldbody>\n</mujoco>\n",
+        "<mujoco model=\"sdfest\">\n  <compiler angle=\"radian\" balanceinertia=\"true\"/>\n  <option gravity=\"{:.4} {:.4} {:.4}\" timestep=\"0.002\"/>\n  <asset>\n{assets}  </asset>\n  <worldbody>\n{support_geom}{bodies}  </worldbody>\n</mujoco>\n",
         g.x, g.y, g.z
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn from_rpy(r: f64, p: f64, y: f64) -> UnitQuaternion<f64> {
+        UnitQuaternion::from_euler_angles(r, p, y)
+    }
+
+    #[test]
+    fn rpy_round_trips_including_objects_on_their_side() {
+        for (r, p, y) in [(0.3, -0.4, 2.0), (0.0, std::f64::consts::FRAC_PI_2, 0.7), (1.1, -std::f64::consts::FRAC_PI_2, -0.2)] {
+            let q = from_rpy(r, p, y);
+            // A rounding error away from the exact singular case, as a fitted pose is.
+            let q = UnitQuaternion::from_quaternion(q.into_inner() * (1.0 + 1e-15));
+            let (a, b, c) = rpy(&q);
+            let back = from_rpy(a, b, c);
+            assert!(back.angle_to(&q) < 1e-6, "{r} {p} {y}: {a} {b} {c}");
+        }
+    }
 }

@@ -20,6 +20,7 @@ pub use error::SequenceError;
 pub use frame::{Frame, Instance, InstanceMasks};
 pub use image::{ColorImage, DepthImage, LabelImage, write_atomically};
 pub use sequence::{
+    MemorySource,
     FrameMeta, FrameSource, McapTopics, MissingPose, ReadOptions, Sequence, SequenceFormat,
     SequenceInfo,
 };

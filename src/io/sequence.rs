@@ -19,6 +19,8 @@ pub enum SequenceFormat {
     Redwood,
     /// A single RGB-D pair without a pose (the identity is assumed).
     SinglePair,
+    /// Frames held in memory (synthetic protocols, programs that make their own frames).
+    Memory,
 }
 
 impl std::fmt::Display for SequenceFormat {
@@ -29,6 +31,7 @@ impl std::fmt::Display for SequenceFormat {
             SequenceFormat::Tum => "TUM RGB-D",
             SequenceFormat::Redwood => "Redwood .log trajectory",
             SequenceFormat::SinglePair => "single RGB-D pair",
+            SequenceFormat::Memory => "frames in memory",
         })
     }
 }
@@ -236,6 +239,59 @@ impl Sequence {
     /// Iterates over the kept frames in order, decoding one at a time.
     pub fn frames(&self) -> impl Iterator<Item = Result<Frame, SequenceError>> + '_ {
         (0..self.len()).map(|i| self.frame(i))
+    }
+}
+
+/// Frames held in memory as a [`FrameSource`], so the pipeline can run on frames a program made itself.
+#[derive(Debug, Clone)]
+pub struct MemorySource {
+    name: PathBuf,
+    frames: Vec<Frame>,
+}
+
+impl MemorySource {
+    /// A source over `frames`; `name` stands in for the path in messages.
+    pub fn new(name: impl Into<PathBuf>, frames: Vec<Frame>) -> Self {
+        Self {
+            name: name.into(),
+            frames,
+        }
+    }
+}
+
+impl FrameSource for MemorySource {
+    fn format(&self) -> SequenceFormat {
+        SequenceFormat::Memory
+    }
+    fn path(&self) -> &Path {
+        &self.name
+    }
+    fn len(&self) -> usize {
+        self.frames.len()
+    }
+    fn meta(&self, i: usize) -> FrameMeta {
+        self.frames.get(i).map_or(
+            FrameMeta {
+                timestamp: 0.0,
+                has_pose: false,
+            },
+            |f| FrameMeta {
+                timestamp: f.timestamp,
+                has_pose: f.world_from_camera.is_some(),
+            },
+        )
+    }
+    fn load(&self, i: usize) -> Result<Frame, SequenceError> {
+        self.frames
+            .get(i)
+            .cloned()
+            .ok_or(SequenceError::OutOfRange {
+                index: i,
+                len: self.frames.len(),
+            })
+    }
+    fn describe(&self) -> Vec<String> {
+        vec![format!("{} frames in memory", self.frames.len())]
     }
 }
 

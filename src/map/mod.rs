@@ -184,6 +184,9 @@ pub struct MappedObject {
     pub category_residuals: Vec<(String, f64)>,
     /// Density of the category for the exported mass, kg/m³.
     pub density_kg_m3: f64,
+    /// Shift along the support normal that puts the object on the plane in the simulator files (0 if it
+    /// does not rest on it), metres; not applied to the fitted pose.
+    pub contact_shift_m: f64,
     /// Per view fitted: frame and the row-major pixel indices of the object's cleaned mask.
     pub observed: Vec<(usize, Vec<u32>)>,
 }
@@ -215,6 +218,7 @@ impl MapResult {
             version: crate::export::SCENE_VERSION,
             source: source.into(),
             frames: self.frames,
+            up: self.support.map(|p| [p.normal.x, p.normal.y, p.normal.z]),
             support_plane: self.support.map(|p| crate::export::scene_json::PlaneRecord {
                 normal: [p.normal.x, p.normal.y, p.normal.z],
                 offset_m: p.offset,
@@ -251,6 +255,7 @@ fn scene_object(o: &MappedObject) -> SceneObject {
             .collect(),
         residuals: o.fit.residuals.clone(),
         final_loss: o.fit.final_loss,
+        contact_shift_m: o.contact_shift_m,
         init: o.fit.init.clone(),
         timings: o.fit.timings,
     }
@@ -462,6 +467,15 @@ pub fn map_sequence(
             Err(s) => skipped.push(s),
         }
     }
+    // Objects resting on the support plane should touch it in a simulator: the fit cannot see their
+    // bottom, which often ends up a few millimetres inside the table. The shift is recorded for the
+    // simulator files; the fitted pose stays the estimate (moving it cost 2–3 mm of position accuracy on
+    // synthetic mugs).
+    if let Some(plane) = &support {
+        for o in &mut objects {
+            settle_on_support(o, plane);
+        }
+    }
     // Split the fit stage's wall time by the objects' own init/fit shares.
     let (init_sum, fit_sum) = objects.iter().fold((0.0, 0.0), |a, o| {
         (a.0 + o.fit.timings.init_s, a.1 + o.fit.timings.fit_s)
@@ -486,6 +500,23 @@ pub fn map_sequence(
         },
         warnings,
     })
+}
+
+/// Objects whose lowest surface point lies within this of the support plane are moved onto it, metres.
+pub const CONTACT_RANGE_M: f64 = 0.02;
+
+fn settle_on_support(o: &mut MappedObject, plane: &crate::segment::Plane) {
+    let pose = o.fit.state.world_from_object.isometry;
+    let lowest = o
+        .fit
+        .mesh
+        .vertices
+        .iter()
+        .map(|p| plane.distance(&(pose * p)))
+        .fold(f64::INFINITY, f64::min);
+    if lowest.is_finite() && lowest.abs() <= CONTACT_RANGE_M {
+        o.contact_shift_m = -lowest;
+    }
 }
 
 fn plane_to_world(
@@ -640,6 +671,7 @@ fn fit_one(
         views: selection.iter().map(|s| s.0).collect(),
         category_residuals: if tried.len() > 1 { tried } else { Vec::new() },
         density_kg_m3,
+        contact_shift_m: 0.0,
         observed: views
             .iter()
             .map(|v| {

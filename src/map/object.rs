@@ -324,7 +324,12 @@ pub fn fit_track(
         .map(|r| r.inlier_fraction.unwrap_or(0.0))
         .sum::<f64>()
         / n;
-    let final_loss = result.losses.last().copied().unwrap_or(f64::NAN);
+    // Without iterations (init only) the loss is that of the initial state.
+    let final_loss = result.losses.last().copied().unwrap_or_else(|| {
+        all.iter()
+            .map(|r| settings.fit.depth_weight * r.depth_loss + settings.fit.sdf_weight * r.sdf_loss)
+            .sum()
+    });
     if !final_loss.is_finite() || !score.is_finite() {
         return Err("the optimization diverged (non-finite loss)".into());
     }

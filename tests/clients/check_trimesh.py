@@ -28,6 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import sim_pose  # noqa: E402
+
 try:
     import trimesh
 except ImportError:  # pragma: no cover - depends on the environment
@@ -152,7 +155,7 @@ def main() -> int:
         row_hull_geoms = sum(1 for h in hulls if geometry_of(h))
         if not args.no_pose_check and name in nodes:
             try:
-                want = root_world @ pose_matrix(obj["world_from_object"])
+                want = root_world @ pose_matrix(sim_pose(obj, scene_json))
             except (KeyError, TypeError, ValueError) as e:
                 failures.append(f"{name}: bad world_from_object in scene.json: {e}")
             else:

@@ -29,6 +29,9 @@ def object_names(scene: dict) -> list[str]:
 def up_axis(scene: dict, who: str) -> np.ndarray:
     """The world up unit vector from scene.json; +z (with a note) when it is null or missing."""
     up = scene.get("up")
+    plane = scene.get("support_plane")
+    if up is None and plane is not None:
+        up = plane.get("normal")
     if up is None:
         print(f"{who}: scene.json `up` is null; assuming +z", file=sys.stderr)
         return np.array([0.0, 0.0, 1.0])
@@ -73,3 +76,15 @@ def print_table(rows: list[dict], columns: list[tuple[str, str, int]]) -> None:
     for r in rows:
         print("  ".join(f"{str(r.get(k, '-')):>{w}}" if i else f"{str(r.get(k, '-')):<{w}}"
                         for i, (k, _, w) in enumerate(columns)))
+
+
+def sim_pose(obj: dict, scene: dict) -> dict | None:
+    """The object's pose in the simulator files: scene.json's fitted `world_from_object` moved by
+    `contact_shift_m` along the world up (the support normal) so that it rests on the support plane."""
+    pose = obj.get("world_from_object")
+    if pose is None:
+        return None
+    shift = float(obj.get("contact_shift_m", 0.0) or 0.0)
+    up = scene.get("up") or (scene.get("support_plane") or {}).get("normal") or [0.0, 0.0, 1.0]
+    t = [float(v) + shift * float(u) for v, u in zip(pose["translation"], up)]
+    return {"translation": t, "rotation_xyzw": pose["rotation_xyzw"]}

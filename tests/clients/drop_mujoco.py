@@ -17,7 +17,9 @@ Asserts:
   * no object falls below the support: the lowest vertex of its colliding geoms (mesh vertices; corners
     of the local bounding box for primitives), sampled every 10 steps, never lies more than --max-sink
     (default 5 mm) below the support's top, also at t = 0;
-  * nothing becomes NaN (MuJoCo warnings are reported too).
+  * pose (unless --no-pose-check): at t = 0 each object body's frame equals scene.json's
+    world_from_object (translation within 1 mm, rotation within 0.1 degree; catches a wxyz/xyzw mix-up);
+  * nothing becomes NaN, and MuJoCo raises no warning (mjData.warning counters).
 Prints one row per object. Exit status 0 when all hold, 1 on a failed check, 2 on missing files or a model
 that does not compile.
 """
@@ -31,7 +33,16 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import SIM_SECONDS, load_scene_json, object_names, print_table, rotation_between_deg, up_axis  # noqa: E402
+from common import (  # noqa: E402
+    sim_pose,
+    SIM_SECONDS,
+    load_scene_json,
+    object_names,
+    print_table,
+    quat_xyzw_to_matrix,
+    rotation_between_deg,
+    up_axis,
+)
 
 try:
     import mujoco
@@ -65,6 +76,7 @@ def main() -> int:
     ap.add_argument("--max-move", type=float, default=0.01, help="largest allowed body displacement, m")
     ap.add_argument("--max-sink", type=float, default=0.005, help="largest allowed depth below the support, m")
     ap.add_argument("--seconds", type=float, default=SIM_SECONDS)
+    ap.add_argument("--no-pose-check", action="store_true", help="skip the MJCF-vs-scene.json pose check")
     args = ap.parse_args()
     out: Path = args.out
 
@@ -119,6 +131,7 @@ def main() -> int:
         if name not in free_bodies:
             failures.append(f"{name}: no body `{name}` with a free joint in scene.xml")
 
+    poses = {f"{o['category']}_{o['track_id']}": sim_pose(o, scene) for o in scene["objects"]}
     local = {gid: geom_local_points(m, gid) for gid in range(m.ngeom)}
     bodies = []
     for name, b in sorted(free_bodies.items(), key=lambda kv: kv[1]):
@@ -137,8 +150,17 @@ def main() -> int:
         if not coll:
             failures.append(f"{name}: no colliding geom")
             continue
+        pose_err = None
+        pose = poses.get(name)
+        if not args.no_pose_check and pose is not None:
+            t_err = float(np.linalg.norm(d.xpos[b] - np.asarray(pose["translation"], dtype=float)))
+            r_err = rotation_between_deg(quat_xyzw_to_matrix(pose["rotation_xyzw"]), d.xmat[b].reshape(3, 3))
+            pose_err = (t_err, r_err)
+            if t_err > 1e-3 or r_err > 0.1:
+                failures.append(f"{name}: body frame is {t_err * 1e3:.1f} mm / {r_err:.2f} deg from scene.json's "
+                                "world_from_object (MJCF quat is w x y z)")
         bodies.append(dict(name=name, id=b, geoms=coll, p0=d.xpos[b].copy(), r0=d.xmat[b].reshape(3, 3).copy(),
-                           low0=lowest(m, d, coll, local, up) - top, mass=float(m.body_mass[b])))
+                           low0=lowest(m, d, coll, local, up) - top, mass=float(m.body_mass[b]), pose_err=pose_err))
     for bd in bodies:
         bd["low_min"] = bd["low0"]
 
@@ -180,12 +202,13 @@ def main() -> int:
         rows.append(dict(
             name=bd["name"], mass=f"{bd['mass']:.4f}", geoms=len(bd["geoms"]),
             start=" ".join(f"{v:+.3f}" for v in bd["p0"]), moved=f"{moved * 1e3:.2f}", rise=f"{rise * 1e3:+.2f}", rot=f"{rot:.2f}",
-            gap0=f"{bd['low0'] * 1e3:+.2f}", gapmin=f"{bd['low_min'] * 1e3:+.2f}", ok="ok" if ok else "FAIL"))
+            gap0=f"{bd['low0'] * 1e3:+.2f}", gapmin=f"{bd['low_min'] * 1e3:+.2f}",
+            pose="-" if bd["pose_err"] is None else f"{bd['pose_err'][0] * 1e3:.2f}/{bd['pose_err'][1]:.2f}", ok="ok" if ok else "FAIL"))
     print(f"MuJoCo {mujoco.__version__}: {len(bodies)} free bodies, support top at {top:+.4f} m along up "
           f"{up.round(4).tolist()}, gravity {np.round(g, 4).tolist()}, {steps} steps of {m.opt.timestep:g} s")
     print_table(rows, [("name", "object", 18), ("mass", "mass kg", 8), ("geoms", "hulls", 5),
                        ("start", "start (m)", 20), ("moved", "moved mm", 8), ("rise", "up mm", 6), ("rot", "rot deg", 7),
-                       ("gap0", "gap0 mm", 8), ("gapmin", "min gap mm", 10), ("ok", "", 4)])
+                       ("gap0", "gap0 mm", 8), ("gapmin", "min gap mm", 10), ("pose", "pose mm/deg", 11), ("ok", "", 4)])
     if failures:
         for f in failures:
             print(f"drop_mujoco: FAIL: {f}", file=sys.stderr)

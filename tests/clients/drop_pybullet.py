@@ -10,12 +10,17 @@ null), and steps 2 s at 240 Hz.
 
 Asserts:
   * every scene.json object `<category>_<track_id>` has OUT/urdf/<name>.urdf, and every URDF loads;
-  * every object body is dynamic (mass > 0) and has at least one collision shape;
+  * every object body is dynamic (mass > 0), keeps a positive inertia after loading (Bullet zeroes a
+    tensor that breaks the triangle inequality A + B >= C, with only a b3Warning), and has at least one
+    collision shape;
   * each object's base position (PyBullet's base frame = the URDF's inertial frame, i.e. the centre of
     mass) moves by at most --max-move (default 1 cm) between t = 0 and t = end;
   * no object falls below the plane: the lowest vertex of its collision meshes, sampled every 10 steps,
     never lies more than --max-sink (default 5 mm) below the top of the support's collision box; this is
     also checked at t = 0 (an object exported inside the table fails);
+  * pose (unless --no-pose-check): at t = 0, PyBullet's world placement of every collision-mesh vertex
+    equals scene.json's world_from_object applied to that OBJ vertex (within 1 mm), i.e. the URDF
+    origins/rpy put the object where the map says (the hull OBJs are in the object frame, metres);
   * nothing becomes NaN.
 Prints one row per object. Exit status 0 when all hold, 1 on a failed check, 2 on missing files.
 """
@@ -30,6 +35,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import (  # noqa: E402
+    sim_pose,
     GRAVITY,
     SIM_SECONDS,
     load_scene_json,
@@ -86,6 +92,7 @@ def main() -> int:
     ap.add_argument("--max-move", type=float, default=0.01, help="largest allowed base displacement, m")
     ap.add_argument("--max-sink", type=float, default=0.005, help="largest allowed depth below the plane, m")
     ap.add_argument("--seconds", type=float, default=SIM_SECONDS)
+    ap.add_argument("--no-pose-check", action="store_true", help="skip the URDF-vs-scene.json pose check")
     args = ap.parse_args()
     out: Path = args.out
 
@@ -97,6 +104,7 @@ def main() -> int:
         print(f"drop_pybullet: FAIL: {plane_urdf} does not exist", file=sys.stderr)
         return 2
     failures: list[str] = []
+    poses = {f"{o['category']}_{o['track_id']}": sim_pose(o, scene) for o in scene["objects"]}
     have = {u.stem for u in urdfs}
     for name in object_names(scene):
         if name not in have:
@@ -125,7 +133,8 @@ def main() -> int:
         except p.error as e:
             failures.append(f"{u.stem}: PyBullet cannot load {u}: {e}")
             continue
-        mass = p.getDynamicsInfo(b, -1)[0]
+        dyn = p.getDynamicsInfo(b, -1)
+        mass, inertia = dyn[0], dyn[2]
         try:
             shapes = collision_points(b)
         except RuntimeError as e:
@@ -135,13 +144,28 @@ def main() -> int:
             failures.append(f"{u.stem}: expected one link, URDF has {p.getNumJoints(b)} joints")
         if mass <= 0:
             failures.append(f"{u.stem}: mass {mass} kg: PyBullet makes it static, the drop test means nothing")
+        if mass > 0 and min(inertia) <= 0:
+            # Bullet zeroes a tensor that breaks A + B >= C ("Bad inertia tensor properties" b3Warning)
+            failures.append(f"{u.stem}: PyBullet principal inertia {inertia}: the URDF tensor was rejected")
         if not shapes:
             failures.append(f"{u.stem}: no collision shape")
             continue
         pos, orn = p.getBasePositionAndOrientation(b)
-        low = float(np.min(world_points(b, shapes) @ up)) - plane_top
+        pts0 = world_points(b, shapes)
+        low = float(np.min(pts0 @ up)) - plane_top
+        pose_err = None
+        pose = poses.get(u.stem)
+        if not args.no_pose_check and pose is not None:
+            r = quat_xyzw_to_matrix(pose["rotation_xyzw"])
+            t = np.asarray(pose["translation"], dtype=float)
+            want = np.vstack([t + pts @ r.T for pts, _, _ in shapes])
+            pose_err = float(np.max(np.linalg.norm(pts0 - want, axis=1)))
+            if pose_err > 1e-3:
+                failures.append(f"{u.stem}: PyBullet puts its collision meshes up to {pose_err * 1e3:.1f} mm from "
+                                "where scene.json's world_from_object puts them (URDF origin xyz/rpy?)")
         bodies.append(dict(name=u.stem, id=b, shapes=shapes, mass=mass, p0=np.asarray(pos),
-                           r0=quat_xyzw_to_matrix(orn), low0=low, low_min=low, n_shapes=len(shapes)))
+                           r0=quat_xyzw_to_matrix(orn), low0=low, low_min=low, n_shapes=len(shapes),
+                           pose_err=pose_err))
 
     steps = int(round(args.seconds * HZ))
     for i in range(1, steps + 1):
@@ -175,12 +199,13 @@ def main() -> int:
         rows.append(dict(
             name=bd["name"], mass=f"{bd['mass']:.4f}", shapes=bd["n_shapes"],
             start=" ".join(f"{v:+.3f}" for v in bd["p0"]), moved=f"{moved * 1e3:.2f}", rise=f"{rise * 1e3:+.2f}", rot=f"{rot:.2f}",
-            gap0=f"{bd['low0'] * 1e3:+.2f}", gapmin=f"{bd['low_min'] * 1e3:+.2f}", ok="ok" if ok else "FAIL"))
+            gap0=f"{bd['low0'] * 1e3:+.2f}", gapmin=f"{bd['low_min'] * 1e3:+.2f}",
+            pose="-" if bd["pose_err"] is None else f"{bd['pose_err'] * 1e3:.3f}", ok="ok" if ok else "FAIL"))
     print(f"PyBullet {p.getAPIVersion()}: {len(bodies)} objects, plane top at {plane_top:+.4f} m along up "
           f"{up.round(4).tolist()}, {steps} steps of 1/{HZ} s")
     print_table(rows, [("name", "object", 18), ("mass", "mass kg", 8), ("shapes", "hulls", 5),
                        ("start", "start (m)", 20), ("moved", "moved mm", 8), ("rise", "up mm", 6), ("rot", "rot deg", 7),
-                       ("gap0", "gap0 mm", 8), ("gapmin", "min gap mm", 10), ("ok", "", 4)])
+                       ("gap0", "gap0 mm", 8), ("gapmin", "min gap mm", 10), ("pose", "pose err mm", 11), ("ok", "", 4)])
     p.disconnect()
     if failures:
         for f in failures:

@@ -1,0 +1,418 @@
+//! The evaluation protocols: the single-object multi-view experiment of SPEC §8 (the paper's Table IV) and
+//! map-then-evaluate over synthetic tabletop sequences, each with the ablations of SPEC §5.5 as settings.
+
+use nalgebra::Point3;
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+
+use super::metrics::{DistanceScale, PointMetrics};
+use super::sampling::sample_surface;
+use crate::io::{MemorySource, MissingPose, Sequence};
+use crate::map::{InitView, MapSettings, NoProgress, map_sequence};
+use crate::shape::registry::ModelRegistry;
+use crate::synth::ShapeFamily;
+use crate::synth::dataset::{HELD_OUT_OFFSET, procedural_shape};
+
+/// Points sampled on each mesh in the multi-view protocol (SPEC §8: 20,000).
+pub const MULTIVIEW_POINTS: usize = 20_000;
+/// Iso level of the estimated mesh in the multi-view protocol (SPEC §8: 0.01).
+pub const MULTIVIEW_ISO: f64 = 0.01;
+
+/// The ablations of SPEC §5.5 (paper Table V), as changes to the pipeline settings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Ablation {
+    /// The protocol's own settings.
+    Standard,
+    /// Seed from the view with the highest grid peak instead of the first.
+    BestView,
+    /// Depth loss only (SDF weight 0).
+    DepthOnly,
+    /// SDF loss only (depth weight 0).
+    SdfOnly,
+    /// No optimization at all: the initialization is the result.
+    InitOnly,
+    /// Pose optimized, the shape kept at its initial latent.
+    NoShapeOpt,
+    /// Shape initialized at the mean (latent 0) and optimized. The training-free initializer always starts
+    /// from the mean shape, so without an initialization network this equals `Standard`.
+    MeanShape,
+}
+
+impl Ablation {
+    /// Every ablation, in the paper's order.
+    pub const ALL: [Ablation; 7] = [
+        Ablation::Standard,
+        Ablation::BestView,
+        Ablation::DepthOnly,
+        Ablation::SdfOnly,
+        Ablation::InitOnly,
+        Ablation::NoShapeOpt,
+        Ablation::MeanShape,
+    ];
+
+    /// The settings with this ablation applied.
+    pub fn apply(self, mut s: MapSettings) -> MapSettings {
+        match self {
+            Ablation::Standard | Ablation::MeanShape => {}
+            Ablation::BestView => s.init_view = InitView::Best,
+            Ablation::DepthOnly => s.fit.sdf_weight = 0.0,
+            Ablation::SdfOnly => s.fit.depth_weight = 0.0,
+            Ablation::InitOnly => {
+                s.fit.iterations = 0;
+                s.hypothesis_iterations = 0;
+                s.refine_iterations = 0;
+            }
+            Ablation::NoShapeOpt => s.fit.shape_optimization = false,
+        }
+        s
+    }
+}
+
+/// The pipeline settings of the multi-view protocol (SPEC §8: first view, threshold 0.003, 30 iterations).
+pub fn multiview_settings() -> MapSettings {
+    let mut s = MapSettings {
+        init_view: InitView::First,
+        ..MapSettings::default()
+    };
+    s.fit.threshold = 0.003;
+    s.fit.iterations = 30;
+    s
+}
+
+/// One row of the multi-view table: means over the shapes, metres and fractions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MultiviewRow {
+    /// Views per shape.
+    pub views: usize,
+    /// Shapes evaluated.
+    pub shapes: usize,
+    /// Shapes the pipeline produced no object for (counted as failures, left out of the means).
+    pub failures: usize,
+    /// Mean accuracy (the paper's P), metres.
+    pub accuracy_m: f64,
+    /// Mean symmetric chamfer distance, metres.
+    pub chamfer_m: f64,
+    /// Mean precision at 1 cm.
+    pub precision_1cm: f64,
+    /// Mean recall at 1 cm.
+    pub recall_1cm: f64,
+    /// Mean F-score at 1 cm (from each shape's P and R).
+    pub fscore_1cm: f64,
+}
+
+/// The paper's own Table IV numbers for mugs (P/mm, CD/mm, P1cm/%, R1cm/% per view count 1, 2, 3).
+pub const PAPER_TABLE_IV: [(usize, f64, f64, f64, f64); 3] = [
+    (1, 4.625, 3.782, 86.53, 94.55),
+    (2, 3.290, 2.818, 92.80, 96.62),
+    (3, 2.572, 2.330, 96.40, 97.53),
+];
+
+/// Errors of a protocol run.
+#[derive(Debug, thiserror::Error)]
+pub enum ProtocolError {
+    /// The category has no procedural family.
+    #[error("no procedural family '{0}' to draw held-out shapes from")]
+    Family(String),
+    /// A view could not be drawn.
+    #[error("{category} shape {index}: no non-empty view could be drawn")]
+    Views {
+        /// Category.
+        category: String,
+        /// Shape index.
+        index: u64,
+    },
+    /// Metrics failed.
+    #[error(transparent)]
+    Eval(#[from] super::EvalError),
+    /// Reading frames failed.
+    #[error(transparent)]
+    Sequence(#[from] crate::io::SequenceError),
+    /// Synthetic data generation failed.
+    #[error("{0}")]
+    Synth(String),
+}
+
+/// Runs the multi-view protocol on `shapes` held-out procedural shapes of `category` for each view count,
+/// with `settings` (e.g. [`multiview_settings`] with an ablation). `progress()` after each shape and count.
+pub fn multiview(
+    category: &str,
+    shapes: usize,
+    view_counts: &[usize],
+    settings: &MapSettings,
+    registry: &ModelRegistry,
+    seed: u64,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<MultiviewRow>, ProtocolError> {
+    let family =
+        ShapeFamily::from_name(category).ok_or_else(|| ProtocolError::Family(category.into()))?;
+    // One RNG stream over all shapes and view counts, as the reference does.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut per_count: Vec<Vec<Option<PointMetrics>>> = vec![Vec::new(); view_counts.len()];
+    for k in 0..shapes {
+        let index = HELD_OUT_OFFSET + k as u64;
+        let mesh = procedural_shape(family, 0, index);
+        let gt_points = sample_surface(&mesh, MULTIVIEW_POINTS, index)?;
+        for (c, &n) in view_counts.iter().enumerate() {
+            let frames = crate::synth::multiview::render_views(&mesh, category, n, &mut rng)
+                .ok_or(ProtocolError::Views {
+                    category: category.into(),
+                    index,
+                })?;
+            let seq = Sequence::from_source(
+                Box::new(MemorySource::new(format!("{category}-{index}-{n}v"), frames)),
+                MissingPose::Skip,
+            )?;
+            let s = MapSettings {
+                max_views: n,
+                category: Some(category.into()),
+                ..settings.clone()
+            };
+            let metrics = match map_sequence(&seq, registry, &s, &NoProgress) {
+                Ok(result) => match result.objects.first() {
+                    Some(o) => {
+                        let est = crate::mesh::extract_surface(
+                            &o.fit.sdf,
+                            MULTIVIEW_ISO,
+                            o.fit.state.world_from_object.scale,
+                        )
+                        .ok()
+                        .filter(|m| !m.triangles.is_empty());
+                        match est {
+                            Some(est) => {
+                                let pose = o.fit.state.world_from_object.isometry;
+                                let pts: Vec<Point3<f64>> = sample_surface(&est, MULTIVIEW_POINTS, index + 1)?
+                                    .into_iter()
+                                    .map(|p| pose * p)
+                                    .collect();
+                                Some(PointMetrics::compute(&gt_points, &pts, &[], DistanceScale::Metric)?)
+                            }
+                            None => None,
+                        }
+                    }
+                    None => None,
+                },
+                Err(_) => None,
+            };
+            per_count[c].push(metrics);
+            progress();
+        }
+    }
+    Ok(view_counts
+        .iter()
+        .zip(per_count)
+        .map(|(&views, ms)| {
+            let ok: Vec<&PointMetrics> = ms.iter().flatten().collect();
+            let n = ok.len().max(1) as f64;
+            let mean = |f: &dyn Fn(&PointMetrics) -> f64| ok.iter().map(|m| f(m)).sum::<f64>() / n;
+            MultiviewRow {
+                views,
+                shapes: ms.len(),
+                failures: ms.len() - ok.len(),
+                accuracy_m: mean(&|m| m.mean_accuracy),
+                chamfer_m: mean(&|m| m.symmetric_chamfer),
+                precision_1cm: mean(&|m| m.at_1cm.precision),
+                recall_1cm: mean(&|m| m.at_1cm.recall),
+                fscore_1cm: mean(&|m| m.at_1cm.fscore),
+            }
+        })
+        .collect())
+}
+
+/// The multi-view table in Markdown, with the paper's mug numbers beside ours.
+pub fn multiview_markdown(category: &str, rows: &[MultiviewRow]) -> String {
+    let mut s = format!(
+        "| {category} | views | shapes (failed) | P/mm | CD/mm | P1cm/% | R1cm/% | F1cm/% |\n|---|---|---|---|---|---|---|---|\n"
+    );
+    for r in rows {
+        s += &format!(
+            "| ours | {} | {} ({}) | {:.3} | {:.3} | {:.2} | {:.2} | {:.2} |\n",
+            r.views,
+            r.shapes,
+            r.failures,
+            r.accuracy_m * 1e3,
+            r.chamfer_m * 1e3,
+            r.precision_1cm * 100.0,
+            r.recall_1cm * 100.0,
+            r.fscore_1cm * 100.0
+        );
+        if category == "mug"
+            && let Some(p) = PAPER_TABLE_IV.iter().find(|p| p.0 == r.views)
+        {
+            s += &format!(
+                "| paper (ShapeNet mugs) | {} | – | {:.3} | {:.3} | {:.2} | {:.2} | – |\n",
+                p.0, p.1, p.2, p.3, p.4
+            );
+        }
+    }
+    s
+}
+
+/// The scenes of the sequence protocol.
+#[derive(Debug, Clone)]
+pub struct SequenceProtocol {
+    /// Scene seeds (one synthetic tabletop sequence each).
+    pub seeds: Vec<u64>,
+    /// The scene generator's settings (categories, objects, frames, camera); `seed` is overridden.
+    pub scene: crate::synth::scene::SceneSpec,
+    /// Points per mesh for the shape metrics.
+    pub points: usize,
+}
+
+/// Per scene: the comparison with its ground truth.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SequenceResult {
+    /// Scene seed.
+    pub seed: u64,
+    /// Comparison (empty when mapping failed).
+    pub evaluation: super::scene::SceneEvaluation,
+    /// Why mapping failed, if it did.
+    pub error: Option<String>,
+}
+
+/// Generates each scene in a temporary folder, maps it with `settings`, and compares with its ground
+/// truth. `progress()` after each scene.
+pub fn sequences(
+    protocol: &SequenceProtocol,
+    settings: &MapSettings,
+    registry: &ModelRegistry,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<SequenceResult>, ProtocolError> {
+    let tmp = std::env::temp_dir().join(format!("sdfest-protocol-{}", std::process::id()));
+    let mut out = Vec::new();
+    for &seed in &protocol.seeds {
+        let dir = tmp.join(format!("scene-{seed}"));
+        let _ = std::fs::remove_dir_all(&dir);
+        let spec = crate::synth::scene::SceneSpec {
+            seed,
+            ..protocol.scene.clone()
+        };
+        let scene = crate::synth::scene::Scene::generate(&spec)
+            .map_err(|e| ProtocolError::Synth(e.to_string()))?;
+        let folder = dir.join("sequence");
+        scene
+            .write(Some(&folder), None, &|_, _| {})
+            .map_err(|e| ProtocolError::Synth(e.to_string()))?;
+        let gt = crate::synth::groundtruth::GroundTruth::read(&folder.join("groundtruth.json"))?;
+        let seq = Sequence::open(&folder, &crate::io::ReadOptions::default())?;
+        let run = dir.join("map");
+        let result = match map_sequence(&seq, registry, settings, &NoProgress) {
+            Ok(mut r) => std::fs::create_dir_all(&run)
+                .map_err(|e| e.to_string())
+                .and_then(|_| {
+                    crate::export::write_map(&run, &mut r, None, &folder.display().to_string())
+                        .map_err(|e| e.to_string())
+                })
+                .map(|(scene, _)| scene),
+            Err(e) => Err(e.to_string()),
+        };
+        let (evaluation, error) = match result {
+            Ok(scene_file) => (
+                super::scene::evaluate_scene(&scene_file, &run, &gt, &folder, protocol.points, seed),
+                None,
+            ),
+            Err(e) => {
+                let empty = crate::export::SceneFile {
+                    schema: crate::export::SCENE_SCHEMA.into(),
+                    version: crate::export::SCENE_VERSION,
+                    source: String::new(),
+                    frames: 0,
+                    up: None,
+                    support_plane: None,
+                    objects: Vec::new(),
+                    skipped: Vec::new(),
+                    timings: Default::default(),
+                };
+                (
+                    super::scene::evaluate_scene(&empty, &run, &gt, &folder, 0, seed),
+                    Some(e),
+                )
+            }
+        };
+        let _ = std::fs::remove_dir_all(&dir);
+        out.push(SequenceResult {
+            seed,
+            evaluation,
+            error,
+        });
+        progress();
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+    Ok(out)
+}
+
+/// The sequence table: per category and over all objects (instance-weighted), the fraction of
+/// ground-truth objects meeting each named criterion (misses count as wrong), median errors, and the
+/// false positives.
+pub fn sequences_markdown(results: &[SequenceResult]) -> String {
+    use std::collections::BTreeMap;
+    let mut by_cat: BTreeMap<String, super::scene::SceneEvaluation> = BTreeMap::new();
+    let mut all = super::scene::SceneEvaluation {
+        matched: Vec::new(),
+        missed: Vec::new(),
+        false_positives: Vec::new(),
+        warnings: Vec::new(),
+    };
+    for r in results {
+        let e = &r.evaluation;
+        for m in &e.matched {
+            by_cat.entry(m.category.clone()).or_insert_with(|| empty_eval()).matched.push(m.clone());
+        }
+        for m in &e.missed {
+            by_cat.entry(m.category.clone()).or_insert_with(|| empty_eval()).missed.push(m.clone());
+        }
+        all.matched.extend(e.matched.iter().cloned());
+        all.missed.extend(e.missed.iter().cloned());
+        all.false_positives.extend(e.false_positives.iter().cloned());
+    }
+    let median = |mut v: Vec<f64>| {
+        if v.is_empty() {
+            return f64::NAN;
+        }
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let mut s = String::from("| category | objects | found |");
+    for (name, _) in super::scene::NAMED_CRITERIA {
+        s += &format!(" {name} |");
+    }
+    s += " median position error (mm) | median orientation error (°) | mean F@1cm |\n|---|---|---|";
+    s += &"---|".repeat(super::scene::NAMED_CRITERIA.len() + 3);
+    s += "\n";
+    let mut rows: Vec<(String, &super::scene::SceneEvaluation)> =
+        by_cat.iter().map(|(c, e)| (c.clone(), e)).collect();
+    rows.push(("all".into(), &all));
+    for (name, e) in rows {
+        let n = e.matched.len() + e.missed.len();
+        s += &format!("| {name} | {n} | {} |", e.matched.len());
+        for (_, t) in super::scene::NAMED_CRITERIA {
+            s += &format!(" {:.2} |", e.correct_fraction(&t));
+        }
+        let f: Vec<f64> = e.matched.iter().filter_map(|m| m.shape.map(|x| x.fscore_1cm)).collect();
+        s += &format!(
+            " {:.1} | {:.1} | {} |\n",
+            median(e.matched.iter().map(|m| m.position_error_m * 1e3).collect()),
+            median(e.matched.iter().map(|m| m.orientation_error_deg).collect()),
+            if f.is_empty() {
+                "–".to_string()
+            } else {
+                format!("{:.3}", f.iter().sum::<f64>() / f.len() as f64)
+            }
+        );
+    }
+    s += &format!(
+        "\nfalse positives: {}; scenes that failed to map: {}\n",
+        all.false_positives.len(),
+        results.iter().filter(|r| r.error.is_some()).count()
+    );
+    s
+}
+
+fn empty_eval() -> super::scene::SceneEvaluation {
+    super::scene::SceneEvaluation {
+        matched: Vec::new(),
+        missed: Vec::new(),
+        false_positives: Vec::new(),
+        warnings: Vec::new(),
+    }
+}
