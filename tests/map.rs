@@ -50,10 +50,10 @@ fn mug_scene(dir: &Path, seed: u64) -> PathBuf {
 }
 
 /// Maps `folder`, writes the result beside it and checks every ground-truth object against the bars.
-fn map_and_check(folder: &Path, registry: &ModelRegistry, settings: &MapSettings) {
+fn map_and_check(folder: &Path, out: &Path, registry: &ModelRegistry, settings: &MapSettings) {
     let seq = Sequence::open(folder, &ReadOptions::default()).unwrap();
     let mut result = map_sequence(&seq, registry, settings, &NoProgress).unwrap();
-    let out = folder.parent().unwrap().join("map");
+    let out = out.to_path_buf();
     std::fs::create_dir_all(&out).unwrap();
     let (scene, _) = sdfest::export::write_map(&out, &mut result, Some(&seq), "test").unwrap();
     let gt = GroundTruth::read(&folder.join("groundtruth.json")).unwrap();
@@ -88,7 +88,7 @@ fn maps_mugs_from_recorded_masks() {
     let tmp = tempfile::tempdir().unwrap();
     let folder = mug_scene(tmp.path(), 3);
     let (_models, registry) = models_with(&["mug"]);
-    map_and_check(&folder, &registry, &MapSettings::default());
+    map_and_check(&folder, &tmp.path().join("map"), &registry, &MapSettings::default());
 }
 
 #[test]
@@ -99,7 +99,16 @@ fn maps_mugs_with_the_embedded_detector() {
     std::fs::remove_dir_all(folder.join("masks")).unwrap();
     let _ = std::fs::remove_file(folder.join("detections.jsonl"));
     let (_models, registry) = models_with(&["mug"]);
-    map_and_check(&folder, &registry, &MapSettings::default());
+    map_and_check(&folder, &tmp.path().join("map"), &registry, &MapSettings::default());
+}
+
+#[test]
+fn maps_the_shipped_sample() {
+    // Every object of sequences/tabletop with its category, within 2 cm and 10° (symmetry-aware), with the
+    // shipped models.
+    let folder = Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/tabletop");
+    let tmp = tempfile::tempdir().unwrap();
+    map_and_check(&folder, &tmp.path().join("map"), &models(), &MapSettings::default());
 }
 
 #[test]
