@@ -506,6 +506,9 @@ struct MapArgs {
     /// Use every N-th frame.
     #[arg(long, default_value_t = 1)]
     stride: usize,
+    /// Depth beyond this is ignored by the detector, the association and the fit, metres (SPEC §5.2: 2).
+    #[arg(long, default_value_t = 2.0)]
+    far_field: f64,
     /// Keep the latent at the mean shape (no shape optimization).
     #[arg(long)]
     no_shape_optimization: bool,
@@ -563,7 +566,18 @@ fn run_map(args: MapArgs) -> Result<()> {
     let sequence = sdfest::io::Sequence::open(&args.input, &options)
         .with_context(|| format!("opening {}", args.input.display()))?;
     let defaults = MapSettings::default();
+    if !(args.far_field > 0.0 && args.far_field.is_finite()) {
+        bail!("--far-field must be a positive distance in metres, got {}", args.far_field);
+    }
     let settings = MapSettings {
+        detector: sdfest::segment::DetectorSettings {
+            far_field: args.far_field,
+            ..defaults.detector
+        },
+        tracker: sdfest::track::TrackerSettings {
+            far_field: args.far_field,
+            ..defaults.tracker
+        },
         max_views: args.views,
         init_view: if args.init_view == "first" {
             InitView::First

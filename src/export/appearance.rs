@@ -88,18 +88,38 @@ pub fn vertex_colors(
     )
 }
 
-/// An overlay picture (RGB, the frame's size): the observed color (or the depth as gray) with the rendered
-/// fit tinted green where it agrees with the observed depth (relative error < 3 %) and red where not, the
-/// rendered silhouette outlined in yellow and the object's mask outlined in white.
+/// An overlay picture (RGB, the frame's size) of one object: see [`scene_overlay`].
 pub fn overlay(
     view: &ObservedImage,
     sdf: &crate::shape::SdfGrid,
     world_from_object: &Similarity,
     threshold: f64,
 ) -> Result<ColorImage, crate::render::RenderError> {
-    let camera_from_object = world_from_object.premultiply(&view.world_from_camera.inverse());
-    let rendering = crate::render::render_depth(sdf, &view.camera, &camera_from_object, threshold)?;
+    scene_overlay(view, &[(sdf, *world_from_object, view.mask)], threshold)
+}
+
+/// An overlay picture (RGB, the frame's size): the observed color (or the depth as gray) with the rendered
+/// fits (nearest surface per pixel) tinted green where they agree with the observed depth (relative error
+/// < 3 %) and red where not, each rendered silhouette outlined in yellow and each object's mask in white.
+pub fn scene_overlay(
+    view: &ObservedImage,
+    objects: &[(&crate::shape::SdfGrid, Similarity, &[u32])],
+    threshold: f64,
+) -> Result<ColorImage, crate::render::RenderError> {
     let (w, h) = (view.camera.width, view.camera.height);
+    let camera_from_world = view.world_from_camera.inverse();
+    let mut rendered = DepthImage::zeros(w, h);
+    let mut silhouettes: Vec<Vec<bool>> = Vec::new();
+    for (sdf, world_from_object, _) in objects {
+        let camera_from_object = world_from_object.premultiply(&camera_from_world);
+        let r = crate::render::render_depth(sdf, &view.camera, &camera_from_object, threshold)?;
+        silhouettes.push(r.depth.data.iter().map(|d| *d > 0.0).collect());
+        for (out, d) in rendered.data.iter_mut().zip(&r.depth.data) {
+            if *d > 0.0 && (*out == 0.0 || d < out) {
+                *out = *d;
+            }
+        }
+    }
     let mut data = Vec::with_capacity((w * h * 3) as usize);
     let (lo, hi) = view.depth.range().unwrap_or((0.0, 1.0));
     for r in 0..h {
@@ -116,11 +136,11 @@ pub fn overlay(
                     [g; 3]
                 }
             };
-            let rendered = rendering.depth.get(u, r) as f64;
+            let fit = rendered.get(u, r) as f64;
             let observed = view.depth.get(u, r) as f64;
-            let px = if rendered > 0.0 {
-                let good = observed > 0.0
-                    && ((rendered - observed) / observed).abs() < OVERLAY_INLIER_RELATIVE;
+            let px = if fit > 0.0 {
+                let good =
+                    observed > 0.0 && ((fit - observed) / observed).abs() < OVERLAY_INLIER_RELATIVE;
                 let tint = if good { [40.0, 220.0, 60.0] } else { [230.0, 40.0, 40.0] };
                 std::array::from_fn(|a| (1.0 - OVERLAY_ALPHA) * base[a] + OVERLAY_ALPHA * tint[a])
             } else {
@@ -134,28 +154,33 @@ pub fn overlay(
         height: h,
         data,
     };
-    let inside_render = |u: i64, r: i64| {
-        u >= 0 && r >= 0 && u < w as i64 && r < h as i64 && rendering.depth.get(u as u32, r as u32) > 0.0
+    let at = |set: &dyn Fn(u32) -> bool, u: i64, r: i64| {
+        u >= 0 && r >= 0 && u < w as i64 && r < h as i64 && set(r as u32 * w + u as u32)
     };
-    let mask: std::collections::HashSet<u32> = view.mask.iter().copied().collect();
-    let inside_mask = |u: i64, r: i64| {
-        u >= 0 && r >= 0 && u < w as i64 && r < h as i64 && mask.contains(&(r as u32 * w + u as u32))
+    let edge = |set: &dyn Fn(u32) -> bool, u: i64, r: i64| {
+        at(set, u, r)
+            && [(1, 0), (-1, 0), (0, 1), (0, -1)]
+                .iter()
+                .any(|(du, dr)| !at(set, u + du, r + dr))
     };
-    let edge = |inside: &dyn Fn(i64, i64) -> bool, u: i64, r: i64| {
-        inside(u, r) && [(1, 0), (-1, 0), (0, 1), (0, -1)].iter().any(|(du, dr)| !inside(u + du, r + dr))
-    };
-    for r in 0..h as i64 {
-        for u in 0..w as i64 {
-            let color = if edge(&inside_mask, u, r) {
-                Some([255, 255, 255])
-            } else if edge(&inside_render, u, r) {
-                Some([255, 220, 0])
-            } else {
-                None
-            };
-            if let Some(c) = color {
-                let i = ((r as u32 * w + u as u32) * 3) as usize;
-                image.data[i..i + 3].copy_from_slice(&c);
+    for (k, (_, _, mask)) in objects.iter().enumerate() {
+        let mask: std::collections::HashSet<u32> = mask.iter().copied().collect();
+        let in_mask = |i: u32| mask.contains(&i);
+        let sil = &silhouettes[k];
+        let in_render = |i: u32| sil[i as usize];
+        for r in 0..h as i64 {
+            for u in 0..w as i64 {
+                let color = if edge(&in_mask, u, r) {
+                    Some([255, 255, 255])
+                } else if edge(&in_render, u, r) {
+                    Some([255, 220, 0])
+                } else {
+                    None
+                };
+                if let Some(c) = color {
+                    let i = ((r as u32 * w + u as u32) * 3) as usize;
+                    image.data[i..i + 3].copy_from_slice(&c);
+                }
             }
         }
     }

@@ -298,6 +298,41 @@ pub fn write_map(
         kept.push(o);
     }
     result.objects = kept;
+    // One picture of the whole map over the frame that sees the most objects.
+    if let Some((_, frame)) = frames
+        .iter()
+        .max_by_key(|(i, _)| result.objects.iter().filter(|o| o.observed.iter().any(|v| v.0 == **i)).count())
+        && let Some(world_from_camera) = frame.world_from_camera
+    {
+        let members: Vec<(&crate::shape::SdfGrid, crate::geometry::Similarity, &[u32])> = result
+            .objects
+            .iter()
+            .filter_map(|o| {
+                let mask = o.observed.iter().find(|v| v.0 == frame.index)?;
+                Some((&o.fit.sdf, o.fit.state.world_from_object, mask.1.as_slice()))
+            })
+            .collect();
+        let view = ObservedImage {
+            camera: frame.camera,
+            world_from_camera,
+            depth: &frame.depth,
+            color: frame.color.as_ref(),
+            mask: &[],
+        };
+        if let Ok(image) = appearance::scene_overlay(
+            &view,
+            &members,
+            crate::fit::optimize::FitSettings::default().threshold,
+        ) {
+            mkdir(&dir.join(OVERLAYS_DIR))?;
+            let rel = format!("{OVERLAYS_DIR}/scene_frame{:06}.png", frame.index);
+            image.write_png(&dir.join(&rel)).map_err(|e| ExportError::Io {
+                path: dir.join(&rel),
+                source: std::io::Error::other(e.to_string()),
+            })?;
+            report.files.push(rel);
+        }
+    }
     let up = result
         .support
         .map(|p| p.normal)

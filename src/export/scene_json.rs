@@ -77,6 +77,12 @@ pub struct SceneObject {
     pub mesh: Option<String>,
     /// Fit quality in [0, 1]: the mean inlier fraction of the views used.
     pub score: f64,
+    /// Mean (1 − inlier fraction) + mean |SDF| / 1 cm of the views used (lower is better).
+    pub normalized_residual: f64,
+    /// When the category was chosen by fitting every model: each category tried and its normalized
+    /// residual.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub category_residuals: Vec<(String, f64)>,
     /// Frames of the views used in the final fit.
     pub views_used: Vec<usize>,
     /// Per-view residuals of all selected views (dropped ones included, marked).

@@ -246,6 +246,8 @@ fn scene_object(o: &MappedObject) -> SceneObject {
             crate::export::object_name(&o.category, o.track_id)
         )),
         score: o.fit.score,
+        normalized_residual: o.fit.normalized_residual,
+        category_residuals: o.category_residuals.clone(),
         views_used: o
             .fit
             .residuals
@@ -308,6 +310,15 @@ pub fn map_sequence(
         .filter(|&i| identity_world || sequence.meta(i).is_some_and(|m| m.has_pose))
         .collect();
 
+    // A lone unposed frame was taken by a hand-held or mounted camera held roughly upright: the support
+    // is a plane facing image-up, not a wall behind the objects.
+    let detector = DetectorSettings {
+        up_hint: settings
+            .detector
+            .up_hint
+            .or(identity_world.then(|| -Vector3::y())),
+        ..settings.detector
+    };
     // Stage 1: detections per frame (parallel), association in frame order.
     let t0 = Instant::now();
     let mut track_s = 0.0;
@@ -330,7 +341,7 @@ pub fn map_sequence(
                 if identity_world {
                     frame.world_from_camera = Some(Isometry3::identity());
                 }
-                let dets = detect(&frame, &settings.detector);
+                let dets = detect(&frame, &detector);
                 progress.step();
                 Ok((frame, dets))
             })
@@ -502,6 +513,18 @@ pub fn map_sequence(
     })
 }
 
+/// A category explains a detector cluster only if its fitted SDF cube side lies within this many prior
+/// standard deviations of the category's mean.
+pub const SIZE_GATE_SIGMAS: f64 = 4.0;
+/// ... and its normalized residual is below this (synthetic objects fit at 0.1–0.3).
+pub const MAX_DETECTOR_RESIDUAL: f64 = 0.6;
+
+fn plausible(fit: &ObjectFit, config: &crate::shape::registry::CategoryConfig) -> bool {
+    let side = 2.0 * fit.state.world_from_object.scale;
+    (side - config.extent_mean_m).abs() <= SIZE_GATE_SIGMAS * config.extent_std_m
+        && fit.normalized_residual <= MAX_DETECTOR_RESIDUAL
+}
+
 /// Objects whose lowest surface point lies within this of the support plane are moved onto it, metres.
 pub const CONTACT_RANGE_M: f64 = 0.02;
 
@@ -647,8 +670,20 @@ fn fit_one(
     let mut best: Option<(String, f64, ObjectFit)> = None;
     let mut tried = Vec::new();
     let mut reasons = Vec::new();
+    let chosen_by_fit = candidates.len() > 1 || track.category.is_none();
     for model in candidates {
         match fit_track(model, &views, up, grid, settings) {
+            // A detector cluster is only an object of a category that explains it at a plausible size.
+            Ok(fit) if chosen_by_fit && !plausible(&fit, &model.config) => {
+                reasons.push(format!(
+                    "{}: implausible fit (size {:.3} m vs prior {:.3} ± {:.3} m, normalized residual {:.2})",
+                    model.config.name,
+                    2.0 * fit.state.world_from_object.scale,
+                    model.config.extent_mean_m,
+                    model.config.extent_std_m,
+                    fit.normalized_residual
+                ));
+            }
             Ok(fit) => {
                 tried.push((model.config.name.clone(), fit.normalized_residual));
                 if best

@@ -100,7 +100,7 @@ pub struct DetectorSettings {
 const WALL_COS: f64 = std::f64::consts::FRAC_1_SQRT_2;
 
 /// Largest angle between the support plane's normal and the up hint, degrees.
-pub const MAX_PLANE_TILT_DEG: f64 = 30.0;
+pub const MAX_PLANE_TILT_DEG: f64 = 45.0;
 
 impl Default for DetectorSettings {
     fn default() -> Self {
