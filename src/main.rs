@@ -340,7 +340,11 @@ fn parse_ablations(text: &str) -> Result<Vec<sdfest::eval::protocol::Ablation>> 
         .collect()
 }
 
-fn write_metrics(out: &std::path::Path, json: &impl serde::Serialize, markdown: &str) -> Result<()> {
+fn write_metrics(
+    out: &std::path::Path,
+    json: &impl serde::Serialize,
+    markdown: &str,
+) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let json_path = out.join("metrics.json");
     let md_path = out.join("metrics.md");
@@ -356,9 +360,9 @@ fn run_eval(args: EvalArgs) -> Result<()> {
     let ablations = parse_ablations(&args.ablation)?;
     match args.protocol.as_deref() {
         Some("multiview") => {
-            let out = args
-                .out
-                .unwrap_or_else(|| PathBuf::from(format!("outputs/eval_multiview_{}", args.category)));
+            let out = args.out.unwrap_or_else(|| {
+                PathBuf::from(format!("outputs/eval_multiview_{}", args.category))
+            });
             let total = (args.shapes * args.views.len() * ablations.len()) as u64;
             let bar = progress_bar(total, "views");
             let mut markdown = String::new();
@@ -374,12 +378,18 @@ fn run_eval(args: EvalArgs) -> Result<()> {
                     args.seed,
                     &|| bar.inc(1),
                 )?;
-                markdown += &format!("### {a:?}\n\n{}\n", protocol::multiview_markdown(&args.category, &rows));
+                markdown += &format!(
+                    "### {a:?}\n\n{}\n",
+                    protocol::multiview_markdown(&args.category, &rows)
+                );
                 all.push(serde_json::json!({"ablation": a, "rows": rows}));
             }
             bar.finish_and_clear();
             write_metrics(&out, &all, &markdown)?;
-            emit(&format!("{markdown}wrote {}/metrics.json and metrics.md\n", out.display()))
+            emit(&format!(
+                "{markdown}wrote {}/metrics.json and metrics.md\n",
+                out.display()
+            ))
         }
         Some(_) => {
             let out = args
@@ -399,7 +409,10 @@ fn run_eval(args: EvalArgs) -> Result<()> {
                     .collect::<Result<_>>()?
             };
             if categories.is_empty() {
-                bail!("no category with a trained model in {}", args.models.display());
+                bail!(
+                    "no category with a trained model in {}",
+                    args.models.display()
+                );
             }
             let spec = sdfest::synth::scene::SceneSpec {
                 categories,
@@ -423,7 +436,10 @@ fn run_eval(args: EvalArgs) -> Result<()> {
             }
             bar.finish_and_clear();
             write_metrics(&out, &all, &markdown)?;
-            emit(&format!("{markdown}wrote {}/metrics.json and metrics.md\n", out.display()))
+            emit(&format!(
+                "{markdown}wrote {}/metrics.json and metrics.md\n",
+                out.display()
+            ))
         }
         None => {
             let (Some(pred), Some(gt)) = (args.pred, args.gt) else {
@@ -567,7 +583,10 @@ fn run_map(args: MapArgs) -> Result<()> {
         .with_context(|| format!("opening {}", args.input.display()))?;
     let defaults = MapSettings::default();
     if !(args.far_field > 0.0 && args.far_field.is_finite()) {
-        bail!("--far-field must be a positive distance in metres, got {}", args.far_field);
+        bail!(
+            "--far-field must be a positive distance in metres, got {}",
+            args.far_field
+        );
     }
     let settings = MapSettings {
         detector: sdfest::segment::DetectorSettings {

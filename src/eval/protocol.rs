@@ -160,7 +160,10 @@ pub fn multiview(
                     index,
                 })?;
             let seq = Sequence::from_source(
-                Box::new(MemorySource::new(format!("{category}-{index}-{n}v"), frames)),
+                Box::new(MemorySource::new(
+                    format!("{category}-{index}-{n}v"),
+                    frames,
+                )),
                 MissingPose::Skip,
             )?;
             let s = MapSettings {
@@ -181,11 +184,17 @@ pub fn multiview(
                         match est {
                             Some(est) => {
                                 let pose = o.fit.state.world_from_object.isometry;
-                                let pts: Vec<Point3<f64>> = sample_surface(&est, MULTIVIEW_POINTS, index + 1)?
-                                    .into_iter()
-                                    .map(|p| pose * p)
-                                    .collect();
-                                Some(PointMetrics::compute(&gt_points, &pts, &[], DistanceScale::Metric)?)
+                                let pts: Vec<Point3<f64>> =
+                                    sample_surface(&est, MULTIVIEW_POINTS, index + 1)?
+                                        .into_iter()
+                                        .map(|p| pose * p)
+                                        .collect();
+                                Some(PointMetrics::compute(
+                                    &gt_points,
+                                    &pts,
+                                    &[],
+                                    DistanceScale::Metric,
+                                )?)
                             }
                             None => None,
                         }
@@ -308,7 +317,14 @@ pub fn sequences(
         };
         let (evaluation, error) = match result {
             Ok(scene_file) => (
-                super::scene::evaluate_scene(&scene_file, &run, &gt, &folder, protocol.points, seed),
+                super::scene::evaluate_scene(
+                    &scene_file,
+                    &run,
+                    &gt,
+                    &folder,
+                    protocol.points,
+                    seed,
+                ),
                 None,
             ),
             Err(e) => {
@@ -356,14 +372,23 @@ pub fn sequences_markdown(results: &[SequenceResult]) -> String {
     for r in results {
         let e = &r.evaluation;
         for m in &e.matched {
-            by_cat.entry(m.category.clone()).or_insert_with(|| empty_eval()).matched.push(m.clone());
+            by_cat
+                .entry(m.category.clone())
+                .or_insert_with(empty_eval)
+                .matched
+                .push(m.clone());
         }
         for m in &e.missed {
-            by_cat.entry(m.category.clone()).or_insert_with(|| empty_eval()).missed.push(m.clone());
+            by_cat
+                .entry(m.category.clone())
+                .or_insert_with(empty_eval)
+                .missed
+                .push(m.clone());
         }
         all.matched.extend(e.matched.iter().cloned());
         all.missed.extend(e.missed.iter().cloned());
-        all.false_positives.extend(e.false_positives.iter().cloned());
+        all.false_positives
+            .extend(e.false_positives.iter().cloned());
     }
     let median = |mut v: Vec<f64>| {
         if v.is_empty() {
@@ -388,7 +413,11 @@ pub fn sequences_markdown(results: &[SequenceResult]) -> String {
         for (_, t) in super::scene::NAMED_CRITERIA {
             s += &format!(" {:.2} |", e.correct_fraction(&t));
         }
-        let f: Vec<f64> = e.matched.iter().filter_map(|m| m.shape.map(|x| x.fscore_1cm)).collect();
+        let f: Vec<f64> = e
+            .matched
+            .iter()
+            .filter_map(|m| m.shape.map(|x| x.fscore_1cm))
+            .collect();
         s += &format!(
             " {:.1} | {:.1} | {} |\n",
             median(e.matched.iter().map(|m| m.position_error_m * 1e3).collect()),

@@ -49,8 +49,10 @@ pub fn vertex_colors(
     if !views.iter().any(|v| v.color.is_some()) {
         return None;
     }
-    let masks: Vec<std::collections::HashSet<u32>> =
-        views.iter().map(|v| v.mask.iter().copied().collect()).collect();
+    let masks: Vec<std::collections::HashSet<u32>> = views
+        .iter()
+        .map(|v| v.mask.iter().copied().collect())
+        .collect();
     Some(
         mesh.vertices
             .iter()
@@ -60,9 +62,15 @@ pub fn vertex_colors(
                 for (v, mask) in views.iter().zip(&masks) {
                     let Some(color) = v.color else { continue };
                     let pc = v.world_from_camera.inverse_transform_point(&w);
-                    let Some(uv) = v.camera.project(&pc) else { continue };
+                    let Some(uv) = v.camera.project(&pc) else {
+                        continue;
+                    };
                     let (u, r) = (uv.x.round(), uv.y.round());
-                    if u < 0.0 || r < 0.0 || u >= v.camera.width as f64 || r >= v.camera.height as f64 {
+                    if u < 0.0
+                        || r < 0.0
+                        || u >= v.camera.width as f64
+                        || r >= v.camera.height as f64
+                    {
                         continue;
                     }
                     let (u, r) = (u as u32, r as u32);
@@ -141,7 +149,11 @@ pub fn scene_overlay(
             let px = if fit > 0.0 {
                 let good =
                     observed > 0.0 && ((fit - observed) / observed).abs() < OVERLAY_INLIER_RELATIVE;
-                let tint = if good { [40.0, 220.0, 60.0] } else { [230.0, 40.0, 40.0] };
+                let tint = if good {
+                    [40.0, 220.0, 60.0]
+                } else {
+                    [230.0, 40.0, 40.0]
+                };
                 std::array::from_fn(|a| (1.0 - OVERLAY_ALPHA) * base[a] + OVERLAY_ALPHA * tint[a])
             } else {
                 base

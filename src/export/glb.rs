@@ -40,10 +40,23 @@ pub struct GlbObject {
     pub colors: Option<Vec<[f32; 3]>>,
     /// Convex collision pieces, object frame, metres.
     pub hulls: Vec<TriangleMesh>,
-    /// Mass, kg; centre of mass (object frame, m); principal inertia (kg·m²) and the rotation of its axes.
-    pub mass: Option<(f64, [f64; 3], [f64; 3], UnitQuaternion<f64>)>,
+    /// Mass properties for the physics body, if known.
+    pub mass: Option<GlbMass>,
     /// Free-form extras (category, track id, latent, ...).
     pub extras: Value,
+}
+
+/// Mass properties of an object node (OMI_physics_body `motion`).
+#[derive(Debug, Clone, Copy)]
+pub struct GlbMass {
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Centre of mass, object frame, metres.
+    pub center_of_mass: [f64; 3],
+    /// Principal moments of inertia, kg·m².
+    pub inertia_diagonal: [f64; 3],
+    /// Rotation of the principal axes in the object frame.
+    pub inertia_orientation: UnitQuaternion<f64>,
 }
 
 /// A static box collider for the support plane.
@@ -57,8 +70,9 @@ pub struct GlbSupport {
 
 /// The rotation from a world whose up axis is `up` to glTF's y-up frame.
 pub fn y_up_from_world(up: &Vector3<f64>) -> UnitQuaternion<f64> {
-    UnitQuaternion::rotation_between(up, &Vector3::y())
-        .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI))
+    UnitQuaternion::rotation_between(up, &Vector3::y()).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+    })
 }
 
 struct Builder {
@@ -67,7 +81,11 @@ struct Builder {
 }
 
 impl Builder {
-    fn view(&mut self, bytes: &[u8], target: json::buffer::Target) -> json::Index<json::buffer::View> {
+    fn view(
+        &mut self,
+        bytes: &[u8],
+        target: json::buffer::Target,
+    ) -> json::Index<json::buffer::View> {
         while !self.bin.len().is_multiple_of(4) {
             self.bin.push(0);
         }
@@ -133,7 +151,11 @@ impl Builder {
                 hi[a] = hi[a].max(p[a]);
             }
         }
-        let bytes: Vec<u8> = positions.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+        let bytes: Vec<u8> = positions
+            .iter()
+            .flatten()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
         let view = self.view(&bytes, json::buffer::Target::ArrayBuffer);
         let pos = self.accessor(
             view,
@@ -155,7 +177,13 @@ impl Builder {
                 .flat_map(|v| v.to_le_bytes())
                 .collect();
             let view = self.view(&bytes, json::buffer::Target::ArrayBuffer);
-            let acc = self.accessor(view, mesh.normals.len(), ComponentType::F32, Type::Vec3, None);
+            let acc = self.accessor(
+                view,
+                mesh.normals.len(),
+                ComponentType::F32,
+                Type::Vec3,
+                None,
+            );
             attributes.insert(Valid(json::mesh::Semantic::Normals), acc);
         }
         if let Some(colors) = colors.filter(|c| c.len() == mesh.vertices.len()) {
@@ -233,10 +261,7 @@ fn pose_of(node: &mut json::Node, pose: &Isometry3<f64>) {
 fn node_extension(node: &mut json::Node, body: Value) {
     let mut others = serde_json::Map::new();
     others.insert(OMI_PHYSICS_BODY.into(), body);
-    node.extensions = Some(json::extensions::scene::Node {
-        others,
-        ..Default::default()
-    });
+    node.extensions = Some(json::extensions::scene::Node { others });
 }
 
 fn raw_extras(value: &Value) -> json::Extras {
@@ -259,7 +284,11 @@ fn material(builder: &mut Builder, name: &str, rgb: [f32; 3]) -> json::Index<jso
 
 /// The GLB bytes of a scene: objects under a root node rotating the world (with unit `up`) to y up, and
 /// an optional static support box.
-pub fn scene_glb(objects: &[GlbObject], support: Option<&GlbSupport>, up: &Vector3<f64>) -> Vec<u8> {
+pub fn scene_glb(
+    objects: &[GlbObject],
+    support: Option<&GlbSupport>,
+    up: &Vector3<f64>,
+) -> Vec<u8> {
     let mut b = Builder {
         root: json::Root::default(),
         bin: Vec::new(),
@@ -278,7 +307,12 @@ pub fn scene_glb(objects: &[GlbObject], support: Option<&GlbSupport>, up: &Vecto
         } else {
             material(&mut b, &format!("{}-gray", o.name), [0.7, 0.7, 0.7])
         };
-        let visual_mesh = b.mesh(&o.visual, o.colors.as_deref(), Some(visual_material), &o.name);
+        let visual_mesh = b.mesh(
+            &o.visual,
+            o.colors.as_deref(),
+            Some(visual_material),
+            &o.name,
+        );
         let mut visual = empty_node(format!("{}-visual", o.name));
         visual.mesh = Some(visual_mesh);
         let mut kids = vec![b.node(visual)];
@@ -296,7 +330,13 @@ pub fn scene_glb(objects: &[GlbObject], support: Option<&GlbSupport>, up: &Vecto
         pose_of(&mut node, &o.world_from_object);
         node.children = Some(kids);
         node.extras = raw_extras(&o.extras);
-        if let Some((mass, com, inertia, axes)) = &o.mass {
+        if let Some(GlbMass {
+            mass_kg: mass,
+            center_of_mass: com,
+            inertia_diagonal: inertia,
+            inertia_orientation: axes,
+        }) = &o.mass
+        {
             let q = axes.coords;
             node_extension(
                 &mut node,
@@ -341,10 +381,7 @@ pub fn scene_glb(objects: &[GlbObject], support: Option<&GlbSupport>, up: &Vecto
     if !shapes.is_empty() {
         let mut others = serde_json::Map::new();
         others.insert(OMI_PHYSICS_SHAPE.into(), js!({"shapes": shapes}));
-        b.root.extensions = Some(json::extensions::root::Root {
-            others,
-            ..Default::default()
-        });
+        b.root.extensions = Some(json::extensions::root::Root { others });
         b.root.extensions_used = vec![OMI_PHYSICS_SHAPE.into(), OMI_PHYSICS_BODY.into()];
     }
     while !b.bin.len().is_multiple_of(4) {

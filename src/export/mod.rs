@@ -4,8 +4,8 @@
 pub mod appearance;
 pub mod glb;
 pub mod physics;
-pub mod sidecars;
 pub mod scene_json;
+pub mod sidecars;
 
 pub use scene_json::{SCENE_SCHEMA, SCENE_VERSION, SceneFile, SceneObject};
 
@@ -74,17 +74,20 @@ fn support_box(
 ) -> (nalgebra::Isometry3<f64>, [f64; 3]) {
     use nalgebra::{Point3, Vector3};
     let n = plane.normal;
-    let c = positions.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / positions.len().max(1) as f64;
+    let c = positions.iter().fold(Vector3::zeros(), |a, p| a + p.coords)
+        / positions.len().max(1) as f64;
     let on_plane = c - n * (n.dot(&c) - plane.offset);
-    let rotation = nalgebra::UnitQuaternion::rotation_between(&Vector3::z(), &n)
-        .unwrap_or_else(|| nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+    let rotation =
+        nalgebra::UnitQuaternion::rotation_between(&Vector3::z(), &n).unwrap_or_else(|| {
+            nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+        });
     let local: Vec<Point3<f64>> = positions
         .iter()
         .map(|p| Point3::from(rotation.inverse() * (p.coords - on_plane)))
         .collect();
-    let half = local
-        .iter()
-        .fold([0.0f64; 2], |a, p| [a[0].max(p.x.abs()), a[1].max(p.y.abs())]);
+    let half = local.iter().fold([0.0f64; 2], |a, p| {
+        [a[0].max(p.x.abs()), a[1].max(p.y.abs())]
+    });
     let size = [
         2.0 * (half[0] + SUPPORT_MARGIN_M),
         2.0 * (half[1] + SUPPORT_MARGIN_M),
@@ -162,7 +165,9 @@ pub fn write_map(
                 category: Some(o.category.clone()),
                 reason: "degenerate mesh: no convex hull".into(),
             });
-            report.warnings.push(format!("{name}: degenerate mesh, skipped"));
+            report
+                .warnings
+                .push(format!("{name}: degenerate mesh, skipped"));
             continue;
         };
         if let Some(note) = &shape.note {
@@ -178,14 +183,14 @@ pub fn write_map(
                 .collect();
             let m: f64 = parts.iter().map(|p| p.mass_kg).sum();
             (m > 0.0).then(|| {
-                let com = parts
-                    .iter()
-                    .fold(nalgebra::Vector3::zeros(), |a, p| a + p.center_of_mass.coords * p.mass_kg)
-                    / m;
+                let com = parts.iter().fold(nalgebra::Vector3::zeros(), |a, p| {
+                    a + p.center_of_mass.coords * p.mass_kg
+                }) / m;
                 let inertia = parts.iter().fold(nalgebra::Matrix3::zeros(), |a, p| {
                     let d = p.center_of_mass.coords - com;
                     a + p.inertia
-                        + p.mass_kg * (nalgebra::Matrix3::identity() * d.dot(&d) - d * d.transpose())
+                        + p.mass_kg
+                            * (nalgebra::Matrix3::identity() * d.dot(&d) - d * d.transpose())
                 });
                 physics::MassProperties {
                     volume_m3: parts.iter().map(|p| p.volume_m3).sum(),
@@ -201,7 +206,9 @@ pub fn write_map(
                 category: Some(o.category.clone()),
                 reason: "degenerate mesh: no volume".into(),
             });
-            report.warnings.push(format!("{name}: mesh without volume, skipped"));
+            report
+                .warnings
+                .push(format!("{name}: mesh without volume, skipped"));
             continue;
         };
         let visual_obj = format!("{OBJECTS_DIR}/{name}.obj");
@@ -263,12 +270,12 @@ pub fn write_map(
             visual: o.fit.mesh.clone(),
             colors,
             hulls: shape.pieces.clone(),
-            mass: Some((
-                mass.mass_kg,
-                [com.x, com.y, com.z],
-                [eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]],
-                nalgebra::UnitQuaternion::from_matrix(&axes),
-            )),
+            mass: Some(glb::GlbMass {
+                mass_kg: mass.mass_kg,
+                center_of_mass: [com.x, com.y, com.z],
+                inertia_diagonal: [eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]],
+                inertia_orientation: nalgebra::UnitQuaternion::from_matrix(&axes),
+            }),
             extras: serde_json::json!({
                 "category": o.category,
                 "track_id": o.track_id,
@@ -299,10 +306,13 @@ pub fn write_map(
     }
     result.objects = kept;
     // One picture of the whole map over the frame that sees the most objects.
-    if let Some((_, frame)) = frames
-        .iter()
-        .max_by_key(|(i, _)| result.objects.iter().filter(|o| o.observed.iter().any(|v| v.0 == **i)).count())
-        && let Some(world_from_camera) = frame.world_from_camera
+    if let Some((_, frame)) = frames.iter().max_by_key(|(i, _)| {
+        result
+            .objects
+            .iter()
+            .filter(|o| o.observed.iter().any(|v| v.0 == **i))
+            .count()
+    }) && let Some(world_from_camera) = frame.world_from_camera
     {
         let members: Vec<(&crate::shape::SdfGrid, crate::geometry::Similarity, &[u32])> = result
             .objects
@@ -326,10 +336,12 @@ pub fn write_map(
         ) {
             mkdir(&dir.join(OVERLAYS_DIR))?;
             let rel = format!("{OVERLAYS_DIR}/scene_frame{:06}.png", frame.index);
-            image.write_png(&dir.join(&rel)).map_err(|e| ExportError::Io {
-                path: dir.join(&rel),
-                source: std::io::Error::other(e.to_string()),
-            })?;
+            image
+                .write_png(&dir.join(&rel))
+                .map_err(|e| ExportError::Io {
+                    path: dir.join(&rel),
+                    source: std::io::Error::other(e.to_string()),
+                })?;
             report.files.push(rel);
         }
     }
@@ -359,9 +371,14 @@ pub fn write_map(
         &dir.join("scene.xml"),
         sidecars::scene_mjcf(&sim_objects, sim_support.as_ref(), &up).as_bytes(),
     )?;
-    report.files.extend(["scene.glb".into(), "scene.xml".into()]);
+    report
+        .files
+        .extend(["scene.glb".into(), "scene.xml".into()]);
     if let Some(s) = &sim_support {
-        write_file(&dir.join("scene.urdf"), sidecars::support_urdf(s).as_bytes())?;
+        write_file(
+            &dir.join("scene.urdf"),
+            sidecars::support_urdf(s).as_bytes(),
+        )?;
         report.files.push("scene.urdf".into());
     } else {
         report
@@ -474,7 +491,8 @@ impl RunDir {
                 });
             }
             let aside = self.staging.with_extension("old");
-            std::fs::rename(&self.destination, &aside).map_err(io("move aside", &self.destination))?;
+            std::fs::rename(&self.destination, &aside)
+                .map_err(io("move aside", &self.destination))?;
             old = Some(aside);
         }
         std::fs::rename(&self.staging, &self.destination).map_err(io("rename", &self.staging))?;

@@ -19,7 +19,11 @@ pub const MIN_HULL_THICKNESS_M: f64 = 1e-4;
 /// Smallest extent of a point set along its principal axes, metres.
 fn thickness(mesh: &TriangleMesh) -> f64 {
     let n = mesh.vertices.len().max(1) as f64;
-    let c = mesh.vertices.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+    let c = mesh
+        .vertices
+        .iter()
+        .fold(Vector3::zeros(), |a, p| a + p.coords)
+        / n;
     let cov = mesh.vertices.iter().fold(Matrix3::zeros(), |a, p| {
         let d = p.coords - c;
         a + d * d.transpose()
@@ -28,10 +32,13 @@ fn thickness(mesh: &TriangleMesh) -> f64 {
         .eigenvectors
         .column_iter()
         .map(|axis| {
-            let (lo, hi) = mesh.vertices.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-                let t = (p.coords - c).dot(&axis);
-                (lo.min(t), hi.max(t))
-            });
+            let (lo, hi) =
+                mesh.vertices
+                    .iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                        let t = (p.coords - c).dot(&axis);
+                        (lo.min(t), hi.max(t))
+                    });
             hi - lo
         })
         .fold(f64::INFINITY, f64::min)
@@ -75,7 +82,11 @@ fn hull_mesh(vertices: Vec<Point3<f64>>, triangles: Vec<[u32; 3]>) -> TriangleMe
     let c = vertices.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
     let normals = vertices
         .iter()
-        .map(|p| (p.coords - c).try_normalize(1e-12).unwrap_or_else(Vector3::y))
+        .map(|p| {
+            (p.coords - c)
+                .try_normalize(1e-12)
+                .unwrap_or_else(Vector3::y)
+        })
         .collect();
     let mut mesh = TriangleMesh {
         vertices,
@@ -137,7 +148,9 @@ pub fn collision_shape(mesh: &TriangleMesh) -> Option<CollisionShape> {
                 .into_iter()
                 .filter(|(v, t)| v.len() >= 4 && !t.is_empty())
                 .map(|(v, t)| hull_mesh(v.iter().map(from_parry).collect(), t))
-                .filter(|m| thickness(m) >= MIN_HULL_THICKNESS_M && mass_properties(m, 1.0).is_some())
+                .filter(|m| {
+                    thickness(m) >= MIN_HULL_THICKNESS_M && mass_properties(m, 1.0).is_some()
+                })
                 .collect();
             if pieces.is_empty() {
                 (pieces, Some("VHACD produced no convex piece".to_string()))
@@ -174,7 +187,8 @@ pub fn mass_properties(mesh: &TriangleMesh, density_kg_m3: f64) -> Option<MassPr
         volume += v;
         first += v * (a + b + c) / 4.0;
         let s = a + b + c;
-        second += v / 20.0 * (a * a.transpose() + b * b.transpose() + c * c.transpose() + s * s.transpose());
+        second += v / 20.0
+            * (a * a.transpose() + b * b.transpose() + c * c.transpose() + s * s.transpose());
     }
     if !(volume > 0.0 && volume.is_finite()) {
         return None;
@@ -206,13 +220,12 @@ mod tests {
                 )
             })
             .collect();
-        let hull = convex_hull(&TriangleMesh {
+        convex_hull(&TriangleMesh {
             vertices: v,
             triangles: Vec::new(),
             normals: Vec::new(),
         })
-        .unwrap();
-        hull
+        .unwrap()
     }
 
     #[test]

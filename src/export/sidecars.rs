@@ -44,7 +44,11 @@ fn rpy(q: &UnitQuaternion<f64>) -> (f64, f64, f64) {
     if 1.0 - r20.abs() < GIMBAL_TOLERANCE {
         (0.0, pitch, (-m[(0, 1)]).atan2(m[(1, 1)]))
     } else {
-        (m[(2, 1)].atan2(m[(2, 2)]), pitch, m[(1, 0)].atan2(m[(0, 0)]))
+        (
+            m[(2, 1)].atan2(m[(2, 2)]),
+            pitch,
+            m[(1, 0)].atan2(m[(0, 0)]),
+        )
     }
 }
 
@@ -68,7 +72,11 @@ fn mjcf_quat(q: &UnitQuaternion<f64>) -> String {
 
 /// `urdf/<name>.urdf` for one object (mesh paths relative to the urdf folder).
 pub fn object_urdf(o: &SimObject) -> String {
-    let com = Isometry3::translation(o.center_of_mass[0], o.center_of_mass[1], o.center_of_mass[2]);
+    let com = Isometry3::translation(
+        o.center_of_mass[0],
+        o.center_of_mass[1],
+        o.center_of_mass[2],
+    );
     let inertial_pose = o.world_from_object * com;
     let i = &o.inertia;
     let mut s = format!(
@@ -109,7 +117,11 @@ pub fn support_urdf(support: &SimSupport) -> String {
 
 /// `scene.xml` (MJCF): the support box, and each object as a free body with its inertia and the convex
 /// pieces as collision geoms (the visual mesh does not collide). Gravity points along −`up`.
-pub fn scene_mjcf(objects: &[SimObject], support: Option<&SimSupport>, up: &Vector3<f64>) -> String {
+pub fn scene_mjcf(
+    objects: &[SimObject],
+    support: Option<&SimSupport>,
+    up: &Vector3<f64>,
+) -> String {
     let g = -9.81 * up;
     let mut assets = String::new();
     let mut bodies = String::new();
@@ -182,7 +194,11 @@ mod tests {
 
     #[test]
     fn rpy_round_trips_including_objects_on_their_side() {
-        for (r, p, y) in [(0.3, -0.4, 2.0), (0.0, std::f64::consts::FRAC_PI_2, 0.7), (1.1, -std::f64::consts::FRAC_PI_2, -0.2)] {
+        for (r, p, y) in [
+            (0.3, -0.4, 2.0),
+            (0.0, std::f64::consts::FRAC_PI_2, 0.7),
+            (1.1, -std::f64::consts::FRAC_PI_2, -0.2),
+        ] {
             let q = from_rpy(r, p, y);
             // A rounding error away from the exact singular case, as a fitted pose is.
             let q = UnitQuaternion::from_quaternion(q.into_inner() * (1.0 + 1e-15));

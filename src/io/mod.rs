@@ -20,7 +20,6 @@ pub use error::SequenceError;
 pub use frame::{Frame, Instance, InstanceMasks};
 pub use image::{ColorImage, DepthImage, LabelImage, write_atomically};
 pub use sequence::{
-    MemorySource,
-    FrameMeta, FrameSource, McapTopics, MissingPose, ReadOptions, Sequence, SequenceFormat,
-    SequenceInfo,
+    FrameMeta, FrameSource, McapTopics, MemorySource, MissingPose, ReadOptions, Sequence,
+    SequenceFormat, SequenceInfo,
 };

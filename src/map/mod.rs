@@ -219,10 +219,12 @@ impl MapResult {
             source: source.into(),
             frames: self.frames,
             up: self.support.map(|p| [p.normal.x, p.normal.y, p.normal.z]),
-            support_plane: self.support.map(|p| crate::export::scene_json::PlaneRecord {
-                normal: [p.normal.x, p.normal.y, p.normal.z],
-                offset_m: p.offset,
-            }),
+            support_plane: self
+                .support
+                .map(|p| crate::export::scene_json::PlaneRecord {
+                    normal: [p.normal.x, p.normal.y, p.normal.z],
+                    offset_m: p.offset,
+                }),
             objects: self.objects.iter().map(scene_object).collect(),
             skipped: self.skipped.clone(),
             timings: self.timings,
@@ -262,6 +264,9 @@ fn scene_object(o: &MappedObject) -> SceneObject {
         timings: o.fit.timings,
     }
 }
+
+/// A decoded frame and its detections (or why there are none).
+type DetectedFrame = (Frame, Result<FrameDetections, String>);
 
 /// What the detection stage keeps of a frame.
 struct KeptFrame {
@@ -334,7 +339,7 @@ pub fn map_sequence(
     let mut planes: Vec<crate::segment::Plane> = Vec::new();
     let (mut with_depth, mut detections, mut failures) = (0usize, 0usize, Vec::new());
     for batch in frames.chunks(DETECTION_BATCH) {
-        let results: Vec<Result<(Frame, Result<FrameDetections, String>), SequenceError>> = batch
+        let results: Vec<Result<DetectedFrame, SequenceError>> = batch
             .par_iter()
             .map(|&i| {
                 let mut frame = sequence.frame(i)?;

@@ -63,9 +63,8 @@ impl CategoryModel {
             latent_size: config.latent_size,
             ..VaeConfig::default()
         };
-        let vae =
-            load_vae_safetensors(&weights, &vae_config, &burn::prelude::Device::flex())
-                .map_err(|e| load_err(format!("{}: {e}", weights.display())))?;
+        let vae = load_vae_safetensors(&weights, &vae_config, &burn::prelude::Device::flex())
+            .map_err(|e| load_err(format!("{}: {e}", weights.display())))?;
         let decoder = FastDecoder::from_decoder(&vae.decoder)
             .map_err(|e| load_err(format!("{}: {e}", weights.display())))?;
         let mean_shape = decoder

@@ -82,7 +82,10 @@ pub fn scale_from_points(points: &[Point3<f64>], extent_mean_m: f64, extent_std_
     let eig = cov.symmetric_eigen();
     let mut largest: f64 = 0.0;
     for axis in eig.eigenvectors.column_iter() {
-        let mut t: Vec<f64> = points.iter().map(|p| (p.coords - mean).dot(&axis)).collect();
+        let mut t: Vec<f64> = points
+            .iter()
+            .map(|p| (p.coords - mean).dot(&axis))
+            .collect();
         t.sort_by(f64::total_cmp);
         let k = ((t.len() as f64 - 1.0) * EXTENT_PERCENTILE).round() as usize;
         largest = largest.max(t[t.len() - 1 - k] - t[k]);
@@ -100,7 +103,10 @@ fn top_cells(estimate: &ViewEstimate, grid: &So3Grid, n: usize) -> Vec<usize> {
         if taken.len() >= n {
             break;
         }
-        if taken.iter().all(|&t| t != c && !grid.neighbours(t).contains(&c)) {
+        if taken
+            .iter()
+            .all(|&t| t != c && !grid.neighbours(t).contains(&c))
+        {
             taken.push(c);
         }
     }
@@ -121,7 +127,7 @@ fn multi_view_sdf_score(
         .iter()
         .map(|p| {
             let o = world_from_object.inverse_transform_point(p);
-            (sdf.sample_extrapolated(&o).value as f64 * s).abs()
+            (sdf.sample_extrapolated(&o).value * s).abs()
         })
         .sum::<f64>()
         / world_points.len() as f64
@@ -179,12 +185,14 @@ pub fn fit_track(
     let seed = match settings.init_view {
         InitView::First => estimates.first(),
         // Strictly greater, starting from 0 (SPEC §5.2 "best").
-        InitView::Best => estimates
-            .iter()
-            .fold(None, |b: Option<&(usize, ViewEstimate)>, e| match b {
-                Some(b) if b.1.peak >= e.1.peak => Some(b),
-                _ => Some(e),
-            }),
+        InitView::Best => {
+            estimates
+                .iter()
+                .fold(None, |b: Option<&(usize, ViewEstimate)>, e| match b {
+                    Some(b) if b.1.peak >= e.1.peak => Some(b),
+                    _ => Some(e),
+                })
+        }
     }
     .ok_or("no view with points")?;
     let to_world = |view: usize, est: &ViewEstimate, cell: usize| -> Similarity {
@@ -212,7 +220,12 @@ pub fn fit_track(
     }
     let mut scored: Vec<(f64, Similarity)> = hypotheses
         .into_iter()
-        .map(|h| (multi_view_sdf_score(&model.mean_shape, &world_points, &h), h))
+        .map(|h| {
+            (
+                multi_view_sdf_score(&model.mean_shape, &world_points, &h),
+                h,
+            )
+        })
         .collect();
     scored.sort_by(|a, b| a.0.total_cmp(&b.0));
     scored.truncate(settings.hypotheses.max(1));
@@ -259,7 +272,9 @@ pub fn fit_track(
         for (_, h) in &scored {
             // A hypothesis that diverges is just a bad hypothesis.
             if let Ok(r) = fit_object(&model.decoder, &fit_views, &initial(*h), &short) {
-                let loss = normalized_residual(r.residuals.iter().map(|v| (v.inlier_fraction, v.sdf_loss)));
+                let loss = normalized_residual(
+                    r.residuals.iter().map(|v| (v.inlier_fraction, v.sdf_loss)),
+                );
                 if loss.is_finite() && best.as_ref().is_none_or(|b| loss < b.0) {
                     best = Some((loss, r.state));
                 }
@@ -327,18 +342,17 @@ pub fn fit_track(
     // Without iterations (init only) the loss is that of the initial state.
     let final_loss = result.losses.last().copied().unwrap_or_else(|| {
         all.iter()
-            .map(|r| settings.fit.depth_weight * r.depth_loss + settings.fit.sdf_weight * r.sdf_loss)
+            .map(|r| {
+                settings.fit.depth_weight * r.depth_loss + settings.fit.sdf_weight * r.sdf_loss
+            })
             .sum()
     });
     if !final_loss.is_finite() || !score.is_finite() {
         return Err("the optimization diverged (non-finite loss)".into());
     }
-    let mesh = crate::mesh::extract_surface(
-        &sdf,
-        MESH_ISO_LEVEL,
-        result.state.world_from_object.scale,
-    )
-    .map_err(fit_error)?;
+    let mesh =
+        crate::mesh::extract_surface(&sdf, MESH_ISO_LEVEL, result.state.world_from_object.scale)
+            .map_err(fit_error)?;
     if mesh.triangles.is_empty() {
         return Err("the fitted shape has no surface (empty mesh)".into());
     }
