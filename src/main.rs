@@ -152,6 +152,11 @@ enum TrainCommand {
         /// Start from these weights: an original SDFEst PyTorch checkpoint (.pt) or our .safetensors.
         #[arg(long)]
         init: Option<PathBuf>,
+        /// Train on your own meshes (a folder of OBJ/STL/PLY/glTF/GLB, searched recursively): converted to
+        /// SDFs into the dataset folder first (every 10th mesh held out); unreadable or rejected meshes are
+        /// reported and skipped
+        #[arg(long)]
+        meshes: Option<PathBuf>,
         /// Training shapes to generate when the dataset is absent.
         #[arg(long, default_value_t = 300)]
         shapes: usize,
@@ -964,9 +969,47 @@ fn run(cli: Cli) -> Result<()> {
             checkpoint_every,
             resume,
             init,
+            meshes,
             shapes,
         }) => {
             let dataset = dataset.unwrap_or_else(|| PathBuf::from("data/shapes").join(&category));
+            if let Some(dir) = &meshes
+                && !dataset.join("manifest.json").is_file()
+            {
+                let files = collect_meshes(std::slice::from_ref(dir))?;
+                if files.is_empty() {
+                    bail!(
+                        "no mesh files (.obj, .stl, .ply, .gltf, .glb) under {}",
+                        dir.display()
+                    );
+                }
+                let bar = progress_bar(files.len() as u64, "meshes");
+                let manifest = sdfest::synth::dataset::generate_from_meshes(
+                    &category,
+                    &files,
+                    10,
+                    64,
+                    &dataset,
+                    &|d, _| bar.set_position(d as u64),
+                )?;
+                bar.finish_and_clear();
+                for (name, reason) in &manifest.rejected {
+                    println!("  skipped {name}: {reason}");
+                }
+                if manifest.shapes.is_empty() {
+                    bail!(
+                        "none of the {} meshes under {} could be used",
+                        files.len(),
+                        dir.display()
+                    );
+                }
+                println!(
+                    "{} of {} meshes converted -> {}",
+                    manifest.shapes.len(),
+                    files.len(),
+                    dataset.display()
+                );
+            }
             if !dataset.join("manifest.json").is_file() {
                 let family = parse_family(&category).with_context(|| {
                     format!(

@@ -48,7 +48,10 @@ fn multiview_protocol_runs_and_more_views_do_not_hurt() {
         &|| {},
     )
     .unwrap();
-    assert!(init_only[0].chamfer_m > rows[1].chamfer_m, "{init_only:?} vs {rows:?}");
+    assert!(
+        init_only[0].chamfer_m > rows[1].chamfer_m,
+        "{init_only:?} vs {rows:?}"
+    );
 }
 
 #[test]
@@ -65,7 +68,13 @@ fn sequence_protocol_maps_and_scores_a_scene() {
         },
         points: 1000,
     };
-    let results = sequences(&protocol, &sdfest::map::MapSettings::default(), &reg, &|| {}).unwrap();
+    let results = sequences(
+        &protocol,
+        &sdfest::map::MapSettings::default(),
+        &reg,
+        &|| {},
+    )
+    .unwrap();
     let table = sequences_markdown(&results);
     eprintln!("{table}");
     assert_eq!(results.len(), 1);

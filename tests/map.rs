@@ -88,7 +88,12 @@ fn maps_mugs_from_recorded_masks() {
     let tmp = tempfile::tempdir().unwrap();
     let folder = mug_scene(tmp.path(), 3);
     let (_models, registry) = models_with(&["mug"]);
-    map_and_check(&folder, &tmp.path().join("map"), &registry, &MapSettings::default());
+    map_and_check(
+        &folder,
+        &tmp.path().join("map"),
+        &registry,
+        &MapSettings::default(),
+    );
 }
 
 #[test]
@@ -99,7 +104,12 @@ fn maps_mugs_with_the_embedded_detector() {
     std::fs::remove_dir_all(folder.join("masks")).unwrap();
     let _ = std::fs::remove_file(folder.join("detections.jsonl"));
     let (_models, registry) = models_with(&["mug"]);
-    map_and_check(&folder, &tmp.path().join("map"), &registry, &MapSettings::default());
+    map_and_check(
+        &folder,
+        &tmp.path().join("map"),
+        &registry,
+        &MapSettings::default(),
+    );
 }
 
 #[test]
@@ -108,7 +118,12 @@ fn maps_the_shipped_sample() {
     // shipped models.
     let folder = Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/tabletop");
     let tmp = tempfile::tempdir().unwrap();
-    map_and_check(&folder, &tmp.path().join("map"), &models(), &MapSettings::default());
+    map_and_check(
+        &folder,
+        &tmp.path().join("map"),
+        &models(),
+        &MapSettings::default(),
+    );
 }
 
 #[test]
@@ -135,8 +150,8 @@ fn a_recording_without_poses_is_a_clear_error() {
     match opened {
         Err(e) => assert!(e.to_string().contains("pose"), "{e}"),
         Ok(seq) => {
-            let e = map_sequence(&seq, &models(), &MapSettings::default(), &NoProgress)
-                .unwrap_err();
+            let e =
+                map_sequence(&seq, &models(), &MapSettings::default(), &NoProgress).unwrap_err();
             assert!(matches!(e, MapError::NoPoses { .. }), "{e}");
             assert!(e.to_string().contains("camera pose"), "{e}");
         }
@@ -160,7 +175,8 @@ fn an_empty_table_finds_no_object() {
         .unwrap();
     // Erase the one object from the depth (its mask pixels become invalid): only the table remains.
     let camera: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(folder.join("camera.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(folder.join("camera.json")).unwrap())
+            .unwrap();
     let units = camera["depth_scale"].as_f64().unwrap();
     for k in 0..spec.frames {
         let name = format!("{k:06}.png");
