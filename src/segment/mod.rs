@@ -86,6 +86,8 @@ pub struct DetectorSettings {
     pub min_cluster_points: usize,
     /// Largest cluster extent (bounding-box diagonal); larger clusters are not objects.
     pub max_extent: f64,
+    /// A cluster's lowest point must lie within this height of the support plane (it stands on it), m.
+    pub max_base_height: f64,
     /// Depth beyond this is ignored, metres (farther than the fitting's 2 m far field: a table is often
     /// seen from farther away than its objects are fitted from).
     pub far_field: f64,
@@ -114,6 +116,7 @@ impl Default for DetectorSettings {
             cluster_radius: 0.015,
             min_cluster_points: 60,
             max_extent: 0.6,
+            max_base_height: 0.04,
             far_field: 4.0,
             up_hint: None,
             max_planes: 5,
@@ -200,7 +203,13 @@ fn objects_on(
                 ),
                 |(lo, hi), &i| (lo.inf(&above[i].coords), hi.sup(&above[i].coords)),
             );
-            (hi - lo).norm() <= settings.max_extent
+            // Objects stand on the support: a cluster floating above it (a chair's arm over the floor, a
+            // window frame) is not one.
+            let base = members
+                .iter()
+                .map(|&i| plane.distance(&above[i]))
+                .fold(f64::INFINITY, f64::min);
+            (hi - lo).norm() <= settings.max_extent && base <= settings.max_base_height
         })
         .map(|members| members.into_iter().map(|i| index[i]).collect())
         .collect()
