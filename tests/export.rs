@@ -1,0 +1,95 @@
+//! The exported scene of a mapped synthetic mug scene: glTF that the `gltf` reader accepts with the
+//! expected nodes, collision pieces and extras, simulator sidecars with positive masses, and overlays.
+
+use std::path::Path;
+
+use sdfest::geometry::PinholeCamera;
+use sdfest::io::{ReadOptions, Sequence};
+use sdfest::map::{MapSettings, NoProgress, map_sequence};
+use sdfest::shape::registry::ModelRegistry;
+use sdfest::synth::ShapeFamily;
+use sdfest::synth::scene::{Scene, SceneSpec};
+
+#[test]
+fn exports_a_scene_for_viewers_and_simulators() {
+    let tmp = tempfile::tempdir().unwrap();
+    let models = tmp.path().join("models");
+    let from = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/mug");
+    std::fs::create_dir_all(models.join("mug")).unwrap();
+    for f in ["category.toml", "vae.safetensors"] {
+        std::fs::copy(from.join(f), models.join("mug").join(f)).unwrap();
+    }
+    let spec = SceneSpec {
+        categories: vec![ShapeFamily::Mug],
+        objects: 2,
+        frames: 10,
+        seed: 3,
+        camera: PinholeCamera::new(320, 240, 262.5, 262.5, 159.5, 119.5),
+        ..SceneSpec::default()
+    };
+    let folder = tmp.path().join("scene");
+    Scene::generate(&spec)
+        .unwrap()
+        .write(Some(&folder), None, &|_, _| {})
+        .unwrap();
+    let seq = Sequence::open(&folder, &ReadOptions::default()).unwrap();
+    let mut result = map_sequence(
+        &seq,
+        &ModelRegistry::new(&models),
+        &MapSettings::default(),
+        &NoProgress,
+    )
+    .unwrap();
+    let out = tmp.path().join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let (scene, report) = sdfest::export::write_map(&out, &mut result, Some(&seq), "test").unwrap();
+    assert_eq!(scene.objects.len(), 2, "{:?}", report.warnings);
+    assert!(scene.support_plane.is_some());
+
+    let glb = std::fs::read(out.join("scene.glb")).unwrap();
+    let gltf = gltf::Gltf::from_slice(&glb).expect("a valid GLB");
+    let names: Vec<String> = gltf
+        .nodes()
+        .filter_map(|n| n.name().map(String::from))
+        .collect();
+    assert!(names.contains(&"scene".to_string()));
+    assert!(names.contains(&"support_plane-colonly".to_string()));
+    for o in &scene.objects {
+        let name = format!("{}_{}", o.category, o.track_id);
+        let node = gltf
+            .nodes()
+            .find(|n| n.name() == Some(name.as_str()))
+            .unwrap_or_else(|| panic!("node {name}"));
+        let extras = node.extras().as_ref().expect("extras").get();
+        assert!(extras.contains("\"category\":\"mug\""), "{extras}");
+        let kids: Vec<String> = node
+            .children()
+            .filter_map(|c| c.name().map(String::from))
+            .collect();
+        assert!(kids.contains(&format!("{name}-visual")));
+        assert!(kids.iter().any(|k| k.ends_with("-convcolonly")), "{kids:?}");
+        // The visual mesh has normals and observed vertex colors.
+        let visual = node
+            .children()
+            .find(|c| c.name() == Some(format!("{name}-visual").as_str()))
+            .unwrap();
+        let prim = visual.mesh().unwrap().primitives().next().unwrap();
+        assert!(prim.get(&gltf::Semantic::Normals).is_some());
+        assert!(prim.get(&gltf::Semantic::Colors(0)).is_some());
+        // Sidecars.
+        let urdf = std::fs::read_to_string(out.join(format!("urdf/{name}.urdf"))).unwrap();
+        let mass: f64 = urdf
+            .split("<mass value=\"")
+            .nth(1)
+            .and_then(|r| r.split('"').next())
+            .and_then(|v| v.parse().ok())
+            .unwrap();
+        // A ceramic mug of about 10 cm as a solid: a few hundred grams.
+        assert!(mass > 0.05 && mass < 2.0, "mass {mass} kg");
+    }
+    let mjcf = std::fs::read_to_string(out.join("scene.xml")).unwrap();
+    assert_eq!(mjcf.matches("<freejoint/>").count(), 2);
+    assert!(out.join("scene.urdf").is_file());
+    let overlays = std::fs::read_dir(out.join("overlays")).unwrap().count();
+    assert!(overlays >= 3, "{overlays} overlays");
+}
