@@ -30,6 +30,8 @@ pub use views::{ViewCandidate, select_views};
 const DETECTION_BATCH: usize = 8;
 /// Frames the support plane is estimated from when the recording has masks and `upright` is asked for.
 const UP_FRAMES: usize = 3;
+/// Observed points closer than this to the support plane (or below it) are dropped before fitting, metres.
+pub const SUPPORT_CLEARANCE_M: f64 = 0.005;
 /// Smallest number of valid depth pixels of a view that is fitted.
 pub const MIN_VIEW_PIXELS: usize = 50;
 
@@ -468,7 +470,14 @@ pub fn map_sequence(
         .zip(&selections)
         .map(|(track, selection)| {
             let r = fit_one(
-                track, selection, &kept, &depths, &models, up, &grid, settings,
+                track,
+                selection,
+                &kept,
+                &depths,
+                &models,
+                (up, support.as_ref()),
+                &grid,
+                settings,
             );
             progress.step();
             r
@@ -621,7 +630,7 @@ fn fit_one(
     kept: &HashMap<usize, KeptFrame>,
     depths: &HashMap<usize, (DepthImage, crate::geometry::PinholeCamera)>,
     models: &BTreeMap<String, CategoryModel>,
-    up: Option<Vector3<f64>>,
+    (up, support): (Option<Vector3<f64>>, Option<&crate::segment::Plane>),
     grid: &So3Grid,
     settings: &MapSettings,
 ) -> Result<MappedObject, SkippedTrack> {
@@ -635,7 +644,15 @@ fn fit_one(
         let (Some(k), Some((depth, camera))) = (kept.get(frame), depths.get(frame)) else {
             continue;
         };
-        let pixels = clean_view_pixels(depth, &k.labels, labels, &settings.tracker);
+        let mut pixels = clean_view_pixels(depth, &k.labels, labels, &settings.tracker);
+        // Mask edges bleed onto the table: points on or below the support plane are not the object's.
+        if let Some(plane) = support {
+            let w = depth.width;
+            pixels.retain(|&(i, d)| {
+                let p = k.world_from_camera * camera.backproject((i % w) as f64, (i / w) as f64, d);
+                plane.distance(&p) > SUPPORT_CLEARANCE_M
+            });
+        }
         if pixels.len() < MIN_VIEW_PIXELS {
             continue;
         }
