@@ -345,6 +345,17 @@ fn parse_ablations(text: &str) -> Result<Vec<sdfest::eval::protocol::Ablation>> 
         .collect()
 }
 
+fn write_plots(
+    out: &std::path::Path,
+    evaluations: &[&sdfest::eval::scene::SceneEvaluation],
+) -> Result<()> {
+    for (stem, svg) in sdfest::eval::plots::sweep_plots(evaluations) {
+        let path = out.join(format!("{stem}.svg"));
+        sdfest::io::write_atomically(&path, |tmp| std::fs::write(tmp, &svg))?;
+    }
+    Ok(())
+}
+
 fn write_metrics(
     out: &std::path::Path,
     json: &impl serde::Serialize,
@@ -436,6 +447,12 @@ fn run_eval(args: EvalArgs) -> Result<()> {
             for a in &ablations {
                 let settings = a.apply(sdfest::map::MapSettings::default());
                 let results = protocol::sequences(&proto, &settings, &registry, &|| bar.inc(1))?;
+                if *a == protocol::Ablation::Standard {
+                    std::fs::create_dir_all(&out)?;
+                    let evals: Vec<&sdfest::eval::scene::SceneEvaluation> =
+                        results.iter().map(|r| &r.evaluation).collect();
+                    write_plots(&out, &evals)?;
+                }
                 markdown += &format!("### {a:?}\n\n{}\n", protocol::sequences_markdown(&results));
                 all.push(serde_json::json!({"ablation": a, "scenes": results}));
             }
@@ -478,6 +495,7 @@ fn run_eval(args: EvalArgs) -> Result<()> {
             let out = args.out.unwrap_or_else(|| dir_of(&scene_path));
             let markdown = evaluation.to_markdown();
             write_metrics(&out, &evaluation, &markdown)?;
+            write_plots(&out, &[&evaluation])?;
             let mut text = markdown;
             for w in &evaluation.warnings {
                 text += &format!("warning: {w}\n");

@@ -17,6 +17,7 @@
 pub mod aggregate;
 mod error;
 pub mod metrics;
+pub mod plots;
 pub mod pose;
 pub mod protocol;
 pub mod sampling;
