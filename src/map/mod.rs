@@ -381,12 +381,22 @@ pub fn map_sequence(
                 Err(reason) => failures.push((frame.index, reason)),
             }
             // Recordings with masks: the plane from a few frames, for the upright prior and the export.
-            if frame.masks.is_some()
+            // Only the background is searched: a large flat side of an object is not a support.
+            if let Some(masks) = &frame.masks
                 && planes.len() < UP_FRAMES
-                && let Ok(d) = detect_on_support(&frame, &settings.detector)
-                && let Some(plane) = d.support_plane
             {
-                planes.push(plane_to_world(&plane, &world_from_camera));
+                let mut background = frame.clone();
+                background.masks = None;
+                for (d, l) in background.depth.data.iter_mut().zip(&masks.labels.data) {
+                    if *l != 0 {
+                        *d = 0.0;
+                    }
+                }
+                if let Ok(d) = detect_on_support(&background, &detector)
+                    && let Some(plane) = d.support_plane
+                {
+                    planes.push(plane_to_world(&plane, &world_from_camera));
+                }
             }
         }
     }
