@@ -16,6 +16,9 @@ const COLORS: [&str; 8] = [
     "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#000000",
 ];
 
+/// Errors of one matched object: position (m), orientation (°), F@1cm if computed.
+type ObjectErrors = (f64, f64, Option<f64>);
+
 /// One curve: label and (threshold, precision) points.
 pub type Curve = (String, Vec<(f64, f64)>);
 
@@ -79,7 +82,7 @@ pub fn line_plot_svg(title: &str, x_label: &str, x_range: (f64, f64), curves: &[
 /// (file stem, SVG).
 pub fn sweep_plots(evaluations: &[&SceneEvaluation]) -> Vec<(String, String)> {
     // Per category: (position m, orientation deg, F) of matched objects, and the number of GT objects.
-    let mut groups: BTreeMap<String, (Vec<(f64, f64, Option<f64>)>, usize)> = BTreeMap::new();
+    let mut groups: BTreeMap<String, (Vec<ObjectErrors>, usize)> = BTreeMap::new();
     for e in evaluations {
         for m in &e.matched {
             for key in [m.category.clone(), "all".to_string()] {
@@ -98,7 +101,7 @@ pub fn sweep_plots(evaluations: &[&SceneEvaluation]) -> Vec<(String, String)> {
             }
         }
     }
-    let curves = |f: &dyn Fn(&(f64, f64, Option<f64>), f64) -> bool, sweep: &[f64], scale: f64| {
+    let curves = |f: &dyn Fn(&ObjectErrors, f64) -> bool, sweep: &[f64], scale: f64| {
         groups
             .iter()
             .map(|(name, (errors, total))| {

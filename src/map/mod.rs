@@ -30,8 +30,11 @@ pub use views::{ViewCandidate, select_views};
 const DETECTION_BATCH: usize = 8;
 /// Frames the support plane is estimated from when the recording has masks and `upright` is asked for.
 const UP_FRAMES: usize = 3;
-/// Observed points closer than this to the support plane (or below it) are dropped before fitting, metres.
+/// Observed points within this above the support plane (down to [`SUPPORT_BAND_BELOW_M`] below it) are
+/// dropped before fitting, metres.
 pub const SUPPORT_CLEARANCE_M: f64 = 0.005;
+/// Points down to this far below the support plane still count as the plane's (depth noise), metres.
+pub const SUPPORT_BAND_BELOW_M: f64 = 0.03;
 /// Smallest number of valid depth pixels of a view that is fitted.
 pub const MIN_VIEW_PIXELS: usize = 50;
 
@@ -578,14 +581,29 @@ fn plane_to_world(
     }
 }
 
-/// Mean of planes seen from several frames (normals averaged, offsets by median).
+/// Planes from two frames are the same support if their normals agree within this angle…
+const PLANE_AGREE_DEG: f64 = 10.0;
+/// …and their offsets within this distance, metres.
+const PLANE_AGREE_M: f64 = 0.03;
+
+/// The support plane seen from several frames: the per-frame plane that agrees with the most others (the
+/// detector may pick a different plane in some frames), averaged over those that agree with it (normals
+/// summed, median offset).
 fn average_plane(planes: &[crate::segment::Plane]) -> Option<crate::segment::Plane> {
-    let normal = planes
+    let cos = PLANE_AGREE_DEG.to_radians().cos();
+    let agree = |a: &crate::segment::Plane, b: &crate::segment::Plane| {
+        a.normal.dot(&b.normal) >= cos && (a.offset - b.offset).abs() <= PLANE_AGREE_M
+    };
+    let best = planes
+        .iter()
+        .max_by_key(|p| planes.iter().filter(|q| agree(p, q)).count())?;
+    let members: Vec<&crate::segment::Plane> = planes.iter().filter(|q| agree(best, q)).collect();
+    let normal = members
         .iter()
         .map(|p| p.normal)
         .sum::<Vector3<f64>>()
         .try_normalize(1e-9)?;
-    let mut offsets: Vec<f64> = planes.iter().map(|p| p.offset).collect();
+    let mut offsets: Vec<f64> = members.iter().map(|p| p.offset).collect();
     offsets.sort_by(f64::total_cmp);
     Some(crate::segment::Plane {
         normal,
@@ -660,7 +678,9 @@ fn fit_one(
             let w = depth.width;
             pixels.retain(|&(i, d)| {
                 let p = k.world_from_camera * camera.backproject((i % w) as f64, (i / w) as f64, d);
-                plane.distance(&p) > SUPPORT_CLEARANCE_M
+                // Far below the plane is another support (a shelf seen in other frames), not bleed.
+                let h = plane.distance(&p);
+                !(-SUPPORT_BAND_BELOW_M..=SUPPORT_CLEARANCE_M).contains(&h)
             });
         }
         if pixels.len() < MIN_VIEW_PIXELS {
