@@ -552,8 +552,11 @@ fn plausible(fit: &ObjectFit, config: &crate::shape::registry::CategoryConfig) -
         && fit.normalized_residual <= MAX_DETECTOR_RESIDUAL
 }
 
-/// Objects whose lowest surface point lies within this of the support plane are moved onto it, metres.
+/// Objects whose lowest surface point lies up to this above the support plane are moved onto it, metres…
 pub const CONTACT_RANGE_M: f64 = 0.02;
+/// …or up to this below it (the unseen underside of a fit extends into the table: 28 mm for the sample's
+/// can), provided the object's centre is above the plane, metres.
+pub const CONTACT_DEPTH_M: f64 = 0.05;
 
 fn settle_on_support(o: &mut MappedObject, plane: &crate::segment::Plane) {
     let pose = o.fit.state.world_from_object.isometry;
@@ -564,7 +567,11 @@ fn settle_on_support(o: &mut MappedObject, plane: &crate::segment::Plane) {
         .iter()
         .map(|p| plane.distance(&(pose * p)))
         .fold(f64::INFINITY, f64::min);
-    if lowest.is_finite() && lowest.abs() <= CONTACT_RANGE_M {
+    let centre_height = plane.distance(&nalgebra::Point3::from(pose.translation.vector));
+    if lowest.is_finite()
+        && centre_height > 0.0
+        && (-CONTACT_DEPTH_M..=CONTACT_RANGE_M).contains(&lowest)
+    {
         o.contact_shift_m = -lowest;
     }
 }
