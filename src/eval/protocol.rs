@@ -363,12 +363,7 @@ pub fn sequences(
 pub fn sequences_markdown(results: &[SequenceResult]) -> String {
     use std::collections::BTreeMap;
     let mut by_cat: BTreeMap<String, super::scene::SceneEvaluation> = BTreeMap::new();
-    let mut all = super::scene::SceneEvaluation {
-        matched: Vec::new(),
-        missed: Vec::new(),
-        false_positives: Vec::new(),
-        warnings: Vec::new(),
-    };
+    let mut all = empty_eval();
     for r in results {
         let e = &r.evaluation;
         for m in &e.matched {

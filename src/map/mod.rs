@@ -183,8 +183,6 @@ pub struct MappedObject {
     pub category: String,
     /// The fit.
     pub fit: ObjectFit,
-    /// Frames of the selected views.
-    pub views: Vec<usize>,
     /// Normalized residual of every category tried, when the category was chosen by fitting.
     pub category_residuals: Vec<(String, f64)>,
     /// Density of the category for the exported mass, kg/m³.
@@ -762,7 +760,6 @@ fn fit_one(
         track_id: track.id,
         category,
         fit,
-        views: selection.iter().map(|s| s.0).collect(),
         category_residuals: if tried.len() > 1 { tried } else { Vec::new() },
         density_kg_m3,
         contact_shift_m: 0.0,

@@ -293,7 +293,8 @@ pub fn fit_track(
     if !kept.iter().any(|k| *k) {
         kept = vec![true; views.len()];
     }
-    if kept.iter().any(|k| !k) && settings.refine_iterations > 0 {
+    let refined = kept.iter().any(|k| !k) && settings.refine_iterations > 0;
+    if refined {
         let kept_views: Vec<FitView> = fit_views
             .iter()
             .zip(&kept)
@@ -313,13 +314,18 @@ pub fn fit_track(
         .decoder
         .forward(&result.state.latent)
         .map_err(fit_error)?;
-    let all = residuals(
-        &sdf,
-        &fit_views,
-        &result.state.world_from_object,
-        settings.fit.threshold,
-    )
-    .map_err(fit_error)?;
+    // fit_object already rendered every view at its final state; only a refinement moves the state again.
+    let all = if refined {
+        residuals(
+            &sdf,
+            &fit_views,
+            &result.state.world_from_object,
+            settings.fit.threshold,
+        )
+        .map_err(fit_error)?
+    } else {
+        std::mem::take(&mut result.residuals)
+    };
     let records: Vec<ViewResidualRecord> = all
         .iter()
         .zip(views)
