@@ -98,6 +98,72 @@ fn collect_meshes(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
 
 #[derive(Subcommand)]
 enum TrainCommand {
+    /// Train (or fine-tune, or resume) the initialization network of a category (SPEC §3.4–3.5) on synthetic
+    /// views drawn on the fly from its VAE. Ends with the held-out figures (`eval-init`).
+    Init {
+        /// Category name: MODELS/CATEGORY must hold its VAE.
+        #[arg(long)]
+        category: String,
+        /// Models folder.
+        #[arg(long, default_value = "models")]
+        models: PathBuf,
+        /// Run folder for checkpoints, the log and the weights (default: MODELS/CATEGORY/init_training; only
+        /// then are the weights installed into MODELS/CATEGORY and named in its category.toml).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Iterations to reach (the original: 500,000 on a GPU).
+        #[arg(long, default_value_t = 500_000)]
+        iterations: u64,
+        /// Sets per batch.
+        #[arg(long, default_value_t = 32)]
+        batch_size: usize,
+        /// Most points per set (the original: 2500).
+        #[arg(long, default_value_t = 2500)]
+        points: usize,
+        /// Backbone widths, comma-separated (the original: 128,128,128,128,1024).
+        #[arg(long, default_value = "128,128,128,128,1024", value_delimiter = ',')]
+        backbone: Vec<usize>,
+        /// Head widths, comma-separated (the original: 512,256,128).
+        #[arg(long, default_value = "512,256,128", value_delimiter = ',')]
+        head: Vec<usize>,
+        /// Adam learning rate.
+        #[arg(long, default_value_t = 1e-3)]
+        learning_rate: f64,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Checkpoint interval, iterations.
+        #[arg(long, default_value_t = 500)]
+        checkpoint_every: u64,
+        /// Continue from the run folder's last checkpoint.
+        #[arg(long)]
+        resume: bool,
+        /// Start from these weights: an original SDFEst init checkpoint (.pt) or our .safetensors.
+        #[arg(long)]
+        init: Option<PathBuf>,
+        /// Held-out views evaluated at the end (0: none).
+        #[arg(long, default_value_t = 500)]
+        eval_views: usize,
+    },
+    /// Held-out figures of an initialization network on synthetic views it was never trained on: median
+    /// position and scale error, top-1 cell (with neighbours; about the symmetry axis for bottle, bowl, can).
+    EvalInit {
+        /// Category.
+        #[arg(long)]
+        category: String,
+        /// Models folder.
+        #[arg(long, default_value = "models")]
+        models: PathBuf,
+        /// Weights (default: the ones MODELS/CATEGORY/category.toml names).
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        /// Views.
+        #[arg(long, default_value_t = 500)]
+        views: usize,
+        /// Seed of the held-out stream.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Reconstruction quality of a VAE on held-out procedural shapes (encode → decode → marching cubes →
     /// chamfer and F@1cm at the category's nominal size).
     EvalVae {
@@ -529,6 +595,10 @@ struct MapArgs {
     /// Which view seeds each object: best (highest SO(3)-grid peak) or first.
     #[arg(long, default_value = "best", value_parser = ["best", "first"])]
     init_view: String,
+    /// Per-view initializer: auto (the category's initialization network where it has one, else the grid
+    /// search), network, or grid (the training-free grid search against the mean shape).
+    #[arg(long, default_value = "auto", value_parser = ["auto", "network", "grid"])]
+    initializer: String,
     /// Orientation prior for every object: it stands upright on the support plane (by default only
     /// objects found by the embedded detector get it).
     #[arg(long, conflicts_with = "no_upright")]
@@ -625,6 +695,11 @@ fn run_map(args: MapArgs) -> Result<()> {
             InitView::First
         } else {
             InitView::Best
+        },
+        initializer: match args.initializer.as_str() {
+            "network" => sdfest::map::Initializer::Network,
+            "grid" => sdfest::map::Initializer::GridSearch,
+            _ => sdfest::map::Initializer::Auto,
         },
         upright: if args.upright {
             sdfest::map::UprightPrior::Always
@@ -1053,6 +1128,8 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
             let category_dir = models.join(&category);
+            // Only a run in the category's own folder replaces the shipped weights.
+            let install = out.is_none();
             let out = out.unwrap_or_else(|| category_dir.join("vae_training"));
             let config = sdfest::train::vae::VaeTrainConfig {
                 dataset,
@@ -1083,6 +1160,17 @@ fn run(cli: Cli) -> Result<()> {
                 }
             })?;
             bar.finish_and_clear();
+            if !install {
+                println!(
+                    "trained {category} VAE to iteration {} ({} this run) in {:.0} s -> {} (not installed: --out is outside {})",
+                    summary.iteration,
+                    summary.iterations_run,
+                    summary.seconds,
+                    summary.weights.display(),
+                    category_dir.display()
+                );
+                return Ok(());
+            }
             std::fs::create_dir_all(&category_dir)?;
             let weights = category_dir.join(sdfest::train::vae::VAE_WEIGHTS);
             std::fs::copy(&summary.weights, &weights)
@@ -1195,6 +1283,156 @@ fn run(cli: Cli) -> Result<()> {
                 out.display()
             );
         }
+        Command::Train(TrainCommand::Init {
+            category,
+            models,
+            out,
+            iterations,
+            batch_size,
+            points,
+            backbone,
+            head,
+            learning_rate,
+            seed,
+            checkpoint_every,
+            resume,
+            init,
+            eval_views,
+        }) => {
+            let registry = sdfest::shape::registry::ModelRegistry::new(&models);
+            let model = sdfest::map::models::CategoryModel::load(&registry, &category)?;
+            let category_dir = registry.dir(&category);
+            let install = out.is_none();
+            let out = out.unwrap_or_else(|| category_dir.join("init_training"));
+            let grid_cells = sdfest::geometry::So3Grid::new(1)?.len();
+            let config = sdfest::train::init::InitTrainConfig {
+                iterations,
+                batch_size,
+                max_points: points,
+                learning_rate,
+                seed,
+                checkpoint_every,
+                init,
+                network: sdfest::init::network::InitNetConfig {
+                    backbone,
+                    head,
+                    cells: grid_cells,
+                    ..Default::default()
+                },
+                ..sdfest::train::init::InitTrainConfig::new(&category, out.clone())
+            };
+            let views = sdfest::train::init::category_views(&model.config);
+            let bar = progress_bar(iterations, "iterations");
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{msg} [{bar:30}] {pos}/{len} {elapsed_precise} eta {eta}",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+            );
+            let summary = sdfest::train::init::train_init(
+                &config,
+                &model.decoder,
+                &views,
+                resume,
+                &|it, last| {
+                    bar.set_position(it);
+                    if let Some(l) = last {
+                        bar.set_message(format!(
+                            "loss {:.2} (lat {:.3} pos {:.1} mm scale {:.1} mm ori {:.2}) {} pts",
+                            l.loss.total,
+                            l.loss.latent,
+                            1e3 * l.loss.position.sqrt(),
+                            1e3 * l.loss.scale.sqrt(),
+                            l.loss.orientation,
+                            l.points
+                        ));
+                    }
+                },
+            )?;
+            bar.finish_and_clear();
+            println!(
+                "trained {category} initialization network to iteration {} ({} this run) in {:.0} s ({:.0} ms per iteration); last loss {}",
+                summary.iteration,
+                summary.iterations_run,
+                summary.seconds,
+                1e3 * summary.seconds / summary.iterations_run.max(1) as f64,
+                summary
+                    .last
+                    .as_ref()
+                    .map_or("-".into(), |l| format!("{:.3}", l.loss.total))
+            );
+            let mut weights = summary.weights.clone();
+            if install {
+                weights = category_dir.join(sdfest::train::init::INIT_WEIGHTS);
+                std::fs::copy(&summary.weights, &weights)
+                    .with_context(|| format!("copying weights to {}", weights.display()))?;
+                let toml_path = category_dir.join(sdfest::shape::registry::CATEGORY_FILE);
+                let mut cat = model.config.clone();
+                cat.init = Some(sdfest::train::init::INIT_WEIGHTS.to_string());
+                let tmp = toml_path.with_extension("toml.partial");
+                std::fs::write(&tmp, toml::to_string(&cat)?)?;
+                std::fs::rename(&tmp, &toml_path)?;
+                println!(
+                    "  weights -> {} (named in {})",
+                    weights.display(),
+                    toml_path.display()
+                );
+            } else {
+                println!(
+                    "  weights -> {} (not installed: --out is outside {})",
+                    weights.display(),
+                    category_dir.display()
+                );
+            }
+            println!("  checkpoints and log -> {}", out.display());
+            if eval_views > 0 {
+                let trained = sdfest::train::init::load_init_weights(&weights)?;
+                let q = sdfest::train::init::evaluate_init(
+                    &trained,
+                    &model.decoder,
+                    &views,
+                    model.config.symmetry,
+                    eval_views,
+                    seed,
+                )?;
+                print_init_quality(&category, &q);
+                let path = out.join("quality.json");
+                std::fs::write(&path, serde_json::to_string_pretty(&q)?)?;
+                println!("  held-out figures -> {}", path.display());
+            }
+        }
+        Command::Train(TrainCommand::EvalInit {
+            category,
+            models,
+            weights,
+            views,
+            seed,
+        }) => {
+            let registry = sdfest::shape::registry::ModelRegistry::new(&models);
+            let model = sdfest::map::models::CategoryModel::load(&registry, &category)?;
+            let weights = match weights {
+                Some(w) => w,
+                None => registry.dir(&category).join(model.config.init.clone().with_context(|| {
+                    format!(
+                        "{} names no initialization network (train one with `sdfest train init --category {category}`)",
+                        registry.dir(&category).join(sdfest::shape::registry::CATEGORY_FILE).display()
+                    )
+                })?),
+            };
+            let trained = sdfest::train::init::load_init_weights(&weights)?;
+            let view_config = sdfest::train::init::category_views(&model.config);
+            let q = sdfest::train::init::evaluate_init(
+                &trained,
+                &model.decoder,
+                &view_config,
+                model.config.symmetry,
+                views,
+                seed,
+            )?;
+            println!("{}", weights.display());
+            print_init_quality(&category, &q);
+        }
         Command::Train(TrainCommand::EvalVae {
             category,
             dataset,
@@ -1264,4 +1502,23 @@ fn run(cli: Cli) -> Result<()> {
         }
     }
     Ok(())
+}
+
+fn print_init_quality(category: &str, q: &sdfest::train::init::InitQuality) {
+    println!(
+        "{category} initialization network on {} held-out synthetic views: median position error {:.1} mm, median scale error {:.1} mm ({:.1} %), top-1 cell {:.1} %, with neighbours {:.1} %{}, median rotation error {:.1}°, median latent RMS {:.2}",
+        q.views,
+        1e3 * q.median_position_error_m,
+        1e3 * q.median_scale_error_m,
+        100.0 * q.median_relative_scale_error,
+        100.0 * q.top1_cell,
+        100.0 * q.top1_with_neighbours,
+        q.symmetric_with_neighbours
+            .map_or(String::new(), |s| format!(
+                ", symmetry axis within the neighbour radius {:.1} %",
+                100.0 * s
+            )),
+        q.median_rotation_error_deg,
+        q.median_latent_rms
+    );
 }

@@ -79,3 +79,131 @@ fn an_unknown_category_lists_the_available_ones() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("teapot") && err.contains("available"), "{err}");
 }
+
+fn train_init(out: &std::path::Path, iterations: u32, resume: bool) -> std::process::Output {
+    let mut cmd = sdfest();
+    cmd.args([
+        "train",
+        "init",
+        "--category",
+        "mug",
+        "--iterations",
+        &iterations.to_string(),
+        "--batch-size",
+        "4",
+        "--points",
+        "64",
+        "--backbone",
+        "8,8,8,8,16",
+        "--head",
+        "16,16",
+        "--checkpoint-every",
+        "10",
+        "--eval-views",
+        "20",
+        "--models",
+    ])
+    .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/models"))
+    .arg("--out")
+    .arg(out);
+    if resume {
+        cmd.arg("--resume");
+    }
+    cmd.output().unwrap()
+}
+
+/// The initialization network trains end to end on views drawn from the shipped mug VAE (tiny widths),
+/// resumes from its checkpoint exactly where a straight run would be, leaves the shipped model alone when
+/// `--out` is elsewhere, and reports its held-out figures.
+#[test]
+fn init_network_smoke_train_resume_and_eval() {
+    let tmp = tempfile::tempdir().unwrap();
+    let straight = tmp.path().join("straight");
+    let o = train_init(&straight, 50, false);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(out.contains("to iteration 50"), "{out}");
+    assert!(out.contains("not installed"), "{out}");
+    assert!(out.contains("held-out synthetic views"), "{out}");
+    assert!(straight.join("quality.json").is_file());
+
+    let resumed = tmp.path().join("resumed");
+    let o = train_init(&resumed, 30, false);
+    assert!(o.status.success());
+    let o = train_init(&resumed, 50, true);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{out}");
+    assert!(out.contains("(20 this run)"), "{out}");
+    let load = |p: std::path::PathBuf| {
+        sdfest::train::init::load_init_weights(&p)
+            .unwrap()
+            .net
+            .to_state_dict()
+    };
+    let (a, b) = (
+        load(straight.join("init.safetensors")),
+        load(resumed.join("init.safetensors")),
+    );
+    for (x, y) in a.entries.iter().zip(&b.entries) {
+        assert!(
+            x == y,
+            "{}: a resumed run must end with the same weights as a straight one",
+            x.key
+        );
+    }
+    let log = std::fs::read_to_string(resumed.join("log.jsonl")).unwrap();
+    let its: Vec<u64> = log
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["iteration"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect();
+    assert!(
+        its.windows(2).all(|w| w[0] < w[1]) && its.last() == Some(&50),
+        "{its:?}"
+    );
+
+    let o = sdfest()
+        .args([
+            "train",
+            "eval-init",
+            "--category",
+            "mug",
+            "--views",
+            "10",
+            "--weights",
+        ])
+        .arg(straight.join("init.safetensors"))
+        .arg("--models")
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/models"))
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(out.contains("median position error"), "{out}");
+
+    // A weights file that is not an init network is a clear error naming it.
+    let o = sdfest()
+        .args(["train", "eval-init", "--category", "mug", "--weights"])
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/models/mug/vae.safetensors"
+        ))
+        .arg("--models")
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/models"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("vae.safetensors"), "{err}");
+}

@@ -723,7 +723,7 @@ impl FastInitNet {
             width,
             values,
         };
-        let tape = train.then(|| InitTape {
+        let tape = train.then_some(InitTape {
             batch,
             points: n_points,
             backbone: tapes,

@@ -36,6 +36,20 @@ pub struct ViewEstimate {
     pub best_loss_m: f64,
     /// Best position of every cell (camera frame, metres): the centroid pushed back along the ray.
     pub positions: Vec<Point3<f64>>,
+    /// Whether cell rotations are object → OpenGL camera (the network's cells) rather than object →
+    /// OpenCV camera (the grid search's).
+    pub opengl_cells: bool,
+}
+
+impl ViewEstimate {
+    /// `camera_from_object` rotation (OpenCV camera frame) of cell `cell`.
+    pub fn cell_rotation(&self, grid: &So3Grid, cell: usize) -> UnitQuaternion<f64> {
+        if self.opengl_cells {
+            crate::geometry::opengl::cv_from_gl_rotation() * grid.quaternion(cell)
+        } else {
+            grid.quaternion(cell)
+        }
+    }
 }
 
 /// Errors of the grid search.
@@ -135,5 +149,6 @@ pub fn initialize_view(
         peak,
         best_loss_m: losses[best_cell],
         positions,
+        opengl_cells: false,
     })
 }

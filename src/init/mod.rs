@@ -4,3 +4,4 @@
 pub mod fast_net;
 pub mod grid_search;
 pub mod network;
+pub mod network_init;

@@ -377,7 +377,7 @@ impl InitNet {
     /// One point set through the network in eval mode: `points` are `(x, y, z)` triples, centred, in the
     /// OpenGL camera frame. Returns (latent, position, scale, logits) as f64 vectors.
     pub fn predict(&self, points: &[f32], device: &Device) -> Result<RawPrediction, InitNetError> {
-        if points.is_empty() || points.len() % 3 != 0 {
+        if points.is_empty() || !points.len().is_multiple_of(3) {
             return Err(InitNetError::Points(points.len()));
         }
         let m = points.len() / 3;

@@ -23,6 +23,7 @@ use crate::segment::{DetectorSettings, FrameDetections, detect_on_support, from_
 use crate::synth::groundtruth::PoseRecord;
 use crate::track::{Track, Tracker, TrackerSettings, clean_view_pixels};
 pub use models::{CategoryModel, ModelError};
+
 pub use object::{ObjectFit, ObservedView, fit_track};
 pub use views::{ViewCandidate, select_views};
 
@@ -45,6 +46,17 @@ pub enum InitView {
     Best,
     /// The first selected view.
     First,
+}
+
+/// Which initializer gives the per-view estimates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Initializer {
+    /// The category's initialization network where it has one, else the grid search (the default).
+    Auto,
+    /// The initialization network; a category without one is an error.
+    Network,
+    /// The training-free grid search against the mean shape.
+    GridSearch,
 }
 
 /// When the orientation prior "the object stands upright on the support plane" is applied.
@@ -70,6 +82,8 @@ pub struct MapSettings {
     pub max_views: usize,
     /// Which view seeds the track.
     pub init_view: InitView,
+    /// Which initializer gives the per-view estimates.
+    pub initializer: Initializer,
     /// Multiply the grid probabilities by an upright prior from the support plane's normal (SPEC §5.2
     /// prior, without retraining).
     pub upright: UprightPrior,
@@ -102,6 +116,7 @@ impl Default for MapSettings {
             tracker: TrackerSettings::default(),
             max_views: 8,
             init_view: InitView::Best,
+            initializer: Initializer::Auto,
             upright: UprightPrior::Detected,
             category: None,
             seed_cells: 6,

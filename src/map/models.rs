@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use crate::shape::registry::{CategoryConfig, ModelRegistry, RegistryError};
 use crate::shape::{FastDecoder, SdfGrid, VaeConfig, load_vae_safetensors};
+use crate::train::init::{InitModel, load_init_weights};
 
 /// Errors loading a category's models.
 #[derive(Debug, thiserror::Error)]
@@ -40,6 +41,8 @@ pub struct CategoryModel {
     pub mean_shape: SdfGrid,
     /// The weights file loaded.
     pub weights: PathBuf,
+    /// The initialization network, if `category.toml` names one.
+    pub init_net: Option<InitModel>,
 }
 
 impl CategoryModel {
@@ -70,11 +73,22 @@ impl CategoryModel {
         let mean_shape = decoder
             .forward(&[0.0; crate::fit::optimize::LATENT])
             .map_err(|e| load_err(e.to_string()))?;
+        let init_net = match &config.init {
+            Some(file) => {
+                let path = dir.join(file);
+                Some(
+                    load_init_weights(&path)
+                        .map_err(|e| load_err(format!("initialization network: {e}")))?,
+                )
+            }
+            None => None,
+        };
         Ok(Self {
             config,
             decoder,
             mean_shape,
             weights,
+            init_net,
         })
     }
 }

@@ -7,12 +7,14 @@ use std::time::Instant;
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
 use super::models::CategoryModel;
-use super::{InitView, MapSettings};
+use super::{InitView, Initializer, MapSettings};
 use crate::export::scene_json::{InitRecord, ObjectTimings, ViewResidualRecord};
 use crate::fit::optimize::{FitSettings, FitState, FitView, fit_object, residuals};
+use crate::geometry::opengl::flip_vector;
 use crate::geometry::so3_grid::upright_prior;
 use crate::geometry::{Similarity, So3Grid};
 use crate::init::grid_search::{ViewEstimate, initialize_view};
+use crate::init::network_init::network_view_estimate;
 use crate::mesh::TriangleMesh;
 use crate::shape::SdfGrid;
 use crate::synth::mesh_sdf::NORMALIZED_EXTENT;
@@ -159,17 +161,41 @@ pub fn fit_track(
         model.config.extent_mean_m,
         model.config.extent_std_m,
     );
-    // Per-view grid probabilities, moved to the world with each view's pose.
+    let network = match settings.initializer {
+        Initializer::GridSearch => None,
+        Initializer::Auto => model.init_net.as_ref(),
+        Initializer::Network => Some(model.init_net.as_ref().ok_or_else(|| {
+            format!(
+                "category '{}' has no initialization network (use the grid search, or train one)",
+                model.config.name
+            )
+        })?),
+    };
+    // Per-view grid probabilities, moved to the world with each view's pose; the network also predicts
+    // each view's latent.
     let mut estimates: Vec<(usize, ViewEstimate)> = Vec::new();
+    let mut latents: Vec<[f32; crate::fit::optimize::LATENT]> = Vec::new();
     for (i, v) in views.iter().enumerate() {
         if v.fit.points.is_empty() {
             continue;
         }
-        let prior = match up {
-            Some(u) => Some(
-                upright_prior(grid, &(v.fit.camera_from_world.rotation * u), UPRIGHT_KAPPA)
-                    .map_err(fit_error)?,
-            ),
+        let up_camera = up.map(|u| v.fit.camera_from_world.rotation * u);
+        if let Some(net) = network {
+            // The network's cells are rotations in the OpenGL camera frame: so is the prior's up vector.
+            let prior = match up_camera {
+                Some(u) => {
+                    Some(upright_prior(grid, &flip_vector(&u), UPRIGHT_KAPPA).map_err(fit_error)?)
+                }
+                None => None,
+            };
+            let est = network_view_estimate(net, &v.fit.points, grid, prior.as_deref(), scale)
+                .map_err(fit_error)?;
+            latents.push(est.latent);
+            estimates.push((i, est.estimate));
+            continue;
+        }
+        let prior = match up_camera {
+            Some(u) => Some(upright_prior(grid, &u, UPRIGHT_KAPPA).map_err(fit_error)?),
             None => None,
         };
         let est = initialize_view(
@@ -180,6 +206,7 @@ pub fn fit_track(
             prior.as_deref(),
         )
         .map_err(fit_error)?;
+        latents.push([0.0; crate::fit::optimize::LATENT]);
         estimates.push((i, est));
     }
     let seed = match settings.init_view {
@@ -195,13 +222,17 @@ pub fn fit_track(
         }
     }
     .ok_or("no view with points")?;
+    let seed_latent = estimates
+        .iter()
+        .position(|e| std::ptr::eq(e, seed))
+        .map_or([0.0; crate::fit::optimize::LATENT], |k| latents[k]);
     let to_world = |view: usize, est: &ViewEstimate, cell: usize| -> Similarity {
         let camera_from_object = Similarity::new(
             Isometry3::from_parts(
                 Translation3::from(est.positions[cell].coords),
-                grid.quaternion(cell),
+                est.cell_rotation(grid, cell),
             ),
-            scale,
+            est.camera_from_object.scale,
         );
         camera_from_object.premultiply(&views[view].world_from_camera)
     };
@@ -218,14 +249,14 @@ pub fn fit_track(
                 .map(|(i, e)| to_world(*i, e, e.best_cell)),
         );
     }
+    // Hypotheses are ranked against the seed's shape: the network's latent, or the mean shape.
+    let seed_shape = match network {
+        Some(_) => model.decoder.forward(&seed_latent).map_err(fit_error)?,
+        None => model.mean_shape.clone(),
+    };
     let mut scored: Vec<(f64, Similarity)> = hypotheses
         .into_iter()
-        .map(|h| {
-            (
-                multi_view_sdf_score(&model.mean_shape, &world_points, &h),
-                h,
-            )
-        })
+        .map(|h| (multi_view_sdf_score(&seed_shape, &world_points, &h), h))
         .collect();
     scored.sort_by(|a, b| a.0.total_cmp(&b.0));
     scored.truncate(settings.hypotheses.max(1));
@@ -254,7 +285,7 @@ pub fn fit_track(
     let fit_views: Vec<FitView> = views.iter().map(|v| v.fit.clone()).collect();
     let initial = |pose: Similarity| FitState {
         world_from_object: pose,
-        latent: [0.0; crate::fit::optimize::LATENT],
+        latent: seed_latent,
     };
     let n_hypotheses = scored.len();
     let init_s = started.elapsed().as_secs_f64();
@@ -372,7 +403,12 @@ pub fn fit_track(
         score,
         final_loss,
         init: InitRecord {
-            method: "grid_search".into(),
+            method: if network.is_some() {
+                "network"
+            } else {
+                "grid_search"
+            }
+            .into(),
             seed_frame: views[seed.0].frame,
             peak_probability: seed.1.peak,
             hypotheses: n_hypotheses,

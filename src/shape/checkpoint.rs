@@ -511,6 +511,105 @@ pub fn load_decoder_safetensors(
     Ok(decoder)
 }
 
+/// Every float32 tensor of a PyTorch checkpoint as an in-memory state dict (file order is not kept:
+/// entries are sorted by key). Non-float tensors (such as `num_batches_tracked`) are skipped.
+pub fn read_pytorch_state_dict(path: impl AsRef<Path>) -> Result<StateDict, CheckpointError> {
+    let path = path.as_ref();
+    let reader = PytorchReader::new(path).map_err(|e| CheckpointError::Read {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let mut entries = Vec::new();
+    let mut keys: Vec<&String> = reader.tensors().keys().collect();
+    keys.sort();
+    for key in keys {
+        let t = &reader.tensors()[key];
+        if t.dtype() != TorchDType::F32 {
+            continue;
+        }
+        let bytes = t.read().map_err(|e| CheckpointError::Read {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let values = bytes
+            .chunks_exact(4)
+            .map(|b| f32::from_ne_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        entries.push(StateEntry {
+            key: key.clone(),
+            shape: t.shape().to_vec(),
+            values,
+        });
+    }
+    Ok(StateDict { entries })
+}
+
+/// Writes a PyTorch-layout state dict as SafeTensors (PyTorch keys and layouts, float32, little endian),
+/// with string `metadata` in the header; written to a temporary name and renamed.
+pub fn save_state_dict_safetensors(
+    dict: &StateDict,
+    metadata: HashMap<String, String>,
+    path: impl AsRef<Path>,
+) -> Result<(), CheckpointError> {
+    let path = path.as_ref();
+    let bytes: Vec<Vec<u8>> = dict
+        .entries
+        .iter()
+        .map(|e| e.values.iter().flat_map(|v| v.to_le_bytes()).collect())
+        .collect();
+    let views = dict
+        .entries
+        .iter()
+        .zip(&bytes)
+        .map(|(e, b)| {
+            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, e.shape.clone(), b)
+                .map(|v| (e.key.clone(), v))
+                .map_err(|err| store_error("saving", path, err))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let data = safetensors::serialize(views, Some(metadata))
+        .map_err(|e| store_error("saving", path, e))?;
+    let tmp = path.with_extension("partial");
+    std::fs::write(&tmp, data).map_err(|e| store_error("saving", &tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| store_error("saving", path, e))
+}
+
+/// Reads a file written by [`save_state_dict_safetensors`]: the state dict (file order) and the metadata.
+pub fn load_state_dict_safetensors(
+    path: impl AsRef<Path>,
+) -> Result<(StateDict, HashMap<String, String>), CheckpointError> {
+    let path = path.as_ref();
+    let data = std::fs::read(path).map_err(|e| store_error("loading", path, e))?;
+    let st = safetensors::SafeTensors::deserialize(&data)
+        .map_err(|e| store_error("loading", path, e))?;
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&data)
+        .map_err(|e| store_error("loading", path, e))?;
+    let mut entries = Vec::new();
+    for (key, view) in st.iter() {
+        if view.dtype() != safetensors::Dtype::F32 {
+            return Err(CheckpointError::WrongDtype {
+                key: key.to_string(),
+                found: format!("{:?}", view.dtype()),
+                path: path.to_path_buf(),
+            });
+        }
+        let values = view
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        entries.push(StateEntry {
+            key: key.to_string(),
+            shape: view.shape().to_vec(),
+            values,
+        });
+    }
+    Ok((
+        StateDict { entries },
+        meta.metadata().clone().unwrap_or_default(),
+    ))
+}
+
 fn read_tensor<const D: usize>(key: &str, t: Tensor<D>) -> Result<Vec<f32>, CheckpointError> {
     t.into_data()
         .try_into_vec::<f32>()

@@ -2,5 +2,7 @@
 //! the initialization network (SPEC §3.4–3.5).
 
 pub mod adam;
+pub mod init;
+pub mod init_views;
 pub mod quality;
 pub mod vae;

@@ -90,7 +90,7 @@ pub enum TrainError {
     },
 }
 
-fn io_err<'a>(
+pub(crate) fn io_err<'a>(
     action: &'static str,
     path: &'a Path,
 ) -> impl FnOnce(std::io::Error) -> TrainError + 'a {
@@ -302,19 +302,7 @@ fn write_checkpoint(
         reason: e.to_string(),
     })?;
     std::fs::write(&meta_path, json).map_err(io_err("write", &meta_path))?;
-    // Swap in the new checkpoint; the old one is removed only after the new one is in place.
-    let old = run.join(format!("{CHECKPOINT_DIR}.old"));
-    if final_dir.exists() {
-        if old.exists() {
-            std::fs::remove_dir_all(&old).map_err(io_err("remove", &old))?;
-        }
-        std::fs::rename(&final_dir, &old).map_err(io_err("rename", &final_dir))?;
-    }
-    std::fs::rename(&staging, &final_dir).map_err(io_err("rename into", &final_dir))?;
-    if old.exists() {
-        std::fs::remove_dir_all(&old).map_err(io_err("remove", &old))?;
-    }
-    Ok(())
+    replace_dir(&staging, &final_dir)
 }
 
 fn read_checkpoint(
@@ -372,21 +360,39 @@ const COLLAPSE_SPREAD: f32 = 1e-3;
 
 /// Drops log lines past `iteration` (written after the checkpoint a resumed run restarts from), so the log
 /// holds each iteration once.
-fn truncate_log(path: &Path, iteration: u64) -> Result<(), TrainError> {
+pub(crate) fn truncate_log(path: &Path, iteration: u64) -> Result<(), TrainError> {
     let Ok(text) = std::fs::read_to_string(path) else {
         return Ok(());
     };
     let kept: Vec<&str> = text
         .lines()
         .filter(|l| {
-            serde_json::from_str::<LogLine>(l)
-                .map(|x| x.iteration <= iteration)
-                .unwrap_or(false)
+            serde_json::from_str::<serde_json::Value>(l)
+                .ok()
+                .and_then(|x| x.get("iteration").and_then(|i| i.as_u64()))
+                .is_some_and(|i| i <= iteration)
         })
         .collect();
     if kept.len() != text.lines().count() {
         let body: String = kept.iter().map(|l| format!("{l}\n")).collect();
         std::fs::write(path, body).map_err(io_err("write", path))?;
+    }
+    Ok(())
+}
+
+/// Moves a complete `staging` folder to `final_dir`; the old one is removed only after the new one is in
+/// place, so an interrupted write leaves the previous checkpoint usable.
+pub(crate) fn replace_dir(staging: &Path, final_dir: &Path) -> Result<(), TrainError> {
+    let old = final_dir.with_extension("old");
+    if final_dir.exists() {
+        if old.exists() {
+            std::fs::remove_dir_all(&old).map_err(io_err("remove", &old))?;
+        }
+        std::fs::rename(final_dir, &old).map_err(io_err("rename", final_dir))?;
+    }
+    std::fs::rename(staging, final_dir).map_err(io_err("rename into", final_dir))?;
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(io_err("remove", &old))?;
     }
     Ok(())
 }
