@@ -26,8 +26,12 @@ fn models_with(categories: &[&str]) -> (tempfile::TempDir, ModelRegistry) {
     for c in categories {
         let from = Path::new(env!("CARGO_MANIFEST_DIR")).join("models").join(c);
         std::fs::create_dir_all(dir.path().join(c)).unwrap();
-        for f in ["category.toml", "vae.safetensors"] {
-            std::fs::copy(from.join(f), dir.path().join(c).join(f)).unwrap();
+        // The model files (category.toml, weights), not the training folders.
+        for e in std::fs::read_dir(&from).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_file() {
+                std::fs::copy(&p, dir.path().join(c).join(p.file_name().unwrap())).unwrap();
+            }
         }
     }
     let reg = ModelRegistry::new(dir.path());
@@ -195,4 +199,58 @@ fn an_empty_table_finds_no_object() {
     let seq = Sequence::open(&folder, &ReadOptions::default()).unwrap();
     let e = map_sequence(&seq, &models(), &MapSettings::default(), &NoProgress).unwrap_err();
     assert!(matches!(e, MapError::NoObjects { .. }), "{e}");
+}
+
+/// The learned initializer plumbing: a category without a network is skipped with a reason when the
+/// network is required, and one with a network (tiny, untrained, deterministic weights here: the trained
+/// ones are measured by `train eval-init` and the README protocol) seeds every object through it.
+#[test]
+fn the_learned_initializer_seeds_the_fit() {
+    use sdfest::init::fast_net::{FastInitNet, deterministic_init_state_dict};
+    use sdfest::init::network::InitNetConfig;
+    let tmp = tempfile::tempdir().unwrap();
+    let folder = mug_scene(tmp.path(), 2);
+    let seq = Sequence::open(&folder, &ReadOptions::default()).unwrap();
+    let (dir, registry) = models_with(&["mug"]);
+    let toml_path = dir.path().join("mug/category.toml");
+    let mut config: sdfest::shape::registry::CategoryConfig =
+        toml::from_str(&std::fs::read_to_string(&toml_path).unwrap()).unwrap();
+    config.init = None;
+    std::fs::write(&toml_path, toml::to_string(&config).unwrap()).unwrap();
+    let settings = MapSettings {
+        initializer: sdfest::map::Initializer::Network,
+        max_views: 3,
+        ..MapSettings::default()
+    };
+    match map_sequence(&seq, &registry, &settings, &NoProgress) {
+        Ok(r) => {
+            assert!(r.objects.is_empty());
+            assert!(
+                r.skipped
+                    .iter()
+                    .all(|s| s.reason.contains("initialization network")),
+                "{:?}",
+                r.skipped
+            );
+        }
+        Err(e) => assert!(e.to_string().contains("initialization network"), "{e}"),
+    }
+
+    let net_config = InitNetConfig {
+        backbone: vec![8, 8, 8, 8, 16],
+        head: vec![16],
+        ..InitNetConfig::default()
+    };
+    let net =
+        FastInitNet::from_state_dict(&net_config, &deterministic_init_state_dict(&net_config))
+            .unwrap();
+    sdfest::train::init::save_init_weights(&net, 64, &dir.path().join("mug/init.safetensors"))
+        .unwrap();
+    config.init = Some("init.safetensors".into());
+    std::fs::write(&toml_path, toml::to_string(&config).unwrap()).unwrap();
+    let r = map_sequence(&seq, &registry, &settings, &NoProgress).unwrap();
+    assert!(!r.objects.is_empty(), "{:?}", r.skipped);
+    for o in &r.objects {
+        assert_eq!(o.fit.init.method, "network");
+    }
 }
