@@ -144,6 +144,9 @@ enum TrainCommand {
         /// Held-out views evaluated at the end (0: none).
         #[arg(long, default_value_t = 500)]
         eval_views: usize,
+        /// Curriculum: draw the first N iterations' views without mask noise, outliers and blur.
+        #[arg(long, default_value_t = 0)]
+        clean_iterations: u64,
     },
     /// Held-out figures of an initialization network on synthetic views it was never trained on: median
     /// position and scale error, top-1 cell (with neighbours; about the symmetry axis for bottle, bowl, can).
@@ -380,6 +383,9 @@ struct EvalArgs {
     /// mean_shape, or all.
     #[arg(long, default_value = "standard")]
     ablation: String,
+    /// Per-view initializer of the protocols: auto, network or grid (see `map --initializer`).
+    #[arg(long, default_value = "auto", value_parser = ["auto", "network", "grid"])]
+    initializer: String,
     /// Models folder.
     #[arg(long, default_value = "models")]
     models: PathBuf,
@@ -436,6 +442,14 @@ fn write_metrics(
     Ok(())
 }
 
+fn parse_initializer(name: &str) -> sdfest::map::Initializer {
+    match name {
+        "network" => sdfest::map::Initializer::Network,
+        "grid" => sdfest::map::Initializer::GridSearch,
+        _ => sdfest::map::Initializer::Auto,
+    }
+}
+
 fn run_eval(args: EvalArgs) -> Result<()> {
     use sdfest::eval::protocol;
     let registry = sdfest::shape::registry::ModelRegistry::new(&args.models);
@@ -450,7 +464,10 @@ fn run_eval(args: EvalArgs) -> Result<()> {
             let mut markdown = String::new();
             let mut all = Vec::new();
             for a in &ablations {
-                let settings = a.apply(protocol::multiview_settings());
+                let settings = a.apply(sdfest::map::MapSettings {
+                    initializer: parse_initializer(&args.initializer),
+                    ..protocol::multiview_settings()
+                });
                 let rows = protocol::multiview(
                     &args.category,
                     args.shapes,
@@ -511,7 +528,10 @@ fn run_eval(args: EvalArgs) -> Result<()> {
             let mut markdown = String::new();
             let mut all = Vec::new();
             for a in &ablations {
-                let settings = a.apply(sdfest::map::MapSettings::default());
+                let settings = a.apply(sdfest::map::MapSettings {
+                    initializer: parse_initializer(&args.initializer),
+                    ..sdfest::map::MapSettings::default()
+                });
                 let results = protocol::sequences(&proto, &settings, &registry, &|| bar.inc(1))?;
                 if *a == protocol::Ablation::Standard {
                     std::fs::create_dir_all(&out)?;
@@ -696,11 +716,7 @@ fn run_map(args: MapArgs) -> Result<()> {
         } else {
             InitView::Best
         },
-        initializer: match args.initializer.as_str() {
-            "network" => sdfest::map::Initializer::Network,
-            "grid" => sdfest::map::Initializer::GridSearch,
-            _ => sdfest::map::Initializer::Auto,
-        },
+        initializer: parse_initializer(&args.initializer),
         upright: if args.upright {
             sdfest::map::UprightPrior::Always
         } else if args.no_upright {
@@ -1298,6 +1314,7 @@ fn run(cli: Cli) -> Result<()> {
             resume,
             init,
             eval_views,
+            clean_iterations,
         }) => {
             let registry = sdfest::shape::registry::ModelRegistry::new(&models);
             let model = sdfest::map::models::CategoryModel::load(&registry, &category)?;
@@ -1313,6 +1330,7 @@ fn run(cli: Cli) -> Result<()> {
                 seed,
                 checkpoint_every,
                 init,
+                clean_iterations,
                 network: sdfest::init::network::InitNetConfig {
                     backbone,
                     head,

@@ -34,8 +34,8 @@ pub enum Ablation {
     InitOnly,
     /// Pose optimized, the shape kept at its initial latent.
     NoShapeOpt,
-    /// Shape initialized at the mean (latent 0) and optimized. The training-free initializer always starts
-    /// from the mean shape, so without an initialization network this equals `Standard`.
+    /// Shape initialized at the mean (latent 0) instead of the network's latent, then optimized. The
+    /// training-free initializer always starts from the mean shape, so with it this equals `Standard`.
     MeanShape,
 }
 
@@ -54,7 +54,8 @@ impl Ablation {
     /// The settings with this ablation applied.
     pub fn apply(self, mut s: MapSettings) -> MapSettings {
         match self {
-            Ablation::Standard | Ablation::MeanShape => {}
+            Ablation::Standard => {}
+            Ablation::MeanShape => s.mean_shape = true,
             Ablation::BestView => s.init_view = InitView::Best,
             Ablation::DepthOnly => s.fit.sdf_weight = 0.0,
             Ablation::SdfOnly => s.fit.depth_weight = 0.0,

@@ -84,6 +84,9 @@ pub struct MapSettings {
     pub init_view: InitView,
     /// Which initializer gives the per-view estimates.
     pub initializer: Initializer,
+    /// Start the fit from the mean shape (latent 0) even when the network predicts a latent (SPEC §5.2
+    /// `mean_shape`).
+    pub mean_shape: bool,
     /// Multiply the grid probabilities by an upright prior from the support plane's normal (SPEC §5.2
     /// prior, without retraining).
     pub upright: UprightPrior,
@@ -117,6 +120,7 @@ impl Default for MapSettings {
             max_views: 8,
             init_view: InitView::Best,
             initializer: Initializer::Auto,
+            mean_shape: false,
             upright: UprightPrior::Detected,
             category: None,
             seed_cells: 6,

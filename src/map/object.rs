@@ -225,6 +225,7 @@ pub fn fit_track(
     let seed_latent = estimates
         .iter()
         .position(|e| std::ptr::eq(e, seed))
+        .filter(|_| !settings.mean_shape)
         .map_or([0.0; crate::fit::optimize::LATENT], |k| latents[k]);
     let to_world = |view: usize, est: &ViewEstimate, cell: usize| -> Similarity {
         let camera_from_object = Similarity::new(

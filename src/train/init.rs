@@ -65,6 +65,10 @@ pub struct InitTrainConfig {
     pub network: InitNetConfig,
     /// Weights to start from (fine-tuning): an original SDFEst `.pt` state dict or our `.safetensors`.
     pub init: Option<PathBuf>,
+    /// Curriculum: the first this many iterations draw views without mask noise, outliers and blur (not
+    /// in the original; 0 = augmented from the start).
+    #[serde(default)]
+    pub clean_iterations: u64,
 }
 
 impl InitTrainConfig {
@@ -82,6 +86,7 @@ impl InitTrainConfig {
             checkpoint_every: 1000,
             network: InitNetConfig::default(),
             init: None,
+            clean_iterations: 0,
         }
     }
 }
@@ -458,7 +463,24 @@ pub fn train_init(
     while it < config.iterations {
         it += 1;
         let err = step_err(it);
-        let batch = draw_views(decoder, views, &grid, config.seed, it, config.batch_size)?;
+        let clean = ViewConfig {
+            mask_noise: false,
+            blur_probability: 0.0,
+            ..views.clone()
+        };
+        let views_now = if it <= config.clean_iterations {
+            &clean
+        } else {
+            views
+        };
+        let batch = draw_views(
+            decoder,
+            views_now,
+            &grid,
+            config.seed,
+            it,
+            config.batch_size,
+        )?;
         let (points, m, targets) = collate(
             &batch,
             config.max_points,
