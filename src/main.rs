@@ -905,7 +905,27 @@ fn progress_bar(len: u64, what: &str) -> ProgressBar {
     bar
 }
 
+/// glibc returns freed blocks above 128 KiB (adaptively up to 32 MiB) to the kernel and trims the heap
+/// top, so every training step's multi-megabyte activations were page-faulted in again: 28 % of a step in
+/// the kernel. Keeping them in the heap made `train init` steps 1.6× faster (measured 199 → 126 ms).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn keep_freed_memory() {
+    /// Largest mmap threshold glibc accepts on 64-bit (HEAP_MAX_SIZE / 2).
+    const MMAP_THRESHOLD: i32 = 32 << 20;
+    /// Free memory at the heap top kept before trimming.
+    const TRIM_THRESHOLD: i32 = 1 << 30;
+    // SAFETY: mallopt only changes allocator tunables; called before any thread starts.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, MMAP_THRESHOLD);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, TRIM_THRESHOLD);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn keep_freed_memory() {}
+
 fn main() -> std::process::ExitCode {
+    keep_freed_memory();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
