@@ -1,7 +1,8 @@
 //! A hand-written f32 CPU forward and backward pass of the initialization network (SPEC §3.1–3.2, §3.5), for
-//! training on few cores: the per-point layers are single-threaded matrix products (`matrixmultiply`, about
-//! 100 GFLOP/s on one core here) where burn-flex's autodiff reached about 17 GFLOP/s on the same network
-//! (6× slower per step, `examples`-style probe in BENCHMARKS.md).
+//! training on few cores: the per-point layers are single-threaded matrix products (`matrixmultiply`) and
+//! the batch-norm, max-pool and ReLU passes plain loops. Measured against burn autodiff (burn-flex) on the
+//! same batch of 32 × 256 points (`cargo bench --bench init_train`, BENCHMARKS.md): 131 vs 300 ms per step
+//! at the shipped widths, 339 vs 811 ms at the SDFEst widths (2.3–2.4× faster).
 //!
 //! Weights are held in PyTorch layout (Linear `(out, in)`, C order) in the state-dict order of
 //! [`init_net_keys`], so that a [`StateDict`] moves between this, the burn module
