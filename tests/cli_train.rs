@@ -207,3 +207,44 @@ fn init_network_smoke_train_resume_and_eval() {
     assert!(!o.status.success());
     assert!(err.contains("vae.safetensors"), "{err}");
 }
+
+/// Fine-tuning starts from an original SDFEst initialization checkpoint (`--init FILE.pt`).
+#[test]
+fn init_network_fine_tunes_from_an_original_checkpoint() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = sdfest()
+        .args([
+            "train",
+            "init",
+            "--category",
+            "mug",
+            "--iterations",
+            "2",
+            "--batch-size",
+            "2",
+            "--points",
+            "32",
+            "--eval-views",
+            "0",
+            "--init",
+        ])
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../shared/reference/checkpoints/deterministic_init.pt"
+        ))
+        .arg("--models")
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/models"))
+        .arg("--out")
+        .arg(tmp.path().join("ft"))
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let model =
+        sdfest::train::init::load_init_weights(&tmp.path().join("ft/init.safetensors")).unwrap();
+    assert_eq!(model.net.num_params(), 1_132_108);
+}

@@ -222,3 +222,31 @@ fn state_dict_round_trip_and_bad_input() {
     );
     assert!(fast.forward(&[0.0; 5], 1, 2, false).is_err());
 }
+
+/// The original SDFEst init checkpoint format (`torch.save(SDFPoseNet.state_dict())`, with
+/// `num_batches_tracked` int64 entries) loads into the hand-written network and reproduces SPEC §3.6.
+#[test]
+fn original_pytorch_checkpoint_loads() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/reference/checkpoints/deterministic_init.pt"
+    );
+    let dict = sdfest::shape::checkpoint::read_pytorch_state_dict(path).unwrap();
+    let config = InitNetConfig::default();
+    let mut net = FastInitNet::from_state_dict(&config, &dict).unwrap();
+    let pts: Vec<f32> = POINTS.iter().flatten().copied().collect();
+    let (out, _) = net.forward(&pts, 1, 5, false).unwrap();
+    let f = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
+    check_outputs(
+        &f(out.latent(0)),
+        &f(out.position(0)),
+        out.scale(0) as f64,
+        &f(out.logits(0)),
+    );
+    // A checkpoint of another architecture is rejected with the key that does not fit.
+    let small = small_config();
+    let err = FastInitNet::from_state_dict(&small, &dict)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("_backbone._linear_layers.0.weight"), "{err}");
+}
