@@ -166,6 +166,12 @@ enum TrainCommand {
         /// Seed of the held-out stream.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Views without mask noise, outliers and blur (the SPEC §3.4 augmentation is on by default).
+        #[arg(long)]
+        clean: bool,
+        /// Also write the figures as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
     },
     /// Reconstruction quality of a VAE on held-out procedural shapes (encode → decode → marching cubes →
     /// chamfer and F@1cm at the category's nominal size).
@@ -1377,10 +1383,10 @@ fn run(cli: Cli) -> Result<()> {
                     bar.set_position(it);
                     if let Some(l) = last {
                         bar.set_message(format!(
-                            "loss {:.2} (lat {:.3} pos {:.1} mm scale {:.1} mm ori {:.2}) {} pts",
+                            "loss {:.2} (latent {:.3}, position rms {:.1} mm, scale rms {:.1} mm, orientation CE {:.2}) {} points",
                             l.loss.total,
                             l.loss.latent,
-                            1e3 * l.loss.position.sqrt(),
+                            1e3 * (3.0 * l.loss.position).sqrt(),
                             1e3 * l.loss.scale.sqrt(),
                             l.loss.orientation,
                             l.points
@@ -1446,6 +1452,8 @@ fn run(cli: Cli) -> Result<()> {
             weights,
             views,
             seed,
+            clean,
+            json,
         }) => {
             let registry = sdfest::shape::registry::ModelRegistry::new(&models);
             let model = sdfest::map::models::CategoryModel::load(&registry, &category)?;
@@ -1459,7 +1467,11 @@ fn run(cli: Cli) -> Result<()> {
                 })?),
             };
             let trained = sdfest::train::init::load_init_weights(&weights)?;
-            let view_config = sdfest::train::init::category_views(&model.config);
+            let mut view_config = sdfest::train::init::category_views(&model.config);
+            if clean {
+                view_config.mask_noise = false;
+                view_config.blur_probability = 0.0;
+            }
             let q = sdfest::train::init::evaluate_init(
                 &trained,
                 &model.decoder,
@@ -1470,6 +1482,17 @@ fn run(cli: Cli) -> Result<()> {
             )?;
             println!("{}", weights.display());
             print_init_quality(&category, &q);
+            if let Some(path) = json {
+                let record = serde_json::json!({
+                    "weights": weights,
+                    "augmented": !clean,
+                    "seed": seed,
+                    "quality": q,
+                });
+                std::fs::write(&path, serde_json::to_string_pretty(&record)?)
+                    .with_context(|| format!("writing {}", path.display()))?;
+                println!("  -> {}", path.display());
+            }
         }
         Command::Train(TrainCommand::EvalVae {
             category,
