@@ -1366,6 +1366,13 @@ fn run(cli: Cli) -> Result<()> {
                 ..sdfest::train::init::InitTrainConfig::new(&category, out.clone())
             };
             let views = sdfest::train::init::category_views(&model.config);
+            views.validate().with_context(|| {
+                registry
+                    .dir(&category)
+                    .join(sdfest::shape::registry::CATEGORY_FILE)
+                    .display()
+                    .to_string()
+            })?;
             let bar = progress_bar(iterations, "iterations");
             bar.set_style(
                 ProgressStyle::with_template(

@@ -484,30 +484,37 @@ impl FastInitNet {
     /// entries, if present, are ignored).
     pub fn from_state_dict(config: &InitNetConfig, dict: &StateDict) -> Result<Self, InitNetError> {
         config.validate()?;
-        let mut net = Self::zeros(config);
+        // Every entry is checked against the file before anything is allocated from the architecture (a
+        // malformed file's widths must not size an allocation).
+        let keys: Vec<_> = init_net_keys(config)
+            .into_iter()
+            .filter(|(_, _, kind)| *kind != KeyKind::BatchesTracked)
+            .collect();
         let mut missing = Vec::new();
-        for (key, shape, kind) in init_net_keys(config) {
-            if kind == KeyKind::BatchesTracked {
-                continue;
-            }
-            let Some(e) = dict.get(&key) else {
-                missing.push(key);
+        for (key, shape, _) in &keys {
+            let Some(e) = dict.get(key) else {
+                missing.push(key.clone());
                 continue;
             };
-            let n: usize = shape.iter().product();
-            if e.shape != shape || e.values.len() != n {
+            let n = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+            if &e.shape != shape || n != Some(e.values.len()) {
                 return Err(InitNetError::StateDict(format!(
                     "{key}: shape {:?} where {shape:?} is required",
                     e.shape
                 )));
             }
-            *net.slot_mut(&key)? = e.values.clone();
         }
         if !missing.is_empty() {
             return Err(InitNetError::StateDict(format!(
                 "missing entries: {}",
                 missing.join(", ")
             )));
+        }
+        let mut net = Self::zeros(config);
+        for (key, _, _) in &keys {
+            if let Some(e) = dict.get(key) {
+                *net.slot_mut(key)? = e.values.clone();
+            }
         }
         Ok(net)
     }
@@ -649,6 +656,9 @@ impl FastInitNet {
     ) -> Result<(FastOutputs, Option<InitTape>), InitNetError> {
         if batch == 0 || n_points == 0 || points.len() != batch * n_points * 3 {
             return Err(InitNetError::Points(points.len()));
+        }
+        if train && batch < 2 {
+            return Err(InitNetError::TrainingBatch);
         }
         let n = batch * n_points;
         let last = self.backbone.len() - 1;
@@ -836,7 +846,7 @@ impl FastInitNet {
         for (i, (layer, lt)) in self.backbone.iter().zip(&tape.backbone).enumerate().rev() {
             let c = layer.d_out;
             let width = d_x.len() / n;
-            let mut d_act = if lt.dense {
+            let d_act = if lt.dense {
                 let mut d_act = vec![0.0f32; n * c];
                 let mut pooled = vec![0.0f32; b * c];
                 for (r, row) in d_x.chunks_exact(width).enumerate() {
@@ -856,9 +866,7 @@ impl FastInitNet {
             } else {
                 d_x.clone()
             };
-            if d_act.len() != n * c {
-                d_act.resize(n * c, 0.0);
-            }
+            debug_assert_eq!(d_act.len(), n * c);
             let (g, dx) = layer.backward(lt, d_act, n, i > 0);
             backbone_grads.push(g);
             if let Some(mut dx) = dx {

@@ -54,6 +54,14 @@ pub enum InitNetError {
     /// Training targets do not fit the batch or the grid.
     #[error("training targets do not match the batch size or the orientation grid")]
     Targets,
+    /// Inference was asked for on an autodiff device.
+    #[error(
+        "inference needs a plain device: on an autodiff device batch norm uses the batch's statistics"
+    )]
+    TrainingDevice,
+    /// A training batch of one set.
+    #[error("a training batch needs at least 2 sets (batch norm over the batch)")]
+    TrainingBatch,
 }
 
 /// Architecture of the initialization network.
@@ -379,6 +387,10 @@ impl InitNet {
     pub fn predict(&self, points: &[f32], device: &Device) -> Result<RawPrediction, InitNetError> {
         if points.is_empty() || !points.len().is_multiple_of(3) {
             return Err(InitNetError::Points(points.len()));
+        }
+        if device.is_autodiff() {
+            // Batch norm would use the statistics of this one set (and overwrite the running ones).
+            return Err(InitNetError::TrainingDevice);
         }
         let m = points.len() / 3;
         let x = Tensor::<3>::from_data(TensorData::new(points.to_vec(), [1, m, 3]), device);

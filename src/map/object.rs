@@ -65,6 +65,19 @@ pub struct ObjectFit {
     pub timings: ObjectTimings,
 }
 
+/// Prior standard deviations of the size within which a network's predicted scale is taken.
+pub const NETWORK_SCALE_SIGMAS: f64 = 4.0;
+
+/// The scales (half the SDF cube side, metres) a network prediction may take: the size prior ±
+/// [`NETWORK_SCALE_SIGMAS`] σ, at least a quarter of the mean.
+pub fn network_scale_range(extent_mean_m: f64, extent_std_m: f64) -> (f64, f64) {
+    let prior = extent_mean_m / 2.0;
+    (
+        ((extent_mean_m - NETWORK_SCALE_SIGMAS * extent_std_m) / 2.0).max(prior * 0.25),
+        (extent_mean_m + NETWORK_SCALE_SIGMAS * extent_std_m) / 2.0,
+    )
+}
+
 /// Scale (half the SDF cube side, metres) from the spread of the observed points: the largest 2–98 %
 /// percentile range along the principal axes fills `2 × NORMALIZED_EXTENT` of the cube; clamped to the
 /// category prior ± [`SCALE_PRIOR_SIGMAS`] σ.
@@ -188,11 +201,17 @@ pub fn fit_track(
                 }
                 None => None,
             };
-            let est = network_view_estimate(net, &v.fit.points, grid, prior.as_deref(), scale)
-                .map_err(fit_error)?;
-            latents.push(est.latent);
-            estimates.push((i, est.estimate));
-            continue;
+            let range = network_scale_range(model.config.extent_mean_m, model.config.extent_std_m);
+            match network_view_estimate(net, &v.fit.points, grid, prior.as_deref(), range, scale) {
+                Ok(est) => {
+                    latents.push(est.latent);
+                    estimates.push((i, est.estimate));
+                    continue;
+                }
+                // `auto` falls back to the grid search for this view; `network` makes it a reason.
+                Err(e) if settings.initializer == Initializer::Network => return Err(fit_error(e)),
+                Err(_) => {}
+            }
         }
         let prior = match up_camera {
             Some(u) => Some(upright_prior(grid, &u, UPRIGHT_KAPPA).map_err(fit_error)?),

@@ -131,6 +131,10 @@ fn step_err(iteration: u64) -> impl Fn(String) -> TrainError {
     move |reason| TrainError::Step { iteration, reason }
 }
 
+fn setup_err(what: &'static str) -> impl Fn(String) -> TrainError {
+    move |reason| TrainError::Setting { name: what, reason }
+}
+
 /// A trained network ready for inference: weights, architecture and the training point count.
 #[derive(Debug, Clone)]
 pub struct InitModel {
@@ -170,11 +174,28 @@ pub fn load_init_weights(path: &Path) -> Result<InitModel, TrainError> {
                 "no `{META_CONFIG}` metadata (not an sdfest init network file)"
             ))
         })
-        .and_then(|j| serde_json::from_str(j).map_err(|e| bad(e.to_string())))?;
-    let points = meta
+        .and_then(|j| {
+            serde_json::from_str(j).map_err(|e| {
+                bad(format!(
+                    "`{META_CONFIG}` metadata is not a valid architecture: {e}"
+                ))
+            })
+        })?;
+    let points: usize = meta
         .get(META_POINTS)
-        .and_then(|p| p.parse().ok())
-        .ok_or_else(|| bad(format!("no `{META_POINTS}` metadata")))?;
+        .ok_or_else(|| bad(format!("no `{META_POINTS}` metadata")))?
+        .parse()
+        .map_err(|e| bad(format!("`{META_POINTS}` metadata is not a count: {e}")))?;
+    if points == 0 {
+        return Err(bad(format!("`{META_POINTS}` metadata is 0")));
+    }
+    let cells = So3Grid::new(1).map(|g| g.len()).unwrap_or(0);
+    if config.cells != cells {
+        return Err(bad(format!(
+            "{} orientation logits where the SO(3) grid of resolution 1 has {cells} cells",
+            config.cells
+        )));
+    }
     let net = FastInitNet::from_state_dict(&config, &dict).map_err(|e| bad(e.to_string()))?;
     Ok(InitModel { net, points })
 }
@@ -214,7 +235,7 @@ fn initial_weights(config: &InitTrainConfig) -> Result<FastInitNet, TrainError> 
             })?;
             let dict = burn_state_dict(&net)?;
             FastInitNet::from_state_dict(&config.network, &dict)
-                .map_err(|e| step_err(0)(e.to_string()))
+                .map_err(|e| setup_err("initial weights")(e.to_string()))
         }
     }
 }
@@ -225,7 +246,7 @@ fn burn_state_dict(net: &InitNet) -> Result<StateDict, TrainError> {
     let read = |t: burn::tensor::Tensor<1>| -> Result<Vec<f32>, TrainError> {
         t.into_data()
             .try_into_vec::<f32>()
-            .map_err(|e| step_err(0)(format!("{e:?}")))
+            .map_err(|e| setup_err("initial weights")(format!("{e:?}")))
     };
     let mut entries = Vec::new();
     let linear = |l: &burn::nn::Linear, prefix: String| -> Result<Vec<StateEntry>, TrainError> {
@@ -235,7 +256,7 @@ fn burn_state_dict(net: &InitNet) -> Result<StateDict, TrainError> {
             .bias
             .as_ref()
             .map(|b| b.val())
-            .ok_or_else(|| step_err(0)(format!("{prefix} has no bias")))?;
+            .ok_or_else(|| setup_err("initial weights")(format!("{prefix} has no bias")))?;
         Ok(vec![
             StateEntry {
                 key: format!("{prefix}.weight"),
@@ -420,6 +441,9 @@ pub fn train_init(
         name: "network",
         reason: e.to_string(),
     })?;
+    views
+        .validate()
+        .map_err(|e| setup_err("view priors")(e.to_string()))?;
     let grid = So3Grid::new(1).map_err(|e| TrainError::Setting {
         name: "grid",
         reason: e.to_string(),
@@ -435,21 +459,40 @@ pub fn train_init(
         });
     }
     std::fs::create_dir_all(&config.out).map_err(io_err("create", &config.out))?;
-    let (mut net, mut adam, start) =
-        if resume && config.out.join(CHECKPOINT_DIR).join("state.json").is_file() {
-            let (net, adam, meta) = read_checkpoint(&config.out)?;
-            if net.config() != &config.network {
-                return Err(TrainError::BadCheckpoint {
-                    path: config.out.join(CHECKPOINT_DIR),
-                    reason: "the checkpoint's architecture differs from the requested one".into(),
-                });
-            }
-            (net, adam, meta.iteration)
-        } else {
-            let net = initial_weights(config)?;
-            let adam = Adam::new(config.learning_rate, &net.param_sizes());
-            (net, adam, 0)
-        };
+    let (mut net, mut adam, start) = if resume
+        && config.out.join(CHECKPOINT_DIR).join("state.json").is_file()
+    {
+        let (net, adam, meta) = read_checkpoint(&config.out)?;
+        if net.config() != &config.network {
+            return Err(TrainError::BadCheckpoint {
+                path: config.out.join(CHECKPOINT_DIR),
+                reason: "the checkpoint's architecture differs from the requested one".into(),
+            });
+        }
+        // The iteration target and the curriculum may change on resume; what defines the run may not.
+        let was = &meta.config;
+        let differs = [
+            ("batch size", was.batch_size != config.batch_size),
+            ("points", was.max_points != config.max_points),
+            ("seed", was.seed != config.seed),
+            ("learning rate", was.learning_rate != config.learning_rate),
+            ("category", was.category != config.category),
+        ];
+        if let Some((what, _)) = differs.iter().find(|(_, d)| *d) {
+            return Err(TrainError::BadCheckpoint {
+                path: config.out.join(CHECKPOINT_DIR),
+                reason: format!(
+                    "the run was started with another {what}; resume with the run's own settings \
+                         (state.json) or start a new run folder"
+                ),
+            });
+        }
+        (net, adam, meta.iteration)
+    } else {
+        let net = initial_weights(config)?;
+        let adam = Adam::new(config.learning_rate, &net.param_sizes());
+        (net, adam, 0)
+    };
     let log_path = config.out.join(LOG_FILE);
     truncate_log(&log_path, start)?;
     let mut log = std::fs::OpenOptions::new()
@@ -593,6 +636,9 @@ pub fn evaluate_init(
         name: "grid",
         reason: e.to_string(),
     })?;
+    views
+        .validate()
+        .map_err(|e| setup_err("view priors")(e.to_string()))?;
     let held_out = seed.wrapping_add(HELD_OUT_OFFSET);
     let drawn = draw_views(decoder, views, &grid, held_out, 0, count)?;
     // Neighbour radius: the largest angle from a cell centre to one of its neighbours.
@@ -617,7 +663,7 @@ pub fn evaluate_init(
             );
             let (out, _) = net
                 .forward(&points, 1, m, false)
-                .map_err(|e| step_err(0)(e.to_string()))?;
+                .map_err(|e| setup_err("evaluation")(e.to_string()))?;
             let dp: f64 = out
                 .position(0)
                 .iter()

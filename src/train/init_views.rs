@@ -20,6 +20,7 @@ use rand::Rng;
 use crate::geometry::opengl::flip_pose;
 use crate::geometry::so3_grid::random_uniform_quaternion;
 use crate::geometry::{PinholeCamera, Similarity, So3Grid};
+use crate::init::network::INIT_LATENT_SIZE;
 use crate::render::render_depth;
 use crate::shape::FastDecoder;
 use crate::shape::registry::CategoryConfig;
@@ -89,6 +90,50 @@ pub struct ViewConfig {
 }
 
 impl ViewConfig {
+    /// Checks the priors: `0 < distance_min_m ≤ distance_max_m`, a positive finite mean size, a finite
+    /// non-negative spread and a blur probability in [0, 1]. The error names the `category.toml` field.
+    pub fn validate(&self) -> Result<(), ViewError> {
+        let bad = |field: &'static str, value: f64, rule: &'static str| {
+            Err(ViewError::Prior { field, value, rule })
+        };
+        if !(self.distance_min_m.is_finite() && self.distance_min_m > 0.0) {
+            return bad(
+                "distance_min_m",
+                self.distance_min_m,
+                "must be positive and finite",
+            );
+        }
+        if !(self.distance_max_m.is_finite() && self.distance_max_m >= self.distance_min_m) {
+            return bad(
+                "distance_max_m",
+                self.distance_max_m,
+                "must be finite and at least distance_min_m",
+            );
+        }
+        if !(self.extent_mean_m.is_finite() && self.extent_mean_m > 0.0) {
+            return bad(
+                "extent_mean_m",
+                self.extent_mean_m,
+                "must be positive and finite",
+            );
+        }
+        if !(self.extent_std_m.is_finite() && self.extent_std_m >= 0.0) {
+            return bad(
+                "extent_std_m",
+                self.extent_std_m,
+                "must be finite and non-negative",
+            );
+        }
+        if !(0.0..=1.0).contains(&self.blur_probability) {
+            return bad(
+                "blur_probability",
+                self.blur_probability,
+                "must lie in [0, 1]",
+            );
+        }
+        Ok(())
+    }
+
     /// The SPEC §3.4 settings for a category (its distance range and size prior).
     pub fn for_category(config: &CategoryConfig) -> Self {
         Self {
@@ -115,7 +160,7 @@ pub struct SyntheticView {
     /// Centred points, OpenGL camera frame, metres.
     pub points: Vec<[f32; 3]>,
     /// The latent the shape was decoded from.
-    pub latent: [f32; 8],
+    pub latent: [f32; INIT_LATENT_SIZE],
     /// Object position minus the centroid, OpenGL camera frame, metres.
     pub position: [f32; 3],
     /// Half the SDF cube side, metres.
@@ -139,9 +184,22 @@ pub enum ViewError {
          the distance / size prior puts every object out of view"
     )]
     NoView,
-    /// Decoding or rendering failed.
-    #[error("{0}")]
+    /// Decoding failed.
+    #[error("decoding a prior sample: {0}")]
+    Decode(String),
+    /// Rendering failed.
+    #[error("rendering a training view: {0}")]
     Render(String),
+    /// A prior of `category.toml` cannot be sampled.
+    #[error("category.toml: {field} = {value} {rule}")]
+    Prior {
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must satisfy.
+        rule: &'static str,
+    },
 }
 
 fn normal(rng: &mut impl Rng) -> f64 {
@@ -162,15 +220,16 @@ pub fn generate_view(
     grid: &So3Grid,
     rng: &mut impl Rng,
 ) -> Result<SyntheticView, ViewError> {
+    config.validate()?;
     let camera = view_camera();
     for _ in 0..MAX_VIEW_ATTEMPTS {
-        let mut latent = [0f32; 8];
+        let mut latent = [0f32; INIT_LATENT_SIZE];
         for v in latent.iter_mut() {
             *v = normal(rng) as f32;
         }
         let sdf = decoder
             .forward(&latent)
-            .map_err(|e| ViewError::Render(e.to_string()))?;
+            .map_err(|e| ViewError::Decode(e.to_string()))?;
         let z = rng.random_range(config.distance_min_m..=config.distance_max_m);
         let half_w = VIEW_WIDTH as f64 / 2.0;
         let half_h = VIEW_HEIGHT as f64 / 2.0;
@@ -283,6 +342,13 @@ struct DegradedView {
 
 /// SPEC §3.4 augmentation steps 1–4 on the window around the rendered object.
 fn degrade(depth: &[f32], hit_pixels: impl Iterator<Item = u32>, d: &Degradation) -> DegradedView {
+    let mut hit_pixels = hit_pixels.peekable();
+    if hit_pixels.peek().is_none() {
+        return DegradedView {
+            points: Vec::new(),
+            outliers: 0,
+        };
+    }
     let (w, h) = (VIEW_WIDTH as i64, VIEW_HEIGHT as i64);
     let (mut u0, mut u1, mut v0, mut v1) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);
     for p in hit_pixels {
@@ -340,13 +406,22 @@ fn degrade(depth: &[f32], hit_pixels: impl Iterator<Item = u32>, d: &Degradation
                 continue;
             }
             let z = if d.blur {
+                // The reference sets depth 0 to NaN before the blur and keeps a pixel's old value where the
+                // result is NaN: without mask noise, a pixel whose kernel touches the background keeps its
+                // depth. (With mask noise every in-image pixel has a depth; the image border pads with 0.)
                 let mut acc = 0.0f32;
+                let mut touches_background = false;
                 for (ky, row) in kernel.iter().enumerate() {
                     for (kx, &k) in row.iter().enumerate() {
-                        acc += k * value(u + kx as i64 - 2, v + ky as i64 - 2);
+                        let (uu, vv) = (u + kx as i64 - 2, v + ky as i64 - 2);
+                        let inside = uu >= 0 && vv >= 0 && uu < w && vv < h;
+                        if inside && !d.mask_noise && !exact(uu, vv) {
+                            touches_background = true;
+                        }
+                        acc += k * value(uu, vv);
                     }
                 }
-                acc
+                if touches_background { value(u, v) } else { acc }
             } else {
                 value(u, v)
             };
