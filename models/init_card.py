@@ -12,6 +12,12 @@ import statistics
 import sys
 from pathlib import Path
 
+# Run history the files do not record.
+NOTES = {
+    "mug": " Iterations 8,001–8,500 of this run were drawn with the augmentation (the switch described in "
+           "models/README.md); the run then went on from its 8,500 checkpoint on clean views.",
+}
+
 BEGIN = "<!-- init-network:begin -->"
 END = "<!-- init-network:end -->"
 
@@ -80,10 +86,14 @@ def main(category):
                f"{cfg['max_points']} instead of 2500 points per set: a step of the SDFEst network on 2500 points took "
                "~9 s on burn autodiff here; these widths and 256 points take 0.13 s with the hand-written passes "
                "(BENCHMARKS.md). At inference a view is subsampled to the same point count.")
-    out.append(f"- Curriculum: the first {cfg.get('clean_iterations', 0)} iterations draw views without the mask noise, "
-               "outlier depth and blur of SPEC §3.4, the rest with them. From the start with them, the orientation "
-               "cross-entropy stayed at chance (6.38–6.45) for 3,500 iterations (`init_spec_augmentation_log.jsonl`); "
-               "on clean views it fell to 5.9 within 1,500.")
+    if cfg.get("clean_iterations", 0) >= state["iteration"]:
+        out.append("- Views without the SPEC §3.4 mask noise, outlier depth and blur (clean masked renders): "
+                   "with them from the start the orientation cross-entropy stayed at chance for 3,500 "
+                   "iterations (`init_spec_augmentation_log.jsonl`), and switching to them after clean "
+                   "training destroyed what was learned (models/README.md)." + NOTES.get(category, ""))
+    else:
+        out.append(f"- Curriculum: the first {cfg.get('clean_iterations', 0)} iterations on clean views, the rest "
+                   "with the SPEC §3.4 augmentation." + NOTES.get(category, ""))
     out.append("- Horizontal image position drawn from U(−320, 320) px, not the original's U(−320, 240) (SPEC §3.4 bug); "
                "views with fewer than 50 points redrawn.")
     out.append("- 500,000 iterations in the original (GPU); the iteration count here is what 2 cores allowed.")
