@@ -126,7 +126,7 @@ enum TrainCommand {
         /// Head widths, comma-separated (the original: 512,256,128).
         #[arg(long, default_value = "512,256,128", value_delimiter = ',')]
         head: Vec<usize>,
-        /// Adam learning rate.
+        /// Adam learning rate (on `--resume` it replaces the run's: a manual schedule).
         #[arg(long, default_value_t = 1e-3)]
         learning_rate: f64,
         /// Seed.

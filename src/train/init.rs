@@ -100,6 +100,9 @@ pub struct InitLogLine {
     pub loss: InitLossTerms,
     /// Points per set in this batch.
     pub points: usize,
+    /// Adam learning rate of this iteration.
+    #[serde(default)]
+    pub learning_rate: f64,
     /// Seconds since this (resumed) run started.
     pub seconds: f64,
 }
@@ -469,13 +472,13 @@ pub fn train_init(
                 reason: "the checkpoint's architecture differs from the requested one".into(),
             });
         }
-        // The iteration target and the curriculum may change on resume; what defines the run may not.
+        // The iteration target, the curriculum and the learning rate (a manual schedule) may change on
+        // resume; what defines the run may not.
         let was = &meta.config;
         let differs = [
             ("batch size", was.batch_size != config.batch_size),
             ("points", was.max_points != config.max_points),
             ("seed", was.seed != config.seed),
-            ("learning rate", was.learning_rate != config.learning_rate),
             ("category", was.category != config.category),
         ];
         if let Some((what, _)) = differs.iter().find(|(_, d)| *d) {
@@ -487,6 +490,8 @@ pub fn train_init(
                 ),
             });
         }
+        let mut adam = adam;
+        adam.lr = config.learning_rate;
         (net, adam, meta.iteration)
     } else {
         let net = initial_weights(config)?;
@@ -548,6 +553,7 @@ pub fn train_init(
                 iteration: it,
                 loss: terms,
                 points: m,
+                learning_rate: adam.lr,
                 seconds: started.elapsed().as_secs_f64(),
             };
             let json = serde_json::to_string(&line).map_err(|e| err(e.to_string()))?;
