@@ -74,7 +74,18 @@ def main(category):
         f"--clean-iterations {cfg.get('clean_iterations', 0)} --seed {cfg['seed']} --resume"
     )
     out += ["```", ""]
-    out.append(f"- Iterations: {state['iteration']} (batch {cfg['batch_size']}, Adam lr {cfg['learning_rate']}); "
+    # Learning-rate schedule from the log (lines before the lr was logged ran at the 1e-3 default).
+    changes, current = [], None
+    for line in lines:
+        lr = line.get("learning_rate") or 1e-3
+        if lr != current:
+            changes.append((line["iteration"], lr))
+            current = lr
+    if len(changes) > 1:
+        steps = ", then ".join(f"{lr:g} from iteration {it}" for it, lr in changes[1:])
+        out.append(f"Learning rate {changes[0][1]:g}, then {steps} (resumed with `--learning-rate`).")
+        out.append("")
+    out.append(f"- Iterations: {state['iteration']} (batch {cfg['batch_size']}, Adam lr {cfg['learning_rate']} at the end); "
                f"wall time {wall_time(lines) / 3600:.2f} h on the 2-core machine, sharing it with other runs.")
     out.append(f"- Loss at the end (mean of the last {len(last)} logged batches): total {mean('total'):.3f}, latent MSE "
                f"{mean('latent'):.3f}, position RMS {1e3 * (3 * mean('position')) ** 0.5:.1f} mm, scale RMS "

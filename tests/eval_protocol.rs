@@ -16,8 +16,12 @@ fn mug_models() -> (tempfile::TempDir, ModelRegistry) {
     let dir = tempfile::tempdir().unwrap();
     let from = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/mug");
     std::fs::create_dir_all(dir.path().join("mug")).unwrap();
-    for f in ["category.toml", "vae.safetensors"] {
-        std::fs::copy(from.join(f), dir.path().join("mug").join(f)).unwrap();
+    // The model files (category.toml and the weights it names), not the training folders.
+    for e in std::fs::read_dir(&from).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_file() {
+            std::fs::copy(&p, dir.path().join("mug").join(p.file_name().unwrap())).unwrap();
+        }
     }
     let reg = ModelRegistry::new(dir.path());
     (dir, reg)

@@ -16,8 +16,12 @@ fn exports_a_scene_for_viewers_and_simulators() {
     let models = tmp.path().join("models");
     let from = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/mug");
     std::fs::create_dir_all(models.join("mug")).unwrap();
-    for f in ["category.toml", "vae.safetensors"] {
-        std::fs::copy(from.join(f), models.join("mug").join(f)).unwrap();
+    // The model files (category.toml and the weights it names), not the training folders.
+    for e in std::fs::read_dir(&from).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_file() {
+            std::fs::copy(&p, models.join("mug").join(p.file_name().unwrap())).unwrap();
+        }
     }
     let spec = SceneSpec {
         categories: vec![ShapeFamily::Mug],
