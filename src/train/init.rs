@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use super::adam::Adam;
 use super::init_views::{SyntheticView, ViewConfig, generate_view};
-use super::vae::{TrainError, io_err, replace_dir, truncate_log};
+use super::vae::{TrainError, io_err, truncate_log, write_checkpoint_dir};
 use crate::geometry::So3Grid;
 use crate::geometry::so3_grid::geodesic_angle;
 use crate::init::fast_net::{FastInitNet, InitLossTerms, InitTargets};
@@ -372,26 +372,9 @@ fn write_checkpoint(
     adam: &Adam,
     meta: &CheckpointState,
 ) -> Result<(), TrainError> {
-    let final_dir = run.join(CHECKPOINT_DIR);
-    let staging = run.join(format!("{CHECKPOINT_DIR}.partial"));
-    if staging.exists() {
-        std::fs::remove_dir_all(&staging).map_err(io_err("remove", &staging))?;
-    }
-    std::fs::create_dir_all(&staging).map_err(io_err("create", &staging))?;
-    save_init_weights(
-        net,
-        meta.config.max_points,
-        &staging.join("weights.safetensors"),
-    )?;
-    let adam_path = staging.join("adam.bin");
-    std::fs::write(&adam_path, adam.to_bytes()).map_err(io_err("write", &adam_path))?;
-    let meta_path = staging.join("state.json");
-    let json = serde_json::to_string_pretty(meta).map_err(|e| TrainError::BadCheckpoint {
-        path: meta_path.clone(),
-        reason: e.to_string(),
-    })?;
-    std::fs::write(&meta_path, json).map_err(io_err("write", &meta_path))?;
-    replace_dir(&staging, &final_dir)
+    write_checkpoint_dir(run, CHECKPOINT_DIR, adam, meta, |weights| {
+        save_init_weights(net, meta.config.max_points, weights)
+    })
 }
 
 fn read_checkpoint(run: &Path) -> Result<(FastInitNet, Adam, CheckpointState), TrainError> {

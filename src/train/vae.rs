@@ -282,18 +282,27 @@ fn write_checkpoint(
     vae_config: &VaeConfig,
     device: &Device,
 ) -> Result<(), TrainError> {
-    let final_dir = run.join(CHECKPOINT_DIR);
-    let staging = run.join(format!("{CHECKPOINT_DIR}.partial"));
+    write_checkpoint_dir(run, CHECKPOINT_DIR, adam, meta, |weights| {
+        save_weights(state, vae_config, device, weights)
+    })
+}
+
+/// Writes a checkpoint folder `run/<name>`: the weights (by `save`, to `weights.safetensors`), the Adam
+/// state (`adam.bin`) and `meta` (`state.json`), staged under `<name>.partial` and swapped in whole.
+pub(crate) fn write_checkpoint_dir(
+    run: &Path,
+    name: &str,
+    adam: &Adam,
+    meta: &impl Serialize,
+    save: impl FnOnce(&Path) -> Result<(), TrainError>,
+) -> Result<(), TrainError> {
+    let final_dir = run.join(name);
+    let staging = run.join(format!("{name}.partial"));
     if staging.exists() {
         std::fs::remove_dir_all(&staging).map_err(io_err("remove", &staging))?;
     }
     std::fs::create_dir_all(&staging).map_err(io_err("create", &staging))?;
-    save_weights(
-        state,
-        vae_config,
-        device,
-        &staging.join("weights.safetensors"),
-    )?;
+    save(&staging.join("weights.safetensors"))?;
     let adam_path = staging.join("adam.bin");
     std::fs::write(&adam_path, adam.to_bytes()).map_err(io_err("write", &adam_path))?;
     let meta_path = staging.join("state.json");
