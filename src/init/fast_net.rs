@@ -221,76 +221,52 @@ impl FastOutputs {
     }
 }
 
-/// `c (m×n) = a (m×k) · bᵀ` with `b` stored `(n, k)`: a linear layer's forward.
-fn matmul_bt(a: &[f32], b: &[f32], c: &mut [f32], m: usize, k: usize, n: usize) {
-    assert!(a.len() >= m * k && b.len() >= n * k && c.len() >= m * n);
-    // SAFETY: the asserts bound every index the strides reach.
+/// Row and column strides of a matrix operand.
+type Strides = (usize, usize);
+
+/// `c (m×n) = a (m×k) · b (k×n)` with the operands read through their strides; the asserts bound every
+/// index the strides reach.
+fn sgemm(m: usize, k: usize, n: usize, a: (&[f32], Strides), b: (&[f32], Strides), c: &mut [f32]) {
+    let reach = |(rs, cs): Strides, rows: usize, cols: usize| (rows - 1) * rs + (cols - 1) * cs + 1;
+    if m == 0 || k == 0 || n == 0 {
+        c.iter_mut().take(m * n).for_each(|v| *v = 0.0);
+        return;
+    }
+    assert!(a.0.len() >= reach(a.1, m, k) && b.0.len() >= reach(b.1, k, n) && c.len() >= m * n);
+    // SAFETY: the assert bounds every index the strides reach.
     unsafe {
         matrixmultiply::sgemm(
             m,
             k,
             n,
             1.0,
-            a.as_ptr(),
-            k as isize,
-            1,
-            b.as_ptr(),
-            1,
-            k as isize,
+            a.0.as_ptr(),
+            a.1.0 as isize,
+            a.1.1 as isize,
+            b.0.as_ptr(),
+            b.1.0 as isize,
+            b.1.1 as isize,
             0.0,
             c.as_mut_ptr(),
             n as isize,
             1,
         );
     }
+}
+
+/// `c (m×n) = a (m×k) · bᵀ` with `b` stored `(n, k)`: a linear layer's forward.
+fn matmul_bt(a: &[f32], b: &[f32], c: &mut [f32], m: usize, k: usize, n: usize) {
+    sgemm(m, k, n, (a, (k, 1)), (b, (1, k)), c);
 }
 
 /// `c (m×n) = a (m×k) · b (k×n)`: the input gradient of a linear layer.
 fn matmul(a: &[f32], b: &[f32], c: &mut [f32], m: usize, k: usize, n: usize) {
-    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
-    // SAFETY: the asserts bound every index the strides reach.
-    unsafe {
-        matrixmultiply::sgemm(
-            m,
-            k,
-            n,
-            1.0,
-            a.as_ptr(),
-            k as isize,
-            1,
-            b.as_ptr(),
-            n as isize,
-            1,
-            0.0,
-            c.as_mut_ptr(),
-            n as isize,
-            1,
-        );
-    }
+    sgemm(m, k, n, (a, (k, 1)), (b, (n, 1)), c);
 }
 
 /// `c (m×n) = aᵀ · b` with `a` stored `(k, m)` and `b` `(k, n)`: a linear layer's weight gradient.
 fn matmul_at(a: &[f32], b: &[f32], c: &mut [f32], m: usize, k: usize, n: usize) {
-    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
-    // SAFETY: the asserts bound every index the strides reach.
-    unsafe {
-        matrixmultiply::sgemm(
-            m,
-            k,
-            n,
-            1.0,
-            a.as_ptr(),
-            1,
-            m as isize,
-            b.as_ptr(),
-            n as isize,
-            1,
-            0.0,
-            c.as_mut_ptr(),
-            n as isize,
-            1,
-        );
-    }
+    sgemm(m, k, n, (a, (1, m)), (b, (n, 1)), c);
 }
 
 /// What the backward pass needs of one layer.
