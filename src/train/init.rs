@@ -630,16 +630,19 @@ pub fn evaluate_init(
         .map_err(|e| setup_err("view priors")(e.to_string()))?;
     let held_out = seed.wrapping_add(HELD_OUT_OFFSET);
     let drawn = draw_views(decoder, views, &grid, held_out, 0, count)?;
-    // Neighbour radius: the largest angle from a cell centre to one of its neighbours.
-    let radius = (0..grid.len())
-        .flat_map(|c| {
-            let q = grid.quaternion(c);
-            let g = &grid;
-            g.neighbours(c)
-                .iter()
-                .map(move |&n| geodesic_angle(&q, &g.quaternion(n)))
-        })
-        .fold(0.0f64, f64::max);
+    // Neighbour radius: the median over cells of the largest angle from a cell centre to one of its
+    // neighbours (the maximum is dominated by the twisted south-pole cells, SPEC §9.14).
+    let radius = median(
+        (0..grid.len())
+            .map(|c| {
+                let q = grid.quaternion(c);
+                grid.neighbours(c)
+                    .iter()
+                    .map(|&n| geodesic_angle(&q, &grid.quaternion(n)))
+                    .fold(0.0f64, f64::max)
+            })
+            .collect(),
+    );
     let rows: Vec<ViewScore> = drawn
         .par_iter()
         .enumerate()
