@@ -579,33 +579,20 @@ impl FastInitNet {
 
     /// Every trainable tensor, in state-dict order (the order of [`InitNetGrads::tensors`]).
     pub fn params_mut(&mut self) -> Vec<&mut [f32]> {
+        // PyTorch order per block: every linear layer's (weight, bias), then every batch norm's (γ, β).
+        fn block<'a>(layers: &'a mut [Layer], out: &mut Vec<&'a mut [f32]>) {
+            let (linear, norm): (Vec<_>, Vec<_>) = layers
+                .iter_mut()
+                .map(|l| ((&mut l.w, &mut l.b), (&mut l.gamma, &mut l.beta)))
+                .unzip();
+            for (a, b) in linear.into_iter().chain(norm) {
+                out.push(a);
+                out.push(b);
+            }
+        }
         let mut out: Vec<&mut [f32]> = Vec::new();
-        let (bl, bb): (Vec<_>, Vec<_>) = self
-            .backbone
-            .iter_mut()
-            .map(|l| ((&mut l.w, &mut l.b), (&mut l.gamma, &mut l.beta)))
-            .unzip();
-        for (w, b) in bl {
-            out.push(w);
-            out.push(b);
-        }
-        for (g, b) in bb {
-            out.push(g);
-            out.push(b);
-        }
-        let (hl, hb): (Vec<_>, Vec<_>) = self
-            .head
-            .iter_mut()
-            .map(|l| ((&mut l.w, &mut l.b), (&mut l.gamma, &mut l.beta)))
-            .unzip();
-        for (w, b) in hl {
-            out.push(w);
-            out.push(b);
-        }
-        for (g, b) in hb {
-            out.push(g);
-            out.push(b);
-        }
+        block(&mut self.backbone, &mut out);
+        block(&mut self.head, &mut out);
         out.push(&mut self.final_w);
         out.push(&mut self.final_b);
         out

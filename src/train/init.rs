@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use super::adam::Adam;
 use super::init_views::{SyntheticView, ViewConfig, generate_view};
-use super::vae::{TrainError, io_err, truncate_log, write_checkpoint_dir};
+use super::vae::{TrainError, io_err, open_log, write_checkpoint_dir};
 use crate::geometry::So3Grid;
 use crate::geometry::so3_grid::geodesic_angle;
 use crate::init::fast_net::{FastInitNet, InitLossTerms, InitTargets};
@@ -482,12 +482,7 @@ pub fn train_init(
         (net, adam, 0)
     };
     let log_path = config.out.join(LOG_FILE);
-    truncate_log(&log_path, start)?;
-    let mut log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&log_path)
-        .map_err(io_err("open", &log_path))?;
+    let mut log = open_log(&log_path, start)?;
     let started = Instant::now();
     let mut last = None;
     let mut it = start;

@@ -369,7 +369,7 @@ const COLLAPSE_SPREAD: f32 = 1e-3;
 
 /// Drops log lines past `iteration` (written after the checkpoint a resumed run restarts from), so the log
 /// holds each iteration once.
-pub(crate) fn truncate_log(path: &Path, iteration: u64) -> Result<(), TrainError> {
+fn truncate_log(path: &Path, iteration: u64) -> Result<(), TrainError> {
     let Ok(text) = std::fs::read_to_string(path) else {
         return Ok(());
     };
@@ -387,6 +387,17 @@ pub(crate) fn truncate_log(path: &Path, iteration: u64) -> Result<(), TrainError
         std::fs::write(path, body).map_err(io_err("write", path))?;
     }
     Ok(())
+}
+
+/// Opens a run's JSON-lines log for appending, after dropping the lines past `iteration` (the checkpoint
+/// a resumed run restarts from).
+pub(crate) fn open_log(path: &Path, iteration: u64) -> Result<std::fs::File, TrainError> {
+    truncate_log(path, iteration)?;
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(io_err("open", path))
 }
 
 /// Moves a complete `staging` folder to `final_dir`; the old one is removed only after the new one is in
@@ -454,12 +465,7 @@ pub fn train_vae(
             (state, Adam::new(config.learning_rate, &sizes), 0)
         };
     let log_path = config.out.join(LOG_FILE);
-    truncate_log(&log_path, start_iteration)?;
-    let mut log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&log_path)
-        .map_err(io_err("open", &log_path))?;
+    let mut log = open_log(&log_path, start_iteration)?;
     let started = Instant::now();
     let mut last = None;
     let mut it = start_iteration;
