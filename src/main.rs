@@ -235,6 +235,12 @@ enum TrainCommand {
         /// Training shapes to generate when the dataset is absent.
         #[arg(long, default_value_t = 300)]
         shapes: usize,
+        /// KL-divergence weight after the warm-up (SPEC §1.3: 3).
+        #[arg(long, default_value_t = 3.0)]
+        kld_weight: f32,
+        /// Iterations with KL weight 0 before it steps to `--kld-weight` (SPEC §1.3: 1000).
+        #[arg(long, default_value_t = 1000)]
+        kld_warm_up: u64,
     },
 }
 
@@ -1106,6 +1112,8 @@ fn run(cli: Cli) -> Result<()> {
             init,
             meshes,
             shapes,
+            kld_weight,
+            kld_warm_up,
         }) => {
             let dataset = dataset.unwrap_or_else(|| PathBuf::from("data/shapes").join(&category));
             if let Some(dir) = &meshes
@@ -1182,6 +1190,8 @@ fn run(cli: Cli) -> Result<()> {
                 seed,
                 checkpoint_every,
                 init,
+                kld_weight,
+                warm_up_iterations: kld_warm_up,
                 ..Default::default()
             };
             let bar = progress_bar(iterations, "iterations");
@@ -1524,13 +1534,15 @@ fn run(cli: Cli) -> Result<()> {
             let q = sdfest::train::quality::vae_quality(&state, &ds, nominal, shapes)
                 .map_err(anyhow::Error::msg)?;
             println!(
-                "{category} VAE ({}) on {} held-out shapes at scale {nominal:.3} m: mean chamfer {:.2} mm, mean F@1cm {:.3}, mean F@5mm {:.3} ({} without surface)",
+                "{category} VAE ({}) on {} held-out shapes at scale {nominal:.3} m: mean chamfer {:.2} mm, mean F@1cm {:.3}, mean F@5mm {:.3} ({} without surface); the target grids themselves: F@1cm {:.3}, F@5mm {:.3}",
                 weights.display(),
                 q.shapes.len(),
                 1e3 * q.mean_chamfer_m,
                 q.mean_fscore_1cm,
                 q.mean_fscore_5mm,
-                q.empty
+                q.empty,
+                q.target_mean_fscore_1cm,
+                q.target_mean_fscore_5mm
             );
         }
         Command::Sdf {

@@ -11,8 +11,8 @@ use sdfest::eval::pose::{
 use sdfest::eval::{
     AxisAngle, CorrectnessCounts, DistanceScale, EvalError, IndexedPoints, PointMetrics,
     PoseErrors, SymmetryAxis, ThresholdGrid, Thresholds, correct, cpas_criteria, diameter, fscore,
-    mean_accuracy, mean_completeness, orientation_error, precision, recall, sample_surface,
-    symmetric_chamfer,
+    mean_accuracy, mean_completeness, orientation_error, precision, recall, sample_outer_surface,
+    sample_surface, symmetric_chamfer,
 };
 use sdfest::mesh::TriangleMesh;
 
@@ -535,6 +535,51 @@ fn two_triangles() -> TriangleMesh {
         triangles: vec![[0, 1, 2], [3, 4, 5]],
         normals: vec![],
     }
+}
+
+/// A union with embedded faces, like the procedural shapes: the box [-1, 1]³ and the box [0.5, 1.5] ×
+/// [-0.5, 0.5]² pushed into it (no coincident faces).
+fn overlapping_boxes() -> TriangleMesh {
+    let mut mesh = sdfest::synth::primitives::rounded_box(Vector3::new(1.0, 1.0, 1.0), 0.0, 1);
+    let mut other = sdfest::synth::primitives::rounded_box(Vector3::new(0.5, 0.5, 0.5), 0.0, 1);
+    other.map_vertices(|p| p + Vector3::new(1.0, 0.0, 0.0));
+    mesh.append(&other);
+    mesh
+}
+
+#[test]
+fn outer_sampling_skips_faces_embedded_in_another_part() {
+    let mesh = overlapping_boxes();
+    let all = sample_surface(&mesh, 4000, 3).unwrap();
+    let outer = sample_outer_surface(&mesh, 4000, 3).unwrap();
+    assert_eq!(outer.len(), 4000);
+    // The boxes' edges are rounded by 0.1 mm.
+    const EDGE: f64 = 1e-3;
+    let inside_union = |p: &Point3<f64>| {
+        let in_big = p.coords.iter().all(|c| c.abs() < 1.0 - EDGE);
+        let in_small = (p.x - 1.0).abs() < 0.5 - EDGE && p.y.abs() < 0.5 - EDGE && p.z.abs() < 0.5 - EDGE;
+        in_big || in_small
+    };
+    assert!(!outer.iter().any(inside_union));
+    // Plain sampling lands on the embedded faces: area 4 (the small box's inner face and half its sides, the
+    // big box's face patch inside the small one) of 30.
+    let embedded = all.iter().filter(|p| inside_union(p)).count() as f64 / all.len() as f64;
+    assert!((embedded - 4.0 / 30.0).abs() < 0.02, "{embedded}");
+    // Still uniform by area on the union's boundary: the protruding part (x > 1) holds 3 of its 26.
+    let protruding = outer.iter().filter(|p| p.x > 1.0 + EDGE).count() as f64 / outer.len() as f64;
+    assert!((protruding - 3.0 / 26.0).abs() < 0.02, "{protruding}");
+}
+
+#[test]
+fn outer_sampling_errors_on_inward_faces() {
+    let mut mesh = overlapping_boxes();
+    for t in &mut mesh.triangles {
+        t.swap(1, 2);
+    }
+    assert!(matches!(
+        sample_outer_surface(&mesh, 100, 0),
+        Err(EvalError::NoOuterSurface { .. })
+    ));
 }
 
 #[test]

@@ -26,6 +26,16 @@ pub enum EvalError {
         /// The total area found, square units.
         area: f64,
     },
+    /// Too few surface samples lie on the outer boundary (inward-facing normals, or no closed part).
+    #[error(
+        "only {kept} of {candidates} surface samples lie on the outer boundary of the mesh's solid (are its faces oriented inward?)"
+    )]
+    NoOuterSurface {
+        /// Samples kept.
+        kept: usize,
+        /// Candidates drawn.
+        candidates: usize,
+    },
     /// A triangle names a vertex that does not exist.
     #[error("triangle {triangle} names vertex {vertex}, but the mesh has {vertex_count} vertices")]
     VertexIndexOutOfRange {

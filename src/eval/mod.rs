@@ -33,4 +33,4 @@ pub use pose::{
     AxisAngle, PoseErrors, SymmetryAxis, ThresholdGrid, Thresholds, correct, cpas_criteria,
     orientation_error, position_error,
 };
-pub use sampling::sample_surface;
+pub use sampling::{sample_outer_surface, sample_surface};
