@@ -169,6 +169,9 @@ enum TrainCommand {
         /// Views without mask noise, outliers and blur (the SPEC §3.4 augmentation is on by default).
         #[arg(long)]
         clean: bool,
+        /// Random point subsets per view whose outputs are averaged (mapping uses 8; 1 = one subset).
+        #[arg(long, default_value_t = sdfest::init::network_init::INFERENCE_SUBSETS)]
+        subsets: usize,
         /// Also write the figures as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -1456,6 +1459,7 @@ fn run(cli: Cli) -> Result<()> {
                     model.config.symmetry,
                     eval_views,
                     seed,
+                    sdfest::init::network_init::INFERENCE_SUBSETS,
                 )?;
                 print_init_quality(&category, &q);
                 let path = out.join("quality.json");
@@ -1470,6 +1474,7 @@ fn run(cli: Cli) -> Result<()> {
             views,
             seed,
             clean,
+            subsets,
             json,
         }) => {
             let registry = sdfest::shape::registry::ModelRegistry::new(&models);
@@ -1496,6 +1501,7 @@ fn run(cli: Cli) -> Result<()> {
                 model.config.symmetry,
                 views,
                 seed,
+                subsets,
             )?;
             println!("{}", weights.display());
             print_init_quality(&category, &q);
@@ -1504,6 +1510,7 @@ fn run(cli: Cli) -> Result<()> {
                     "weights": weights,
                     "augmented": !clean,
                     "seed": seed,
+                    "subsets": subsets,
                     "quality": q,
                 });
                 std::fs::write(&path, serde_json::to_string_pretty(&record)?)

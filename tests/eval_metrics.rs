@@ -557,7 +557,8 @@ fn outer_sampling_skips_faces_embedded_in_another_part() {
     const EDGE: f64 = 1e-3;
     let inside_union = |p: &Point3<f64>| {
         let in_big = p.coords.iter().all(|c| c.abs() < 1.0 - EDGE);
-        let in_small = (p.x - 1.0).abs() < 0.5 - EDGE && p.y.abs() < 0.5 - EDGE && p.z.abs() < 0.5 - EDGE;
+        let in_small =
+            (p.x - 1.0).abs() < 0.5 - EDGE && p.y.abs() < 0.5 - EDGE && p.z.abs() < 0.5 - EDGE;
         in_big || in_small
     };
     assert!(!outer.iter().any(inside_union));

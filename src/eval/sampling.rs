@@ -34,7 +34,9 @@ pub fn sample_surface(
     let triangles = checked_triangles(mesh)?;
     let sampler = AreaSampler::new(&triangles)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    Ok((0..n).map(|_| sampler.draw(&triangles, &mut rng).0).collect())
+    Ok((0..n)
+        .map(|_| sampler.draw(&triangles, &mut rng).0)
+        .collect())
 }
 
 /// Offset along the face normal at which a sample's winding number is taken, as a fraction of the mesh's
@@ -65,7 +67,10 @@ pub fn sample_outer_surface(
     let triangles = checked_triangles(mesh)?;
     let sampler = AreaSampler::new(&triangles)?;
     let (lo, hi) = triangles.iter().flatten().fold(
-        (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY)),
+        (
+            Vector3::repeat(f64::INFINITY),
+            Vector3::repeat(f64::NEG_INFINITY),
+        ),
         |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
     );
     let offset = OUTER_PROBE_OFFSET * (hi - lo).norm();

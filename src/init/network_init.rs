@@ -7,7 +7,10 @@
 //! The network was trained on sets of at most [`InitModel::points`] points; a view with more points is
 //! subsampled to that count (at random without replacement as in training, seeded by the point count so that
 //! a view always gives the same estimate) because the max-pooled features grow with the set size. The
-//! original feeds all points at inference.
+//! original feeds all points at inference. Instead of one subset, [`INFERENCE_SUBSETS`] disjoint-seeded
+//! subsets go through the network as one batch (eval mode: the members do not interact) and their outputs
+//! are averaged, the orientation as the mean of the per-subset probabilities: this uses more of the view's
+//! points than one subset can.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use rand::SeedableRng;
@@ -20,6 +23,78 @@ use crate::train::init::InitModel;
 /// Smallest scale the network may predict before it is replaced by the fallback, metres (its output is
 /// unconstrained and can be negative).
 pub const MIN_NETWORK_SCALE_M: f64 = 0.005;
+
+/// Random subsets of a view averaged at inference (1 = a single subset).
+pub const INFERENCE_SUBSETS: usize = 8;
+
+/// The network's outputs for one view, averaged over subsets; position relative to the centroid of all the
+/// view's points, OpenGL camera axes, metres.
+#[derive(Debug, Clone)]
+pub struct SubsetPrediction {
+    /// Latent shape.
+    pub latent: [f32; INIT_LATENT_SIZE],
+    /// Position relative to the centroid, metres (OpenGL camera axes).
+    pub position: [f64; 3],
+    /// Scale (half the SDF cube side), metres.
+    pub scale: f64,
+    /// Orientation probability per grid cell (softmax of the logits, averaged over subsets; sums to 1).
+    pub probabilities: Vec<f64>,
+}
+
+/// Runs `model` on `subsets` random subsets (at most [`InitModel::points`] points each, drawn with `seed`)
+/// of `centred` (points minus their centroid, OpenGL camera frame, metres) and averages the outputs. A view
+/// no larger than one subset is run once.
+pub fn predict_subsets(
+    model: &InitModel,
+    centred: &[[f32; 3]],
+    subsets: usize,
+    seed: u64,
+) -> Result<SubsetPrediction, NetworkInitError> {
+    if centred.is_empty() {
+        return Err(NetworkInitError::NoPoints);
+    }
+    let n = centred.len().min(model.points.max(1));
+    let k = if n == centred.len() {
+        1
+    } else {
+        subsets.max(1)
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut flat = Vec::with_capacity(k * n * 3);
+    for _ in 0..k {
+        for i in rand::seq::index::sample(&mut rng, centred.len(), n) {
+            flat.extend_from_slice(&centred[i]);
+        }
+    }
+    let mut net = model.net.clone();
+    let (out, _) = net
+        .forward(&flat, k, n, false)
+        .map_err(|e| NetworkInitError::Network(e.to_string()))?;
+    let cells = model.net.config().cells;
+    let mut prediction = SubsetPrediction {
+        latent: [0.0; INIT_LATENT_SIZE],
+        position: [0.0; 3],
+        scale: 0.0,
+        probabilities: vec![0.0; cells],
+    };
+    for b in 0..k {
+        for (acc, &v) in prediction.latent.iter_mut().zip(out.latent(b)) {
+            *acc += v / k as f32;
+        }
+        for (acc, &v) in prediction.position.iter_mut().zip(out.position(b)) {
+            *acc += v as f64 / k as f64;
+        }
+        prediction.scale += out.scale(b) as f64 / k as f64;
+        let logits = out.logits(b);
+        let max = logits.iter().fold(f32::NEG_INFINITY, |a, &v| a.max(v)) as f64;
+        let exp: Vec<f64> = logits.iter().map(|&l| (l as f64 - max).exp()).collect();
+        let sum: f64 = exp.iter().sum();
+        for (acc, e) in prediction.probabilities.iter_mut().zip(exp) {
+            *acc += e / sum / k as f64;
+        }
+    }
+    Ok(prediction)
+}
 
 /// Errors of the learned initializer.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -111,31 +186,20 @@ pub fn network_view_estimate(
             cells,
         });
     }
-    let n = points.len().min(model.points.max(1));
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(points.len() as u64);
-    let chosen: Vec<Point3<f64>> = rand::seq::index::sample(&mut rng, points.len(), n)
-        .into_iter()
-        .map(|i| points[i])
-        .collect();
-    // OpenGL camera frame: (x, −y, −z).
-    let gl: Vec<[f64; 3]> = chosen.iter().map(|p| [p.x, -p.y, -p.z]).collect();
+    // OpenGL camera frame: (x, −y, −z), centred on all the view's points as in training (SPEC §3.3).
+    let gl: Vec<[f64; 3]> = points.iter().map(|p| [p.x, -p.y, -p.z]).collect();
     let mut centroid = [0.0f64; 3];
     for p in &gl {
         for k in 0..3 {
-            centroid[k] += p[k] / n as f64;
+            centroid[k] += p[k] / gl.len() as f64;
         }
     }
-    let flat: Vec<f32> = gl
+    let centred: Vec<[f32; 3]> = gl
         .iter()
-        .flat_map(|p| (0..3).map(move |k| (p[k] - centroid[k]) as f32))
+        .map(|p| std::array::from_fn(|k| (p[k] - centroid[k]) as f32))
         .collect();
-    let mut net = model.net.clone();
-    let (out, _) = net
-        .forward(&flat, 1, n, false)
-        .map_err(|e| NetworkInitError::Network(e.to_string()))?;
-    let logits = out.logits(0);
-    let max = logits.iter().fold(f32::NEG_INFINITY, |a, &v| a.max(v)) as f64;
-    let mut probabilities: Vec<f64> = logits.iter().map(|&l| (l as f64 - max).exp()).collect();
+    let prediction = predict_subsets(model, &centred, INFERENCE_SUBSETS, points.len() as u64)?;
+    let mut probabilities = prediction.probabilities;
     if let Some(prior) = prior {
         for (p, w) in probabilities.iter_mut().zip(prior) {
             *p *= w.max(0.0);
@@ -151,12 +215,11 @@ pub fn network_view_estimate(
         .iter()
         .enumerate()
         .fold((0, 0.0), |b, (i, &p)| if p > b.1 { (i, p) } else { b });
-    let pos = out.position(0);
-    let relative = [pos[0] as f64, pos[1] as f64, pos[2] as f64];
+    let relative = prediction.position;
     if relative.iter().any(|v| !v.is_finite()) {
         return Err(NetworkInitError::NonFinite);
     }
-    let raw_scale = out.scale(0) as f64;
+    let raw_scale = prediction.scale;
     let scale = if raw_scale.is_finite()
         && raw_scale >= MIN_NETWORK_SCALE_M.max(scale_range_m.0)
         && raw_scale <= scale_range_m.1
@@ -168,8 +231,7 @@ pub fn network_view_estimate(
     let camera_from_object =
         camera_from_object_from_network(relative, centroid, &grid.quaternion(best_cell));
     let position = Point3::from(camera_from_object.translation.vector);
-    let mut latent = [0f32; INIT_LATENT_SIZE];
-    latent.copy_from_slice(out.latent(0));
+    let latent = prediction.latent;
     Ok(NetworkEstimate {
         estimate: ViewEstimate {
             camera_from_object: Similarity::new(camera_from_object, scale),
@@ -222,5 +284,63 @@ mod tests {
         assert!(pose.translation.vector.z > 0.0);
         let c_cv = nalgebra::Vector3::new(v.centroid[0], -v.centroid[1], -v.centroid[2]);
         assert!((pose.translation.vector - c_cv).norm() < 0.5);
+    }
+
+    fn deterministic_model(points: usize) -> InitModel {
+        let config = crate::init::network::InitNetConfig::default();
+        let dict = crate::init::fast_net::deterministic_init_state_dict(&config);
+        InitModel {
+            net: crate::init::fast_net::FastInitNet::from_state_dict(&config, &dict).unwrap(),
+            points,
+        }
+    }
+
+    fn cloud(n: usize) -> Vec<[f32; 3]> {
+        (0..n)
+            .map(|i| {
+                let t = i as f32 * 0.37;
+                [
+                    0.03 * t.sin(),
+                    0.02 * (1.3 * t).cos(),
+                    0.01 * (0.7 * t).sin(),
+                ]
+            })
+            .collect()
+    }
+
+    /// A view no larger than one subset goes through once, whatever the subset count, and matches a plain
+    /// forward pass; a larger one averages distinct subsets into a distribution.
+    #[test]
+    fn subsets_average_into_one_prediction() {
+        let small = cloud(40);
+        let model = deterministic_model(64);
+        let once = predict_subsets(&model, &small, 1, 0).unwrap();
+        let many = predict_subsets(&model, &small, 8, 0).unwrap();
+        assert_eq!(once.position, many.position);
+        let flat: Vec<f32> = small.iter().flatten().copied().collect();
+        let (out, _) = model.net.clone().forward(&flat, 1, 40, false).unwrap();
+        for (a, b) in once.position.iter().zip(out.position(0)) {
+            assert!((a - *b as f64).abs() < 1e-6);
+        }
+        let large = cloud(500);
+        let one = predict_subsets(&model, &large, 1, 3).unwrap();
+        let avg = predict_subsets(&model, &large, 8, 3).unwrap();
+        assert!((avg.probabilities.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+        assert_ne!(one.position, avg.position);
+        // The average lies within the spread of the single subsets.
+        let singles: Vec<f64> = (0..8)
+            .map(|s| predict_subsets(&model, &large, 1, 100 + s).unwrap().scale)
+            .collect();
+        let (lo, hi) = singles
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
+                (l.min(v), h.max(v))
+            });
+        assert!(lo < hi, "subsets must differ");
+        assert!(avg.scale > lo - (hi - lo) && avg.scale < hi + (hi - lo));
+        assert!(matches!(
+            predict_subsets(&model, &[], 8, 0),
+            Err(NetworkInitError::NoPoints)
+        ));
     }
 }

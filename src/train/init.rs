@@ -24,6 +24,7 @@ use crate::geometry::So3Grid;
 use crate::geometry::so3_grid::geodesic_angle;
 use crate::init::fast_net::{FastInitNet, InitLossTerms, InitTargets};
 use crate::init::network::{INIT_LATENT_SIZE, InitNet, InitNetConfig};
+use crate::init::network_init::predict_subsets;
 use crate::shape::checkpoint::{
     load_state_dict_safetensors, read_pytorch_state_dict, save_state_dict_safetensors,
 };
@@ -607,7 +608,8 @@ fn axis_angle_y(a: &nalgebra::UnitQuaternion<f64>, b: &nalgebra::UnitQuaternion<
 }
 
 /// Evaluates `model` on `count` held-out views of the category (seed stream `seed + HELD_OUT_OFFSET`),
-/// each subsampled to the training point count, in eval mode, in batches of one.
+/// each through [`predict_subsets`] (`subsets` random subsets of the training point count, outputs
+/// averaged) in eval mode.
 pub fn evaluate_init(
     model: &InitModel,
     decoder: &FastDecoder,
@@ -615,6 +617,7 @@ pub fn evaluate_init(
     symmetry: Symmetry,
     count: usize,
     seed: u64,
+    subsets: usize,
 ) -> Result<InitQuality, TrainError> {
     let grid = So3Grid::new(1).map_err(|e| TrainError::Setting {
         name: "grid",
@@ -642,28 +645,21 @@ pub fn evaluate_init(
         .par_iter()
         .enumerate()
         .map(|(i, v)| {
-            let mut net = model.net.clone();
-            let (points, m, _) = collate(
-                std::slice::from_ref(v),
-                model.points,
-                shape_seed(held_out, i as u64),
-            );
-            let (out, _) = net
-                .forward(&points, 1, m, false)
+            let out = predict_subsets(model, &v.points, subsets, shape_seed(held_out, i as u64))
                 .map_err(|e| setup_err("evaluation")(e.to_string()))?;
             let dp: f64 = out
-                .position(0)
+                .position
                 .iter()
                 .zip(&v.position)
-                .map(|(a, b)| ((a - b) as f64).powi(2))
+                .map(|(a, b)| (a - *b as f64).powi(2))
                 .sum::<f64>()
                 .sqrt();
-            let ds = (out.scale(0) - v.scale).abs() as f64;
-            let logits = out.logits(0);
-            let best = logits
+            let ds = (out.scale - v.scale as f64).abs();
+            let best = out
+                .probabilities
                 .iter()
                 .enumerate()
-                .fold((0, f32::NEG_INFINITY), |(bi, bv), (i, &l)| {
+                .fold((0, f64::NEG_INFINITY), |(bi, bv), (i, &l)| {
                     if l > bv { (i, l) } else { (bi, bv) }
                 })
                 .0;
@@ -678,7 +674,7 @@ pub fn evaluate_init(
                 }
             };
             let lat: f64 = out
-                .latent(0)
+                .latent
                 .iter()
                 .zip(&v.latent)
                 .map(|(a, b)| ((a - b) as f64).powi(2))
