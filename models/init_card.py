@@ -96,7 +96,8 @@ def main(category):
     out.append(f"- Widths {net['backbone']} / {net['head']} instead of [128,128,128,128,1024] / [512,256,128], and "
                f"{cfg['max_points']} instead of 2500 points per set: a step of the SDFEst network on 2500 points took "
                "~9 s on burn autodiff here; these widths and 256 points take 0.13 s with the hand-written passes "
-               "(BENCHMARKS.md). At inference a view is subsampled to the same point count.")
+               "(BENCHMARKS.md). At inference 8 random subsets of that size are run as one batch and their outputs "
+               "averaged (`sdfest::init::network_init::predict_subsets`; the held-out figures below use the same).")
     if cfg.get("clean_iterations", 0) >= state["iteration"]:
         out.append("- Views without the SPEC §3.4 mask noise, outlier depth and blur (clean masked renders): "
                    "with them from the start the orientation cross-entropy stayed at chance for 3,500 "
@@ -115,13 +116,15 @@ def main(category):
             continue
         rec = json.loads(p.read_text())
         q = rec["quality"]
-        out += ["", f"Held-out figures, {q['views']} {title}, never trained on (seed stream offset 1,000,000):", ""]
+        out += ["", f"Held-out figures, {q['views']} {title}, never trained on (seed stream offset 1,000,000), "
+                f"{rec.get('subsets', 1)} point subset(s) per view:", ""]
         out += ["| figure | value |", "|---|---|"]
         out += [f"| {k} | {v} |" for k, v in quality_rows(q, symmetric)]
         clean = " --clean" if not rec["augmented"] else ""
+        subsets = rec.get("subsets", 1)
         out += ["", "```sh",
                 f"cargo run --release -- train eval-init --category {category} --weights {Path(rec['weights']).as_posix()} "
-                f"--views {q['views']} --seed {rec['seed']}{clean}", "```"]
+                f"--views {q['views']} --seed {rec['seed']} --subsets {subsets}{clean}", "```"]
     out += ["", END]
     card = root / "MODEL_CARD.md"
     text = card.read_text() if card.is_file() else f"# {category}\n"
