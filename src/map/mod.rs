@@ -98,7 +98,8 @@ pub struct MapSettings {
     /// view's best cell only.
     pub hypotheses: usize,
     /// Headings (turns about the object's up axis, evenly spaced) tried per hypothesis for categories
-    /// without rotational symmetry.
+    /// without rotational symmetry; above 1, rotationally symmetric categories are tried upright and
+    /// upside down instead.
     pub headings: usize,
     /// Iterations of each hypothesis's short fit.
     pub hypothesis_iterations: usize,

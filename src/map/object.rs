@@ -282,20 +282,28 @@ pub fn fit_track(
     scored.truncate(settings.hypotheses.max(1));
     // The heading about the object's up axis is what one view of the mean shape gets wrong most (a mug
     // seen with its handle hidden): every hypothesis is also tried turned by multiples of 360°/headings
-    // about its own y axis. Rotationally symmetric categories need no turns.
-    let headings = if model.config.symmetry == crate::shape::registry::Symmetry::Y {
-        1
-    } else {
-        settings.headings.max(1)
+    // about its own y axis. A rotationally symmetric object has no heading, but a view can leave it upside
+    // down (a can's top and bottom differ by a few millimetres of taper): it is tried flipped instead, by a
+    // half-turn about its x axis.
+    let turns: Vec<nalgebra::UnitQuaternion<f64>> = match model.config.symmetry {
+        _ if settings.headings <= 1 => vec![nalgebra::UnitQuaternion::identity()],
+        crate::shape::registry::Symmetry::Y => vec![
+            nalgebra::UnitQuaternion::identity(),
+            nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+        ],
+        crate::shape::registry::Symmetry::None => (0..settings.headings)
+            .map(|k| {
+                nalgebra::UnitQuaternion::from_axis_angle(
+                    &Vector3::y_axis(),
+                    k as f64 * std::f64::consts::TAU / settings.headings as f64,
+                )
+            })
+            .collect(),
     };
     let scored: Vec<(f64, Similarity)> = scored
         .into_iter()
         .flat_map(|(score, h)| {
-            (0..headings).map(move |k| {
-                let turn = nalgebra::UnitQuaternion::from_axis_angle(
-                    &Vector3::y_axis(),
-                    k as f64 * std::f64::consts::TAU / headings as f64,
-                );
+            turns.iter().map(move |turn| {
                 let mut turned = h;
                 turned.isometry.rotation = h.isometry.rotation * turn;
                 (score, turned)
