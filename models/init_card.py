@@ -66,7 +66,7 @@ def main(category):
         + ("; `category.toml` names `init.safetensors`, so `sdfest map` uses it (`--initializer auto`)." if installed else
            "; the weights are the run's checkpoint (`init_training/checkpoint/weights.safetensors`).")
     )
-    out += ["", "Training command (resumable; the same command continues the run):", "", "```sh"]
+    out += ["", "Training command (the run's settings; with a larger `--iterations` it continues from the checkpoint):", "", "```sh"]
     out.append(
         f"cargo run --release -- train init --category {category} --iterations {cfg['iterations']} "
         f"--points {cfg['max_points']} --backbone {','.join(map(str, net['backbone']))} "
