@@ -18,6 +18,16 @@ NOTES = {
            "models/README.md); the run then went on from its 8,500 checkpoint on clean views.",
 }
 
+# What the figures below mean for the category, beyond the numbers.
+FIGURE_NOTES = {
+    "can": "The up axis comes out upside down in about half the views (the procedural can's top and bottom "
+           "differ only by a few millimetres of taper and inset): the mapping pipeline therefore also fits every "
+           "seed hypothesis of a rotationally symmetric category upside down and keeps the lower residual.",
+    "laptop": "An open laptop is nearly symmetric under the half-turn that swaps base and lid (same width and "
+              "depth, 5–24 mm thick slabs); the median rotation error above, well past 90°, says that the top-1 "
+              "cell is more often near that half-turn than near the true rotation.",
+}
+
 BEGIN = "<!-- init-network:begin -->"
 END = "<!-- init-network:end -->"
 
@@ -125,6 +135,8 @@ def main(category):
         out += ["", "```sh",
                 f"cargo run --release -- train eval-init --category {category} --weights {Path(rec['weights']).as_posix()} "
                 f"--views {q['views']} --seed {rec['seed']} --subsets {subsets}{clean}", "```"]
+    if category in FIGURE_NOTES:
+        out += ["", FIGURE_NOTES[category]]
     out += ["", END]
     card = root / "MODEL_CARD.md"
     text = card.read_text() if card.is_file() else f"# {category}\n"
