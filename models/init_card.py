@@ -24,8 +24,8 @@ FIGURE_NOTES = {
            "differ only by a few millimetres of taper and inset): the mapping pipeline therefore also fits every "
            "seed hypothesis of a rotationally symmetric category upside down and keeps the lower residual.",
     "laptop": "An open laptop is nearly symmetric under the half-turn that swaps base and lid (same width and "
-              "depth, 5–24 mm thick slabs); the median rotation error above, well past 90°, says that the top-1 "
-              "cell is more often near that half-turn than near the true rotation.",
+              "depth, 5–24 mm thick slabs), a likely cause of the median rotation error above 90° in the tables "
+              "(not measured per view).",
 }
 
 BEGIN = "<!-- init-network:begin -->"
