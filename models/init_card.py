@@ -18,6 +18,14 @@ NOTES = {
            "models/README.md); the run then went on from its 8,500 checkpoint on clean views.",
 }
 
+# Trained networks that category.toml deliberately does not name, and why.
+NOT_ENABLED = {
+    "can": "the grid search maps cans better: 10°2cm 0.82 against 0.73 with this network on the 12-scene "
+           "sequence protocol, and on the shipped sample the network's start let the fit grow the can into "
+           "the table (20 mm off against 14 mm). To use it anyway, add `init = \"init.safetensors\"` to "
+           "`category.toml`.",
+}
+
 # What the figures below mean for the category, beyond the numbers.
 FIGURE_NOTES = {
     "can": "The up axis comes out upside down in about half the views (the procedural can's top and bottom "
@@ -70,11 +78,17 @@ def main(category):
     symmetric = 'symmetry = "y"' in toml
     installed = 'init = "init.safetensors"' in toml
     out = [BEGIN, "", "## Initialization network", ""]
+    if not installed and category in NOT_ENABLED:
+        status = "trained and shipped as `init.safetensors`, not enabled"
+    else:
+        status = "shipped" if installed else "in training, not used by the pipeline"
     out.append(
-        f"Status: **{'shipped' if installed else 'in training, not used by the pipeline'}** — "
+        f"Status: **{status}** — "
         f"iteration {state['iteration']} of a run set to {cfg['iterations']}"
         + ("; `category.toml` names `init.safetensors`, so `sdfest map` uses it (`--initializer auto`)." if installed else
-           "; the weights are the run's checkpoint (`init_training/checkpoint/weights.safetensors`).")
+           ("; `category.toml` does not name it, so `--initializer auto` uses the grid search: " + NOT_ENABLED[category]
+            if category in NOT_ENABLED else
+            "; the weights are the run's checkpoint (`init_training/checkpoint/weights.safetensors`)."))
     )
     out += ["", "Training command (the run's settings; with a larger `--iterations` it continues from the checkpoint):", "", "```sh"]
     out.append(
