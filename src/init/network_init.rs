@@ -7,7 +7,7 @@
 //! The network was trained on sets of at most [`InitModel::points`] points; a view with more points is
 //! subsampled to that count (at random without replacement as in training, seeded by the point count so that
 //! a view always gives the same estimate) because the max-pooled features grow with the set size. The
-//! original feeds all points at inference. Instead of one subset, [`INFERENCE_SUBSETS`] disjoint-seeded
+//! original feeds all points at inference. Instead of one subset, [`INFERENCE_SUBSETS`] independently drawn
 //! subsets go through the network as one batch (eval mode: the members do not interact) and their outputs
 //! are averaged, the orientation as the mean of the per-subset probabilities: this uses more of the view's
 //! points than one subset can.
@@ -16,6 +16,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use rand::SeedableRng;
 
 use super::grid_search::ViewEstimate;
+use crate::geometry::so3_grid::{apply_prior, softmax};
 use crate::geometry::{Similarity, So3Grid};
 use crate::init::network::INIT_LATENT_SIZE;
 use crate::train::init::InitModel;
@@ -85,12 +86,9 @@ pub fn predict_subsets(
             *acc += v as f64 / k as f64;
         }
         prediction.scale += out.scale(b) as f64 / k as f64;
-        let logits = out.logits(b);
-        let max = logits.iter().fold(f32::NEG_INFINITY, |a, &v| a.max(v)) as f64;
-        let exp: Vec<f64> = logits.iter().map(|&l| (l as f64 - max).exp()).collect();
-        let sum: f64 = exp.iter().sum();
-        for (acc, e) in prediction.probabilities.iter_mut().zip(exp) {
-            *acc += e / sum / k as f64;
+        let logits: Vec<f64> = out.logits(b).iter().map(|&l| l as f64).collect();
+        for (acc, p) in prediction.probabilities.iter_mut().zip(softmax(&logits)) {
+            *acc += p / k as f64;
         }
     }
     Ok(prediction)
@@ -201,15 +199,9 @@ pub fn network_view_estimate(
     let prediction = predict_subsets(model, &centred, INFERENCE_SUBSETS, points.len() as u64)?;
     let mut probabilities = prediction.probabilities;
     if let Some(prior) = prior {
-        for (p, w) in probabilities.iter_mut().zip(prior) {
-            *p *= w.max(0.0);
-        }
-    }
-    let sum: f64 = probabilities.iter().sum();
-    if sum > 0.0 && sum.is_finite() {
-        probabilities.iter_mut().for_each(|p| *p /= sum);
-    } else {
-        probabilities = vec![1.0 / cells as f64; cells];
+        // A prior that rules out every cell the network favours leaves no information: uniform.
+        probabilities = apply_prior(&probabilities, prior, None)
+            .unwrap_or_else(|_| vec![1.0 / cells as f64; cells]);
     }
     let (best_cell, peak) = probabilities
         .iter()

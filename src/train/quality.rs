@@ -32,6 +32,8 @@ pub struct ShapeQuality {
     pub fscore_5mm: f64,
     /// F-score at 1 cm of the target grid's own surface (the representation's ceiling).
     pub target_fscore_1cm: f64,
+    /// F-score at 5 mm of the target grid's own surface.
+    pub target_fscore_5mm: f64,
 }
 
 /// Aggregate quality.
@@ -95,7 +97,6 @@ pub fn vae_quality(
         .ok_or("only procedural datasets carry ground-truth meshes")?;
     let mut shapes = Vec::new();
     let mut empty = 0;
-    let mut target_f5 = Vec::new();
     for entry in dataset.entries(Split::HeldOut).into_iter().take(max_shapes) {
         let target = dataset.load(entry).map_err(|e| e.to_string())?;
         let (mean, _) = vae.encode(&target).map_err(|e| e.to_string())?;
@@ -110,7 +111,6 @@ pub fn vae_quality(
             sample_outer_surface(&gt, QUALITY_SAMPLES, entry.index).map_err(|e| e.to_string())?;
         let target_f = grid_metrics(&target, nominal_scale_m, &gt_points, entry.index + 2)?
             .map_or((0.0, 0.0), |(_, f1, f5)| (f1, f5));
-        target_f5.push(target_f.1);
         let Some((chamfer_m, fscore_1cm, fscore_5mm)) =
             grid_metrics(&recon, nominal_scale_m, &gt_points, entry.index + 1)?
         else {
@@ -121,6 +121,7 @@ pub fn vae_quality(
                 fscore_1cm: 0.0,
                 fscore_5mm: 0.0,
                 target_fscore_1cm: target_f.0,
+                target_fscore_5mm: target_f.1,
             });
             continue;
         };
@@ -130,6 +131,7 @@ pub fn vae_quality(
             fscore_1cm,
             fscore_5mm,
             target_fscore_1cm: target_f.0,
+            target_fscore_5mm: target_f.1,
         });
     }
     if shapes.is_empty() {
@@ -147,7 +149,8 @@ pub fn vae_quality(
         mean_fscore_5mm: shapes.iter().map(|s| s.fscore_5mm).sum::<f64>() / shapes.len() as f64,
         target_mean_fscore_1cm: shapes.iter().map(|s| s.target_fscore_1cm).sum::<f64>()
             / shapes.len() as f64,
-        target_mean_fscore_5mm: target_f5.iter().sum::<f64>() / target_f5.len().max(1) as f64,
+        target_mean_fscore_5mm: shapes.iter().map(|s| s.target_fscore_5mm).sum::<f64>()
+            / shapes.len() as f64,
         shapes,
         empty,
     })
