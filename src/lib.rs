@@ -22,6 +22,7 @@ pub mod geometry;
 pub mod init;
 pub mod io;
 pub mod map;
+pub mod markup;
 pub mod mesh;
 pub mod render;
 pub mod segment;

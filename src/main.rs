@@ -67,35 +67,6 @@ enum Command {
     },
 }
 
-/// Mesh files under the given paths (folders searched recursively), by extension.
-fn collect_meshes(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
-    const EXTENSIONS: [&str; 5] = ["obj", "stl", "ply", "gltf", "glb"];
-    let mut out = Vec::new();
-    let mut stack: Vec<PathBuf> = paths.to_vec();
-    while let Some(p) = stack.pop() {
-        if p.is_dir() {
-            for e in std::fs::read_dir(&p).with_context(|| format!("listing {}", p.display()))? {
-                stack.push(
-                    e.with_context(|| format!("listing {}", p.display()))?
-                        .path(),
-                );
-            }
-        } else if p
-            .extension()
-            .is_some_and(|e| EXTENSIONS.contains(&e.to_string_lossy().to_lowercase().as_str()))
-        {
-            out.push(p);
-        } else if paths.contains(&p) {
-            bail!(
-                "{}: not a mesh file (expected .obj, .stl, .ply, .gltf or .glb) or folder",
-                p.display()
-            );
-        }
-    }
-    out.sort();
-    Ok(out)
-}
-
 #[derive(Subcommand)]
 enum TrainCommand {
     /// Train (or fine-tune, or resume) the initialization network of a category (SPEC §3.4–3.5) on synthetic
@@ -579,6 +550,23 @@ fn run_eval(args: EvalArgs) -> Result<()> {
                 gt.clone()
             };
             let scene = sdfest::export::SceneFile::read(&scene_path)?;
+            // A latent only means something to the model it came from.
+            for o in &scene.objects {
+                if let Ok(config) = registry.config(&o.category)
+                    && o.latent.len() != config.latent_size
+                {
+                    bail!(
+                        "{}: object {} ({}): latent has {} values, the {} model in {} has {}",
+                        scene_path.display(),
+                        o.track_id,
+                        o.category,
+                        o.latent.len(),
+                        o.category,
+                        args.models.display(),
+                        config.latent_size
+                    );
+                }
+            }
             let truth = sdfest::synth::groundtruth::GroundTruth::read(&gt_path)?;
             let dir_of = |p: &std::path::Path| {
                 p.parent()
@@ -706,16 +694,18 @@ fn run_map(args: MapArgs) -> Result<()> {
             PathBuf::from("outputs").join(stem)
         }
     };
-    let run_dir = sdfest::export::RunDir::create(&out, args.force)?;
-    let sequence = sdfest::io::Sequence::open(&args.input, &options)
-        .with_context(|| format!("opening {}", args.input.display()))?;
-    let defaults = MapSettings::default();
     if !(args.far_field > 0.0 && args.far_field.is_finite()) {
         bail!(
             "--far-field must be a positive distance in metres, got {}",
             args.far_field
         );
     }
+    // Checked before any work: a run that would overwrite its input or a non-run folder stops here.
+    let run_dir =
+        sdfest::export::RunDir::create(&out, args.force, &[args.input.as_path(), &args.models])?;
+    // The reader's errors name the file, topic or frame.
+    let sequence = sdfest::io::Sequence::open(&args.input, &options)?;
+    let defaults = MapSettings::default();
     let settings = MapSettings {
         detector: sdfest::segment::DetectorSettings {
             far_field: args.far_field,
@@ -764,6 +754,7 @@ fn run_map(args: MapArgs) -> Result<()> {
         &args.input.display().to_string(),
     )?;
     bar.finish_and_clear();
+    let notes = run_dir.notes().to_vec();
     let dest = run_dir.commit()?;
     let mut text = String::new();
     text += &format!(
@@ -794,6 +785,9 @@ fn run_map(args: MapArgs) -> Result<()> {
     }
     for w in result.warnings.iter().chain(&report.warnings) {
         text += &format!("  warning: {w}\n");
+    }
+    for n in &notes {
+        text += &format!("  note: {n}\n");
     }
     let t = &result.timings;
     text += &format!(
@@ -852,10 +846,8 @@ impl InputArgs {
             .as_deref()
             .map(parse_intrinsics)
             .transpose()?;
-        if let Some(s) = self.depth_scale
-            && !(s > 0.0 && s.is_finite())
-        {
-            bail!("--depth-scale must be a positive number of units per metre, got {s}");
+        if let Some(s) = self.depth_scale {
+            sdfest::io::folder::check_depth_scale("--depth-scale", s).map_err(anyhow::Error::msg)?;
         }
         Ok(ReadOptions {
             missing_pose: if self.require_poses {
@@ -891,10 +883,13 @@ fn parse_intrinsics(s: &str) -> Result<PinholeCamera> {
             v.len()
         );
     };
-    let camera = PinholeCamera::new(w as u32, h as u32, fx, fy, cx, cy);
-    if !camera.is_valid() || w.fract() != 0.0 || h.fract() != 0.0 {
-        bail!("--intrinsics '{s}': focal lengths and size must be positive (size in whole pixels)");
+    if !(w.fract() == 0.0 && h.fract() == 0.0 && w >= 1.0 && h >= 1.0 && w <= f64::from(u32::MAX) && h <= f64::from(u32::MAX)) {
+        bail!("--intrinsics '{s}': width and height must be whole numbers of pixels");
     }
+    let camera = PinholeCamera::new(w as u32, h as u32, fx, fy, cx, cy);
+    camera
+        .validate()
+        .map_err(|reason| anyhow::anyhow!("--intrinsics '{s}': {reason}"))?;
     Ok(camera)
 }
 
@@ -1122,7 +1117,7 @@ fn run(cli: Cli) -> Result<()> {
             if let Some(dir) = &meshes
                 && !dataset.join("manifest.json").is_file()
             {
-                let files = collect_meshes(std::slice::from_ref(dir))?;
+                let files = sdfest::synth::dataset::collect_mesh_files(std::slice::from_ref(dir))?;
                 if files.is_empty() {
                     bail!(
                         "no mesh files (.obj, .stl, .ply, .gltf, .glb) under {}",
@@ -1559,7 +1554,7 @@ fn run(cli: Cli) -> Result<()> {
             resolution,
             out,
         } => {
-            let files = collect_meshes(&meshes)?;
+            let files = sdfest::synth::dataset::collect_mesh_files(&meshes)?;
             if files.is_empty() {
                 bail!("no mesh files (.obj, .stl, .ply, .gltf, .glb) under the given paths");
             }

@@ -172,7 +172,16 @@ fn truncated_file_is_corrupt() {
     std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
     let err = open(&path).unwrap_err();
     assert!(matches!(err, SequenceError::CorruptMcap { .. }), "{err}");
-    assert_names(&err, &path, &["corrupt MCAP"]);
+    // Regression (#14): named as truncated, not "length exceeds limit".
+    assert_names(&err, &path, &["corrupt MCAP", "truncated"]);
+    assert!(!err.to_string().contains("exceeds limit"), "{err}");
+    // Cut anywhere inside a record (here a chunk): still "truncated".
+    for cut in [bytes.len() / 3, bytes.len() - 100, 100] {
+        std::fs::write(&path, &bytes[..cut]).unwrap();
+        let err = open(&path).unwrap_err();
+        assert!(err.to_string().contains("truncated"), "cut at {cut}: {err}");
+    }
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
     // Sequence::open detects the format from the magic and reports the same.
     let err = Sequence::open(&path, &ReadOptions::default()).unwrap_err();
     assert!(matches!(err, SequenceError::CorruptMcap { .. }), "{err}");

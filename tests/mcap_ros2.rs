@@ -266,7 +266,15 @@ fn synthetic_frame(index: usize, width: u32, height: u32, pose: bool) -> Frame {
             height,
             data: color,
         }),
-        camera: PinholeCamera::new(width, height, 30.0 + index as f64, 31.0, 15.5, 11.25),
+        // Principal point inside the image (readers reject it elsewhere), off the centre to catch swaps.
+        camera: PinholeCamera::new(
+            width,
+            height,
+            30.0 + index as f64,
+            31.0,
+            0.45 * width as f64,
+            0.55 * height as f64,
+        ),
         world_from_camera: pose
             .then(|| Isometry3::from_parts(Translation3::new(0.3 * index as f64, -1.0, 0.25), q)),
         masks: Some(InstanceMasks {

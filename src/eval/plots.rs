@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 
 use super::pose::{DEGREE_SWEEP, FSCORE_SWEEP, POSITION_SWEEP_M};
 use super::scene::SceneEvaluation;
+use crate::markup::escape_xml;
 
 /// Size of a plot, pixels.
 const WIDTH: f64 = 420.0;
@@ -27,6 +28,7 @@ pub fn line_plot_svg(title: &str, x_label: &str, x_range: (f64, f64), curves: &[
     let (x0, x1) = x_range;
     let px = |x: f64| MARGIN + (x - x0) / (x1 - x0).max(1e-12) * (WIDTH - 2.0 * MARGIN);
     let py = |y: f64| HEIGHT - MARGIN - y * (HEIGHT - 2.0 * MARGIN);
+    let (title, x_label) = (escape_xml(title), escape_xml(x_label));
     let mut s = format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{WIDTH}\" height=\"{HEIGHT}\" font-family=\"sans-serif\" font-size=\"11\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{}\" y=\"16\" text-anchor=\"middle\" font-size=\"13\">{title}</text>\n",
         WIDTH / 2.0
@@ -71,7 +73,8 @@ pub fn line_plot_svg(title: &str, x_label: &str, x_range: (f64, f64), curves: &[
             "<polyline points=\"{}\" fill=\"none\" stroke=\"{color}\" stroke-width=\"2\"/>\n<text x=\"{:.1}\" y=\"{:.1}\" fill=\"{color}\">{label}</text>\n",
             path.join(" "),
             WIDTH - MARGIN + 4.0,
-            MARGIN + 12.0 + 14.0 * i as f64
+            MARGIN + 12.0 + 14.0 * i as f64,
+            label = escape_xml(label)
         );
     }
     s += "</svg>\n";

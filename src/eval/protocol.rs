@@ -338,6 +338,7 @@ pub fn sequences(
                     support_plane: None,
                     objects: Vec::new(),
                     skipped: Vec::new(),
+                    warnings: Vec::new(),
                     timings: Default::default(),
                 };
                 (

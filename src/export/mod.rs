@@ -4,9 +4,11 @@
 pub mod appearance;
 pub mod glb;
 pub mod physics;
+pub mod run_dir;
 pub mod scene_json;
 pub mod sidecars;
 
+pub use run_dir::{RUN_MARKER, RunDir, RunDirError};
 pub use scene_json::{SCENE_SCHEMA, SCENE_VERSION, SceneFile, SceneObject};
 
 use std::path::{Path, PathBuf};
@@ -30,12 +32,12 @@ pub enum ExportError {
     #[error(transparent)]
     Mesh(#[from] crate::mesh::io::MeshIoError),
     /// A file cannot be written.
-    #[error("cannot write {}: {source}", path.display())]
+    #[error("cannot write {}: {cause}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
         /// Cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
 }
 
@@ -53,9 +55,9 @@ pub const SUPPORT_THICKNESS_M: f64 = 0.05;
 pub const SUPPORT_MARGIN_M: f64 = 0.3;
 
 fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> ExportError + '_ {
-    move |source| ExportError::Io {
+    move |cause| ExportError::Io {
         path: path.to_path_buf(),
-        source,
+        cause,
     }
 }
 
@@ -252,7 +254,7 @@ pub fn write_map(
                         .write_png(&dir.join(&rel))
                         .map_err(|e| ExportError::Io {
                             path: dir.join(&rel),
-                            source: std::io::Error::other(e.to_string()),
+                            cause: std::io::Error::other(e.to_string()),
                         })?;
                     report.files.push(rel);
                 }
@@ -340,7 +342,7 @@ pub fn write_map(
                 .write_png(&dir.join(&rel))
                 .map_err(|e| ExportError::Io {
                     path: dir.join(&rel),
-                    source: std::io::Error::other(e.to_string()),
+                    cause: std::io::Error::other(e.to_string()),
                 })?;
             report.files.push(rel);
         }
@@ -386,128 +388,11 @@ pub fn write_map(
             .push("no support plane: scene.urdf and the static collider are not written".into());
     }
     result.timings.export_s = started.elapsed().as_secs_f64();
-    let scene = result.to_scene_file(source);
+    let mut scene = result.to_scene_file(source);
+    scene.warnings.extend(report.warnings.iter().cloned());
     let path = dir.join(SCENE_FILE);
     write_file(&path, (scene.to_json() + "\n").as_bytes())?;
     report.files.push(SCENE_FILE.into());
     Ok((scene, report))
 }
 
-/// Errors writing a run folder.
-#[derive(Debug, thiserror::Error)]
-pub enum RunDirError {
-    /// The destination exists and may not be replaced.
-    #[error("{} already exists (pass --force to replace it)", path.display())]
-    Exists {
-        /// The destination.
-        path: PathBuf,
-    },
-    /// A file-system operation failed.
-    #[error("cannot {action} {}: {source}", path.display())]
-    Io {
-        /// What was attempted.
-        action: &'static str,
-        /// The path.
-        path: PathBuf,
-        /// Cause.
-        source: std::io::Error,
-    },
-}
-
-/// A run folder written under a temporary name next to its destination and renamed into place only when
-/// complete, so a failed run never leaves a partial output behind (dropping it uncommitted removes it).
-#[derive(Debug)]
-pub struct RunDir {
-    staging: PathBuf,
-    destination: PathBuf,
-    replace: bool,
-    committed: bool,
-}
-
-impl RunDir {
-    /// Starts a run folder for `destination`; with `replace`, an existing destination is replaced at
-    /// [`RunDir::commit`], else it is an error now.
-    pub fn create(destination: &Path, replace: bool) -> Result<Self, RunDirError> {
-        if destination.exists() && !replace {
-            return Err(RunDirError::Exists {
-                path: destination.to_path_buf(),
-            });
-        }
-        let name = destination
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "run".into());
-        let parent = destination
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        std::fs::create_dir_all(parent).map_err(|source| RunDirError::Io {
-            action: "create",
-            path: parent.to_path_buf(),
-            source,
-        })?;
-        let staging = parent.join(format!(".{name}.partial-{}", std::process::id()));
-        if staging.exists() {
-            let _ = std::fs::remove_dir_all(&staging);
-        }
-        std::fs::create_dir_all(&staging).map_err(|source| RunDirError::Io {
-            action: "create",
-            path: staging.clone(),
-            source,
-        })?;
-        Ok(Self {
-            staging,
-            destination: destination.to_path_buf(),
-            replace,
-            committed: false,
-        })
-    }
-
-    /// Where to write the files now (the staging folder).
-    pub fn path(&self) -> &Path {
-        &self.staging
-    }
-
-    /// The final location.
-    pub fn destination(&self) -> &Path {
-        &self.destination
-    }
-
-    /// Moves the finished folder to its destination (replacing an old one if allowed).
-    pub fn commit(mut self) -> Result<PathBuf, RunDirError> {
-        let io = |action, path: &Path| {
-            let path = path.to_path_buf();
-            move |source| RunDirError::Io {
-                action,
-                path,
-                source,
-            }
-        };
-        let mut old = None;
-        if self.destination.exists() {
-            if !self.replace {
-                return Err(RunDirError::Exists {
-                    path: self.destination.clone(),
-                });
-            }
-            let aside = self.staging.with_extension("old");
-            std::fs::rename(&self.destination, &aside)
-                .map_err(io("move aside", &self.destination))?;
-            old = Some(aside);
-        }
-        std::fs::rename(&self.staging, &self.destination).map_err(io("rename", &self.staging))?;
-        self.committed = true;
-        if let Some(old) = old {
-            let _ = std::fs::remove_dir_all(old);
-        }
-        Ok(self.destination.clone())
-    }
-}
-
-impl Drop for RunDir {
-    fn drop(&mut self) {
-        if !self.committed {
-            let _ = std::fs::remove_dir_all(&self.staging);
-        }
-    }
-}

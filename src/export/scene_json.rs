@@ -144,20 +144,28 @@ pub struct SceneFile {
     pub objects: Vec<SceneObject>,
     /// Tracks left out (diverged, empty mesh, ...).
     pub skipped: Vec<SkippedTrack>,
+    /// What the run dropped or could not use (frames without a pose, detections without mask pixels, ...),
+    /// each with a count and the first few frames.
+    #[serde(default)]
+    pub warnings: Vec<String>,
     /// Time per stage.
     pub timings: StageTimings,
 }
+
+pub use crate::geometry::SCALE_RANGE_M;
+/// Longest latent code accepted in a scene file (the SDFEst VAE uses 8).
+pub const MAX_LATENT_SIZE: usize = 1024;
 
 /// Errors reading `scene.json`.
 #[derive(Debug, thiserror::Error)]
 pub enum SceneFileError {
     /// The file cannot be read.
-    #[error("cannot read {}: {source}", path.display())]
+    #[error("cannot read {}: {cause}", path.display())]
     Io {
         /// The file.
         path: std::path::PathBuf,
         /// Cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// Not a valid scene file.
     #[error("{}: {reason}", path.display())]
@@ -172,9 +180,9 @@ pub enum SceneFileError {
 impl SceneFile {
     /// Reads and validates a `scene.json`.
     pub fn read(path: &Path) -> Result<Self, SceneFileError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SceneFileError::Io {
+        let text = std::fs::read_to_string(path).map_err(|cause| SceneFileError::Io {
             path: path.to_path_buf(),
-            source,
+            cause,
         })?;
         let invalid = |reason: String| SceneFileError::Invalid {
             path: path.to_path_buf(),
@@ -194,13 +202,37 @@ impl SceneFile {
                 scene.version
             )));
         }
+        let mut latent_sizes = std::collections::BTreeMap::new();
         for o in &scene.objects {
-            if o.world_from_object.to_isometry().is_none()
-                || !(o.scale_m > 0.0 && o.scale_m.is_finite())
+            let object = format!("object {} ({})", o.track_id, o.category);
+            if o.world_from_object.to_isometry().is_none() {
+                return Err(invalid(format!(
+                    "{object}: world_from_object is not a finite rigid pose"
+                )));
+            }
+            if !(o.scale_m.is_finite() && SCALE_RANGE_M.contains(&o.scale_m)) {
+                return Err(invalid(format!(
+                    "{object}: scale_m = {} is outside {:e}..={:e} m",
+                    o.scale_m,
+                    SCALE_RANGE_M.start(),
+                    SCALE_RANGE_M.end()
+                )));
+            }
+            if o.latent.is_empty()
+                || o.latent.len() > MAX_LATENT_SIZE
+                || o.latent.iter().any(|v| !v.is_finite())
             {
                 return Err(invalid(format!(
-                    "object {} ({}): invalid pose or scale",
-                    o.track_id, o.category
+                    "{object}: latent must be 1..={MAX_LATENT_SIZE} finite numbers, got {}",
+                    o.latent.len()
+                )));
+            }
+            let first = *latent_sizes.entry(o.category.as_str()).or_insert(o.latent.len());
+            if first != o.latent.len() {
+                return Err(invalid(format!(
+                    "{object}: latent has {} values, another {} object has {first}",
+                    o.latent.len(),
+                    o.category
                 )));
             }
         }

@@ -4,6 +4,7 @@
 //! elements, so loading it at the origin places it). Meshes are the OBJ files of the run folder.
 
 use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
+use crate::markup::escape_xml;
 
 /// One object for the sidecars.
 #[derive(Debug, Clone)]
@@ -89,17 +90,18 @@ pub fn object_urdf(o: &SimObject) -> String {
         i[(1, 1)],
         i[(1, 2)],
         i[(2, 2)],
-        name = o.name
+        name = escape_xml(&o.name)
     );
     s += &format!(
         "    <visual>\n      {}\n      <geometry><mesh filename=\"../{}\"/></geometry>\n    </visual>\n",
         origin(&o.world_from_object),
-        o.visual_obj
+        escape_xml(&o.visual_obj)
     );
     for h in &o.hull_objs {
         s += &format!(
-            "    <collision>\n      {}\n      <geometry><mesh filename=\"../{h}\"/></geometry>\n    </collision>\n",
-            origin(&o.world_from_object)
+            "    <collision>\n      {}\n      <geometry><mesh filename=\"../{}\"/></geometry>\n    </collision>\n",
+            origin(&o.world_from_object),
+            escape_xml(h)
         );
     }
     s += "  </link>\n</robot>\n";
@@ -126,13 +128,16 @@ pub fn scene_mjcf(
     let mut assets = String::new();
     let mut bodies = String::new();
     for o in objects {
+        let n = escape_xml(&o.name);
         assets += &format!(
             "    <mesh name=\"{n}-visual\" file=\"{}\"/>\n",
-            o.visual_obj,
-            n = o.name
+            escape_xml(&o.visual_obj)
         );
         for (k, h) in o.hull_objs.iter().enumerate() {
-            assets += &format!("    <mesh name=\"{}-hull{k}\" file=\"{h}\"/>\n", o.name);
+            assets += &format!(
+                "    <mesh name=\"{n}-hull{k}\" file=\"{}\"/>\n",
+                escape_xml(h)
+            );
         }
         let t = o.world_from_object.translation.vector;
         // Principal axes of the inertia for MJCF's diaginertia.
@@ -157,12 +162,10 @@ pub fn scene_mjcf(
             eig.eigenvalues[0].max(1e-12),
             eig.eigenvalues[1].max(1e-12),
             eig.eigenvalues[2].max(1e-12),
-            n = o.name
         );
         for k in 0..o.hull_objs.len() {
             bodies += &format!(
-                "      <geom type=\"mesh\" mesh=\"{}-hull{k}\" group=\"3\" friction=\"0.8 0.01 0.001\"/>\n",
-                o.name
+                "      <geom type=\"mesh\" mesh=\"{n}-hull{k}\" group=\"3\" friction=\"0.8 0.01 0.001\"/>\n"
             );
         }
         bodies += "    </body>\n";

@@ -139,28 +139,28 @@ pub enum FitError {
         loss: f64,
     },
     /// Rendering failed (invalid pose, e.g. a non-positive scale).
-    #[error("iteration {iteration}: {source}")]
+    #[error("iteration {iteration}: {cause}")]
     Render {
         /// Iteration.
         iteration: usize,
         /// Cause.
-        source: crate::render::RenderError,
+        cause: crate::render::RenderError,
     },
     /// A loss failed.
-    #[error("iteration {iteration}: {source}")]
+    #[error("iteration {iteration}: {cause}")]
     Loss {
         /// Iteration.
         iteration: usize,
         /// Cause.
-        source: super::LossError,
+        cause: super::LossError,
     },
     /// The decoder failed (non-finite latent).
-    #[error("iteration {iteration}: {source}")]
+    #[error("iteration {iteration}: {cause}")]
     Decoder {
         /// Iteration.
         iteration: usize,
         /// Cause.
-        source: crate::shape::FastDecoderError,
+        cause: crate::shape::FastDecoderError,
     },
 }
 
@@ -192,9 +192,9 @@ fn evaluate(
     for view in views {
         let cfo = camera_from_object(&view.camera_from_world, world_from_object);
         let rendering = render_depth(sdf, &view.camera, &cfo, settings.threshold)
-            .map_err(|source| FitError::Render { iteration, source })?;
+            .map_err(|cause| FitError::Render { iteration, cause })?;
         let dl = depth_loss(&rendering, &view.depth)
-            .map_err(|source| FitError::Loss { iteration, source })?;
+            .map_err(|cause| FitError::Loss { iteration, cause })?;
         let weighted: Vec<f64> = dl
             .grad_depth
             .iter()
@@ -209,9 +209,9 @@ fn evaluate(
                 &settings.render,
                 &mut grad_sdf,
             )
-            .map_err(|source| FitError::Render { iteration, source })?;
+            .map_err(|cause| FitError::Render { iteration, cause })?;
         let sl = accumulate_sdf_loss(sdf, &view.points, &cfo, settings.sdf_weight, &mut grad_sdf)
-            .map_err(|source| FitError::Loss { iteration, source })?;
+            .map_err(|cause| FitError::Loss { iteration, cause })?;
         loss += settings.depth_weight * dl.loss + settings.sdf_weight * sl.loss;
         pose.add_scaled(&pose_gradient_to_world(&gp, &view.camera_from_world), 1.0);
         pose.add_scaled(
@@ -237,26 +237,26 @@ pub fn residuals(
         .iter()
         .map(|view| {
             let cfo = camera_from_object(&view.camera_from_world, world_from_object);
-            let rendering = render_depth(sdf, &view.camera, &cfo, threshold).map_err(|source| {
+            let rendering = render_depth(sdf, &view.camera, &cfo, threshold).map_err(|cause| {
                 FitError::Render {
                     iteration: 0,
-                    source,
+                    cause,
                 }
             })?;
-            let dl = depth_loss(&rendering, &view.depth).map_err(|source| FitError::Loss {
+            let dl = depth_loss(&rendering, &view.depth).map_err(|cause| FitError::Loss {
                 iteration: 0,
-                source,
+                cause,
             })?;
             let mut scratch = vec![0.0f32; sdf.values().len()];
             let sl = accumulate_sdf_loss(sdf, &view.points, &cfo, 1.0, &mut scratch).map_err(
-                |source| FitError::Loss {
+                |cause| FitError::Loss {
                     iteration: 0,
-                    source,
+                    cause,
                 },
             )?;
-            let inl = inlier_count(&rendering, &view.depth).map_err(|source| FitError::Loss {
+            let inl = inlier_count(&rendering, &view.depth).map_err(|cause| FitError::Loss {
                 iteration: 0,
-                source,
+                cause,
             })?;
             Ok(ViewResidual {
                 depth_loss: dl.loss,
@@ -300,9 +300,9 @@ impl<'a> Optimizer<'a> {
             Some(
                 decoder
                     .forward(&initial.latent)
-                    .map_err(|source| FitError::Decoder {
+                    .map_err(|cause| FitError::Decoder {
                         iteration: 0,
-                        source,
+                        cause,
                     })?,
             )
         };
@@ -350,7 +350,7 @@ impl<'a> Optimizer<'a> {
                 let (sdf, tape) = self
                     .decoder
                     .forward_with_tape(&self.latent)
-                    .map_err(|source| FitError::Decoder { iteration, source })?;
+                    .map_err(|cause| FitError::Decoder { iteration, cause })?;
                 (sdf, Some(tape))
             }
         };
@@ -398,7 +398,7 @@ impl<'a> Optimizer<'a> {
             let grad_z = self
                 .decoder
                 .backward(&tape, &eval.grad_sdf)
-                .map_err(|source| FitError::Decoder { iteration, source })?;
+                .map_err(|cause| FitError::Decoder { iteration, cause })?;
             adam_z
                 .update(&mut [&mut self.latent], &[&grad_z])
                 .map_err(|_| diverged())?;
@@ -431,9 +431,9 @@ pub fn fit_object(
     let state = optimizer.state();
     let sdf = decoder
         .forward(&state.latent)
-        .map_err(|source| FitError::Decoder {
+        .map_err(|cause| FitError::Decoder {
             iteration: settings.iterations,
-            source,
+            cause,
         })?;
     let residuals = residuals(&sdf, views, &state.world_from_object, settings.threshold)?;
     Ok(FitResult {

@@ -3,6 +3,15 @@
 use nalgebra::{Point2, Point3};
 use serde::{Deserialize, Serialize};
 
+/// Longest accepted image side, pixels: larger images are certainly a corrupt header, and the per-pixel
+/// buffers of such an image would not fit in memory.
+pub const MAX_IMAGE_SIDE: u32 = 16_384;
+/// Smallest accepted focal length as a multiple of the longer image side (a field of view of about 160°;
+/// wider lenses are not pinhole cameras).
+pub const MIN_FOCAL_PER_SIDE: f64 = 0.09;
+/// Largest accepted focal length as a multiple of the longer image side (a field of view of about 0.6°).
+pub const MAX_FOCAL_PER_SIDE: f64 = 100.0;
+
 /// Pinhole intrinsics in pixels, OpenCV/ROS convention: the centre of pixel (column `u`, row `v`) has image
 /// coordinates `(u, v)`, so `cx`, `cy` are the principal point in that convention (ROS `CameraInfo.k`).
 ///
@@ -37,7 +46,8 @@ impl PinholeCamera {
         }
     }
 
-    /// Whether every intrinsic is finite and the focal lengths and size are positive.
+    /// Whether every intrinsic is finite and the focal lengths and size are positive: what the projection
+    /// maths needs. Inputs from files are held to the stricter [`PinholeCamera::validate`].
     pub fn is_valid(&self) -> bool {
         self.width > 0
             && self.height > 0
@@ -47,6 +57,40 @@ impl PinholeCamera {
             && self.cy.is_finite()
             && self.fx > 0.0
             && self.fy > 0.0
+    }
+
+    /// Checks that the intrinsics describe a plausible pinhole image, naming the field at fault:
+    /// - width and height in 1..=[`MAX_IMAGE_SIDE`] pixels;
+    /// - `fx`, `fy` finite, within [`MIN_FOCAL_PER_SIDE`]..=[`MAX_FOCAL_PER_SIDE`] times the longer image
+    ///   side (a field of view between about 0.6° and 160°);
+    /// - the principal point (`cx`, `cy`) inside the image, pixel-centre convention: `-0.5..=width-0.5`.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, side) in [("width", self.width), ("height", self.height)] {
+            if side == 0 || side > MAX_IMAGE_SIDE {
+                return Err(format!(
+                    "{name} = {side} pixels is outside 1..={MAX_IMAGE_SIDE}"
+                ));
+            }
+        }
+        let longer = f64::from(self.width.max(self.height));
+        let (lo, hi) = (MIN_FOCAL_PER_SIDE * longer, MAX_FOCAL_PER_SIDE * longer);
+        for (name, f) in [("fx", self.fx), ("fy", self.fy)] {
+            if !(f.is_finite() && (lo..=hi).contains(&f)) {
+                return Err(format!(
+                    "{name} = {f} pixels is not a plausible focal length for a {}x{} image (expected {lo:.1}..={hi:.0})",
+                    self.width, self.height
+                ));
+            }
+        }
+        for (name, c, side) in [("cx", self.cx, self.width), ("cy", self.cy, self.height)] {
+            let max = f64::from(side) - 0.5;
+            if !(c.is_finite() && (-0.5..=max).contains(&c)) {
+                return Err(format!(
+                    "{name} = {c} pixels puts the principal point outside the image (expected -0.5..={max})"
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Number of pixels.

@@ -5,12 +5,20 @@
 
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
-/// A unit quaternion from `[x, y, z, w]` components (normalized here). `None` when the norm is zero or
-/// not finite.
+/// How far from 1 the norm of a quaternion read from a file may be. Files round unit quaternions to a few
+/// digits, which this accepts (and normalizes); a norm of 0, 2 or 1e-6 is a wrong column or a corrupt file.
+pub const UNIT_QUATERNION_TOLERANCE: f64 = 0.1;
+
+/// Accepted object scales (half the side of the SDF cube) in files that are read back, metres: from
+/// 0.1 mm to 1 km. Anything outside is a corrupt or hand-edited file, not an object.
+pub const SCALE_RANGE_M: std::ops::RangeInclusive<f64> = 1e-4..=1e3;
+
+/// A unit quaternion from `[x, y, z, w]` components (normalized here). `None` when a component is not
+/// finite or the norm is not within [`UNIT_QUATERNION_TOLERANCE`] of 1.
 pub fn quaternion_from_xyzw(xyzw: [f64; 4]) -> Option<UnitQuaternion<f64>> {
     let q = Quaternion::new(xyzw[3], xyzw[0], xyzw[1], xyzw[2]);
     let n = q.norm();
-    if !n.is_finite() || n < 1e-12 {
+    if !n.is_finite() || (n - 1.0).abs() > UNIT_QUATERNION_TOLERANCE {
         return None;
     }
     Some(UnitQuaternion::new_normalize(q))
@@ -21,7 +29,8 @@ pub fn quaternion_to_xyzw(q: &UnitQuaternion<f64>) -> [f64; 4] {
     [q.i, q.j, q.k, q.w]
 }
 
-/// A rigid transform from a translation (metres) and an `[x, y, z, w]` quaternion.
+/// A rigid transform from a translation (metres) and an `[x, y, z, w]` quaternion. `None` when the
+/// translation is not finite or the quaternion not (nearly) unit ([`quaternion_from_xyzw`]).
 pub fn isometry_from_xyzw(translation: [f64; 3], xyzw: [f64; 4]) -> Option<Isometry3<f64>> {
     if translation.iter().any(|v| !v.is_finite()) {
         return None;
@@ -112,9 +121,20 @@ mod tests {
     #[test]
     fn interpolation_endpoints() {
         let a = isometry_from_xyzw([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]).unwrap();
-        let b = isometry_from_xyzw([1.0, 2.0, 3.0], [0.0, 0.0, 1.0, 1.0]).unwrap();
+        let b = isometry_from_xyzw([1.0, 2.0, 3.0], [0.0, 0.0, std::f64::consts::FRAC_1_SQRT_2, std::f64::consts::FRAC_1_SQRT_2]).unwrap();
         let m = interpolate_isometry(&a, &b, 0.5);
         assert!((m.translation.vector - Vector3::new(0.5, 1.0, 1.5)).norm() < 1e-12);
         assert!((m.rotation.angle() - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
+    }
+
+    #[test]
+    fn quaternions_far_from_unit_norm_are_rejected() {
+        assert!(quaternion_from_xyzw([0.0, 0.0, 0.0, 0.0]).is_none());
+        assert!(quaternion_from_xyzw([0.0, 0.0, 0.0, 2.0]).is_none());
+        assert!(quaternion_from_xyzw([0.0, 0.0, 0.0, 1e-6]).is_none());
+        assert!(quaternion_from_xyzw([0.0, 0.0, f64::NAN, 1.0]).is_none());
+        // Rounded unit quaternions (files keep a few digits) are accepted and normalized.
+        let q = quaternion_from_xyzw([0.0, 0.0, 0.7071, 0.7071]).unwrap();
+        assert!((q.angle() - std::f64::consts::FRAC_PI_2).abs() < 1e-3);
     }
 }

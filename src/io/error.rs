@@ -6,14 +6,14 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum SequenceError {
     /// An operating-system error on a file.
-    #[error("cannot {action} {}: {source}", path.display())]
+    #[error("cannot {action} {}: {cause}", path.display())]
     Io {
         /// What was attempted ("read", "create", "rename", ...).
         action: &'static str,
         /// The file at fault.
         path: PathBuf,
         /// The underlying error.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// The path exists but is not in any supported layout.
     #[error("{}: not a supported sequence ({reason})", path.display())]
@@ -103,11 +103,11 @@ pub enum SequenceError {
 
 impl SequenceError {
     /// An [`SequenceError::Io`] for `path`.
-    pub fn io(action: &'static str, path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+    pub fn io(action: &'static str, path: impl Into<PathBuf>, cause: std::io::Error) -> Self {
         SequenceError::Io {
             action,
             path: path.into(),
-            source,
+            cause,
         }
     }
 

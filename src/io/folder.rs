@@ -53,12 +53,51 @@ pub struct CameraFile {
     pub frame_rate_hz: Option<f64>,
 }
 
+/// Accepted depth units per metre: from metres (1) to 10 µm (100,000); anything else is a typo or a corrupt
+/// file, and would put every depth pixel kilometres or micrometres away.
+pub const DEPTH_SCALE_RANGE: std::ops::RangeInclusive<f64> = 1.0..=100_000.0;
+
+/// Checks depth units per metre against [`DEPTH_SCALE_RANGE`]; the message names `what` (a field or flag).
+pub fn check_depth_scale(what: &str, scale: f64) -> Result<(), String> {
+    if scale.is_finite() && DEPTH_SCALE_RANGE.contains(&scale) {
+        Ok(())
+    } else {
+        Err(format!(
+            "{what} = {scale} depth units per metre is outside {}..={} (1000 = millimetres, 5000 = TUM)",
+            DEPTH_SCALE_RANGE.start(),
+            DEPTH_SCALE_RANGE.end()
+        ))
+    }
+}
+
 impl CameraFile {
     /// The pinhole camera described.
     pub fn camera(&self) -> PinholeCamera {
         PinholeCamera::new(self.width, self.height, self.fx, self.fy, self.cx, self.cy)
     }
+
+    /// Reads and validates a `camera.json`: intrinsics ([`PinholeCamera::validate`]), `depth_scale`
+    /// ([`DEPTH_SCALE_RANGE`]) and `frame_rate_hz` (positive); errors name the file and the field.
+    pub fn read(path: &Path) -> Result<Self, SequenceError> {
+        let file: CameraFile = read_json(path)?;
+        file.camera()
+            .validate()
+            .and_then(|()| check_depth_scale("depth_scale", file.depth_scale))
+            .map_err(|reason| SequenceError::bad_file(path, reason))?;
+        if let Some(hz) = file.frame_rate_hz
+            && !(hz > 0.0 && hz.is_finite() && hz <= MAX_FRAME_RATE_HZ)
+        {
+            return Err(SequenceError::bad_file(
+                path,
+                format!("frame_rate_hz = {hz} must be in (0, {MAX_FRAME_RATE_HZ}]"),
+            ));
+        }
+        Ok(file)
+    }
 }
+
+/// Highest accepted `frame_rate_hz` (high-speed depth cameras stay well below).
+pub const MAX_FRAME_RATE_HZ: f64 = 10_000.0;
 
 /// One line of `detections.jsonl`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -84,27 +123,15 @@ pub struct FolderSource {
     frame_rate_hz: f64,
     frames: Vec<FolderFrame>,
     detections: BTreeMap<u64, Vec<Instance>>,
+    warnings: Vec<String>,
 }
 
 impl FolderSource {
     /// Indexes the folder: reads `camera.json`, `poses.txt`, `detections.jsonl` and lists `depth/`.
     pub fn open(root: &Path) -> Result<Self, SequenceError> {
         let camera_path = root.join("camera.json");
-        let camera: CameraFile = read_json(&camera_path)?;
-        let scale_ok = camera.depth_scale > 0.0 && camera.depth_scale.is_finite();
-        if !(camera.camera().is_valid() && scale_ok) {
-            return Err(SequenceError::bad_file(
-                &camera_path,
-                format!("invalid intrinsics or depth_scale: {camera:?}"),
-            ));
-        }
+        let camera = CameraFile::read(&camera_path)?;
         let frame_rate_hz = camera.frame_rate_hz.unwrap_or(DEFAULT_FRAME_RATE_HZ);
-        if !(frame_rate_hz > 0.0 && frame_rate_hz.is_finite()) {
-            return Err(SequenceError::bad_file(
-                &camera_path,
-                "frame_rate_hz must be positive",
-            ));
-        }
         let poses = read_poses(&root.join("poses.txt"))?;
         let detections = read_detections(&root.join("detections.jsonl"))?;
         let depth_dir = root.join("depth");
@@ -114,6 +141,40 @@ impl FolderSource {
             return Err(SequenceError::Missing {
                 path: depth_dir,
                 what: "no depth/NNNNNN.png files".into(),
+            });
+        }
+        let has_depth: std::collections::BTreeSet<u64> = numbers.iter().copied().collect();
+        let orphan = |listed: Vec<u64>, file: &str| {
+            (!listed.is_empty()).then(|| {
+                format!(
+                    "{file} lists {} frame(s) without a depth/NNNNNN.png (frames {}): ignored",
+                    listed.len(),
+                    super::first_frames(&listed)
+                )
+            })
+        };
+        let warnings = [
+            orphan(
+                poses.keys().filter(|n| !has_depth.contains(n)).copied().collect(),
+                "poses.txt",
+            ),
+            orphan(
+                detections.keys().filter(|n| !has_depth.contains(n)).copied().collect(),
+                "detections.jsonl",
+            ),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        // Detections describe mask labels: a frame listed without its mask would silently fall back to the
+        // embedded detector, so that is an error.
+        if let Some(&number) = detections
+            .keys()
+            .find(|n| has_depth.contains(n) && !root.join("masks").join(frame_file_name(**n)).is_file())
+        {
+            return Err(SequenceError::Missing {
+                path: root.join("masks").join(frame_file_name(number)),
+                what: format!("detections.jsonl lists frame {number}, but its mask image is missing"),
             });
         }
         let frames = numbers
@@ -137,6 +198,7 @@ impl FolderSource {
             frame_rate_hz,
             frames,
             detections,
+            warnings,
         })
     }
 
@@ -204,6 +266,9 @@ impl FrameSource for FolderSource {
             masks,
         })
     }
+    fn warnings(&self) -> Vec<String> {
+        self.warnings.clone()
+    }
     fn describe(&self) -> Vec<String> {
         let n = self.frames.len();
         let count = |pred: fn(&FolderFrame) -> bool| self.frames.iter().filter(|f| pred(f)).count();
@@ -266,7 +331,7 @@ fn read_poses(path: &Path) -> Result<BTreeMap<u64, Isometry3<f64>>, SequenceErro
         }
         let pose =
             isometry_from_xyzw([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]]).ok_or_else(|| {
-                SequenceError::bad_line(path, line.number, "quaternion has zero norm")
+                SequenceError::bad_line(path, line.number, "pose is not finite or its quaternion is not of unit norm")
             })?;
         if poses.insert(v[0] as u64, pose).is_some() {
             return Err(SequenceError::bad_line(
@@ -288,14 +353,31 @@ fn read_detections(path: &Path) -> Result<BTreeMap<u64, Vec<Instance>>, Sequence
         let d: DetectionLine = serde_json::from_str(&line.text).map_err(|e| {
             SequenceError::bad_line(path, line.number, format!("invalid detection line: {e}"))
         })?;
-        if let Some(bad) = d.instances.iter().find(|i| i.label == 0) {
-            return Err(SequenceError::bad_line(
-                path,
-                line.number,
-                format!("label 0 is background ({})", bad.category),
-            ));
+        let bad = |reason: String| SequenceError::bad_line(path, line.number, reason);
+        let mut seen = std::collections::BTreeSet::new();
+        for i in &d.instances {
+            if i.label == 0 {
+                return Err(bad(format!("label 0 is background ({})", i.category)));
+            }
+            if !seen.insert(i.label) {
+                return Err(bad(format!(
+                    "frame {}: label {} listed twice (each mask label is one instance)",
+                    d.frame, i.label
+                )));
+            }
+            if i.category.trim().is_empty() {
+                return Err(bad(format!("frame {}: label {} has an empty category", d.frame, i.label)));
+            }
+            if !(i.score.is_finite() && (0.0..=1.0).contains(&i.score)) {
+                return Err(bad(format!(
+                    "frame {}: label {} has score {} outside [0, 1]",
+                    d.frame, i.label, i.score
+                )));
+            }
         }
-        out.insert(d.frame, d.instances);
+        if out.insert(d.frame, d.instances).is_some() {
+            return Err(bad(format!("frame {} listed twice", d.frame)));
+        }
     }
     Ok(out)
 }

@@ -49,9 +49,7 @@ pub struct Frame {
 impl Frame {
     /// Checks the internal consistency of the frame's images and intrinsics.
     pub fn check(&self) -> Result<(), String> {
-        if !self.camera.is_valid() {
-            return Err(format!("invalid intrinsics {:?}", self.camera));
-        }
+        self.camera.validate()?;
         let (w, h) = (self.depth.width, self.depth.height);
         if self.depth.data.len() != w as usize * h as usize {
             return Err("depth buffer size does not match its dimensions".into());

@@ -48,8 +48,11 @@ pub fn inspect(
     options: &ReadOptions,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<InspectReport, SequenceError> {
+    // Unposed frames are part of what a recording holds (counted below), unless poses are required.
     let mut options = options.clone();
-    options.missing_pose = MissingPose::Keep;
+    if options.missing_pose == MissingPose::Skip {
+        options.missing_pose = MissingPose::Keep;
+    }
     let seq = Sequence::open(path, &options)?;
     let mut report = InspectReport {
         format: seq.info().format,

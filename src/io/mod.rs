@@ -17,6 +17,23 @@ pub mod single;
 pub mod tum;
 
 pub use error::SequenceError;
+
+/// How many frame numbers a warning lists before "…".
+pub const LISTED_FRAMES: usize = 5;
+
+/// The first [`LISTED_FRAMES`] of `numbers`, comma-separated, with "…" when there are more: for warnings
+/// that count dropped frames and name the first few.
+pub fn first_frames<T: std::fmt::Display>(numbers: &[T]) -> String {
+    let mut text: Vec<String> = numbers
+        .iter()
+        .take(LISTED_FRAMES)
+        .map(ToString::to_string)
+        .collect();
+    if numbers.len() > LISTED_FRAMES {
+        text.push("…".into());
+    }
+    text.join(", ")
+}
 pub use frame::{Frame, Instance, InstanceMasks};
 pub use image::{ColorImage, DepthImage, LabelImage, write_atomically};
 pub use sequence::{

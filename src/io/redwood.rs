@@ -9,7 +9,7 @@ use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuatern
 use serde::Deserialize;
 
 use super::png_sequence::{PngFrame, PngSequence};
-use super::text::{parse_numbers, read_json, read_lines};
+use super::text::{parse_numbers, read_json, read_lines, require_listed_file};
 use super::{ReadOptions, SequenceError, SequenceFormat};
 use crate::geometry::PinholeCamera;
 
@@ -37,9 +37,13 @@ impl RedwoodSource {
         let mut pairs = Vec::new();
         for line in read_lines(&match_path)? {
             let fields: Vec<&str> = line.text.split_whitespace().collect();
+            let listed = |file: &str| {
+                let path = root.join(file);
+                require_listed_file(&match_path, line.number, &path).map(|()| path)
+            };
             match fields.as_slice() {
-                [depth] => pairs.push((root.join(depth), None)),
-                [depth, color] => pairs.push((root.join(depth), Some(root.join(color)))),
+                [depth] => pairs.push((listed(depth)?, None)),
+                [depth, color] => pairs.push((listed(depth)?, Some(listed(color)?))),
                 _ => {
                     return Err(SequenceError::bad_line(
                         &match_path,
@@ -121,12 +125,9 @@ fn read_camera(root: &Path) -> Result<PinholeCamera, SequenceError> {
     // Column-major: [fx, 0, 0, 0, fy, 0, cx, cy, 1].
     let m = k.intrinsic_matrix;
     let camera = PinholeCamera::new(k.width, k.height, m[0], m[4], m[6], m[7]);
-    if !camera.is_valid() {
-        return Err(SequenceError::bad_file(
-            &path,
-            format!("invalid intrinsics {camera:?}"),
-        ));
-    }
+    camera
+        .validate()
+        .map_err(|reason| SequenceError::bad_file(&path, format!("intrinsic_matrix: {reason}")))?;
     Ok(camera)
 }
 
@@ -170,6 +171,27 @@ pub fn read_log(path: &Path) -> Result<Vec<(usize, Isometry3<f64>)>, SequenceErr
                 m[(r, c)] = row[c];
             }
         }
+        let bottom = [m[(3, 0)], m[(3, 1)], m[(3, 2)], m[(3, 3)]];
+        if bottom
+            .iter()
+            .zip([0.0, 0.0, 0.0, 1.0])
+            .any(|(v, want)| !((v - want).abs() <= ROTATION_TOLERANCE))
+        {
+            return Err(SequenceError::bad_line(
+                path,
+                block[4].number,
+                format!(
+                    "frame {id}: bottom row {bottom:?} of a rigid transform must be [0, 0, 0, 1]"
+                ),
+            ));
+        }
+        if out.iter().any(|(seen, _)| *seen == id) {
+            return Err(SequenceError::bad_line(
+                path,
+                block[0].number,
+                format!("frame {id} listed twice"),
+            ));
+        }
         out.push((
             id,
             isometry_from_matrix(&m)
@@ -181,6 +203,9 @@ pub fn read_log(path: &Path) -> Result<Vec<(usize, Isometry3<f64>)>, SequenceErr
 
 /// A rigid transform from a homogeneous 4×4 matrix; fails unless the rotation block is orthonormal.
 fn isometry_from_matrix(m: &Matrix4<f64>) -> Result<Isometry3<f64>, String> {
+    if m.iter().any(|v| !v.is_finite()) {
+        return Err("the matrix has a non-finite entry".into());
+    }
     let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
     let err = (r.transpose() * r - Matrix3::identity()).abs().max();
     if err > ROTATION_TOLERANCE || r.determinant() <= 0.0 {

@@ -120,6 +120,11 @@ pub trait FrameSource: Send + Sync {
     fn load(&self, i: usize) -> Result<Frame, SequenceError>;
     /// Human-readable lines describing the recording's contents (topics, files, encodings).
     fn describe(&self) -> Vec<String>;
+    /// What the reader found but could not use (e.g. poses or detections for frames that have no depth
+    /// image), each with a count and the first few frame numbers, for the run summary.
+    fn warnings(&self) -> Vec<String> {
+        Vec::new()
+    }
 }
 
 /// Summary of an opened sequence.
@@ -177,7 +182,7 @@ impl Sequence {
                     path: source.path().to_path_buf(),
                     frame: i,
                     reason: format!(
-                        "no camera pose at t = {:.6} s (open with missing poses skipped to ignore such frames)",
+                        "no camera pose at t = {:.6} s (poses are required; without --require-poses such frames are skipped and counted)",
                         source.meta(i).timestamp
                     ),
                 });
@@ -198,6 +203,11 @@ impl Sequence {
     /// Summary of the sequence.
     pub fn info(&self) -> &SequenceInfo {
         &self.info
+    }
+
+    /// What the reader found but could not use ([`FrameSource::warnings`]).
+    pub fn warnings(&self) -> Vec<String> {
+        self.source.warnings()
     }
 
     /// The underlying reader.
@@ -296,14 +306,10 @@ impl FrameSource for MemorySource {
 }
 
 fn open_source(path: &Path, options: &ReadOptions) -> Result<Box<dyn FrameSource>, SequenceError> {
-    if !path.exists() {
-        return Err(SequenceError::io(
-            "open",
-            path,
-            std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or directory"),
-        ));
-    }
-    if path.is_file() {
+    // The OS error itself, so that a symbolic-link loop or a permission problem is not reported as a
+    // missing file.
+    let meta = std::fs::metadata(path).map_err(|e| SequenceError::io("open", path, e))?;
+    if meta.is_file() {
         if super::mcap::is_mcap(path)? {
             return Ok(Box::new(super::mcap::McapSource::open(path, options)?));
         }

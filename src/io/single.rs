@@ -8,7 +8,6 @@ use std::path::Path;
 use nalgebra::Isometry3;
 
 use super::png_sequence::{PngFrame, PngSequence};
-use super::text::read_json;
 use super::tum::{TUM_DEPTH_SCALE, ros_default_camera};
 use super::{ReadOptions, SequenceError, SequenceFormat};
 
@@ -19,8 +18,8 @@ impl SinglePairSource {
     /// Checks the folder and resolves intrinsics and depth units.
     pub fn open(root: &Path, options: &ReadOptions) -> Result<PngSequence, SequenceError> {
         let json = root.join("camera.json");
-        let file: Option<super::folder::CameraFile> = if json.is_file() {
-            Some(read_json(&json)?)
+        let file = if json.is_file() {
+            Some(super::folder::CameraFile::read(&json)?)
         } else {
             None
         };

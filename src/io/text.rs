@@ -55,7 +55,9 @@ pub(crate) fn parse_numbers(path: &Path, line: &Line, n: usize) -> Result<Vec<f6
 }
 
 /// Parses "timestamp filename" lines (TUM `rgb.txt` / `depth.txt`).
-pub(crate) fn parse_stamped_files(path: &Path) -> Result<Vec<(f64, String)>, SequenceError> {
+pub(crate) fn parse_stamped_files(
+    path: &Path,
+) -> Result<Vec<(f64, String, usize)>, SequenceError> {
     read_lines(path)?
         .into_iter()
         .map(|line| {
@@ -68,7 +70,7 @@ pub(crate) fn parse_stamped_files(path: &Path) -> Result<Vec<(f64, String)>, Seq
                 ));
             };
             match stamp.parse::<f64>() {
-                Ok(t) if t.is_finite() => Ok((t, file.to_string())),
+                Ok(t) if t.is_finite() => Ok((t, file.to_string(), line.number)),
                 _ => Err(SequenceError::bad_line(
                     path,
                     line.number,
@@ -77,6 +79,24 @@ pub(crate) fn parse_stamped_files(path: &Path) -> Result<Vec<(f64, String)>, Seq
             }
         })
         .collect()
+}
+
+/// Checks that a file named on line `line` of the index file `list` exists, so that a wrong name is
+/// reported when the recording is opened, not skipped silently by a run that never loads that frame.
+pub(crate) fn require_listed_file(list: &Path, line: usize, file: &Path) -> Result<(), SequenceError> {
+    match std::fs::metadata(file) {
+        Ok(m) if m.is_file() => Ok(()),
+        Ok(_) => Err(SequenceError::bad_line(
+            list,
+            line,
+            format!("{} is not a file", file.display()),
+        )),
+        Err(e) => Err(SequenceError::bad_line(
+            list,
+            line,
+            format!("{}: {e}", file.display()),
+        )),
+    }
 }
 
 /// Reads and parses a JSON file.

@@ -13,7 +13,7 @@ use std::path::Path;
 use nalgebra::Isometry3;
 
 use super::png_sequence::{PngFrame, PngSequence};
-use super::text::{parse_numbers, parse_stamped_files, read_json, read_lines};
+use super::text::{parse_numbers, parse_stamped_files, read_lines, require_listed_file};
 use super::{ReadOptions, SequenceError, SequenceFormat};
 use crate::geometry::pose::interpolate_isometry;
 use crate::geometry::{PinholeCamera, isometry_from_xyzw};
@@ -64,13 +64,25 @@ impl TumSource {
         let depth_scale = options.depth_units_per_metre.unwrap_or(TUM_DEPTH_SCALE);
         let frames: Vec<PngFrame> = depth_list
             .into_iter()
-            .map(|(stamp, file)| PngFrame {
-                stamp,
-                depth: root.join(file),
-                color: nearest(&rgb_list, stamp, |e| e.0).map(|e| root.join(&e.1)),
-                world_from_camera: pose_at(&trajectory, stamp),
+            .map(|(stamp, file, line)| {
+                let depth = root.join(file);
+                require_listed_file(&root.join("depth.txt"), line, &depth)?;
+                let color = match nearest(&rgb_list, stamp, |e| e.0) {
+                    Some((_, file, line)) => {
+                        let color = root.join(file);
+                        require_listed_file(&root.join("rgb.txt"), *line, &color)?;
+                        Some(color)
+                    }
+                    None => None,
+                };
+                Ok(PngFrame {
+                    stamp,
+                    depth,
+                    color,
+                    world_from_camera: pose_at(&trajectory, stamp),
+                })
             })
-            .collect();
+            .collect::<Result<_, SequenceError>>()?;
         let paired = frames.iter().filter(|f| f.color.is_some()).count();
         let notes = vec![
             format!(
@@ -101,7 +113,7 @@ fn resolve_camera(
     }
     let json = root.join("camera.json");
     if json.is_file() {
-        let c: super::folder::CameraFile = read_json(&json)?;
+        let c = super::folder::CameraFile::read(&json)?;
         return Ok((c.camera(), "camera.json".into()));
     }
     let name = root
@@ -137,7 +149,7 @@ pub(crate) fn read_trajectory(path: &Path) -> Result<Vec<(f64, Isometry3<f64>)>,
         let v = parse_numbers(path, &line, 8)?;
         let pose =
             isometry_from_xyzw([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]]).ok_or_else(|| {
-                SequenceError::bad_line(path, line.number, "quaternion has zero norm")
+                SequenceError::bad_line(path, line.number, "pose is not finite or its quaternion is not of unit norm")
             })?;
         out.push((v[0], pose));
     }

@@ -250,6 +250,7 @@ impl MapResult {
                 }),
             objects: self.objects.iter().map(scene_object).collect(),
             skipped: self.skipped.clone(),
+            warnings: self.warnings.clone(),
             timings: self.timings,
         }
     }
@@ -329,9 +330,19 @@ pub fn map_sequence(
             frames: sequence.len(),
         });
     }
-    let mut warnings = Vec::new();
+    let mut warnings = sequence.warnings();
     if identity_world {
         warnings.push("the recording has no camera pose: its one frame defines the world".into());
+    } else if posed < sequence.len() {
+        let unposed: Vec<usize> = (0..sequence.len())
+            .filter(|&i| !sequence.meta(i).is_some_and(|m| m.has_pose))
+            .collect();
+        warnings.push(format!(
+            "{} of {} frames have no camera pose and were skipped (frames {}; --require-poses makes this an error)",
+            unposed.len(),
+            sequence.len(),
+            crate::io::first_frames(&unposed)
+        ));
     }
     let frames: Vec<usize> = (0..sequence.len())
         .step_by(settings.frame_stride)
@@ -361,6 +372,8 @@ pub fn map_sequence(
     // Support planes seen, world frame (normal toward the camera = up).
     let mut planes: Vec<crate::segment::Plane> = Vec::new();
     let (mut with_depth, mut detections, mut failures) = (0usize, 0usize, Vec::new());
+    // Detections whose label does not occur in their frame's mask: nothing to fit, so counted.
+    let mut absent_labels: Vec<String> = Vec::new();
     for batch in frames.chunks(DETECTION_BATCH) {
         let results: Vec<Result<DetectedFrame, SequenceError>> = batch
             .par_iter()
@@ -379,6 +392,15 @@ pub fn map_sequence(
             let Some(world_from_camera) = frame.world_from_camera else {
                 continue;
             };
+            if let Some(m) = &frame.masks {
+                let present = m.labels.labels();
+                absent_labels.extend(
+                    m.instances
+                        .iter()
+                        .filter(|i| !present.contains(&i.label))
+                        .map(|i| format!("frame {} label {}", frame.index, i.label)),
+                );
+            }
             if frame.depth.valid_count() > 0 {
                 with_depth += 1;
             }
@@ -424,6 +446,13 @@ pub fn map_sequence(
     progress.finish();
     if with_depth == 0 {
         return Err(MapError::NoDepth { path });
+    }
+    if !absent_labels.is_empty() {
+        warnings.push(format!(
+            "{} detection(s) name a label that does not occur in their frame's mask ({}): ignored",
+            absent_labels.len(),
+            crate::io::first_frames(&absent_labels)
+        ));
     }
     if !failures.is_empty() {
         warnings.push(format!(

@@ -119,15 +119,15 @@ pub fn load_mesh(path: &Path) -> Result<TriangleMesh, MeshIoError> {
 /// Reads a triangle mesh like [`load_mesh`] and tells what was merged, dropped or skipped.
 pub fn load_mesh_with_report(path: &Path) -> Result<(TriangleMesh, LoadReport), MeshIoError> {
     let format = MeshFormat::from_path(path)?;
-    let bytes = std::fs::read(path).map_err(|source| MeshIoError::Io {
+    let bytes = std::fs::read(path).map_err(|cause| MeshIoError::Io {
         action: "read",
         path: path.to_path_buf(),
-        source,
+        cause,
     })?;
     parse_mesh(&bytes, format, path)
 }
 
-/// Parses mesh file content already in memory. `path` names the source in errors, and for `.gltf` its
+/// Parses mesh file content already in memory. `path` names the cause in errors, and for `.gltf` its
 /// directory is where external buffers are read from.
 pub fn parse_mesh(
     bytes: &[u8],

@@ -74,12 +74,12 @@ pub enum FastVaeError {
     #[error("the training batch is empty")]
     EmptyBatch,
     /// A target SDF has the wrong resolution.
-    #[error("sample {sample}: target SDF: {source}")]
+    #[error("sample {sample}: target SDF: {cause}")]
     Target {
         /// Index in the batch.
         sample: usize,
         /// Cause.
-        source: GridError,
+        cause: GridError,
     },
     /// The reparameterization noise holds NaN or infinity.
     #[error("sample {sample}: reparameterization noise eps[{index}] is not finite ({value})")]
@@ -113,12 +113,12 @@ pub enum FastVaeError {
         what: &'static str,
     },
     /// The decoder failed (non-finite latent or output).
-    #[error("sample {sample}: decoder: {source}")]
+    #[error("sample {sample}: decoder: {cause}")]
     Decoder {
         /// Index in the batch.
         sample: usize,
         /// Cause.
-        source: FastDecoderError,
+        cause: FastDecoderError,
     },
 }
 
@@ -292,7 +292,7 @@ impl FastVae {
     ) -> Result<([f32; FAST_LATENT], [f32; FAST_LATENT]), FastVaeError> {
         target
             .require_resolution(FAST_RESOLUTION)
-            .map_err(|source| FastVaeError::Target { sample: 0, source })?;
+            .map_err(|cause| FastVaeError::Target { sample: 0, cause })?;
         let (_, mean, log_var) = self.encoder_forward(target.values());
         Ok((mean, log_var))
     }
@@ -409,7 +409,7 @@ impl FastVae {
         let (recon, dec) = self
             .decoder
             .forward_with_tape(&z)
-            .map_err(|source| FastVaeError::Decoder { sample, source })?;
+            .map_err(|cause| FastVaeError::Decoder { sample, cause })?;
         let mut grad_recon = Vec::new();
         let (l2_small, l2_large) = grid_loss(recon.values(), s.target.values(), &mut grad_recon);
         let pc = point_loss(&recon, s.surface_points, &mut grad_recon);
@@ -449,7 +449,7 @@ impl FastVae {
         let dec = self
             .decoder
             .backward_with_weights(&f.dec, &f.grad_recon)
-            .map_err(|source| FastVaeError::Decoder { sample, source })?;
+            .map_err(|cause| FastVaeError::Decoder { sample, cause })?;
         // Through the reparameterization and the KLD.
         let mut g_mean = [0.0f32; FAST_LATENT];
         let mut g_log_var = [0.0f32; FAST_LATENT];
@@ -644,7 +644,7 @@ fn validate(batch: &[VaeSample<'_>], kld_weight: f32) -> Result<(), FastVaeError
     for (sample, s) in batch.iter().enumerate() {
         s.target
             .require_resolution(FAST_RESOLUTION)
-            .map_err(|source| FastVaeError::Target { sample, source })?;
+            .map_err(|cause| FastVaeError::Target { sample, cause })?;
         if let Some((index, &value)) = s.eps.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(FastVaeError::NonFiniteNoise {
                 sample,

@@ -71,6 +71,29 @@ pub enum RegistryError {
     },
 }
 
+/// Longest accepted category name, characters.
+pub const MAX_CATEGORY_NAME: usize = 64;
+
+/// Checks that a category name can name a folder on every platform and a node in the exported files:
+/// 1..=[`MAX_CATEGORY_NAME`] ASCII letters, digits, `_` or `-`, not starting with `-`.
+pub fn check_category_name(name: &str) -> Result<(), String> {
+    if name.is_empty() {
+        return Err("the category name is empty".into());
+    }
+    if name.len() > MAX_CATEGORY_NAME {
+        return Err(format!(
+            "the category name has {} characters (at most {MAX_CATEGORY_NAME})",
+            name.len()
+        ));
+    }
+    if name.starts_with('-') || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+        return Err(format!(
+            "category '{name}': use ASCII letters, digits, '_' and '-' only (it names a folder and file names)"
+        ));
+    }
+    Ok(())
+}
+
 /// The models folder.
 #[derive(Debug, Clone)]
 pub struct ModelRegistry {

@@ -26,14 +26,14 @@ pub const DATASET_VERSION: u32 = 1;
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
     /// File system error.
-    #[error("cannot {action} {}: {source}", path.display())]
+    #[error("cannot {action} {}: {cause}", path.display())]
     Io {
         /// What was attempted.
         action: &'static str,
         /// File at fault.
         path: PathBuf,
         /// Underlying error.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// Manifest or SDF file is invalid.
     #[error("{}: {reason}", path.display())]
@@ -174,6 +174,52 @@ pub fn generate_from_meshes(
     write_dataset(category, None, 0, resolution, sources, dir, progress)
 }
 
+/// Mesh file extensions [`collect_mesh_files`] picks up (lower case).
+pub const MESH_EXTENSIONS: [&str; 5] = ["obj", "stl", "ply", "gltf", "glb"];
+
+/// Mesh files under `paths` (folders searched recursively, files by [`MESH_EXTENSIONS`]), sorted, each
+/// once: folders are followed through symbolic links but visited once by their resolved path, so a link
+/// loop ends and a mesh reached twice is converted once. A path that is neither a folder nor a mesh file is
+/// an error.
+pub fn collect_mesh_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, DatasetError> {
+    let io = |action, path: &Path| {
+        let path = path.to_path_buf();
+        move |cause| DatasetError::Io {
+            action,
+            path,
+            cause,
+        }
+    };
+    let mut files = std::collections::BTreeMap::new();
+    let mut visited = std::collections::HashSet::new();
+    let mut stack: Vec<(PathBuf, bool)> = paths.iter().map(|p| (p.clone(), true)).collect();
+    while let Some((p, given)) = stack.pop() {
+        let meta = std::fs::metadata(&p).map_err(io("read", &p))?;
+        let resolved = std::fs::canonicalize(&p).map_err(io("resolve", &p))?;
+        if meta.is_dir() {
+            if !visited.insert(resolved) {
+                continue;
+            }
+            for e in std::fs::read_dir(&p).map_err(io("list", &p))? {
+                stack.push((e.map_err(io("list", &p))?.path(), false));
+            }
+        } else if p
+            .extension()
+            .is_some_and(|e| MESH_EXTENSIONS.contains(&e.to_string_lossy().to_lowercase().as_str()))
+        {
+            files.entry(resolved).or_insert(p);
+        } else if given {
+            return Err(DatasetError::Invalid {
+                path: p,
+                reason: "not a mesh file (expected .obj, .stl, .ply, .gltf or .glb) or folder".into(),
+            });
+        }
+    }
+    let mut out: Vec<PathBuf> = files.into_values().collect();
+    out.sort();
+    Ok(out)
+}
+
 type Source = (u64, Split, Option<String>, Result<TriangleMesh, String>);
 
 fn write_dataset(
@@ -185,11 +231,17 @@ fn write_dataset(
     dir: &Path,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Manifest, DatasetError> {
+    let invalid = |reason: String| DatasetError::Invalid {
+        path: dir.to_path_buf(),
+        reason,
+    };
+    crate::shape::registry::check_category_name(category)
+        .map_err(|reason| invalid(format!("--category: {reason}")))?;
+    // Checked once here, before any mesh is converted (or memory allocated for a grid).
+    super::mesh_sdf::check_resolution(resolution)
+        .map_err(|e| invalid(format!("--resolution: {e}")))?;
     if dir.exists() {
-        return Err(DatasetError::Invalid {
-            path: dir.to_path_buf(),
-            reason: "already exists; remove it first".into(),
-        });
+        return Err(invalid("already exists; remove it first".into()));
     }
     let name = dir
         .file_name()
@@ -200,7 +252,7 @@ fn write_dataset(
     std::fs::create_dir_all(&sdf_dir).map_err(|e| DatasetError::Io {
         action: "create",
         path: sdf_dir.clone(),
-        source: e,
+        cause: e,
     })?;
     let total = sources.len();
     let done = std::sync::atomic::AtomicUsize::new(0);
@@ -266,12 +318,12 @@ fn write_dataset(
     std::fs::write(&path, json).map_err(|e| DatasetError::Io {
         action: "write",
         path,
-        source: e,
+        cause: e,
     })?;
     std::fs::rename(&staging, dir).map_err(|e| DatasetError::Io {
         action: "rename into",
         path: dir.to_path_buf(),
-        source: e,
+        cause: e,
     })?;
     Ok(manifest)
 }
@@ -282,7 +334,7 @@ pub fn write_sdf(path: &Path, grid: &SdfGrid) -> Result<(), DatasetError> {
     std::fs::write(path, bytes).map_err(|e| DatasetError::Io {
         action: "write",
         path: path.to_path_buf(),
-        source: e,
+        cause: e,
     })
 }
 
@@ -291,7 +343,7 @@ pub fn read_sdf(path: &Path, r: usize) -> Result<SdfGrid, DatasetError> {
     let bytes = std::fs::read(path).map_err(|e| DatasetError::Io {
         action: "read",
         path: path.to_path_buf(),
-        source: e,
+        cause: e,
     })?;
     if bytes.len() != 4 * r * r * r {
         return Err(DatasetError::Invalid {
@@ -328,7 +380,7 @@ impl ShapeDataset {
         let text = std::fs::read_to_string(&path).map_err(|e| DatasetError::Io {
             action: "read",
             path: path.clone(),
-            source: e,
+            cause: e,
         })?;
         let manifest: Manifest =
             serde_json::from_str(&text).map_err(|e| DatasetError::Invalid {

@@ -89,14 +89,24 @@ impl GroundTruth {
                 ),
             ));
         }
+        let range = crate::geometry::SCALE_RANGE_M;
         for o in &gt.objects {
-            if o.world_from_object.to_isometry().is_none()
-                || !(o.scale > 0.0 && o.scale.is_finite())
-            {
-                return Err(crate::io::SequenceError::bad_file(
-                    path,
-                    format!("object {}: invalid pose or scale", o.id),
-                ));
+            let bad = |reason: String| {
+                crate::io::SequenceError::bad_file(path, format!("object {}: {reason}", o.id))
+            };
+            if o.world_from_object.to_isometry().is_none() {
+                return Err(bad("world_from_object is not a finite rigid pose".into()));
+            }
+            if !(o.scale.is_finite() && range.contains(&o.scale)) {
+                return Err(bad(format!(
+                    "scale = {} is outside {:e}..={:e} m",
+                    o.scale,
+                    range.start(),
+                    range.end()
+                )));
+            }
+            if o.extents.iter().any(|e| !(e.is_finite() && *e >= 0.0)) {
+                return Err(bad(format!("extents {:?} must be finite and non-negative", o.extents)));
             }
         }
         Ok(gt)

@@ -14,8 +14,14 @@ use crate::shape::SdfGrid;
 
 /// Fraction of the cube's side the longest mesh side spans after normalization: (64 − 2·2)/64.
 pub const NORMALIZED_EXTENT: f64 = 0.9375;
-/// Winding number above which a point is inside.
+/// Magnitude of the winding number above which a point is inside (the magnitude, so that a mesh whose
+/// faces all point inward still has an inside).
 const INSIDE_WINDING: f64 = 0.5;
+/// Smallest accepted SDF resolution (voxels per side).
+pub const MIN_SDF_RESOLUTION: usize = 8;
+/// Largest accepted SDF resolution: 256³ values are 64 MiB; beyond that the grid (and the time to fill
+/// it) is out of proportion to what the models use (64).
+pub const MAX_SDF_RESOLUTION: usize = 256;
 /// SPEC §1.4 step 5: largest allowed difference between neighbouring voxels, in units of `2/R·√3`.
 const NEIGHBOUR_JUMP_FACTOR: f64 = 1.1;
 
@@ -48,9 +54,19 @@ pub enum MeshSdfError {
         /// Vertex count.
         count: usize,
     },
-    /// The resolution is too small.
-    #[error("SDF resolution {0} is too small (at least 8)")]
+    /// The resolution is outside [`MIN_SDF_RESOLUTION`]..=[`MAX_SDF_RESOLUTION`].
+    #[error("SDF resolution {0} is outside {MIN_SDF_RESOLUTION}..={MAX_SDF_RESOLUTION}")]
     Resolution(usize),
+    /// No grid point is inside the mesh: it encloses no volume (a single triangle, a flat or open
+    /// surface).
+    #[error(
+        "the mesh encloses no volume: no grid point is inside it ({triangles} triangles; an open or flat \
+         surface has no inside)"
+    )]
+    NoInside {
+        /// Triangle count.
+        triangles: usize,
+    },
     /// The sign field is inconsistent (holes, flipped parts): neighbouring voxels jump.
     #[error(
         "rejected: SDF jumps by {jump:.4} between neighbouring voxels at [{ix}][{iy}][{iz}] (limit {limit:.4}); \
@@ -128,9 +144,7 @@ pub fn mesh_to_sdf(
     mesh: &TriangleMesh,
     resolution: usize,
 ) -> Result<(SdfGrid, Similarity), MeshSdfError> {
-    if resolution < 8 {
-        return Err(MeshSdfError::Resolution(resolution));
-    }
+    check_resolution(resolution)?;
     let normalize = normalization(mesh)?;
     let mut normalized = mesh.clone();
     normalized.normals.clear();
@@ -139,8 +153,19 @@ pub fn mesh_to_sdf(
     Ok((grid, normalize))
 }
 
+/// Checks a resolution against [`MIN_SDF_RESOLUTION`]..=[`MAX_SDF_RESOLUTION`] before anything is
+/// allocated.
+pub fn check_resolution(resolution: usize) -> Result<(), MeshSdfError> {
+    if (MIN_SDF_RESOLUTION..=MAX_SDF_RESOLUTION).contains(&resolution) {
+        Ok(())
+    } else {
+        Err(MeshSdfError::Resolution(resolution))
+    }
+}
+
 /// Samples the SDF of an already normalized mesh on the grid, and checks it for sign consistency.
 pub fn sdf_of_normalized(mesh: &TriangleMesh, resolution: usize) -> Result<SdfGrid, MeshSdfError> {
+    check_resolution(resolution)?;
     validate_mesh(mesh)?;
     let vertices: Vec<parry3d::math::Vector> = mesh
         .vertices
@@ -172,6 +197,11 @@ pub fn sdf_of_normalized(mesh: &TriangleMesh, resolution: usize) -> Result<SdfGr
         }
     });
     let inside = signs_by_region(mesh, &values, r, step);
+    if !inside.iter().any(|&i| i) {
+        return Err(MeshSdfError::NoInside {
+            triangles: mesh.triangles.len(),
+        });
+    }
     for (v, inside) in values.iter_mut().zip(inside) {
         if inside {
             *v = -*v;
@@ -243,13 +273,13 @@ fn signs_by_region(mesh: &TriangleMesh, dist: &[f32], r: usize, step: f64) -> Ve
         .map(|(_, list)| {
             let k = list.len().min(VOTES_PER_REGION);
             let votes = (0..k)
-                .filter(|&v| winding.at(&point(list[v * list.len() / k] as usize)) > INSIDE_WINDING)
+                .filter(|&v| winding.at(&point(list[v * list.len() / k] as usize)).abs() > INSIDE_WINDING)
                 .count();
             if votes == 0 || votes == k {
                 list.iter().map(|&i| (i, votes == k)).collect()
             } else {
                 list.iter()
-                    .map(|&i| (i, winding.at(&point(i as usize)) > INSIDE_WINDING))
+                    .map(|&i| (i, winding.at(&point(i as usize)).abs() > INSIDE_WINDING))
                     .collect()
             }
         })

@@ -40,14 +40,14 @@ pub const VAE_WEIGHTS: &str = "vae.safetensors";
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
     /// File system error.
-    #[error("cannot {action} {}: {source}", path.display())]
+    #[error("cannot {action} {}: {cause}", path.display())]
     Io {
         /// What was attempted.
         action: &'static str,
         /// The file.
         path: PathBuf,
         /// Underlying error.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// The dataset cannot be used.
     #[error(transparent)]
@@ -94,10 +94,10 @@ pub(crate) fn io_err<'a>(
     action: &'static str,
     path: &'a Path,
 ) -> impl FnOnce(std::io::Error) -> TrainError + 'a {
-    move |source| TrainError::Io {
+    move |cause| TrainError::Io {
         action,
         path: path.to_path_buf(),
-        source,
+        cause,
     }
 }
 

@@ -1,4 +1,5 @@
-//! Helpers shared by the MCAP tests.
+//! Helpers shared by the integration tests (each test binary uses some of them).
+#![allow(dead_code)]
 
 /// The Python-written fixture recording.
 pub fn fixture_bytes() -> Vec<u8> {
@@ -29,4 +30,25 @@ pub fn rewrite(bytes: &[u8], chunked: bool) -> Vec<u8> {
     }
     w.finish().unwrap();
     w.into_inner().into_inner()
+}
+
+/// A copy of the shipped sample folder (`sequences/tabletop`) as `dir/seq`, for tests that damage it.
+pub fn copy_sample(dir: &std::path::Path) -> std::path::PathBuf {
+    fn copy(from: &std::path::Path, to: &std::path::Path) {
+        std::fs::create_dir_all(to).unwrap();
+        for e in std::fs::read_dir(from).unwrap() {
+            let e = e.unwrap();
+            if e.file_type().unwrap().is_dir() {
+                copy(&e.path(), &to.join(e.file_name()));
+            } else {
+                std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+            }
+        }
+    }
+    let seq = dir.join("seq");
+    copy(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/tabletop"),
+        &seq,
+    );
+    seq
 }

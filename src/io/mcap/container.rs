@@ -388,7 +388,27 @@ pub fn scan(
     };
     let mut offset = MAGIC.len() as u64;
     while let Some(event) = reader.next_event() {
-        let event = event.map_err(|e| corrupt(path, format!("after byte {offset}: {e}")))?;
+        let event = event.map_err(|e| match e {
+            // A length that runs past the end of the file is a cut-off file, the common case (a
+            // recorder that was killed, a partial copy), and is named as such.
+            mcap::McapError::RecordTooLarge { opcode, len }
+                if offset.saturating_add(RECORD_PREFIX_LEN).saturating_add(len) > file_len =>
+            {
+                corrupt(
+                    path,
+                    format!(
+                        "truncated: the record (opcode {opcode:#04x}) at byte {offset} needs {len} bytes, but the \
+                         {file_len}-byte file ends {} bytes after its header",
+                        file_len.saturating_sub(offset.saturating_add(RECORD_PREFIX_LEN))
+                    ),
+                )
+            }
+            mcap::McapError::UnexpectedEof => corrupt(
+                path,
+                format!("truncated: the {file_len}-byte file ends inside the record at byte {offset}"),
+            ),
+            e => corrupt(path, format!("after byte {offset}: {e}")),
+        })?;
         match event {
             LinearReadEvent::ReadRequest(need) => {
                 let n = loop {

@@ -390,6 +390,25 @@ pub fn build(path: &Path, topics: &McapTopics) -> Result<FrameIndex, SequenceErr
         });
     }
     c.depth.sort_by_key(|d| d.0.stamp_ns);
+    // Frames are matched to poses, colors and masks by stamp: two depth images with one stamp (a
+    // recorder that writes no header stamps writes 0 everywhere) cannot be told apart.
+    if let Some(pair) = c.depth.windows(2).find(|w| w[0].0.stamp_ns == w[1].0.stamp_ns) {
+        let same = c
+            .depth
+            .iter()
+            .filter(|d| d.0.stamp_ns == pair[0].0.stamp_ns)
+            .count();
+        return Err(SequenceError::BadMessage {
+            path: path.to_path_buf(),
+            topic: topics.depth.clone(),
+            log_time_ns: pair[1].0.msg.log_time,
+            reason: format!(
+                "{same} depth images share the header stamp {} ns: frames need distinct, increasing stamps \
+                 to be matched with /tf, color and masks",
+                pair[0].0.stamp_ns
+            ),
+        });
+    }
     c.color.sort_by_key(|e| e.stamp_ns);
     c.masks.sort_by_key(|e| e.stamp_ns);
     c.detections.sort_by_key(|d| d.0);
@@ -442,17 +461,12 @@ pub fn build(path: &Path, topics: &McapTopics) -> Result<FrameIndex, SequenceErr
                 ),
             ));
         }
-        if !cam.camera.is_valid() {
+        if let Err(reason) = cam.camera.validate() {
             return Err(bad_frame(
                 i,
                 format!(
-                    "camera info on '{}' (log time {} ns) has invalid intrinsics fx = {}, fy = {}, cx = {}, cy = {}",
-                    topics.camera_info,
-                    cam.log_time,
-                    cam.camera.fx,
-                    cam.camera.fy,
-                    cam.camera.cx,
-                    cam.camera.cy
+                    "camera info on '{}' (log time {} ns) has implausible intrinsics: {reason}",
+                    topics.camera_info, cam.log_time
                 ),
             ));
         }

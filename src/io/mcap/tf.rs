@@ -102,8 +102,31 @@ impl TfBuffer {
         self.conflicts.insert(child, conflict);
     }
 
-    /// Sorts the dynamic samples by time; call once after the last insert.
+    /// Sorts the dynamic samples by time; call once after the last insert. An edge whose samples cannot
+    /// be ordered in time (several samples, all with one stamp, as a recorder without clock writes them)
+    /// becomes a conflict, so lookups through it fail with that reason instead of using any one sample.
     pub fn finalize(&mut self) {
+        let mut unordered = Vec::new();
+        for (child, edge) in &self.edges {
+            if let EdgeKind::Dynamic(samples) = &edge.kind
+                && samples.len() > 1
+                && samples.iter().all(|s| s.0 == samples[0].0)
+            {
+                unordered.push((
+                    child.clone(),
+                    format!(
+                        "frame '{child}': {} /tf samples all have the stamp {} ns, so they cannot be \
+                         interpolated in time",
+                        samples.len(),
+                        samples[0].0
+                    ),
+                ));
+            }
+        }
+        for (child, reason) in unordered {
+            self.edges.remove(&child);
+            self.conflicts.insert(child, reason);
+        }
         for edge in self.edges.values_mut() {
             if let EdgeKind::Dynamic(samples) = &mut edge.kind {
                 // Stable sort, then keep the last of equal stamps (the latest published value).
@@ -128,8 +151,8 @@ impl TfBuffer {
             || self.edges.values().any(|e| e.parent == frame)
     }
 
-    /// The chain of frames from `frame` up to its root, `frame` first; errors on a conflicted edge.
-    /// A cycle (impossible in a valid tree) ends the chain where it closes.
+    /// The chain of frames from `frame` up to its root, `frame` first; errors on a conflicted edge and on
+    /// a cycle (a frame that is its own ancestor: no tree, so no pose can be trusted).
     fn chain(&self, frame: &str) -> Result<Vec<String>, TfError> {
         let mut chain = vec![normalize(frame).to_owned()];
         while let Some(current) = chain.last() {
@@ -139,8 +162,12 @@ impl TfBuffer {
             let Some(edge) = self.edges.get(current) else {
                 break;
             };
-            if chain.contains(&edge.parent) || chain.len() > self.edges.len() {
-                break;
+            if chain.contains(&edge.parent) {
+                return Err(TfError::Conflict(format!(
+                    "the /tf frames form a cycle: {} -> {}",
+                    chain.join(" -> "),
+                    edge.parent
+                )));
             }
             chain.push(edge.parent.clone());
         }
@@ -270,6 +297,31 @@ mod tests {
             Translation3::new(x, 0.0, 0.0),
             UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
         )
+    }
+
+    /// Regression (#14): camera -> world as well as world -> camera gave objects 0.6 m off.
+    #[test]
+    fn a_cycle_is_an_error_not_a_shortened_chain() {
+        let mut tf = TfBuffer::default();
+        tf.insert("world", "base", 0, iso(0.0, 0.0), true);
+        tf.insert("base", "cam", 0, iso(0.5, 0.0), true);
+        tf.insert("cam", "world", 0, iso(0.1, 0.0), true);
+        tf.finalize();
+        let e = tf.root_of("cam").unwrap_err().to_string();
+        assert!(e.contains("cycle"), "{e}");
+        assert!(tf.lookup("world", "cam", 0).is_err());
+    }
+
+    /// Regression (#14): samples all stamped 0 were collapsed to the last one.
+    #[test]
+    fn samples_without_distinct_stamps_are_a_conflict() {
+        let mut tf = TfBuffer::default();
+        for k in 0..3 {
+            tf.insert("world", "cam", 0, iso(k as f64, 0.0), false);
+        }
+        tf.finalize();
+        let e = tf.lookup("world", "cam", 0).unwrap_err().to_string();
+        assert!(e.contains("3 /tf samples all have the stamp 0 ns"), "{e}");
     }
 
     #[test]

@@ -8,14 +8,14 @@ use crate::io::SequenceError;
 #[derive(Debug, thiserror::Error)]
 pub enum MeshIoError {
     /// An operating-system error on a file (missing, unreadable, ...).
-    #[error("cannot {action} {}: {source}", path.display())]
+    #[error("cannot {action} {}: {cause}", path.display())]
     Io {
         /// What was attempted ("read", "create", ...).
         action: &'static str,
         /// The file at fault.
         path: PathBuf,
         /// The underlying error.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// The extension names no supported mesh format.
     #[error(
