@@ -743,8 +743,7 @@ fn run_map(args: MapArgs) -> Result<()> {
     let bars = MapBars {
         bar: std::sync::Mutex::new(None),
     };
-    let mut result = sdfest::map::map_sequence(&sequence, &registry, &settings, &bars)
-        .with_context(|| format!("mapping {}", args.input.display()))?;
+    let mut result = sdfest::map::map_sequence(&sequence, &registry, &settings, &bars)?;
     let bar = progress_bar(0, "export");
     bar.tick();
     let (_, report) = sdfest::export::write_map(
@@ -965,8 +964,7 @@ fn run(cli: Cli) -> Result<()> {
             let report = sdfest::io::inspect::inspect(&path, &options, |done, total| {
                 bar.set_length(total as u64);
                 bar.set_position(done as u64);
-            })
-            .with_context(|| format!("inspecting {}", path.display()))?;
+            })?;
             bar.finish_and_clear();
             let text = if json {
                 format!("{}\n", serde_json::to_string_pretty(&report)?)
