@@ -846,7 +846,8 @@ impl InputArgs {
             .map(parse_intrinsics)
             .transpose()?;
         if let Some(s) = self.depth_scale {
-            sdfest::io::folder::check_depth_scale("--depth-scale", s).map_err(anyhow::Error::msg)?;
+            sdfest::io::folder::check_depth_scale("--depth-scale", s)
+                .map_err(anyhow::Error::msg)?;
         }
         Ok(ReadOptions {
             missing_pose: if self.require_poses {
@@ -882,7 +883,13 @@ fn parse_intrinsics(s: &str) -> Result<PinholeCamera> {
             v.len()
         );
     };
-    if !(w.fract() == 0.0 && h.fract() == 0.0 && w >= 1.0 && h >= 1.0 && w <= f64::from(u32::MAX) && h <= f64::from(u32::MAX)) {
+    if !(w.fract() == 0.0
+        && h.fract() == 0.0
+        && w >= 1.0
+        && h >= 1.0
+        && w <= f64::from(u32::MAX)
+        && h <= f64::from(u32::MAX))
+    {
         bail!("--intrinsics '{s}': width and height must be whole numbers of pixels");
     }
     let camera = PinholeCamera::new(w as u32, h as u32, fx, fy, cx, cy);

@@ -29,7 +29,10 @@ mod tests {
 
     #[test]
     fn specials_become_entities_and_plain_text_is_borrowed() {
-        assert_eq!(escape_xml(r#"a<b & "c" 'd'>"#), "a&lt;b &amp; &quot;c&quot; &apos;d&apos;&gt;");
+        assert_eq!(
+            escape_xml(r#"a<b & "c" 'd'>"#),
+            "a&lt;b &amp; &quot;c&quot; &apos;d&apos;&gt;"
+        );
         assert!(matches!(escape_xml("mug_1"), Cow::Borrowed(_)));
     }
 }

@@ -52,12 +52,20 @@ fn implausible_intrinsics_name_the_field_not_a_debug_dump() {
     }
     // The command-line override is held to the same limits.
     let o = sdfest()
-        .args(["inspect", "sequences/tabletop", "--intrinsics", "1e300,1,2,3,64,48"])
+        .args([
+            "inspect",
+            "sequences/tabletop",
+            "--intrinsics",
+            "1e300,1,2,3,64,48",
+        ])
         .output()
         .unwrap();
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("--intrinsics") && err.contains("fx = "), "{err}");
+    assert!(
+        err.contains("--intrinsics") && err.contains("fx = "),
+        "{err}"
+    );
 }
 
 #[test]
@@ -72,13 +80,26 @@ fn detections_are_unique_and_need_their_masks() {
     let mut twice = line["instances"][0].clone();
     twice["category"] = "bowl".into();
     line["instances"].as_array_mut().unwrap().push(twice);
-    std::fs::write(&path, format!("{line}\n{}", good.lines().skip(1).collect::<Vec<_>>().join("\n"))).unwrap();
+    std::fs::write(
+        &path,
+        format!(
+            "{line}\n{}",
+            good.lines().skip(1).collect::<Vec<_>>().join("\n")
+        ),
+    )
+    .unwrap();
     let e = open(&seq).unwrap_err().to_string();
-    assert!(e.contains("detections.jsonl:1") && e.contains("listed twice"), "{e}");
+    assert!(
+        e.contains("detections.jsonl:1") && e.contains("listed twice"),
+        "{e}"
+    );
     // One frame twice.
     std::fs::write(&path, format!("{good}{first}\n")).unwrap();
     let e = open(&seq).unwrap_err().to_string();
-    assert!(e.contains("detections.jsonl") && e.contains("listed twice"), "{e}");
+    assert!(
+        e.contains("detections.jsonl") && e.contains("listed twice"),
+        "{e}"
+    );
     // Detections without their masks: an error, not a silent switch to the embedded detector.
     std::fs::write(&path, &good).unwrap();
     std::fs::remove_dir_all(seq.join("masks")).unwrap();
@@ -103,11 +124,16 @@ fn index_files_naming_missing_files_fail_at_open() {
     )
     .unwrap();
     let options = ReadOptions {
-        camera: Some(sdfest::geometry::PinholeCamera::new(8, 6, 8.0, 8.0, 3.5, 2.5)),
+        camera: Some(sdfest::geometry::PinholeCamera::new(
+            8, 6, 8.0, 8.0, 3.5, 2.5,
+        )),
         ..Default::default()
     };
     let e = Sequence::open(&root, &options).unwrap_err().to_string();
-    assert!(e.contains("depth.txt:3") && e.contains("depth/2.png"), "{e}");
+    assert!(
+        e.contains("depth.txt:3") && e.contains("depth/2.png"),
+        "{e}"
+    );
 
     // Redwood: rgbd.match naming a missing file, and a .log whose bottom row is not [0 0 0 1].
     let red = tmp.path().join("redwood");
@@ -117,7 +143,10 @@ fn index_files_naming_missing_files_fail_at_open() {
         .unwrap();
     std::fs::write(red.join("rgbd.match"), "depth/0.png\ndepth/1.png\n").unwrap();
     let e = Sequence::open(&red, &options).unwrap_err().to_string();
-    assert!(e.contains("rgbd.match:2") && e.contains("depth/1.png"), "{e}");
+    assert!(
+        e.contains("rgbd.match:2") && e.contains("depth/1.png"),
+        "{e}"
+    );
     std::fs::write(red.join("rgbd.match"), "depth/0.png\n").unwrap();
     std::fs::write(
         red.join("trajectory.log"),
@@ -136,7 +165,11 @@ fn mcap_frames_need_distinct_stamps() {
     use sdfest::io::mcap::{McapWriter, McapWriterOptions};
     let tmp = tempfile::tempdir().unwrap();
     let path = tmp.path().join("zero.mcap");
-    let source = open(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/sequences/tabletop"))).unwrap();
+    let source = open(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/sequences/tabletop"
+    )))
+    .unwrap();
     let mut w = McapWriter::create(
         &path,
         &sdfest::io::McapTopics::default(),
@@ -198,7 +231,10 @@ fn meshes_without_inside_and_bad_sdf_flags_are_refused() {
     let mesh = tmp.path().join("box.obj");
     sdfest::mesh::io::write_obj(&mesh, &inverted).unwrap();
     for (flags, expect) in [
-        (vec!["--category", "mine", "--resolution", "100000"], "--resolution"),
+        (
+            vec!["--category", "mine", "--resolution", "100000"],
+            "--resolution",
+        ),
         (vec!["--category", ""], "--category"),
         (vec!["--category", "a/b"], "--category"),
     ] {
@@ -228,7 +264,7 @@ fn a_symlink_loop_is_walked_once() {
     let mesh = sdfest::synth::primitives::rounded_box(Vector3::new(0.3, 0.2, 0.1), 0.02, 3);
     sdfest::mesh::io::write_obj(&dir.join("box.obj"), &mesh).unwrap();
     std::os::unix::fs::symlink(&dir, dir.join("again")).unwrap();
-    let files = sdfest::synth::dataset::collect_mesh_files(&[dir.clone()]).unwrap();
+    let files = sdfest::synth::dataset::collect_mesh_files(std::slice::from_ref(&dir)).unwrap();
     assert_eq!(files.len(), 1, "{files:?}");
 
     // An input that is a symbolic-link loop says so, once.
@@ -322,11 +358,17 @@ fn eval_rejects_absurd_scales_and_latents_of_the_wrong_size() {
             .arg(tmp.path().join("m"))
             .output()
             .unwrap();
-        (o.status.success(), String::from_utf8_lossy(&o.stderr).into_owned())
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
     };
     write(object.clone());
     let (ok, err) = run();
-    assert!(!ok && err.contains("scene.json") && err.contains("scale_m"), "{err}");
+    assert!(
+        !ok && err.contains("scene.json") && err.contains("scale_m"),
+        "{err}"
+    );
     assert!(err.len() < 1000, "no 300-digit numbers: {err}");
     write(SceneObject {
         scale_m: 0.05,
@@ -354,15 +396,20 @@ fn dropped_frames_and_detections_are_counted_in_the_summary_and_scene() {
     std::fs::remove_file(seq.join("depth/000007.png")).unwrap();
     let detections = seq.join("detections.jsonl");
     let text = std::fs::read_to_string(&detections).unwrap();
-    let mut lines: Vec<serde_json::Value> =
-        text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let mut lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     lines[0]["instances"]
         .as_array_mut()
         .unwrap()
         .push(serde_json::json!({"label": 999, "category": "mug", "score": 1.0}));
     std::fs::write(
         &detections,
-        lines.iter().map(|l| l.to_string() + "\n").collect::<String>(),
+        lines
+            .iter()
+            .map(|l| l.to_string() + "\n")
+            .collect::<String>(),
     )
     .unwrap();
     let out = tmp.path().join("run");

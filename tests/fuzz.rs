@@ -98,7 +98,10 @@ fn mutate(bytes: &[u8], text: bool, rng: &mut ChaCha8Rng) -> (Vec<u8>, String) {
             let (a, e) = numbers[rng.random_range(0..numbers.len())];
             let with = EXTREMES[rng.random_range(0..EXTREMES.len())];
             let out = format!("{}{with}{}", &s[..a], &s[e..]);
-            (out.into_bytes(), format!("number '{}' -> '{with}'", &s[a..e]))
+            (
+                out.into_bytes(),
+                format!("number '{}' -> '{with}'", &s[a..e]),
+            )
         }
         kind => {
             let s = String::from_utf8_lossy(bytes).into_owned();
@@ -134,7 +137,9 @@ fn number_spans(s: &str) -> Vec<(usize, usize)> {
     let mut out = Vec::new();
     let mut i = 0;
     while i < bytes.len() {
-        if bytes[i].is_ascii_digit() || (bytes[i] == b'-' && bytes.get(i + 1).is_some_and(u8::is_ascii_digit)) {
+        if bytes[i].is_ascii_digit()
+            || (bytes[i] == b'-' && bytes.get(i + 1).is_some_and(u8::is_ascii_digit))
+        {
             let start = i;
             i += 1;
             while i < bytes.len() && (bytes[i].is_ascii_digit() || b".eE+-".contains(&bytes[i])) {
@@ -248,7 +253,13 @@ fn tiny_images(k: u32) -> (DepthImage, ColorImage, LabelImage) {
         width: w,
         height: h,
         data: (0..w * h)
-            .map(|p| if p % 13 == 0 { 0.0 } else { 0.6 + 0.001 * (p + k) as f32 })
+            .map(|p| {
+                if p % 13 == 0 {
+                    0.0
+                } else {
+                    0.6 + 0.001 * (p + k) as f32
+                }
+            })
             .collect(),
     };
     let color = ColorImage {
@@ -282,7 +293,8 @@ fn folder_seed(root: &Path) {
     for k in 0..3u32 {
         let (d, c, l) = tiny_images(k);
         let name = format!("{k:06}.png");
-        d.write_png(&root.join("depth").join(&name), 1000.0).unwrap();
+        d.write_png(&root.join("depth").join(&name), 1000.0)
+            .unwrap();
         c.write_png(&root.join("rgb").join(&name)).unwrap();
         l.write_png(&root.join("masks").join(&name)).unwrap();
         poses += &format!("{k} {:.3} 0.1 -0.2 0 0 0.0998 0.995\n", 0.05 * k as f64);
@@ -301,8 +313,16 @@ fn mcap_recordings() {
     let original = common::fixture_bytes();
     for (name, bytes, seed) in [
         ("mcap (CRCs)", original.clone(), 1),
-        ("mcap (chunked, no CRCs)", common::rewrite(&original, true), 11),
-        ("mcap (no chunks, no summary)", common::rewrite(&original, false), 12),
+        (
+            "mcap (chunked, no CRCs)",
+            common::rewrite(&original, true),
+            11,
+        ),
+        (
+            "mcap (no chunks, no summary)",
+            common::rewrite(&original, false),
+            12,
+        ),
     ] {
         let dir = tempfile::tempdir().unwrap();
         let root = dir.path().join("mcap");
@@ -349,7 +369,8 @@ fn tum_folders() {
     for k in 0..3u32 {
         let (d, c, _) = tiny_images(k);
         let t = 1305031102.0 + 0.033 * k as f64;
-        d.write_png(&root.join(format!("depth/{t:.6}.png")), 5000.0).unwrap();
+        d.write_png(&root.join(format!("depth/{t:.6}.png")), 5000.0)
+            .unwrap();
         c.write_png(&root.join(format!("rgb/{t:.6}.png"))).unwrap();
         depth_txt += &format!("{t:.6} depth/{t:.6}.png\n");
         rgb_txt += &format!("{:.6} rgb/{t:.6}.png\n", t + 0.004);
@@ -378,8 +399,10 @@ fn redwood_folders() {
     let (mut matches, mut log) = (String::new(), String::new());
     for k in 0..3u32 {
         let (d, c, _) = tiny_images(k);
-        d.write_png(&root.join(format!("depth/{k:06}.png")), 1000.0).unwrap();
-        c.write_png(&root.join(format!("color/{k:06}.png"))).unwrap();
+        d.write_png(&root.join(format!("depth/{k:06}.png")), 1000.0)
+            .unwrap();
+        c.write_png(&root.join(format!("color/{k:06}.png")))
+            .unwrap();
         matches += &format!("depth/{k:06}.png color/{k:06}.png\n");
         log += &format!(
             "{k} {k} 3\n1 0 0 {:.2}\n0 1 0 0.5\n0 0 1 -0.25\n0 0 0 1\n",
@@ -425,15 +448,16 @@ fn mesh_files() {
     for seed in &seeds {
         let bytes = std::fs::read(seed).unwrap();
         let format = MeshFormat::from_path(seed).unwrap();
-        let text = !matches!(format, MeshFormat::Glb)
-            && !seed.to_string_lossy().contains("binary");
+        let text = !matches!(format, MeshFormat::Glb) && !seed.to_string_lossy().contains("binary");
         let mut tally = Tally::default();
         for k in 0..inputs() {
             let (damaged, how) = mutate(&bytes, text, &mut rng);
             // Parsed as if it lay in an empty folder: relative buffer URIs find nothing.
             let path = empty.path().join(seed.file_name().unwrap());
             let what = format!("{} input {k}: {how}", seed.display());
-            match guarded(&what, move || parse_mesh(&damaged, format, &path).map(|_| ())) {
+            match guarded(&what, move || {
+                parse_mesh(&damaged, format, &path).map(|_| ())
+            }) {
                 Ok(()) => tally.accepted += 1,
                 Err(_) => tally.rejected += 1,
             }
@@ -514,7 +538,12 @@ fn failed_map_runs_leave_nothing() {
     let outputs = tempfile::tempdir().unwrap();
     let mut failed = 0;
     for k in 0..12 {
-        let target = ["camera.json", "poses.txt", "detections.jsonl", "depth/000000.png"][k % 4];
+        let target = [
+            "camera.json",
+            "poses.txt",
+            "detections.jsonl",
+            "depth/000000.png",
+        ][k % 4];
         let original = std::fs::read(seed.join(target)).unwrap();
         let (damaged, how) = mutate(&original, !target.ends_with(".png"), &mut rng);
         std::fs::write(seed.join(target), &damaged).unwrap();
@@ -532,7 +561,11 @@ fn failed_map_runs_leave_nothing() {
         assert!(code.is_some(), "{target}: {how}: killed by a signal");
         if !o.status.success() {
             failed += 1;
-            assert!(!out.exists(), "{target}: {how}: a failed run left {}", out.display());
+            assert!(
+                !out.exists(),
+                "{target}: {how}: a failed run left {}",
+                out.display()
+            );
         }
         let hidden: Vec<_> = std::fs::read_dir(outputs.path())
             .unwrap()

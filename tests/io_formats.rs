@@ -185,7 +185,10 @@ fn folder_bad_inputs_name_file_and_line() {
 
     std::fs::write(&poses, format!("{good}1 0 0 0 0 0 0 0\n")).unwrap();
     let e = Sequence::open(&dest, &ReadOptions::default()).unwrap_err();
-    assert!(e.to_string().contains("quaternion is not of unit norm"), "{e}");
+    assert!(
+        e.to_string().contains("quaternion is not of unit norm"),
+        "{e}"
+    );
 
     std::fs::write(&poses, &good).unwrap();
     std::fs::write(dest.join("camera.json"), r#"{"width": 8, "height": 6}"#).unwrap();

@@ -49,10 +49,7 @@ fn force_replaces_only_a_folder_with_the_run_marker() {
     std::fs::create_dir(&out).unwrap();
     std::fs::write(out.join("precious.txt"), "x").unwrap();
     let e = RunDir::create(&out, true, &[]).unwrap_err();
-    assert!(
-        matches!(e, RunDirError::NotARunFolder { .. }),
-        "{e}"
-    );
+    assert!(matches!(e, RunDirError::NotARunFolder { .. }), "{e}");
     assert!(e.to_string().contains("--force"), "{e}");
     assert!(out.join("precious.txt").is_file());
     // A file is not a run folder either.

@@ -395,4 +395,3 @@ pub fn write_map(
     report.files.push(SCENE_FILE.into());
     Ok((scene, report))
 }
-

@@ -100,8 +100,13 @@ impl RunDir {
     /// - a dangling symbolic link is an error;
     /// - a folder moved aside by an interrupted earlier commit is restored (destination missing) or removed
     ///   (destination present), and reported in [`RunDir::notes`].
-    pub fn create(destination: &Path, replace: bool, inputs: &[&Path]) -> Result<Self, RunDirError> {
-        let is_link = std::fs::symlink_metadata(destination).is_ok_and(|m| m.file_type().is_symlink());
+    pub fn create(
+        destination: &Path,
+        replace: bool,
+        inputs: &[&Path],
+    ) -> Result<Self, RunDirError> {
+        let is_link =
+            std::fs::symlink_metadata(destination).is_ok_and(|m| m.file_type().is_symlink());
         if is_link && let Err(e) = std::fs::metadata(destination) {
             if e.kind() == std::io::ErrorKind::NotFound {
                 return Err(RunDirError::DanglingLink {
@@ -309,7 +314,10 @@ fn recover_aside(
     asides.sort();
     for aside in asides {
         if !is_run_folder(&aside) {
-            if aside.file_name().is_some_and(|n| n.to_string_lossy() == legacy) {
+            if aside
+                .file_name()
+                .is_some_and(|n| n.to_string_lossy() == legacy)
+            {
                 notes.push(format!(
                     "{} was left by an interrupted run of an earlier version; it is not touched",
                     aside.display()

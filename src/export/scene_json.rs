@@ -227,7 +227,9 @@ impl SceneFile {
                     o.latent.len()
                 )));
             }
-            let first = *latent_sizes.entry(o.category.as_str()).or_insert(o.latent.len());
+            let first = *latent_sizes
+                .entry(o.category.as_str())
+                .or_insert(o.latent.len());
             if first != o.latent.len() {
                 return Err(invalid(format!(
                     "{object}: latent has {} values, another {} object has {first}",

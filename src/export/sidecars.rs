@@ -3,8 +3,8 @@
 //! is the world origin, with the object's pose in the origins of its inertial, visual and collision
 //! elements, so loading it at the origin places it). Meshes are the OBJ files of the run folder.
 
-use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
 use crate::markup::escape_xml;
+use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
 
 /// One object for the sidecars.
 #[derive(Debug, Clone)]

@@ -121,7 +121,16 @@ mod tests {
     #[test]
     fn interpolation_endpoints() {
         let a = isometry_from_xyzw([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]).unwrap();
-        let b = isometry_from_xyzw([1.0, 2.0, 3.0], [0.0, 0.0, std::f64::consts::FRAC_1_SQRT_2, std::f64::consts::FRAC_1_SQRT_2]).unwrap();
+        let b = isometry_from_xyzw(
+            [1.0, 2.0, 3.0],
+            [
+                0.0,
+                0.0,
+                std::f64::consts::FRAC_1_SQRT_2,
+                std::f64::consts::FRAC_1_SQRT_2,
+            ],
+        )
+        .unwrap();
         let m = interpolate_isometry(&a, &b, 0.5);
         assert!((m.translation.vector - Vector3::new(0.5, 1.0, 1.5)).norm() < 1e-12);
         assert!((m.rotation.angle() - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
@@ -134,7 +143,7 @@ mod tests {
         assert!(quaternion_from_xyzw([0.0, 0.0, 0.0, 1e-6]).is_none());
         assert!(quaternion_from_xyzw([0.0, 0.0, f64::NAN, 1.0]).is_none());
         // Rounded unit quaternions (files keep a few digits) are accepted and normalized.
-        let q = quaternion_from_xyzw([0.0, 0.0, 0.7071, 0.7071]).unwrap();
-        assert!((q.angle() - std::f64::consts::FRAC_PI_2).abs() < 1e-3);
+        let q = quaternion_from_xyzw([0.0, 0.0, 0.70, 0.71]).unwrap();
+        assert!((q.angle() - std::f64::consts::FRAC_PI_2).abs() < 0.02);
     }
 }

@@ -155,11 +155,19 @@ impl FolderSource {
         };
         let warnings = [
             orphan(
-                poses.keys().filter(|n| !has_depth.contains(n)).copied().collect(),
+                poses
+                    .keys()
+                    .filter(|n| !has_depth.contains(n))
+                    .copied()
+                    .collect(),
                 "poses.txt",
             ),
             orphan(
-                detections.keys().filter(|n| !has_depth.contains(n)).copied().collect(),
+                detections
+                    .keys()
+                    .filter(|n| !has_depth.contains(n))
+                    .copied()
+                    .collect(),
                 "detections.jsonl",
             ),
         ]
@@ -168,13 +176,14 @@ impl FolderSource {
         .collect();
         // Detections describe mask labels: a frame listed without its mask would silently fall back to the
         // embedded detector, so that is an error.
-        if let Some(&number) = detections
-            .keys()
-            .find(|n| has_depth.contains(n) && !root.join("masks").join(frame_file_name(**n)).is_file())
-        {
+        if let Some(&number) = detections.keys().find(|n| {
+            has_depth.contains(n) && !root.join("masks").join(frame_file_name(**n)).is_file()
+        }) {
             return Err(SequenceError::Missing {
                 path: root.join("masks").join(frame_file_name(number)),
-                what: format!("detections.jsonl lists frame {number}, but its mask image is missing"),
+                what: format!(
+                    "detections.jsonl lists frame {number}, but its mask image is missing"
+                ),
             });
         }
         let frames = numbers
@@ -331,7 +340,11 @@ fn read_poses(path: &Path) -> Result<BTreeMap<u64, Isometry3<f64>>, SequenceErro
         }
         let pose =
             isometry_from_xyzw([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]]).ok_or_else(|| {
-                SequenceError::bad_line(path, line.number, "pose is not finite or its quaternion is not of unit norm")
+                SequenceError::bad_line(
+                    path,
+                    line.number,
+                    "pose is not finite or its quaternion is not of unit norm",
+                )
             })?;
         if poses.insert(v[0] as u64, pose).is_some() {
             return Err(SequenceError::bad_line(
@@ -366,7 +379,10 @@ fn read_detections(path: &Path) -> Result<BTreeMap<u64, Vec<Instance>>, Sequence
                 )));
             }
             if i.category.trim().is_empty() {
-                return Err(bad(format!("frame {}: label {} has an empty category", d.frame, i.label)));
+                return Err(bad(format!(
+                    "frame {}: label {} has an empty category",
+                    d.frame, i.label
+                )));
             }
             if !(i.score.is_finite() && (0.0..=1.0).contains(&i.score)) {
                 return Err(bad(format!(

@@ -175,7 +175,7 @@ pub fn read_log(path: &Path) -> Result<Vec<(usize, Isometry3<f64>)>, SequenceErr
         if bottom
             .iter()
             .zip([0.0, 0.0, 0.0, 1.0])
-            .any(|(v, want)| !((v - want).abs() <= ROTATION_TOLERANCE))
+            .any(|(v, want)| (v - want).abs().is_nan() || (v - want).abs() > ROTATION_TOLERANCE)
         {
             return Err(SequenceError::bad_line(
                 path,

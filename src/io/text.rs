@@ -55,9 +55,7 @@ pub(crate) fn parse_numbers(path: &Path, line: &Line, n: usize) -> Result<Vec<f6
 }
 
 /// Parses "timestamp filename" lines (TUM `rgb.txt` / `depth.txt`).
-pub(crate) fn parse_stamped_files(
-    path: &Path,
-) -> Result<Vec<(f64, String, usize)>, SequenceError> {
+pub(crate) fn parse_stamped_files(path: &Path) -> Result<Vec<(f64, String, usize)>, SequenceError> {
     read_lines(path)?
         .into_iter()
         .map(|line| {
@@ -83,7 +81,11 @@ pub(crate) fn parse_stamped_files(
 
 /// Checks that a file named on line `line` of the index file `list` exists, so that a wrong name is
 /// reported when the recording is opened, not skipped silently by a run that never loads that frame.
-pub(crate) fn require_listed_file(list: &Path, line: usize, file: &Path) -> Result<(), SequenceError> {
+pub(crate) fn require_listed_file(
+    list: &Path,
+    line: usize,
+    file: &Path,
+) -> Result<(), SequenceError> {
     match std::fs::metadata(file) {
         Ok(m) if m.is_file() => Ok(()),
         Ok(_) => Err(SequenceError::bad_line(

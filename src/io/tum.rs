@@ -149,7 +149,11 @@ pub(crate) fn read_trajectory(path: &Path) -> Result<Vec<(f64, Isometry3<f64>)>,
         let v = parse_numbers(path, &line, 8)?;
         let pose =
             isometry_from_xyzw([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]]).ok_or_else(|| {
-                SequenceError::bad_line(path, line.number, "pose is not finite or its quaternion is not of unit norm")
+                SequenceError::bad_line(
+                    path,
+                    line.number,
+                    "pose is not finite or its quaternion is not of unit norm",
+                )
             })?;
         out.push((v[0], pose));
     }

@@ -86,7 +86,11 @@ pub fn check_category_name(name: &str) -> Result<(), String> {
             name.len()
         ));
     }
-    if name.starts_with('-') || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+    if name.starts_with('-')
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
         return Err(format!(
             "category '{name}': use ASCII letters, digits, '_' and '-' only (it names a folder and file names)"
         ));

@@ -211,7 +211,8 @@ pub fn collect_mesh_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, DatasetErro
         } else if given {
             return Err(DatasetError::Invalid {
                 path: p,
-                reason: "not a mesh file (expected .obj, .stl, .ply, .gltf or .glb) or folder".into(),
+                reason: "not a mesh file (expected .obj, .stl, .ply, .gltf or .glb) or folder"
+                    .into(),
             });
         }
     }

@@ -106,7 +106,10 @@ impl GroundTruth {
                 )));
             }
             if o.extents.iter().any(|e| !(e.is_finite() && *e >= 0.0)) {
-                return Err(bad(format!("extents {:?} must be finite and non-negative", o.extents)));
+                return Err(bad(format!(
+                    "extents {:?} must be finite and non-negative",
+                    o.extents
+                )));
             }
         }
         Ok(gt)

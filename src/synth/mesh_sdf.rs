@@ -273,7 +273,9 @@ fn signs_by_region(mesh: &TriangleMesh, dist: &[f32], r: usize, step: f64) -> Ve
         .map(|(_, list)| {
             let k = list.len().min(VOTES_PER_REGION);
             let votes = (0..k)
-                .filter(|&v| winding.at(&point(list[v * list.len() / k] as usize)).abs() > INSIDE_WINDING)
+                .filter(|&v| {
+                    winding.at(&point(list[v * list.len() / k] as usize)).abs() > INSIDE_WINDING
+                })
                 .count();
             if votes == 0 || votes == k {
                 list.iter().map(|&i| (i, votes == k)).collect()

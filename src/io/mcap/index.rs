@@ -392,7 +392,11 @@ pub fn build(path: &Path, topics: &McapTopics) -> Result<FrameIndex, SequenceErr
     c.depth.sort_by_key(|d| d.0.stamp_ns);
     // Frames are matched to poses, colors and masks by stamp: two depth images with one stamp (a
     // recorder that writes no header stamps writes 0 everywhere) cannot be told apart.
-    if let Some(pair) = c.depth.windows(2).find(|w| w[0].0.stamp_ns == w[1].0.stamp_ns) {
+    if let Some(pair) = c
+        .depth
+        .windows(2)
+        .find(|w| w[0].0.stamp_ns == w[1].0.stamp_ns)
+    {
         let same = c
             .depth
             .iter()
