@@ -4,7 +4,7 @@
     python3 benches/torch_decoder.py [--threads 2] [--checkpoint PATH]
 
 The SDFEst VAE is rebuilt here from SPEC §1.1-1.2 (same state-dict keys as sdfest.vae.sdf_vae.SDFVAE), loaded with
-the SPEC §3.6 deterministic weights (shared/reference/checkpoints/deterministic_vae.pt), and timed on:
+the SPEC §3.6 deterministic weights (tests/fixtures/reference/checkpoints/deterministic_vae.pt), and timed on:
   decoder/forward                   one latent (SPEC §3.6 z), no grad
   decoder/forward_backward_latent   one latent, gradient of sum(sdf * g) w.r.t. the latent only
   vae/train_step_b16                batch 16: encode, reparameterize (fixed eps), decode,
@@ -22,7 +22,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-DEFAULT_CKPT = os.path.join(HERE, "..", "..", "shared", "reference", "checkpoints", "deterministic_vae.pt")
+DEFAULT_CKPT = os.path.join(HERE, "..", "tests", "fixtures", "reference", "checkpoints", "deterministic_vae.pt")
 Z = [-0.4, -0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3]
 BATCH = 16
 

@@ -230,7 +230,7 @@ fn init_network_fine_tunes_from_an_original_checkpoint() {
         ])
         .arg(concat!(
             env!("CARGO_MANIFEST_DIR"),
-            "/../shared/reference/checkpoints/deterministic_init.pt"
+            "/tests/fixtures/reference/checkpoints/deterministic_init.pt"
         ))
         .arg("--models")
         .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/models"))

@@ -18,11 +18,11 @@ use sdfest::mesh::TriangleMesh;
 
 const GT_PATH: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../shared/reference/metric_test_gt.txt"
+    "/tests/fixtures/reference/metric_test_gt.txt"
 );
 const REC_PATH: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../shared/reference/metric_test_rec.txt"
+    "/tests/fixtures/reference/metric_test_rec.txt"
 );
 const TOL: f64 = 1e-9;
 

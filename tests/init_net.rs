@@ -229,7 +229,7 @@ fn state_dict_round_trip_and_bad_input() {
 fn original_pytorch_checkpoint_loads() {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../shared/reference/checkpoints/deterministic_init.pt"
+        "/tests/fixtures/reference/checkpoints/deterministic_init.pt"
     );
     let dict = sdfest::shape::checkpoint::read_pytorch_state_dict(path).unwrap();
     let config = InitNetConfig::default();

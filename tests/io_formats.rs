@@ -1,4 +1,4 @@
-//! Readers and writers of the folder, TUM RGB-D, Redwood and single-pair formats, on the shared real samples
+//! Readers and writers of the folder, TUM RGB-D, Redwood and single-pair formats, on the real samples shipped under `sequences/`
 //! and on small generated sequences, including bad input.
 
 use std::path::{Path, PathBuf};
@@ -11,9 +11,10 @@ use sdfest::io::{
     Sequence, SequenceError, SequenceFormat,
 };
 
-fn shared(rel: &str) -> PathBuf {
+/// One of the real samples shipped under `sequences/` (see `sequences/README.md` for their origin).
+fn sample(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data")
+        .join("sequences")
         .join(rel)
 }
 
@@ -247,7 +248,7 @@ fn unknown_layouts_and_missing_paths_are_errors() {
 
 #[test]
 fn redwood_livingroom_sample() {
-    let root = shared("livingroom_5frames");
+    let root = sample("livingroom_5frames");
     let seq = Sequence::open(&root, &ReadOptions::default()).unwrap();
     assert_eq!(seq.info().format, SequenceFormat::Redwood);
     assert_eq!(seq.len(), 5);
@@ -273,7 +274,7 @@ fn redwood_livingroom_sample() {
 
 #[test]
 fn single_tum_desk_frame() {
-    let root = shared("tum_desk_frame");
+    let root = sample("tum_desk_frame");
     let seq = Sequence::open(&root, &ReadOptions::default()).unwrap();
     assert_eq!(seq.info().format, SequenceFormat::SinglePair);
     let f = seq.frame(0).unwrap();

@@ -9,7 +9,7 @@ use sdfest::shape::SdfGrid;
 
 const REFERENCE_HITS: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../shared/reference/render_test_depth_hits.txt"
+    "/tests/fixtures/reference/render_test_depth_hits.txt"
 );
 
 /// SPEC §4.3 test SDF: union of two spheres on `linspace(-1, 1, 64)³`.

@@ -12,7 +12,7 @@ use sdfest::shape::{
 
 const DETERMINISTIC_VAE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../shared/reference/checkpoints/deterministic_vae.pt"
+    "/tests/fixtures/reference/checkpoints/deterministic_vae.pt"
 );
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures");
 
