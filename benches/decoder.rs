@@ -1,6 +1,6 @@
 //! Decoder timings (criterion): the burn-flex reference and the hand-written [`FastDecoder`], plus a batch-16
 //! VAE training step on burn autodiff. `cargo bench --bench decoder`; the PyTorch baseline for the same
-//! work is `benches/torch_decoder.py`. Weights: the SPEC §3.6 deterministic VAE; latent: the SPEC §3.6 z.
+//! work is `benches/torch_decoder.py`. Weights: the method §3.6 deterministic VAE; latent: the method §3.6 z.
 
 use std::time::Duration;
 
@@ -13,7 +13,7 @@ use sdfest::shape::{ConvKernel, FastDecoder, SdfDecoder, SdfGrid, SdfVae, VaeCon
 
 const Z: [f32; 8] = [-0.4, -0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3];
 const BATCH: usize = 16;
-/// SPEC §1.3 loss weights and threshold.
+/// method §1.3 loss weights and threshold.
 const L2_SMALL_WEIGHT: f32 = 10.0;
 const KLD_WEIGHT: f32 = 3.0;
 const SMALL_THRESHOLD: f32 = 0.1;

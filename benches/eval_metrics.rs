@@ -1,5 +1,5 @@
 //! Evaluation timings (criterion): surface sampling, all point metrics and the diameter at the multi-view
-//! evaluation size (20k × 20k points, SPEC §8). `cargo bench --bench eval_metrics`.
+//! evaluation size (20k × 20k points, method §8). `cargo bench --bench eval_metrics`.
 
 use std::hint::black_box;
 

@@ -1,4 +1,4 @@
-//! One full optimization iteration of SPEC §5.2 (decode + latent VJP + render + depth and SDF losses +
+//! One full optimization iteration of method §5.2 (decode + latent VJP + render + depth and SDF losses +
 //! backward + Adam) for 1 and 10 views: 640×480, a mug-sized object (scale 0.07 m) at 0.5 m, with the mug
 //! VAE of this repository. `cargo bench --bench fit`
 use std::path::Path;

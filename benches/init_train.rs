@@ -1,6 +1,6 @@
-//! Initialization-network training-step timings (criterion): forward (training batch norm), the SPEC §3.5
+//! Initialization-network training-step timings (criterion): forward (training batch norm), the method §3.5
 //! loss and the gradients of every weight for one batch, by the hand-written passes ([`FastInitNet`]) and
-//! by burn autodiff (burn-flex) on the same weights and points; plus drawing one batch of SPEC §3.4
+//! by burn autodiff (burn-flex) on the same weights and points; plus drawing one batch of method §3.4
 //! synthetic views from the shipped mug VAE. `cargo bench --bench init_train`.
 //!
 //! Configurations: the widths the shipped models train with (backbone 64,64,64,64,512, head 256,128,128,

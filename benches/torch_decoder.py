@@ -3,12 +3,12 @@
     pip install torch            # the CPU wheel from PyPI is enough
     python3 benches/torch_decoder.py [--threads 2] [--checkpoint PATH]
 
-The SDFEst VAE is rebuilt here from SPEC §1.1-1.2 (same state-dict keys as sdfest.vae.sdf_vae.SDFVAE), loaded with
-the SPEC §3.6 deterministic weights (tests/fixtures/reference/checkpoints/deterministic_vae.pt), and timed on:
-  decoder/forward                   one latent (SPEC §3.6 z), no grad
+The SDFEst VAE is rebuilt here from method §1.1-1.2 (same state-dict keys as sdfest.vae.sdf_vae.SDFVAE), loaded with
+the method §3.6 deterministic weights (tests/fixtures/reference/checkpoints/deterministic_vae.pt), and timed on:
+  decoder/forward                   one latent (method §3.6 z), no grad
   decoder/forward_backward_latent   one latent, gradient of sum(sdf * g) w.r.t. the latent only
   vae/train_step_b16                batch 16: encode, reparameterize (fixed eps), decode,
-                                    10*L2_small + L2_large + 3*KLD (SPEC §1.3, no point-cloud term), Adam step
+                                    10*L2_small + L2_large + 3*KLD (method §1.3, no point-cloud term), Adam step
 Each figure is the median of the timed runs after warm-up, in ms.
 """
 
@@ -113,7 +113,7 @@ def main():
 
     with torch.no_grad():
         sdf = dec(z)
-    print(f"check: sdf[10,20,30] = {sdf[0, 0, 10, 20, 30].item():.7f} (SPEC float32 3.2452383), sum = {sdf.sum().item():.2f}")
+    print(f"check: sdf[10,20,30] = {sdf[0, 0, 10, 20, 30].item():.7f} (reference float32 3.2452383), sum = {sdf.sum().item():.2f}")
 
     def forward():
         with torch.no_grad():

@@ -1,10 +1,10 @@
-//! VAE training-step timings (criterion): the SPEC §1.3 loss of a batch of 16 and its gradients with respect
+//! VAE training-step timings (criterion): the method §1.3 loss of a batch of 16 and its gradients with respect
 //! to every weight, by [`FastVae`] (each conv kernel) and by burn autodiff (burn-flex) on the same batch.
 //! `cargo bench --bench vae_train`. No optimizer step is timed (the trainer's Adam is the same for both).
 //!
-//! Weights: the SPEC §3.6 deterministic VAE, and (fast only) a PyTorch-default-like random init. Batch:
+//! Weights: the method §3.6 deterministic VAE, and (fast only) a PyTorch-default-like random init. Batch:
 //! 16 ellipsoid SDFs of different sizes and centres, fixed noise, 2500 surface points each (about what
-//! the SPEC §1.3 render gives).
+//! the method §1.3 render gives).
 
 use std::time::Duration;
 

@@ -116,24 +116,24 @@ def main(category):
                f"{1e3 * mean('scale') ** 0.5:.1f} mm, orientation cross-entropy {mean('orientation'):.3f} "
                f"(uniform: ln 576 = 6.356).")
     out.append("- Log: `init_training/log.jsonl`; checkpoint (weights, Adam state, settings): `init_training/checkpoint/`.")
-    out += ["", "What differs from the original (SPEC §3) and why:", ""]
+    out += ["", "What differs from the original (method §3) and why:", ""]
     out.append(f"- Widths {net['backbone']} / {net['head']} instead of [128,128,128,128,1024] / [512,256,128], and "
                f"{cfg['max_points']} instead of 2500 points per set: a step of the SDFEst network on 2500 points took "
                "~9 s on burn autodiff here; these widths and 256 points take 0.13 s with the hand-written passes "
                "(BENCHMARKS.md). At inference 8 random subsets of that size are run as one batch and their outputs "
                "averaged (`sdfest::init::network_init::predict_subsets`; the held-out figures below use the same).")
     if cfg.get("clean_iterations", 0) >= state["iteration"]:
-        out.append("- Views without the SPEC §3.4 mask noise, outlier depth and blur (clean masked renders): "
+        out.append("- Views without the method §3.4 mask noise, outlier depth and blur (clean masked renders): "
                    "with them from the start the orientation cross-entropy stayed at chance for 3,500 "
                    "iterations (`init_spec_augmentation_log.jsonl`), and switching to them after clean "
                    "training destroyed what was learned (models/README.md)." + NOTES.get(category, ""))
     else:
         out.append(f"- Curriculum: the first {cfg.get('clean_iterations', 0)} iterations on clean views, the rest "
-                   "with the SPEC §3.4 augmentation." + NOTES.get(category, ""))
-    out.append("- Horizontal image position drawn from U(−320, 320) px, not the original's U(−320, 240) (SPEC §3.4 bug); "
+                   "with the method §3.4 augmentation." + NOTES.get(category, ""))
+    out.append("- Horizontal image position drawn from U(−320, 320) px, not the original's U(−320, 240) (method §3.4 bug); "
                "views with fewer than 50 points redrawn.")
     out.append("- 500,000 iterations in the original (GPU); the iteration count here is what 2 cores allowed.")
-    for name, title in [("init_quality.json", "SPEC §3.4 views (mask noise, outliers, blur)"),
+    for name, title in [("init_quality.json", "method §3.4 views (mask noise, outliers, blur)"),
                         ("init_quality_clean.json", "clean views (no augmentation)")]:
         p = root / name
         if not p.is_file():

@@ -37,8 +37,8 @@ enum Command {
     Map(MapArgs),
     /// Evaluate: compare a map (scene.json or its run folder) with a ground truth (groundtruth.json or a
     /// synthetic sequence folder), writing metrics.json and metrics.md; or run a protocol (`--protocol
-    /// multiview`: SPEC §8 on held-out shapes, the paper's Table IV; `--protocol sequence`: map + eval over
-    /// synthetic tabletop sequences), with the ablations of SPEC §5.5.
+    /// multiview`: method §8 on held-out shapes, the paper's Table IV; `--protocol sequence`: map + eval over
+    /// synthetic tabletop sequences), with the ablations of method §5.5.
     Eval(EvalArgs),
     /// Generate synthetic data: procedural shape datasets, tabletop scenes and sequences.
     #[command(subcommand)]
@@ -69,7 +69,7 @@ enum Command {
 
 #[derive(Subcommand)]
 enum TrainCommand {
-    /// Train (or fine-tune, or resume) the initialization network of a category (SPEC §3.4–3.5) on synthetic
+    /// Train (or fine-tune, or resume) the initialization network of a category (method §3.4–3.5) on synthetic
     /// views drawn on the fly from its VAE. Ends with the held-out figures (`eval-init`).
     Init {
         /// Category name: MODELS/CATEGORY must hold its VAE.
@@ -137,7 +137,7 @@ enum TrainCommand {
         /// Seed of the held-out stream.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Views without mask noise, outliers and blur (the SPEC §3.4 augmentation is on by default).
+        /// Views without mask noise, outliers and blur (the method §3.4 augmentation is on by default).
         #[arg(long)]
         clean: bool,
         /// Random point subsets per view whose outputs are averaged (mapping uses 8; 1 = one subset).
@@ -166,7 +166,7 @@ enum TrainCommand {
         #[arg(long, default_value_t = 30)]
         shapes: usize,
     },
-    /// Train (or fine-tune, or resume) the SDF VAE of a category (SPEC §1.3).
+    /// Train (or fine-tune, or resume) the SDF VAE of a category (method §1.3).
     Vae {
         /// Category name; the model goes to MODELS/CATEGORY/.
         #[arg(long)]
@@ -209,10 +209,10 @@ enum TrainCommand {
         /// Training shapes to generate when the dataset is absent.
         #[arg(long, default_value_t = 300)]
         shapes: usize,
-        /// KL-divergence weight after the warm-up (SPEC §1.3: 3).
+        /// KL-divergence weight after the warm-up (method §1.3: 3).
         #[arg(long, default_value_t = 3.0)]
         kld_weight: f32,
-        /// Iterations with KL weight 0 before it steps to `--kld-weight` (SPEC §1.3: 1000).
+        /// Iterations with KL weight 0 before it steps to `--kld-weight` (method §1.3: 1000).
         #[arg(long, default_value_t = 1000)]
         kld_warm_up: u64,
     },
@@ -268,7 +268,7 @@ enum SynthCommand {
         /// Unconstrained object orientations instead of resting upright.
         #[arg(long)]
         unconstrained: bool,
-        /// Add SPEC §3.4-like boundary noise to the masks.
+        /// Add method §3.4-like boundary noise to the masks.
         #[arg(long)]
         mask_noise: bool,
         /// Exact depth (no noise model).
@@ -290,7 +290,7 @@ enum SynthCommand {
         #[arg(long)]
         intrinsics: Option<String>,
     },
-    /// The single-object multi-view protocol of SPEC §8: held-out shapes at the origin, 1–3 views each from
+    /// The single-object multi-view protocol of method §8: held-out shapes at the origin, 1–3 views each from
     /// uniform random directions at 0.30 m (640×480, fx = fy = 320), exact depth and masks; one folder
     /// sequence with groundtruth.json per shape and view count.
     Multiview {
@@ -303,7 +303,7 @@ enum SynthCommand {
         /// View counts, comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
         views: Vec<usize>,
-        /// Seed of the view directions (one stream over all shapes and view counts, as SPEC §8).
+        /// Seed of the view directions (one stream over all shapes and view counts, as method §8).
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Output folder (must not exist): OUT/<shape>_<views>v/.
@@ -365,7 +365,7 @@ struct EvalArgs {
     /// Frames per sequence of the sequence protocol.
     #[arg(long, default_value_t = 20)]
     frames: usize,
-    /// Ablation (SPEC §5.5): standard, best_view, depth_only, sdf_only, init_only, no_shape_opt,
+    /// Ablation (method §5.5): standard, best_view, depth_only, sdf_only, init_only, no_shape_opt,
     /// mean_shape, or all.
     #[arg(long, default_value = "standard")]
     ablation: String,
@@ -629,7 +629,7 @@ struct MapArgs {
     /// No upright prior, not even for objects found by the embedded detector.
     #[arg(long)]
     no_upright: bool,
-    /// Iterations of the joint optimization (SPEC §5.2 default 50).
+    /// Iterations of the joint optimization (method §5.2 default 50).
     #[arg(long, default_value_t = sdfest::fit::optimize::FitSettings::default().iterations)]
     iterations: usize,
     /// Orientation hypotheses refined by a short fit per object (1 = the seed view's best cell only).
@@ -638,7 +638,7 @@ struct MapArgs {
     /// Use every N-th frame.
     #[arg(long, default_value_t = 1)]
     stride: usize,
-    /// Depth beyond this is ignored by the detector, the association and the fit, metres (SPEC §5.2: 2).
+    /// Depth beyond this is ignored by the detector, the association and the fit, metres (method §5.2: 2).
     #[arg(long, default_value_t = 2.0)]
     far_field: f64,
     /// Keep the latent at the mean shape (no shape optimization).
@@ -1297,7 +1297,7 @@ fn run(cli: Cli) -> Result<()> {
                     let e = hi - lo;
                     let gt = sdfest::synth::groundtruth::GroundTruth {
                         version: sdfest::synth::groundtruth::GROUNDTRUTH_VERSION,
-                        world_frame: "the object frame (identity pose at the origin), SPEC §8"
+                        world_frame: "the object frame (identity pose at the origin), method §8"
                             .into(),
                         support_plane: None,
                         objects: vec![sdfest::synth::groundtruth::GroundTruthObject {
@@ -1313,7 +1313,7 @@ fn run(cli: Cli) -> Result<()> {
                             shape_seed: 0,
                             shape_index: index,
                         }],
-                        generator: serde_json::json!({"protocol": "SPEC §8", "views": n, "seed": seed}),
+                        generator: serde_json::json!({"protocol": "method §8", "views": n, "seed": seed}),
                     };
                     let mesh_dir = writer.staging_dir().join("meshes");
                     std::fs::create_dir_all(&mesh_dir)?;

@@ -1,4 +1,4 @@
-//! Pose and shape metrics against the cpas-toolbox test vectors of SPEC §7, surface sampling, correctness
+//! Pose and shape metrics against the cpas-toolbox test vectors of method §7, surface sampling, correctness
 //! thresholds and aggregation.
 
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
@@ -323,12 +323,12 @@ fn spec_vectors_orientation() {
         );
         close(deg(SymmetryAxis::X, angle), 40.0, TOL, "about x");
     }
-    // The SPEC rounds the z case to 4 decimals; the exact value is the angle between e_z and Ry(40°)Rx(3°)e_z.
+    // The reference rounds the z case to 4 decimals; the exact value is the angle between e_z and Ry(40°)Rx(3°)e_z.
     let ez = (UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 40f64.to_radians())
         * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 3f64.to_radians()))
         * Vector3::z();
     let exact_z = ez.z.acos().to_degrees();
-    close(exact_z, 40.0935, 1e-4, "about z (SPEC rounding)");
+    close(exact_z, 40.0935, 1e-4, "about z (reference rounding)");
     close(
         deg(SymmetryAxis::Z, AxisAngle::Robust),
         exact_z,

@@ -1,5 +1,5 @@
 //! The evaluation protocols at a tiny size (the full-size runs are documented in the README): the
-//! multi-view protocol of SPEC §8 and map-then-evaluate over a synthetic sequence, with the mug model.
+//! multi-view protocol of method §8 and map-then-evaluate over a synthetic sequence, with the mug model.
 
 use std::path::Path;
 
@@ -41,7 +41,7 @@ fn multiview_protocol_runs_and_more_views_do_not_hurt() {
     }
     // The paper's numbers are printed beside ours for mugs.
     assert!(multiview_markdown("mug", &rows).contains("paper"));
-    // Init only is worse than the optimized result (SPEC §5.5 ablation).
+    // Init only is worse than the optimized result (method §5.5 ablation).
     let init_only = multiview(
         "mug",
         2,

@@ -1,4 +1,4 @@
-//! The fast VAE training step (`FastVae`) against burn autodiff on the same SPEC §1.3 loss, against an
+//! The fast VAE training step (`FastVae`) against burn autodiff on the same method §1.3 loss, against an
 //! independent f64 reference (loss terms and central finite differences), and on bad input.
 
 use burn::prelude::Device;
@@ -250,7 +250,7 @@ fn gradients_match_burn_autodiff_random_weights() {
 #[test]
 fn gradients_match_burn_autodiff_spec_weights_warm_up() {
     let dict = deterministic_state_dict(&VaeConfig::default()).unwrap();
-    check_against_burn(&dict, &batch(2, 12), 0.0, "SPEC weights");
+    check_against_burn(&dict, &batch(2, 12), 0.0, "deterministic weights");
 }
 
 // ---------------------------------------------------------------------------------------------------------
@@ -385,7 +385,7 @@ impl Ref {
                 large += e * e;
             }
         }
-        // L_pc with the SPEC §5.3 convention, written out.
+        // L_pc with the method §5.3 convention, written out.
         let mut pc = 0.0;
         for p in &s.points {
             let mut base = [0usize; 3];
@@ -515,7 +515,7 @@ fn gradients_match_f64_finite_differences() {
 }
 
 // ---------------------------------------------------------------------------------------------------------
-// Forward against SPEC, round trip, bad input.
+// Forward against the reference, round trip, bad input.
 
 #[test]
 fn encoder_and_decoder_match_spec_vectors() {
@@ -542,7 +542,7 @@ fn encoder_and_decoder_match_spec_vectors() {
         -0.80615117,
         -0.42629993,
     ];
-    // f32 sums of 5488 large features (the SPEC weights are ±0.3): a few 1e-5 from the f64 values.
+    // f32 sums of 5488 large features (the reference weights are ±0.3): a few 1e-5 from the f64 values.
     for kernel in KERNELS {
         let (m, lv) = vae.clone().with_kernel(kernel).encode(&sphere).unwrap();
         for i in 0..8 {

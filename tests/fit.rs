@@ -1,4 +1,4 @@
-//! Joint multi-view fit (SPEC §5.2) on views rendered from the decoder's own shape: from a perturbed start,
+//! Joint multi-view fit (method §5.2) on views rendered from the decoder's own shape: from a perturbed start,
 //! the optimization must reduce the loss and move the pose and scale toward the truth.
 
 use std::path::Path;

@@ -1,4 +1,4 @@
-//! The initialization network (SPEC §3): the §3.6 conformance vectors for both implementations (burn module
+//! The initialization network (method §3): the §3.6 conformance vectors for both implementations (burn module
 //! and the hand-written training passes), the parameter count, and the hand-written backward pass against
 //! burn autodiff.
 
@@ -224,7 +224,7 @@ fn state_dict_round_trip_and_bad_input() {
 }
 
 /// The original SDFEst init checkpoint format (`torch.save(SDFPoseNet.state_dict())`, with
-/// `num_batches_tracked` int64 entries) loads into the hand-written network and reproduces SPEC §3.6.
+/// `num_batches_tracked` int64 entries) loads into the hand-written network and reproduces method §3.6.
 #[test]
 fn original_pytorch_checkpoint_loads() {
     let path = concat!(

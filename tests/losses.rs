@@ -1,4 +1,4 @@
-//! The fitting losses (SPEC §5.2–5.3), their gradients (finite differences) and the multi-view chain rule.
+//! The fitting losses (method §5.2–5.3), their gradients (finite differences) and the multi-view chain rule.
 
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3, Vector4};
 use rand::{Rng, SeedableRng};
@@ -12,7 +12,7 @@ use sdfest::io::DepthImage;
 use sdfest::render::{PoseGradient, Rendering, render_depth};
 use sdfest::shape::SdfGrid;
 
-/// The SPEC §4.3 test SDF (two spheres).
+/// The method §4.3 test SDF (two spheres).
 fn spec_sdf() -> SdfGrid {
     SdfGrid::from_fn(64, |p| {
         let a = (p - Point3::new(0.2, 0.0, 0.0)).norm() - 0.4;

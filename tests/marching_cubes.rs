@@ -1,4 +1,4 @@
-//! Marching cubes (SPEC §5.4) on analytic SDFs: measures, watertightness, orientation, topology.
+//! Marching cubes (method §5.4) on analytic SDFs: measures, watertightness, orientation, topology.
 
 use std::f64::consts::PI;
 

@@ -1,4 +1,4 @@
-//! Mesh → SDF against closed-form SDFs, on open meshes, and the SPEC §1.4 normalization.
+//! Mesh → SDF against closed-form SDFs, on open meshes, and the method §1.4 normalization.
 
 use std::f64::consts::PI;
 

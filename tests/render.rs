@@ -1,4 +1,4 @@
-//! The renderer against the SPEC §4.3 vectors, plus finite-difference checks of its gradients.
+//! The renderer against the method §4.3 vectors, plus finite-difference checks of its gradients.
 
 use std::collections::HashMap;
 
@@ -12,7 +12,7 @@ const REFERENCE_HITS: &str = concat!(
     "/tests/fixtures/reference/render_test_depth_hits.txt"
 );
 
-/// SPEC §4.3 test SDF: union of two spheres on `linspace(-1, 1, 64)³`.
+/// method §4.3 test SDF: union of two spheres on `linspace(-1, 1, 64)³`.
 fn spec_sdf() -> SdfGrid {
     SdfGrid::from_fn(64, |p| {
         let a = (p - Point3::new(0.2, 0.0, 0.0)).norm() - 0.4;
@@ -21,23 +21,23 @@ fn spec_sdf() -> SdfGrid {
     })
 }
 
-/// SPEC §4.3 orientation in the OpenGL camera frame.
+/// method §4.3 orientation in the OpenGL camera frame.
 fn spec_q_gl() -> UnitQuaternion<f64> {
     UnitQuaternion::from_quaternion(Quaternion::new(0.9, 0.1, 0.2, 0.3))
 }
 
-/// SPEC §4.3 pose (OpenGL: q = normalize(0.1,0.2,0.3,0.9), p = (0.02,−0.01,−0.6), inv_scale 10) in OpenCV.
+/// method §4.3 pose (OpenGL: q = normalize(0.1,0.2,0.3,0.9), p = (0.02,−0.01,−0.6), inv_scale 10) in OpenCV.
 fn spec_pose() -> Similarity {
     let gl = Isometry3::from_parts(Translation3::new(0.02, -0.01, -0.6), spec_q_gl());
     Similarity::new(opengl::flip_pose(&gl), 1.0 / 10.0)
 }
 
-/// SPEC 640×480 camera, fx = fy = 320, cx = 320, cy = 240 with pixel centre 0.5.
+/// The reference 640×480 camera (method §4.3), fx = fy = 320, cx = 320, cy = 240 with pixel centre 0.5.
 fn spec_camera() -> PinholeCamera {
     PinholeCamera::new(640, 480, 320.0, 320.0, 319.5, 239.5)
 }
 
-const SPEC_THRESHOLD: f64 = 0.005;
+const REFERENCE_THRESHOLD: f64 = 0.005;
 
 /// `(row, col) -> depth` of the reference image.
 fn reference_hits() -> HashMap<(u32, u32), f64> {
@@ -65,7 +65,7 @@ fn hit_map(rendering: &Rendering, width: u32) -> HashMap<(u32, u32), (f64, u32)>
 #[test]
 fn spec_depth_image_matches_reference() {
     let camera = spec_camera();
-    let rendering = render_depth(&spec_sdf(), &camera, &spec_pose(), SPEC_THRESHOLD).unwrap();
+    let rendering = render_depth(&spec_sdf(), &camera, &spec_pose(), REFERENCE_THRESHOLD).unwrap();
     let reference = reference_hits();
     let ours = hit_map(&rendering, camera.width);
     assert_eq!(reference.len(), 2297);
@@ -91,7 +91,7 @@ fn spec_depth_image_matches_reference() {
     assert_eq!((rows.clone().min(), rows.max()), (Some(216), Some(265)));
     let cols = rendering.hits().iter().map(|h| h.pixel % 640);
     assert_eq!((cols.clone().min(), cols.max()), (Some(297), Some(360)));
-    // Named pixels of SPEC §4.3 (row, col).
+    // Named pixels of method §4.3 (row, col).
     let named = [
         ((240, 320), 0.5464466305059935, Some(2)),
         ((250, 330), 0.55891957486316, Some(4)),
@@ -126,7 +126,7 @@ fn spec_gradients(options: RenderOptions) -> (Rendering, ObjectGradients) {
     let camera = spec_camera();
     let sdf = spec_sdf();
     let pose = spec_pose();
-    let rendering = render_depth(&sdf, &camera, &pose, SPEC_THRESHOLD).unwrap();
+    let rendering = render_depth(&sdf, &camera, &pose, REFERENCE_THRESHOLD).unwrap();
     let ones = vec![1.0; rendering.hits().len()];
     let grads = rendering
         .backward(&sdf, &camera, &pose, &ones, &options)
@@ -299,14 +299,14 @@ fn assert_fd(pairs: &[(String, f64, f64, f64)], tol: f64) {
     }
 }
 
-/// The backward pass is the exact derivative of the frozen-t one-step function (SPEC §4.2), for every pose
-/// parameter and for SDF voxels, on the SPEC scene and with uneven per-hit weights.
+/// The backward pass is the exact derivative of the frozen-t one-step function (method §4.2), for every pose
+/// parameter and for SDF voxels, on the reference scene and with uneven per-hit weights.
 #[test]
 fn backward_is_exact_derivative_of_the_frozen_step() {
     let camera = spec_camera();
     let sdf = spec_sdf();
     let pose = spec_pose();
-    let rendering = render_depth(&sdf, &camera, &pose, SPEC_THRESHOLD).unwrap();
+    let rendering = render_depth(&sdf, &camera, &pose, REFERENCE_THRESHOLD).unwrap();
     let w = uneven_weights(rendering.hits().len());
     let grads = rendering
         .backward(&sdf, &camera, &pose, &w, &RenderOptions::default())
@@ -408,8 +408,8 @@ fn bounding_box_clipping_is_exact() {
     let mut pose = spec_pose();
     pose.isometry.translation.vector.x -= 0.62;
     let wide = PinholeCamera::new(1280, 480, 320.0, 320.0, 319.5 + 640.0, 239.5);
-    let a = render_depth(&sdf, &narrow, &pose, SPEC_THRESHOLD).unwrap();
-    let b = render_depth(&sdf, &wide, &pose, SPEC_THRESHOLD).unwrap();
+    let a = render_depth(&sdf, &narrow, &pose, REFERENCE_THRESHOLD).unwrap();
+    let b = render_depth(&sdf, &wide, &pose, REFERENCE_THRESHOLD).unwrap();
     assert_eq!(a.traced.unwrap().u_min, 0);
     assert!(b.traced.unwrap().u_min > 0);
     let shared: Vec<_> = b
@@ -463,10 +463,10 @@ fn invisible_objects_trace_nothing() {
     let sdf = spec_sdf();
     let camera = spec_camera();
     let behind = Similarity::new(Isometry3::translation(0.0, 0.0, -1.0), 0.1);
-    let r = render_depth(&sdf, &camera, &behind, SPEC_THRESHOLD).unwrap();
+    let r = render_depth(&sdf, &camera, &behind, REFERENCE_THRESHOLD).unwrap();
     assert!(r.traced.is_none() && r.hits().is_empty());
     let aside = Similarity::new(Isometry3::translation(5.0, 0.0, 1.0), 0.1);
-    let r = render_depth(&sdf, &camera, &aside, SPEC_THRESHOLD).unwrap();
+    let r = render_depth(&sdf, &camera, &aside, REFERENCE_THRESHOLD).unwrap();
     assert!(r.traced.is_none() && r.hits().is_empty());
     assert!(r.depth.data.iter().all(|&d| d == 0.0));
 }
@@ -493,8 +493,8 @@ fn invalid_inputs_are_errors() {
     let sdf = spec_sdf();
     let camera = spec_camera();
     let pose = spec_pose();
-    assert!(render_depth(&sdf, &camera, &with_scale(&pose, 0.0), SPEC_THRESHOLD).is_err());
-    assert!(render_depth(&sdf, &camera, &with_scale(&pose, f64::NAN), SPEC_THRESHOLD).is_err());
+    assert!(render_depth(&sdf, &camera, &with_scale(&pose, 0.0), REFERENCE_THRESHOLD).is_err());
+    assert!(render_depth(&sdf, &camera, &with_scale(&pose, f64::NAN), REFERENCE_THRESHOLD).is_err());
     assert!(render_depth(&sdf, &camera, &pose, -1.0).is_err());
     assert!(
         render_depth(
@@ -506,8 +506,8 @@ fn invalid_inputs_are_errors() {
         .is_err()
     );
     let bad_camera = PinholeCamera::new(0, 480, 320.0, 320.0, 319.5, 239.5);
-    assert!(render_depth(&sdf, &bad_camera, &pose, SPEC_THRESHOLD).is_err());
-    let r = render_depth(&sdf, &camera, &pose, SPEC_THRESHOLD).unwrap();
+    assert!(render_depth(&sdf, &bad_camera, &pose, REFERENCE_THRESHOLD).is_err());
+    let r = render_depth(&sdf, &camera, &pose, REFERENCE_THRESHOLD).unwrap();
     let options = RenderOptions::default();
     assert!(
         r.backward(&sdf, &camera, &pose, &[1.0; 3], &options)
@@ -531,7 +531,7 @@ fn accumulate_backward_adds() {
     let sdf = spec_sdf();
     let camera = spec_camera();
     let pose = spec_pose();
-    let r = render_depth(&sdf, &camera, &pose, SPEC_THRESHOLD).unwrap();
+    let r = render_depth(&sdf, &camera, &pose, REFERENCE_THRESHOLD).unwrap();
     let ones = vec![1.0; r.hits().len()];
     let options = RenderOptions::default();
     let full = r.backward(&sdf, &camera, &pose, &ones, &options).unwrap();

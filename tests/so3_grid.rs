@@ -1,6 +1,6 @@
-//! SO(3) grid and HEALPix against the reference vectors of SPEC §2 and §10.
+//! SO(3) grid and HEALPix against the reference vectors of method §2 and §10.
 
-// The SPEC vectors are printed floats, some of which happen to be close to π/4 or π/8.
+// The reference vectors are printed floats, some of which happen to be close to π/4 or π/8.
 #![allow(clippy::approx_constant)]
 
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8, PI};
@@ -578,7 +578,7 @@ fn neighbours_cover_every_cell_boundary() {
 
 #[test]
 fn containing_cell_of_random_rotations() {
-    // SPEC §9.14: the containing cell is not always the one with the nearest centre. Away from the twisted
+    // method §9.14: the containing cell is not always the one with the nearest centre. Away from the twisted
     // south-pole cells the nearest centre is still the containing cell or a neighbour of it.
     let g = So3Grid::new(1).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);

@@ -1,5 +1,5 @@
 //! The synthetic world: scenes are deterministic, their ground truth reprojects onto the masks, the
-//! multi-view protocol places the camera as SPEC §8 says, and impossible scenes are clear errors.
+//! multi-view protocol places the camera as method §8 says, and impossible scenes are clear errors.
 
 use std::path::Path;
 

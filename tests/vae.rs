@@ -1,4 +1,4 @@
-//! The SDFEst VAE against SPEC §3.6: deterministic weights, PyTorch checkpoints, our own weight files,
+//! The SDFEst VAE against method §3.6: deterministic weights, PyTorch checkpoints, our own weight files,
 //! and the hand-written fast decoder against the burn reference.
 
 use burn::module::Module;
@@ -16,7 +16,7 @@ const DETERMINISTIC_VAE: &str = concat!(
 );
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures");
 
-/// SPEC §3.6 decoder input.
+/// method §3.6 decoder input.
 const Z: [f32; 8] = [-0.4, -0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3];
 
 fn device() -> Device {
@@ -27,7 +27,7 @@ fn close(a: f64, b: f64, rel: f64) -> bool {
     (a - b).abs() <= rel * b.abs().max(1.0)
 }
 
-/// SPEC §3.6 decoder vectors (float64 reference values; float32 tolerances).
+/// method §3.6 decoder vectors (float64 reference values; float32 tolerances).
 fn check_spec_decoder(grid: &SdfGrid) {
     let voxels = [
         ([0, 0, 0], 6.291334882656232),
@@ -39,7 +39,7 @@ fn check_spec_decoder(grid: &SdfGrid) {
     ];
     for ([x, y, z], v) in voxels {
         let got = grid.at(x, y, z) as f64;
-        assert!(close(got, v, 2e-6), "sdf[{x},{y},{z}] = {got}, SPEC {v}");
+        assert!(close(got, v, 2e-6), "sdf[{x},{y},{z}] = {got}, reference {v}");
     }
     let vals = grid.values();
     let sum: f64 = vals.iter().map(|&v| v as f64).sum();
@@ -115,7 +115,7 @@ fn deterministic_decoder_matches_spec() {
     check_spec_decoder(&grid);
 }
 
-/// SPEC §3.6 encoder input: the sphere SDF `|p| − 0.5` on `linspace(-1,1,64)³`.
+/// method §3.6 encoder input: the sphere SDF `|p| − 0.5` on `linspace(-1,1,64)³`.
 fn sphere() -> Tensor<5> {
     let g = SdfGrid::from_fn(64, |p| p.coords.norm() - 0.5);
     Tensor::from_data(
@@ -151,13 +151,13 @@ fn check_spec_encoder(vae: &SdfVae) {
     for i in 0..8 {
         assert!(
             (m[i] as f64 - means[i]).abs() < 2e-5,
-            "mean[{i}] = {}, SPEC {}",
+            "mean[{i}] = {}, reference {}",
             m[i],
             means[i]
         );
         assert!(
             (lv[i] as f64 - log_var[i]).abs() < 2e-5,
-            "log_var[{i}] = {}, SPEC {}",
+            "log_var[{i}] = {}, reference {}",
             lv[i],
             log_var[i]
         );
@@ -180,7 +180,7 @@ fn pytorch_checkpoint_reproduces_spec_vectors() {
 #[test]
 fn pytorch_checkpoint_equals_the_rust_weight_rule() {
     // Every parameter loaded through PytorchStore (with key remapping and Linear transposes) equals the
-    // SPEC §3.6 rule built in memory.
+    // method §3.6 rule built in memory.
     let config = VaeConfig::default();
     let loaded = load_pytorch_vae(DETERMINISTIC_VAE, &config, &device()).unwrap();
     let built = SdfVae::deterministic(&config, &device()).unwrap();

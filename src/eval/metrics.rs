@@ -1,4 +1,4 @@
-//! Point-set reconstruction metrics of cpas-toolbox (SPEC §7): accuracy, completeness, symmetric Chamfer
+//! Point-set reconstruction metrics of cpas-toolbox (method §7): accuracy, completeness, symmetric Chamfer
 //! distance, precision, recall and F-score at a distance threshold, and the diameter used to normalize them.
 //!
 //! All distances are Euclidean, in the units of the points (metres for posed object points). Both sets must

@@ -1,5 +1,5 @@
-//! Evaluation: the pose and shape metrics of the paper, as cpas-toolbox computes them (SPEC §7), and the
-//! surface sampling they need (SPEC §8).
+//! Evaluation: the pose and shape metrics of the paper, as cpas-toolbox computes them (method §7), and the
+//! surface sampling they need (method §8).
 //!
 //! - [`metrics`]: point-set accuracy, completeness, symmetric Chamfer distance, precision / recall / F-score
 //!   at a distance threshold, diameter normalization ([`PointMetrics`] computes them all at once).

@@ -1,5 +1,5 @@
 //! Precision-vs-threshold curves (the paper's per-category figure) as SVG: the fraction of ground-truth
-//! objects whose error is within each threshold of the SPEC §7 sweeps (position, orientation, F@1cm), one
+//! objects whose error is within each threshold of the method §7 sweeps (position, orientation, F@1cm), one
 //! line per category plus "all". Drawn directly as SVG (text needs no font rasterizer); a PNG needs a
 //! raster backend with fonts, which this build does not carry.
 

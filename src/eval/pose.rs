@@ -1,4 +1,4 @@
-//! Pose errors and the correctness criteria of cpas-toolbox (SPEC §7, `correct_thresh`).
+//! Pose errors and the correctness criteria of cpas-toolbox (method §7, `correct_thresh`).
 //!
 //! A prediction is correct under a set of [`Thresholds`] iff every threshold that is set holds: a position or
 //! orientation error *above* its threshold fails (so `error ≤ threshold` passes), and an F-score *below* its

@@ -1,5 +1,5 @@
-//! The evaluation protocols: the single-object multi-view experiment of SPEC §8 (the paper's Table IV) and
-//! map-then-evaluate over synthetic tabletop sequences, each with the ablations of SPEC §5.5 as settings.
+//! The evaluation protocols: the single-object multi-view experiment of method §8 (the paper's Table IV) and
+//! map-then-evaluate over synthetic tabletop sequences, each with the ablations of method §5.5 as settings.
 
 use nalgebra::Point3;
 use rand::SeedableRng;
@@ -13,12 +13,12 @@ use crate::shape::registry::ModelRegistry;
 use crate::synth::ShapeFamily;
 use crate::synth::dataset::{HELD_OUT_OFFSET, procedural_shape};
 
-/// Points sampled on each mesh in the multi-view protocol (SPEC §8: 20,000).
+/// Points sampled on each mesh in the multi-view protocol (method §8: 20,000).
 pub const MULTIVIEW_POINTS: usize = 20_000;
-/// Iso level of the estimated mesh in the multi-view protocol (SPEC §8: 0.01).
+/// Iso level of the estimated mesh in the multi-view protocol (method §8: 0.01).
 pub const MULTIVIEW_ISO: f64 = 0.01;
 
-/// The ablations of SPEC §5.5 (paper Table V), as changes to the pipeline settings.
+/// The ablations of method §5.5 (paper Table V), as changes to the pipeline settings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Ablation {
@@ -70,7 +70,7 @@ impl Ablation {
     }
 }
 
-/// The pipeline settings of the multi-view protocol (SPEC §8: first view, threshold 0.003, 30 iterations).
+/// The pipeline settings of the multi-view protocol (method §8: first view, threshold 0.003, 30 iterations).
 pub fn multiview_settings() -> MapSettings {
     let mut s = MapSettings {
         init_view: InitView::First,

@@ -1,8 +1,8 @@
 //! Uniform, area-weighted point sampling on triangle meshes (the role of Open3D `sample_points_uniformly` in
-//! cpas and in the multi-view evaluation, SPEC §7 and §8).
+//! cpas and in the multi-view evaluation, method §7 and §8).
 //!
 //! The RNG stream differs from Open3D's, so samples agree with the reference statistically, not point by
-//! point (SPEC §9 item 12).
+//! point (method §9 item 12).
 
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -13,9 +13,9 @@ use super::EvalError;
 use crate::mesh::TriangleMesh;
 use crate::synth::winding::WindingNumber;
 
-/// Points sampled per mesh in the multi-view evaluation (SPEC §8).
+/// Points sampled per mesh in the multi-view evaluation (method §8).
 pub const MULTIVIEW_SAMPLE_COUNT: usize = 20_000;
-/// Ground-truth points sampled per object in the cpas evaluation (`num_gt_points`, SPEC §7).
+/// Ground-truth points sampled per object in the cpas evaluation (`num_gt_points`, method §7).
 pub const CPAS_GT_SAMPLE_COUNT: usize = 10_000;
 
 /// Samples `n` points uniformly by area on the surface of `mesh`, in the mesh's frame and units.

@@ -1,5 +1,5 @@
 //! A map's `scene.json` against a synthetic `groundtruth.json`: objects are matched by category and
-//! nearest position (Hungarian assignment, gated); matched pairs get the pose errors of SPEC §7 (world
+//! nearest position (Hungarian assignment, gated); matched pairs get the pose errors of method §7 (world
 //! frame) and, when both meshes can be read, the posed point metrics at 1 cm; the rest count as misses and
 //! false positives.
 
@@ -18,14 +18,14 @@ use crate::track::hungarian;
 /// Predictions farther than this from a ground-truth object of their category are not matched to it,
 /// metres.
 pub const MATCH_RADIUS_M: f64 = 0.15;
-/// The paper's named correctness criteria (SPEC §7).
+/// The paper's named correctness criteria (method §7).
 pub const NAMED_CRITERIA: [(&str, super::Thresholds); 4] = [
     ("10° 2 cm", super::pose::CORRECT_10DEG_2CM),
     ("5° 1 cm", super::pose::CORRECT_5DEG_1CM),
     ("10° 2 cm F@1cm ≥ 0.6", super::pose::CORRECT_10DEG_2CM_F06),
     ("5° 1 cm F@1cm ≥ 0.8", super::pose::CORRECT_5DEG_1CM_F08),
 ];
-/// Points sampled per mesh for the shape metrics (SPEC §7: 10,000).
+/// Points sampled per mesh for the shape metrics (method §7: 10,000).
 pub const DEFAULT_POINTS: usize = 10_000;
 
 /// One matched pair.

@@ -10,7 +10,7 @@ use crate::mesh::TriangleMesh;
 /// A vertex takes a pixel's color only if the observed depth there is within this of the vertex depth
 /// (the vertex is visible, not occluded), metres.
 pub const COLOR_DEPTH_TOLERANCE_M: f64 = 0.015;
-/// Relative depth error below which a rendered pixel counts as an inlier (SPEC §5.2: 0.03).
+/// Relative depth error below which a rendered pixel counts as an inlier (method §5.2: 0.03).
 pub const OVERLAY_INLIER_RELATIVE: f64 = 0.03;
 /// Weight of the fit tint in the overlay.
 pub const OVERLAY_ALPHA: f64 = 0.55;

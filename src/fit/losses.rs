@@ -1,4 +1,4 @@
-//! The fitting losses of SPEC §5.2 (depth) and §5.3 (SDF at observed points) with their gradients, and the
+//! The fitting losses of method §5.2 (depth) and §5.3 (SDF at observed points) with their gradients, and the
 //! per-view inlier fraction.
 
 use nalgebra::Point3;
@@ -10,7 +10,7 @@ use crate::render::sampling::{GridView, corner_weights};
 use crate::render::{PoseAccumulator, PoseGradient, RenderError, Rendering, rotation_matrix};
 use crate::shape::SdfGrid;
 
-/// An observed pixel is an inlier when `|D − D̂| / D` is below this (SPEC §5.2 step 4, `best_inlier_ratio`).
+/// An observed pixel is an inlier when `|D − D̂| / D` is below this (method §5.2 step 4, `best_inlier_ratio`).
 pub const INLIER_RELATIVE_DEPTH_ERROR: f64 = 0.03;
 
 /// Observed points per parallel task of the SDF loss (fixed, so that sums do not depend on the thread count).
@@ -54,7 +54,7 @@ pub enum LossError {
     Pose(#[from] RenderError),
 }
 
-/// The depth loss of one view (SPEC §5.2): mean `|D̂ − D|` over the pixels where both the observed depth `D`
+/// The depth loss of one view (method §5.2): mean `|D̂ − D|` over the pixels where both the observed depth `D`
 /// and the rendered depth `D̂` are positive.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DepthLoss {
@@ -85,7 +85,7 @@ fn valid_depth(d: f32) -> bool {
     d > 0.0 && d.is_finite()
 }
 
-/// The depth loss of SPEC §5.2 and its gradient with respect to the rendered depths. `observed` is the view's
+/// The depth loss of method §5.2 and its gradient with respect to the rendered depths. `observed` is the view's
 /// depth (metres, 0 = invalid; mask and far-field filtering already applied) of the rendering's size.
 pub fn depth_loss(rendering: &Rendering, observed: &DepthImage) -> Result<DepthLoss, LossError> {
     check_size(rendering, observed)?;
@@ -129,7 +129,7 @@ pub fn depth_loss(rendering: &Rendering, observed: &DepthImage) -> Result<DepthL
     })
 }
 
-/// Inlier statistics of one view (SPEC §5.2 step 4).
+/// Inlier statistics of one view (method §5.2 step 4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct InlierCount {
     /// Observed valid pixels whose rendered depth is within [`INLIER_RELATIVE_DEPTH_ERROR`] of the observation
@@ -165,7 +165,7 @@ pub fn inlier_count(
     Ok(count)
 }
 
-/// The SDF loss of one view (SPEC §5.3): mean over observed points of `|s · SDF(o)|`, metres.
+/// The SDF loss of one view (method §5.3): mean over observed points of `|s · SDF(o)|`, metres.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SdfLoss {
     /// Mean absolute metric SDF over all points (points outside the grid count as 0), metres; 0 without
@@ -179,7 +179,7 @@ pub struct SdfLoss {
     pub pose: PoseGradient,
 }
 
-/// The SDF loss (SPEC §5.3) with its gradient: observed points in the camera frame (OpenCV optical, metres)
+/// The SDF loss (method §5.3) with its gradient: observed points in the camera frame (OpenCV optical, metres)
 /// map to the object frame as `o = Rᵀ(x − p)/s`; the loss is the mean of `|s · trilinear(o)|`, with value 0
 /// and no gradient for points outside the grid. Returns the loss with its pose gradient and the dense SDF
 /// gradient (R³ values, `[x][y][z]` C order).

@@ -1,4 +1,4 @@
-//! Fitting an object's pose, scale and shape to observed depth: the losses of SPEC §5.2–5.3 with their
+//! Fitting an object's pose, scale and shape to observed depth: the losses of method §5.2–5.3 with their
 //! gradients, and the chain rule from per-view camera-frame gradients to world-frame parameters.
 
 mod frames;

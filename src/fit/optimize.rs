@@ -1,4 +1,4 @@
-//! Joint optimization of one object's pose, scale and shape over all its views (SPEC §5.2): Adam with
+//! Joint optimization of one object's pose, scale and shape over all its views (method §5.2): Adam with
 //! per-group learning rates on the world-frame position, the (unnormalized) orientation quaternion, the
 //! linear scale and the latent code; per iteration the latent is decoded once, every view is rendered and
 //! its depth loss and SDF loss are summed, and one backward pass through the decoder gives the latent
@@ -49,7 +49,7 @@ impl FitView {
     }
 }
 
-/// Settings of the optimization (SPEC §5.2 defaults).
+/// Settings of the optimization (method §5.2 defaults).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FitSettings {
     /// Adam steps.
@@ -417,7 +417,7 @@ impl<'a> Optimizer<'a> {
     }
 }
 
-/// Optimizes `initial` against `views` (SPEC §5.2) and reports the residuals of every view at the result.
+/// Optimizes `initial` against `views` (method §5.2) and reports the residuals of every view at the result.
 pub fn fit_object(
     decoder: &FastDecoder,
     views: &[FitView],

@@ -1,6 +1,6 @@
 //! HEALPix pixelization of the sphere in NESTED ordering (Górski et al. 2005), the S² part of the SO(3) grid.
 //!
-//! `pix2ang` and `ang2pix` follow the algorithm of SPEC §2 (the healpix_cxx / healpy `nest` scheme):
+//! `pix2ang` and `ang2pix` follow the algorithm of method §2 (the healpix_cxx / healpy `nest` scheme):
 //! colatitude `θ ∈ [0, π]` from the north pole (+z), longitude `φ ∈ [0, 2π)`, both radians. Like healpy,
 //! points within 0.01 rad of a pole use `sin θ` instead of `1 − |cos θ|` (which loses precision there).
 

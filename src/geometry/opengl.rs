@@ -1,7 +1,7 @@
 //! Conversion between the OpenCV optical camera frame used in every public type and the OpenGL camera frame
 //! (x right, y up, z backward) in which the original SDFEst networks and renderer were trained.
 //!
-//! `p_cv = (x, -y, -z)` of `p_gl`, and `q_cv = (1,0,0,0) ⊗ q_gl` (180° about x, on the left; SPEC §0).
+//! `p_cv = (x, -y, -z)` of `p_gl`, and `q_cv = (1,0,0,0) ⊗ q_gl` (180° about x, on the left; method §0).
 
 use nalgebra::{Isometry3, Point3, Quaternion, UnitQuaternion, Vector3};
 

@@ -1,9 +1,9 @@
-//! The discretized SO(3) grid of the initialization network (SPEC §2): the base grid of Yershova et al.
+//! The discretized SO(3) grid of the initialization network (method §2): the base grid of Yershova et al.
 //! (2010), HEALPix NESTED cells on S² for `(θ, φ)` times a uniform grid on S¹ for `ψ`, in Hopf coordinates.
 //!
 //! A cell's quaternion rotates points from the object (SDF) frame to the frame the network predicts in
 //! (its camera frame). Cell `index = k·N_s2 + j`: ψ cell `k` is the slow index, HEALPix pixel `j` the fast one.
-//! Also here: cell neighbourhoods, the orientation prior of SPEC §5.2 and uniform random rotations.
+//! Also here: cell neighbourhoods, the orientation prior of method §5.2 and uniform random rotations.
 
 use std::f64::consts::TAU;
 use std::sync::OnceLock;
@@ -108,7 +108,7 @@ struct Neighbourhoods {
     indices: Vec<usize>,
 }
 
-/// The SO(3) grid of SPEC §2 at one resolution, with the cell quaternions precomputed.
+/// The SO(3) grid of method §2 at one resolution, with the cell quaternions precomputed.
 #[derive(Debug, Clone)]
 pub struct So3Grid {
     resolution: u32,
@@ -191,7 +191,7 @@ impl So3Grid {
         &self.quaternions
     }
 
-    /// The centre rotation of cell `index` (SPEC §2 "g"), object → network frame.
+    /// The centre rotation of cell `index` (method §2 "g"), object → network frame.
     ///
     /// # Panics
     /// If `index >= self.len()` (like slice indexing; use [`Self::quaternions`] with `get` otherwise).
@@ -208,8 +208,8 @@ impl So3Grid {
         [q.i, q.j, q.k, q.w]
     }
 
-    /// The cell containing rotation `q` in Hopf coordinates (SPEC §2 "h"). `q` and `−q` give the same cell.
-    /// This is the containing cell, not always the cell with the geodesically nearest centre (SPEC §9.14).
+    /// The cell containing rotation `q` in Hopf coordinates (method §2 "h"). `q` and `−q` give the same cell.
+    /// This is the containing cell, not always the cell with the geodesically nearest centre (method §9.14).
     /// A quaternion with non-finite components gives an unspecified but valid cell.
     pub fn index_of(&self, q: &UnitQuaternion<f64>) -> usize {
         let (psi, theta, phi) = hopf_coordinates(q);
@@ -268,7 +268,7 @@ fn psi_centre(k: usize, n1: usize) -> f64 {
     k as f64 * dt + dt / 2.0
 }
 
-/// The rotation with Hopf coordinates `(ψ, θ, φ)` (SPEC §2 "g"), sign chosen so that `x ≥ 0`.
+/// The rotation with Hopf coordinates `(ψ, θ, φ)` (method §2 "g"), sign chosen so that `x ≥ 0`.
 fn quaternion_from_hopf(psi: f64, theta: f64, phi: f64) -> UnitQuaternion<f64> {
     let (st, ct) = (theta / 2.0).sin_cos();
     let x = ct * (psi / 2.0).sin();
@@ -416,7 +416,7 @@ pub fn softmax(logits: &[f64]) -> Vec<f64> {
     exps.into_iter().map(|e| e / sum).collect()
 }
 
-/// Applies an orientation prior to the network's per-cell probabilities (SPEC §5.2):
+/// Applies an orientation prior to the network's per-cell probabilities (method §5.2):
 /// `p_i · prior_i / train_prior_i`, L1-normalized. `train_prior` is the orientation distribution the network
 /// was trained with (uniform when `None`, then this is `p · prior` normalized). Priors need not be normalized.
 pub fn apply_prior(
@@ -496,7 +496,7 @@ pub fn upright_prior(
         .collect())
 }
 
-/// The uniformly distributed rotation of Shoemake (1992) from three uniforms in `[0, 1)` (SPEC §1.3):
+/// The uniformly distributed rotation of Shoemake (1992) from three uniforms in `[0, 1)` (method §1.3):
 /// `(x, y, z, w) = (√(1−u1) sin 2πu2, √(1−u1) cos 2πu2, √u1 sin 2πu3, √u1 cos 2πu3)`.
 pub fn uniform_quaternion_from_uniforms(u1: f64, u2: f64, u3: f64) -> UnitQuaternion<f64> {
     let a = (1.0 - u1).max(0.0).sqrt();

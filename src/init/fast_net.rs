@@ -1,4 +1,4 @@
-//! A hand-written f32 CPU forward and backward pass of the initialization network (SPEC §3.1–3.2, §3.5), for
+//! A hand-written f32 CPU forward and backward pass of the initialization network (method §3.1–3.2, §3.5), for
 //! training on few cores: the per-point layers are single-threaded matrix products (`matrixmultiply`) and
 //! the batch-norm, max-pool and ReLU passes plain loops. Measured against burn autodiff (burn-flex) on the
 //! same batch of 32 × 256 points (`cargo bench --bench init_train`, BENCHMARKS.md): 131 vs 300 ms per step
@@ -7,12 +7,12 @@
 //! Weights are held in PyTorch layout (Linear `(out, in)`, C order) in the state-dict order of
 //! [`init_net_keys`], so that a [`StateDict`] moves between this, the burn module
 //! [`InitNet`](super::network::InitNet) and SafeTensors / PyTorch files. Tested against burn autodiff
-//! (outputs and every gradient) and against the SPEC §3.6 vectors.
+//! (outputs and every gradient) and against the method §3.6 vectors.
 
 use super::network::{BN_EPSILON, BN_MOMENTUM, INIT_LATENT_SIZE, InitNetConfig, InitNetError};
 use crate::shape::{StateDict, StateEntry};
 
-/// Weight of the latent MSE in the training loss (SPEC §3.5).
+/// Weight of the latent MSE in the training loss (method §3.5).
 pub const LATENT_WEIGHT: f64 = 1.0;
 /// Weight of the position MSE.
 pub const POSITION_WEIGHT: f64 = 1000.0;
@@ -35,7 +35,7 @@ pub enum KeyKind {
 }
 
 /// The PyTorch state-dict keys, shapes and kinds of `SDFPoseNet` with this configuration, in state-dict order
-/// (SPEC §3.2).
+/// (method §3.2).
 pub fn init_net_keys(config: &InitNetConfig) -> Vec<(String, Vec<usize>, KeyKind)> {
     let mut keys = Vec::new();
     let inputs = config.backbone_inputs();
@@ -94,7 +94,7 @@ pub fn init_net_keys(config: &InitNetConfig) -> Vec<(String, Vec<usize>, KeyKind
     keys
 }
 
-/// The state dict with every entry set by the deterministic rule of SPEC §3.6 (`num_batches_tracked`
+/// The state dict with every entry set by the deterministic rule of method §3.6 (`num_batches_tracked`
 /// counts for the entry index but is not stored).
 pub fn deterministic_init_state_dict(config: &InitNetConfig) -> StateDict {
     use crate::shape::checkpoint::{
@@ -176,7 +176,7 @@ pub struct InitTargets {
     pub cell: Vec<usize>,
 }
 
-/// Loss terms of a batch (SPEC §3.5, each a mean over its elements, unweighted).
+/// Loss terms of a batch (method §3.5, each a mean over its elements, unweighted).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct InitLossTerms {
     /// MSE of the latent.
@@ -708,7 +708,7 @@ impl FastInitNet {
         Ok((outputs, tape))
     }
 
-    /// The SPEC §3.5 loss of `outputs` against `targets` and its gradient with respect to the outputs.
+    /// The method §3.5 loss of `outputs` against `targets` and its gradient with respect to the outputs.
     pub fn loss(
         &self,
         outputs: &FastOutputs,

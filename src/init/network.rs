@@ -1,4 +1,4 @@
-//! The SDFEst initialization network (SPEC §3.1–3.2) as burn modules: a PointNet-like backbone over the
+//! The SDFEst initialization network (method §3.1–3.2) as burn modules: a PointNet-like backbone over the
 //! view's centred points (OpenGL camera frame) and a head that predicts the latent shape, the position
 //! relative to the centroid, the scale and one logit per SO(3) grid cell.
 //!
@@ -71,16 +71,16 @@ pub struct InitNetConfig {
     pub backbone: Vec<usize>,
     /// Widths of the head's hidden layers.
     pub head: Vec<usize>,
-    /// Concatenate each hidden point feature with its max over the points (SPEC §3.1 `dense`).
+    /// Concatenate each hidden point feature with its max over the points (method §3.1 `dense`).
     pub dense: bool,
-    /// Add the previous layer's output where the shapes match (SPEC §3.1 `residual`).
+    /// Add the previous layer's output where the shapes match (method §3.1 `residual`).
     pub residual: bool,
     /// Number of SO(3) grid cells (orientation logits), 576 for grid resolution 1.
     pub cells: usize,
 }
 
 impl Default for InitNetConfig {
-    /// The SDFEst architecture (SPEC §3.1–3.2) at G = 576.
+    /// The SDFEst architecture (method §3.1–3.2) at G = 576.
     fn default() -> Self {
         Self {
             backbone: vec![128, 128, 128, 128, 1024],
@@ -186,7 +186,7 @@ impl TorchBatchNorm {
     }
 }
 
-/// The PointNet backbone (SPEC §3.1): per-point Linear + BN + ReLU layers with dense max-pool
+/// The PointNet backbone (method §3.1): per-point Linear + BN + ReLU layers with dense max-pool
 /// concatenation and residuals, then a max over the points.
 #[derive(Module, Debug)]
 pub struct PointNet {
@@ -225,7 +225,7 @@ impl PointNet {
     }
 }
 
-/// The head (SPEC §3.2): Linear + BN + ReLU layers and the final layer without activation.
+/// The head (method §3.2): Linear + BN + ReLU layers and the final layer without activation.
 #[derive(Module, Debug)]
 pub struct PoseHead {
     /// Hidden linear layers.
@@ -247,7 +247,7 @@ impl PoseHead {
     }
 }
 
-/// The initialization network (`SDFPoseNet` of SPEC §3).
+/// The initialization network (`SDFPoseNet` of method §3).
 #[derive(Module, Debug)]
 pub struct InitNet {
     /// Point backbone.

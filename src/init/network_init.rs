@@ -1,4 +1,4 @@
-//! The learned initializer (SPEC §5.2 `_nn_init`): one view's points through the initialization network in
+//! The learned initializer (method §5.2 `_nn_init`): one view's points through the initialization network in
 //! eval mode. The points are moved to the OpenGL camera frame the network was trained in and centred; the
 //! predicted position is relative to the centroid; the orientation logits become a probability per SO(3)
 //! grid cell (softmax, times an optional prior, L1-normalized). Everything returned is in the OpenCV camera
@@ -184,7 +184,7 @@ pub fn network_view_estimate(
             cells,
         });
     }
-    // OpenGL camera frame: (x, −y, −z), centred on all the view's points as in training (SPEC §3.3).
+    // OpenGL camera frame: (x, −y, −z), centred on all the view's points as in training (method §3.3).
     let gl: Vec<[f64; 3]> = points.iter().map(|p| [p.x, -p.y, -p.z]).collect();
     let mut centroid = [0.0f64; 3];
     for p in &gl {

@@ -39,7 +39,7 @@ pub const SUPPORT_BAND_BELOW_M: f64 = 0.03;
 /// Smallest number of valid depth pixels of a view that is fitted.
 pub const MIN_VIEW_PIXELS: usize = 50;
 
-/// Which view seeds a track (SPEC §5.2 `init_view`).
+/// Which view seeds a track (method §5.2 `init_view`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum InitView {
     /// The view whose SO(3)-grid probability peaks highest.
@@ -84,10 +84,10 @@ pub struct MapSettings {
     pub init_view: InitView,
     /// Which initializer gives the per-view estimates.
     pub initializer: Initializer,
-    /// Start the fit from the mean shape (latent 0) even when the network predicts a latent (SPEC §5.2
+    /// Start the fit from the mean shape (latent 0) even when the network predicts a latent (method §5.2
     /// `mean_shape`).
     pub mean_shape: bool,
-    /// Multiply the grid probabilities by an upright prior from the support plane's normal (SPEC §5.2
+    /// Multiply the grid probabilities by an upright prior from the support plane's normal (method §5.2
     /// prior, without retraining).
     pub upright: UprightPrior,
     /// Category of detector clusters (else chosen per track by the lowest normalized residual).
@@ -103,7 +103,7 @@ pub struct MapSettings {
     pub headings: usize,
     /// Iterations of each hypothesis's short fit.
     pub hypothesis_iterations: usize,
-    /// The joint optimization (SPEC §5.2 defaults).
+    /// The joint optimization (method §5.2 defaults).
     pub fit: FitSettings,
     /// Views whose inlier fraction after the fit is below this are dropped before the refinement.
     pub min_inlier_fraction: f64,

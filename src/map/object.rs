@@ -1,5 +1,5 @@
 //! Fitting one track: initialization from its views (SO(3)-grid probabilities, best view), a few
-//! orientation hypotheses refined by short fits, the joint multi-view optimization of SPEC §5.2, and a
+//! orientation hypotheses refined by short fits, the joint multi-view optimization of method §5.2, and a
 //! final refinement without the views whose residuals mark them as outliers.
 
 use std::time::Instant;
@@ -19,7 +19,7 @@ use crate::mesh::TriangleMesh;
 use crate::shape::SdfGrid;
 use crate::synth::mesh_sdf::NORMALIZED_EXTENT;
 
-/// Concentration of the upright prior (SPEC §5.2 prior; see `so3_grid::DEFAULT_UPRIGHT_KAPPA`).
+/// Concentration of the upright prior (method §5.2 prior; see `so3_grid::DEFAULT_UPRIGHT_KAPPA`).
 pub const UPRIGHT_KAPPA: f64 = crate::geometry::so3_grid::DEFAULT_UPRIGHT_KAPPA;
 /// Percentiles of the track points used for its size (robust to stray points), fraction.
 pub const EXTENT_PERCENTILE: f64 = 0.02;
@@ -27,7 +27,7 @@ pub const EXTENT_PERCENTILE: f64 = 0.02;
 pub const SCALE_PRIOR_SIGMAS: f64 = 2.0;
 /// Distance that makes one unit of the normalized residual, metres (mean |SDF| of the observed points).
 pub const RESIDUAL_DISTANCE_M: f64 = 0.01;
-/// Iso level of the mesh, normalized SDF units (SPEC §5.4).
+/// Iso level of the mesh, normalized SDF units (method §5.4).
 pub const MESH_ISO_LEVEL: f64 = 0.02;
 
 /// One observed view of a track, ready to fit.
@@ -48,7 +48,7 @@ pub struct ObjectFit {
     pub state: FitState,
     /// Decoded SDF of the final latent, normalized units.
     pub sdf: SdfGrid,
-    /// Surface mesh (SPEC §5.4, iso 0.02) in the object frame, metres.
+    /// Surface mesh (method §5.4, iso 0.02) in the object frame, metres.
     pub mesh: TriangleMesh,
     /// Residuals of every view (dropped ones marked).
     pub residuals: Vec<ViewResidualRecord>,
@@ -230,7 +230,7 @@ pub fn fit_track(
     }
     let seed = match settings.init_view {
         InitView::First => estimates.first(),
-        // Strictly greater, starting from 0 (SPEC §5.2 "best").
+        // Strictly greater, starting from 0 (method §5.2 "best").
         InitView::Best => {
             estimates
                 .iter()

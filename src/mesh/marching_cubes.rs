@@ -1,4 +1,4 @@
-//! Marching cubes on the vertex-sampled SDF grid (SPEC §5.4), watertight by construction.
+//! Marching cubes on the vertex-sampled SDF grid (method §5.4), watertight by construction.
 //!
 //! The grid is padded by one vertex of value 1.0 on every side so the surface closes. Every grid edge whose
 //! end values straddle the iso level gets one shared vertex (linear interpolation). Per cube the surface is
@@ -78,7 +78,7 @@ const FACES: [[usize; 4]; 6] = [
 
 /// The closed surface `{sdf = iso_level}` of `sdf` as a triangle mesh in metres in the object frame.
 ///
-/// Grid vertex `i` sits at normalized coordinate `−1 + i·2/(R−1)` (SPEC §5.4: skimage on the padded grid with
+/// Grid vertex `i` sits at normalized coordinate `−1 + i·2/(R−1)` (method §5.4: skimage on the padded grid with
 /// spacing `2/63`, shifted by `32.5·2/63` for R = 64); positions are multiplied by `scale_m` (the SDF scale,
 /// half the side of the grid cube in metres). `iso_level` is in normalized SDF units (the pipeline uses 0.02).
 /// Inside is `sdf < iso_level`; triangles are counter-clockwise seen from outside; normals are the normalized

@@ -1,4 +1,4 @@
-//! Meshes of fitted objects: the visual surface of an SDF by marching cubes (SPEC §5.4).
+//! Meshes of fitted objects: the visual surface of an SDF by marching cubes (method §5.4).
 
 mod marching_cubes;
 mod triangle_mesh;

@@ -1,4 +1,4 @@
-//! Backward pass: the analytic first-order depth gradient of SPEC §4.2.
+//! Backward pass: the analytic first-order depth gradient of method §4.2.
 
 use rayon::prelude::*;
 

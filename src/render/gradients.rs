@@ -10,7 +10,7 @@ pub struct PoseGradient {
     /// `dL/dp`, loss units per metre, target frame.
     pub position: Vector3<f64>,
     /// `dL/dq` for the quaternion as the 4-vector `[x, y, z, w]` (the order of `Quaternion::coords`), taken at
-    /// `|q| = 1` and orthogonal to `q` (the derivative of `L(R(q/|q|))`, SPEC §4.2). For an unnormalized
+    /// `|q| = 1` and orthogonal to `q` (the derivative of `L(R(q/|q|))`, method §4.2). For an unnormalized
     /// optimizer variable `q̃` with `q = q̃/|q̃|` the gradient is this divided by `|q̃|`.
     pub orientation: Vector4<f64>,
     /// `dL/ds`, loss units per metre of scale (half the side of the SDF cube).
@@ -25,7 +25,7 @@ impl PoseGradient {
         self.scale += other.scale * weight;
     }
 
-    /// `dL/d(1/s)` from `dL/ds` at scale `s` (the reference renderer's parameter, SPEC §4.2):
+    /// `dL/d(1/s)` from `dL/ds` at scale `s` (the reference renderer's parameter, method §4.2):
     /// `ds/d(1/s) = −s²`.
     pub fn inv_scale(&self, scale: f64) -> f64 {
         -self.scale * scale * scale
@@ -41,7 +41,7 @@ pub struct ObjectGradients {
     pub sdf: Vec<f32>,
 }
 
-/// Rotation matrix from a unit quaternion with the SPEC §4.1 formula (assumes unit norm).
+/// Rotation matrix from a unit quaternion with the method §4.1 formula (assumes unit norm).
 #[inline]
 pub(crate) fn rotation_matrix(q: &UnitQuaternion<f64>) -> Matrix3<f64> {
     let (x, y, z, w) = (q.i, q.j, q.k, q.w);
@@ -95,7 +95,7 @@ impl PoseAccumulator {
     pub fn finish(&self, q: &UnitQuaternion<f64>, r: &Matrix3<f64>) -> PoseGradient {
         // o = Rᵀ(x − p) ⇒ dL/dp = −R Σ g∇SDF.
         let position = -(r * self.grad_object);
-        // dL/dR = (dL/dRᵀ)ᵀ, contracted with dR/dq of the SPEC §4.1 polynomial, then projected onto the
+        // dL/dR = (dL/dRᵀ)ᵀ, contracted with dR/dq of the method §4.1 polynomial, then projected onto the
         // tangent space of the unit sphere (equivalent to differentiating R(q/|q|) at |q| = 1).
         let n = self.grad_rotation_t.transpose();
         let (x, y, z, w) = (q.i, q.j, q.k, q.w);

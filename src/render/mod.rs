@@ -1,4 +1,4 @@
-//! Differentiable sphere-tracing depth renderer of an SDF grid (SPEC §4), in the OpenCV optical camera frame.
+//! Differentiable sphere-tracing depth renderer of an SDF grid (method §4), in the OpenCV optical camera frame.
 //!
 //! Forward ([`render_depth`]): per pixel, a ray `d = normalize((u−cx)/fx, (v−cy)/fy, 1)` is clipped to the
 //! object's cube (slab test), then sphere-traced in object coordinates until the metric SDF drops below
@@ -8,14 +8,14 @@
 //! the grid vertices whose value is below the largest possible `threshold · t / s`, see `culling.rs`), only
 //! the pixels inside that box's projected bounding rectangle are set up, and 8 rays are traced interleaved
 //! per task so that their dependency chains overlap. Hits, their `t` and step counts equal the plain
-//! per-pixel loop of SPEC §4.1 (tested).
+//! per-pixel loop of method §4.1 (tested).
 //!
-//! Backward ([`Rendering::backward`]): the reference's analytic first-order approximation (SPEC §4.2). The hit
+//! Backward ([`Rendering::backward`]): the reference's analytic first-order approximation (method §4.2). The hit
 //! parameter `t` is a constant and the depth derivative is that of one more sphere-tracing step at the hit
 //! point, `∂D/∂θ = d.z · ∂(s · SDF(x_hit; θ))/∂θ`. Misses contribute nothing.
 //!
 //! The reference implementation works in the OpenGL camera frame; the math here is the same after the flips of
-//! [`crate::geometry::opengl`] (SPEC camera `cx = 320` with pixel centre 0.5 is `cx = 319.5` here).
+//! [`crate::geometry::opengl`] (reference camera `cx = 320` with pixel centre 0.5 is `cx = 319.5` here).
 
 mod backward;
 mod culling;
@@ -35,7 +35,7 @@ pub const MAX_TRACE_STEPS: u32 = 1000;
 /// Options of the renderer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct RenderOptions {
-    /// Reproduce the original CUDA kernel's SDF-gradient corner weights (SPEC §4.2 table: corners 000–100
+    /// Reproduce the original CUDA kernel's SDF-gradient corner weights (method §4.2 table: corners 000–100
     /// receive the next corner's weight) instead of the correct trilinear weights. Only the SDF gradient is
     /// affected; pose and scale gradients are the same either way. Off by default.
     pub cuda_sdf_gradient_bug: bool,

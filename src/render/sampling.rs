@@ -1,7 +1,7 @@
 //! Fast trilinear sampling of the vertex grid for the hot loops of the renderer and the losses.
 //!
-//! The cell location follows [`SdfGrid::sample_extrapolated`] (renderer, SPEC §4.1 step 4) and
-//! [`SdfGrid::sample_inside`] (SDF loss, SPEC §5.3) bit for bit; the interpolation itself is a nested lerp
+//! The cell location follows [`SdfGrid::sample_extrapolated`] (renderer, method §4.1 step 4) and
+//! [`SdfGrid::sample_inside`] (SDF loss, method §5.3) bit for bit; the interpolation itself is a nested lerp
 //! (z, then y, then x), which differs from the weighted corner sum only in the last bits.
 
 use crate::shape::SdfGrid;
@@ -56,7 +56,7 @@ impl<'a> GridView<'a> {
     }
 
     /// The cell of normalized point `p` with linear extrapolation outside the grid: the cell index is
-    /// clamped, the fraction is not (SPEC §4.1 step 4).
+    /// clamped, the fraction is not (method §4.1 step 4).
     #[inline(always)]
     pub fn locate_extrapolated(&self, p: [f64; 3]) -> Cell {
         let mut base = 0usize;
@@ -82,7 +82,7 @@ impl<'a> GridView<'a> {
     }
 
     /// The cell of normalized point `p`, or `None` outside the grid (`floor` of the cell coordinate below 0
-    /// or above R − 2, SPEC §5.3).
+    /// or above R − 2, method §5.3).
     #[inline(always)]
     pub fn locate_inside(&self, p: [f64; 3]) -> Option<Cell> {
         let mut base = 0usize;
@@ -175,7 +175,7 @@ pub(crate) fn corner_weights(f: [f64; 3]) -> [f64; 8] {
     ]
 }
 
-/// The corner weights the original CUDA backward kernel applies to the SDF gradient (SPEC §4.2 table):
+/// The corner weights the original CUDA backward kernel applies to the SDF gradient (method §4.2 table):
 /// corners 000–100 receive the weight of the next corner, so 100 duplicates 101 and `(1−x)(1−y)(1−z)` is
 /// never used.
 #[inline(always)]

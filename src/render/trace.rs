@@ -1,4 +1,4 @@
-//! Forward pass: ray setup, slab test against the object's cube and sphere tracing (SPEC §4.1).
+//! Forward pass: ray setup, slab test against the object's cube and sphere tracing (method §4.1).
 
 use rayon::prelude::*;
 
@@ -9,11 +9,11 @@ use crate::geometry::{PinholeCamera, Similarity};
 use crate::io::DepthImage;
 use crate::shape::SdfGrid;
 
-/// Initial lower bound of the slab test (SPEC §4.1 step 2).
+/// Initial lower bound of the slab test (method §4.1 step 2).
 const SLAB_T_MIN: f64 = -1e-10;
-/// Initial upper bound of the slab test (SPEC §4.1 step 2).
+/// Initial upper bound of the slab test (method §4.1 step 2).
 const SLAB_T_MAX: f64 = 1e10;
-/// Ray/axis dot products at or below this magnitude count as parallel to the slab (SPEC §4.1 step 2).
+/// Ray/axis dot products at or below this magnitude count as parallel to the slab (method §4.1 step 2).
 const SLAB_PARALLEL_EPS: f64 = 1e-20;
 /// Cube corners closer to the camera plane than this (metres) make the projected bounding box unreliable;
 /// the whole image is traced instead.
@@ -210,7 +210,7 @@ impl TraceFrame {
         ]
     }
 
-    /// Slab test against the cube of half-size `s` (SPEC §4.1 step 2, same bounds and epsilon): the ray
+    /// Slab test against the cube of half-size `s` (method §4.1 step 2, same bounds and epsilon): the ray
     /// interval inside it. Divides through one reciprocal per axis (last-bit differences only).
     #[inline(always)]
     fn clip(&self, d_object: &[f64; 3], inv_d_object: &[f64; 3]) -> Option<(f64, f64)> {
@@ -237,7 +237,7 @@ impl TraceFrame {
         Some((if t_min > 0.0 { t_min } else { 0.0 }, t_max))
     }
 
-    /// Sphere tracing along unit ray `d` (camera frame) with the relative threshold (SPEC §4.1 step 3): the
+    /// Sphere tracing along unit ray `d` (camera frame) with the relative threshold (method §4.1 step 3): the
     /// plain scalar loop, the reference for the interleaved tracer.
     #[cfg(test)]
     fn trace(&self, grid: &GridView, d: &[f64; 3]) -> Trace {
@@ -453,7 +453,7 @@ impl Batch {
     }
 }
 
-/// Sphere tracing of every pixel of `pixels` (SPEC §4.1 step 3), [`LANES`] rays at a time: a branch-free pass
+/// Sphere tracing of every pixel of `pixels` (method §4.1 step 3), [`LANES`] rays at a time: a branch-free pass
 /// evaluates the SDF for every lane, then a bookkeeping pass advances the lanes, records hits and refills
 /// finished lanes. Per ray this is exactly the scalar loop
 /// `while t < t_max { cap check; steps += 1; dist = s·SDF; if dist < threshold·t { hit }; t += dist }`.
@@ -601,7 +601,7 @@ fn traced_region(
     })
 }
 
-/// Renders the depth image of an SDF grid seen by `camera` (SPEC §4.1, OpenCV optical frame).
+/// Renders the depth image of an SDF grid seen by `camera` (method §4.1, OpenCV optical frame).
 ///
 /// - `camera_from_object`: rotation and translation (metres) of the normalized SDF frame in the camera frame;
 ///   `scale` = half the side of the SDF cube in metres.

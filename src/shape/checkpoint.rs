@@ -1,6 +1,6 @@
-//! Loading and saving VAE weights: the original SDFEst PyTorch state dicts (SPEC §1.2, §6) through
+//! Loading and saving VAE weights: the original SDFEst PyTorch state dicts (method §1.2, §6) through
 //! burn-store's `PytorchStore`, our own weights as SafeTensors, and the deterministic weight rule of
-//! SPEC §3.6 that stands in for the published checkpoints in tests.
+//! method §3.6 that stands in for the published checkpoints in tests.
 //!
 //! PyTorch key ↔ burn module path: `encoder._features.{0,2,4}` ↔ `encoder.features.{0,1,2}`,
 //! `decoder._fc_layers.i` ↔ `decoder.fc_layers.i`, `decoder._conv_layers.i` ↔ `decoder.conv_layers.i`;
@@ -21,7 +21,7 @@ use super::vae::{
     ENCODER_CONV_CHANNELS, SdfDecoder, SdfEncoder, SdfVae, VaeConfig, VaeError, set_param,
 };
 
-/// Amplitude of the deterministic weight rule (SPEC §3.6): `v = 0.3·sin(0.37·j + 0.9·k)`.
+/// Amplitude of the deterministic weight rule (method §3.6): `v = 0.3·sin(0.37·j + 0.9·k)`.
 pub const DETERMINISTIC_AMPLITUDE: f64 = 0.3;
 /// Per-element frequency of the deterministic weight rule.
 pub const DETERMINISTIC_ELEMENT_FREQ: f64 = 0.37;
@@ -45,7 +45,7 @@ pub enum CheckpointError {
         message: String,
     },
     /// A key the model needs is not in the state dict.
-    #[error("state dict has no key `{key}` (the SDFEst VAE needs it, SPEC §1.2): {}", path.display())]
+    #[error("state dict has no key `{key}` (the SDFEst VAE needs it, method §1.2): {}", path.display())]
     MissingKey {
         /// The PyTorch key.
         key: String,
@@ -123,7 +123,7 @@ impl StateDict {
 }
 
 /// The keys and PyTorch shapes of the `SDFEncoder` state dict (without the `encoder.` prefix), in
-/// state-dict order (SPEC §1.2).
+/// state-dict order (method §1.2).
 pub fn encoder_keys(config: &VaeConfig) -> Vec<(String, Vec<usize>)> {
     let mut keys = Vec::new();
     let mut c_in = 1;
@@ -144,7 +144,7 @@ pub fn encoder_keys(config: &VaeConfig) -> Vec<(String, Vec<usize>)> {
 }
 
 /// The keys and PyTorch shapes of the `SDFDecoder` state dict (without the `decoder.` prefix), in
-/// state-dict order (SPEC §1.2).
+/// state-dict order (method §1.2).
 pub fn decoder_keys(config: &VaeConfig) -> Vec<(String, Vec<usize>)> {
     let mut keys = Vec::new();
     let mut n_in = config.latent_size;
@@ -169,7 +169,7 @@ pub fn decoder_keys(config: &VaeConfig) -> Vec<(String, Vec<usize>)> {
     keys
 }
 
-/// The keys and shapes of the whole `SDFVAE` state dict, encoder first (SPEC §1.2).
+/// The keys and shapes of the whole `SDFVAE` state dict, encoder first (method §1.2).
 pub fn vae_keys(config: &VaeConfig) -> Vec<(String, Vec<usize>)> {
     let enc = encoder_keys(config)
         .into_iter()
@@ -180,7 +180,7 @@ pub fn vae_keys(config: &VaeConfig) -> Vec<(String, Vec<usize>)> {
     enc.chain(dec).collect()
 }
 
-/// The full-VAE state dict with every weight set by the deterministic rule of SPEC §3.6: for entry
+/// The full-VAE state dict with every weight set by the deterministic rule of method §3.6: for entry
 /// index `k` (encoder keys first) and flat C-order index `j`, `v = 0.3·sin(0.37·j + 0.9·k)`.
 pub fn deterministic_state_dict(config: &VaeConfig) -> Result<StateDict, CheckpointError> {
     config.validate()?;
@@ -334,7 +334,7 @@ impl SdfDecoder {
         Ok(dec)
     }
 
-    /// The SPEC §3.6 test decoder: [`deterministic_state_dict`] applied to the whole VAE, decoder part.
+    /// The method §3.6 test decoder: [`deterministic_state_dict`] applied to the whole VAE, decoder part.
     pub fn deterministic(config: &VaeConfig, device: &Device) -> Result<Self, CheckpointError> {
         Self::from_state_dict(
             &deterministic_state_dict(config)?,
@@ -358,7 +358,7 @@ impl SdfVae {
         })
     }
 
-    /// The SPEC §3.6 test VAE (every weight from [`deterministic_state_dict`]).
+    /// The method §3.6 test VAE (every weight from [`deterministic_state_dict`]).
     pub fn deterministic(config: &VaeConfig, device: &Device) -> Result<Self, CheckpointError> {
         Self::from_state_dict(&deterministic_state_dict(config)?, config, device)
     }
@@ -430,7 +430,7 @@ fn store_error(action: &'static str, path: &Path, e: impl std::fmt::Display) -> 
     }
 }
 
-/// Loads an original SDFEst VAE checkpoint (`torch.save(SDFVAE.state_dict())`, SPEC §6) from `path`.
+/// Loads an original SDFEst VAE checkpoint (`torch.save(SDFVAE.state_dict())`, method §6) from `path`.
 pub fn load_pytorch_vae(
     path: impl AsRef<Path>,
     config: &VaeConfig,

@@ -1,4 +1,4 @@
-//! A hand-written CPU kernel for the SDFEst decoder (SPEC §1.2) at its fixed layer sizes: forward pass and
+//! A hand-written CPU kernel for the SDFEst decoder (method §1.2) at its fixed layer sizes: forward pass and
 //! vector-Jacobian product with respect to the latent, for latent-shape optimisation.
 //!
 //! It computes exactly what [`SdfDecoder::forward`] computes, in f32, reordered for speed:
@@ -83,7 +83,7 @@ pub enum FastDecoderError {
     #[error("decoded SDF is invalid: {0}")]
     Output(String),
     /// A state dict lacks a decoder key.
-    #[error("state dict has no key `{key}` (the SDFEst decoder needs it, SPEC §1.2)")]
+    #[error("state dict has no key `{key}` (the SDFEst decoder needs it, method §1.2)")]
     MissingKey {
         /// The PyTorch key.
         key: String,
@@ -221,7 +221,7 @@ impl FastDecoder {
         Ok(Self::from_parts(fc_w, fc_b, &convs))
     }
 
-    /// Copies the decoder weights of a PyTorch-layout state dict: the SPEC §1.2 keys after `prefix`
+    /// Copies the decoder weights of a PyTorch-layout state dict: the method §1.2 keys after `prefix`
     /// (`"decoder."` for a full-VAE dict, `""` for a decoder dict).
     pub fn from_state_dict(dict: &StateDict, prefix: &str) -> Result<Self, FastDecoderError> {
         let get = |key: String, expected: usize| -> Result<&[f32], FastDecoderError> {

@@ -1,4 +1,4 @@
-//! A hand-written f32 CPU training step for the SDFEst VAE (SPEC §1.1–1.3): the loss of a batch and its
+//! A hand-written f32 CPU training step for the SDFEst VAE (method §1.1–1.3): the loss of a batch and its
 //! gradients with respect to every encoder and decoder weight, without burn's autodiff.
 //!
 //! - Encoder: the three stride-2 convs run on *phase-split* rows (even z values, then odd ones), so that
@@ -7,7 +7,7 @@
 //!   gradients use the shared weight-gradient kernel.
 //! - Decoder: [`FastDecoder`] forward and backward, including its weight gradients (the final 1×1 conv
 //!   commutes with the last resize, see there).
-//! - The loss is SPEC §1.3: sums (not means) over the voxels and points of the batch, accumulated in f64.
+//! - The loss is method §1.3: sums (not means) over the voxels and points of the batch, accumulated in f64.
 //! - Samples run in parallel with rayon (and the kernels inside a sample are parallel over x slabs, which
 //!   pays when the batch is smaller than the thread count). Each sample keeps its own gradient buffers;
 //!   they are reduced in sample order, so results do not depend on the thread count. The fc weight
@@ -28,14 +28,14 @@ use super::kernels::{
 };
 use super::vae::VaeConfig;
 
-/// Weight of `L2_small` in the total loss (SPEC §1.3).
+/// Weight of `L2_small` in the total loss (method §1.3).
 pub const L2_SMALL_WEIGHT: f64 = 10.0;
 /// Weight of `L2_large` in the total loss.
 pub const L2_LARGE_WEIGHT: f64 = 1.0;
 /// Weight of the surface-point term `L_pc` in the total loss.
 pub const PC_WEIGHT: f64 = 1.0;
 /// Voxels whose target |SDF| is below this (normalized units) belong to `L2_small`, the others to
-/// `L2_large` (SPEC §1.3, δ = 0.1).
+/// `L2_large` (method §1.3, δ = 0.1).
 pub const SMALL_SDF_THRESHOLD: f32 = 0.1;
 
 /// Channels of the encoder volumes: input, after conv 0, 1, 2.
@@ -130,11 +130,11 @@ pub struct VaeSample<'a> {
     /// Standard-normal reparameterization noise: `z = mean + exp(0.5·log_var)·eps`.
     pub eps: [f32; FAST_LATENT],
     /// Surface points in normalized object coordinates where the reconstruction should be 0 (the
-    /// `L_pc` term; points outside the grid contribute nothing, SPEC §5.3).
+    /// `L_pc` term; points outside the grid contribute nothing, method §5.3).
     pub surface_points: &'a [[f32; 3]],
 }
 
-/// The SPEC §1.3 loss terms of a batch, each a sum over the batch.
+/// The method §1.3 loss terms of a batch, each a sum over the batch.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct VaeLossTerms {
     /// `Σ (recon − target)²` over voxels with `|target| < 0.1`.
@@ -215,7 +215,7 @@ struct SampleGrads {
 }
 
 impl FastVae {
-    /// The VAE from a full-VAE PyTorch-layout state dict (every key of [`vae_keys`], SPEC §1.2, with its
+    /// The VAE from a full-VAE PyTorch-layout state dict (every key of [`vae_keys`], method §1.2, with its
     /// shape; values finite). Extra keys are ignored. This copies and repacks every weight (about 3 ms),
     /// which is what a trainer does after each optimizer step.
     pub fn from_state_dict(dict: &StateDict) -> Result<Self, FastVaeError> {
@@ -297,7 +297,7 @@ impl FastVae {
         Ok((mean, log_var))
     }
 
-    /// The SPEC §1.3 loss of a batch (no gradients), e.g. for validation.
+    /// The method §1.3 loss of a batch (no gradients), e.g. for validation.
     pub fn loss(
         &self,
         batch: &[VaeSample<'_>],
@@ -312,10 +312,10 @@ impl FastVae {
         Ok(total(&terms, kld_weight))
     }
 
-    /// The SPEC §1.3 loss of a batch and its gradients with respect to every weight, as a state dict
+    /// The method §1.3 loss of a batch and its gradients with respect to every weight, as a state dict
     /// with the keys and shapes of [`to_state_dict`](Self::to_state_dict) (PyTorch layout).
     ///
-    /// `kld_weight` multiplies the KLD term (SPEC: 0 during the warm-up, 3 after).
+    /// `kld_weight` multiplies the KLD term (method: 0 during the warm-up, 3 after).
     pub fn loss_and_gradients(
         &self,
         batch: &[VaeSample<'_>],
@@ -732,7 +732,7 @@ fn grid_loss(recon: &[f32], target: &[f32], grad: &mut Vec<f32>) -> (f64, f64) {
 }
 
 /// `L_pc` of one sample (trilinear values of the reconstruction at the points, 0 outside the grid,
-/// SPEC §5.3), its gradient added into `grad`.
+/// method §5.3), its gradient added into `grad`.
 fn point_loss(recon: &SdfGrid, points: &[[f32; 3]], grad: &mut [f32]) -> f64 {
     let mut pc = 0.0;
     for p in points {

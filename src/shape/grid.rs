@@ -1,4 +1,4 @@
-//! The vertex-sampled SDF grid (SPEC §0): resolution R, vertex `i` at normalized coordinate
+//! The vertex-sampled SDF grid (method §0): resolution R, vertex `i` at normalized coordinate
 //! `-1 + i·2/(R-1)`, values stored `[x][y][z]` in C order, in normalized units (metric distance =
 //! value × scale, where scale is half the side of the grid cube in metres).
 
@@ -160,7 +160,7 @@ impl SdfGrid {
     }
 
     /// Trilinear sample at normalized point `p`, extrapolating linearly outside the grid: the base cell is
-    /// clamped to the grid but the fraction is not (the renderer's convention, SPEC §4.1 step 4).
+    /// clamped to the grid but the fraction is not (the renderer's convention, method §4.1 step 4).
     #[inline]
     pub fn sample_extrapolated(&self, p: &Point3<f64>) -> TrilinearSample {
         let last_cell = self.resolution as isize - 2;
@@ -176,7 +176,7 @@ impl SdfGrid {
     }
 
     /// Trilinear sample at normalized point `p`, or `None` when `p` lies outside the grid (the SDF-loss
-    /// convention, SPEC §5.3: such points contribute 0).
+    /// convention, method §5.3: such points contribute 0).
     #[inline]
     pub fn sample_inside(&self, p: &Point3<f64>) -> Option<TrilinearSample> {
         let last_cell = self.resolution as f64 - 2.0;

@@ -29,7 +29,7 @@ pub struct CategoryConfig {
     pub resolution: usize,
     /// Symmetry axis.
     pub symmetry: Symmetry,
-    /// Mean side of the SDF cube (2 × scale), metres (SPEC §3.4 `extent_mean`).
+    /// Mean side of the SDF cube (2 × scale), metres (method §3.4 `extent_mean`).
     pub extent_mean_m: f64,
     /// Standard deviation of that side, metres.
     pub extent_std_m: f64,
@@ -37,7 +37,7 @@ pub struct CategoryConfig {
     pub distance_min_m: f64,
     /// Farthest camera distance of the training views, metres.
     pub distance_max_m: f64,
-    /// Depth beyond this is ignored at inference (SPEC §5.2 `far_field`), metres.
+    /// Depth beyond this is ignored at inference (method §5.2 `far_field`), metres.
     pub far_field_m: f64,
     /// Density for the exported mass (mass = density × mesh volume), kg/m³.
     pub density_kg_m3: f64,
@@ -163,7 +163,7 @@ impl ModelRegistry {
     }
 }
 
-/// The settings of the six categories of the paper (SPEC §3.4 priors; densities for the exported mass).
+/// The settings of the six categories of the paper (method §3.4 priors; densities for the exported mass).
 pub fn paper_category(name: &str) -> Option<CategoryConfig> {
     let (symmetry, z_min, z_max, mean, std, density) = match name {
         "bottle" => (Symmetry::Y, 0.5, 1.5, 0.30, 0.10, 1000.0),

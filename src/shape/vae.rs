@@ -1,4 +1,4 @@
-//! The SDFEst shape VAE (SPEC §1.1–1.2) as burn modules: [`SdfEncoder`], [`SdfDecoder`], [`SdfVae`].
+//! The SDFEst shape VAE (method §1.1–1.2) as burn modules: [`SdfEncoder`], [`SdfDecoder`], [`SdfVae`].
 //!
 //! Tensor layout follows PyTorch: SDF volumes are `(B, 1, R, R, R)` with axes `(x, y, z)` (the
 //! [`SdfGrid`](crate::shape::SdfGrid) C order), latents are `(B, N)`. Burn 0.22 tensors carry no backend
@@ -19,7 +19,7 @@ use super::grid::SdfGrid;
 pub const SDFEST_LATENT_SIZE: usize = 8;
 /// The SDF resolution of every released SDFEst model (and the only one the architecture supports).
 pub const SDFEST_RESOLUTION: usize = 64;
-/// Widths of the decoder's fully connected layers after the latent (SPEC §1.2).
+/// Widths of the decoder's fully connected layers after the latent (method §1.2).
 pub const DECODER_FC_SIZES: [usize; 3] = [20, 50, 8192];
 /// Channels of the decoder's first volume, `(16, 8, 8, 8)` from the last fc layer.
 pub const DECODER_START_CHANNELS: usize = 16;
@@ -123,7 +123,7 @@ pub struct ResizeTap {
     pub lambda: f32,
 }
 
-/// The taps of PyTorch's `interpolate(mode="trilinear", align_corners=False)` along one axis (SPEC §1.2):
+/// The taps of PyTorch's `interpolate(mode="trilinear", align_corners=False)` along one axis (method §1.2):
 /// `src = max(0, (d+0.5)·in/out − 0.5)`, `i0 = floor(src)`, `i1 = min(i0+1, in−1)`, `λ = src − i0`.
 pub fn resize_taps(n_in: usize, n_out: usize) -> Vec<ResizeTap> {
     let scale = n_in as f64 / n_out as f64;
@@ -173,7 +173,7 @@ pub fn trilinear_resize(x: Tensor<5>, n: usize) -> Tensor<5> {
     x.reshape([b, c, n, n, n])
 }
 
-/// Encoder (SPEC §1.1): three stride-2, unpadded 3×3×3 convs with ReLU, flatten, and two linear heads.
+/// Encoder (method §1.1): three stride-2, unpadded 3×3×3 convs with ReLU, flatten, and two linear heads.
 #[derive(Module, Debug)]
 pub struct SdfEncoder {
     /// `_features.{0,2,4}` in the PyTorch state dict (1→4→8→16 channels).
@@ -220,7 +220,7 @@ impl SdfEncoder {
     }
 }
 
-/// Decoder (SPEC §1.2): fc 8→20→50→8192 (ReLU after each, the last included), view `(B,16,8,8,8)`,
+/// Decoder (method §1.2): fc 8→20→50→8192 (ReLU after each, the last included), view `(B,16,8,8,8)`,
 /// then conv0..conv3 with trilinear resizes 6→16, 14→32, 30→64 before conv1..conv3.
 #[derive(Module, Debug)]
 pub struct SdfDecoder {

@@ -1,8 +1,8 @@
-//! Mesh → SDF: any triangle mesh, normalized as SPEC §1.4 (bounding-box centre at the origin, longest side
+//! Mesh → SDF: any triangle mesh, normalized as method §1.4 (bounding-box centre at the origin, longest side
 //! scaled to 2 × 0.9375 so two voxels of padding remain at R = 64), sampled on the vertex grid of
 //! [`SdfGrid`] in normalized units. Unsigned distances come from parry3d's BVH point projection; the sign
 //! from the generalized winding number, so open (non-watertight) meshes get the right sign away from their
-//! holes. Meshes whose SDF jumps between neighbouring voxels are rejected as SPEC §1.4 step 5 does.
+//! holes. Meshes whose SDF jumps between neighbouring voxels are rejected as method §1.4 step 5 does.
 
 use nalgebra::{Point3, Translation3, UnitQuaternion};
 use rayon::prelude::*;
@@ -22,7 +22,7 @@ pub const MIN_SDF_RESOLUTION: usize = 8;
 /// Largest accepted SDF resolution: 256³ values are 64 MiB; beyond that the grid (and the time to fill
 /// it) is out of proportion to what the models use (64).
 pub const MAX_SDF_RESOLUTION: usize = 256;
-/// SPEC §1.4 step 5: largest allowed difference between neighbouring voxels, in units of `2/R·√3`.
+/// method §1.4 step 5: largest allowed difference between neighbouring voxels, in units of `2/R·√3`.
 const NEIGHBOUR_JUMP_FACTOR: f64 = 1.1;
 
 /// Why a mesh cannot be turned into an SDF.
@@ -118,7 +118,7 @@ pub fn validate_mesh(mesh: &TriangleMesh) -> Result<(), MeshSdfError> {
     Ok(())
 }
 
-/// The transform `normalized_from_mesh` of SPEC §1.4: subtract the bounding-box centre, scale the longest
+/// The transform `normalized_from_mesh` of method §1.4: subtract the bounding-box centre, scale the longest
 /// side to `2 × NORMALIZED_EXTENT`.
 pub fn normalization(mesh: &TriangleMesh) -> Result<Similarity, MeshSdfError> {
     validate_mesh(mesh)?;
@@ -137,7 +137,7 @@ pub fn normalization(mesh: &TriangleMesh) -> Result<Similarity, MeshSdfError> {
     ))
 }
 
-/// An SDF of resolution `resolution` in normalized units from a mesh, after normalizing it (SPEC §1.4).
+/// An SDF of resolution `resolution` in normalized units from a mesh, after normalizing it (method §1.4).
 /// Returns the grid and `normalized_from_mesh`. The SDF scale of the object in the mesh's units is
 /// `1 / normalized_from_mesh.scale`.
 pub fn mesh_to_sdf(
@@ -293,7 +293,7 @@ fn signs_by_region(mesh: &TriangleMesh, dist: &[f32], r: usize, step: f64) -> Ve
     inside
 }
 
-/// SPEC §1.4 step 5: rejects grids where neighbouring voxels differ by more than `2/R·√3·1.1`.
+/// method §1.4 step 5: rejects grids where neighbouring voxels differ by more than `2/R·√3·1.1`.
 pub fn check_consistency(grid: &SdfGrid) -> Result<(), MeshSdfError> {
     let r = grid.resolution();
     let limit = 2.0 / r as f64 * 3f64.sqrt() * NEIGHBOUR_JUMP_FACTOR;

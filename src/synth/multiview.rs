@@ -1,4 +1,4 @@
-//! The single-object multi-view protocol of SPEC §8 (NodeSLAM comparison): one object at the world
+//! The single-object multi-view protocol of method §8 (NodeSLAM comparison): one object at the world
 //! origin with the identity pose, and 1, 2 or 3 views from uniform random directions, each with the object
 //! on the principal axis at 0.30 m, 640×480, fx = fy = 320 (pixel_center 0.5 cameras, i.e. cx = 319.5,
 //! cy = 239.5 here), exact depth and perfect masks (depth ≠ 0). A view is redrawn when it is empty.
@@ -13,7 +13,7 @@ use crate::geometry::so3_grid::random_uniform_quaternion;
 use crate::io::{Frame, Instance, InstanceMasks, LabelImage};
 use crate::mesh::TriangleMesh;
 
-/// Camera distance from the object, metres (SPEC §8 `camera_distance`).
+/// Camera distance from the object, metres (method §8 `camera_distance`).
 pub const CAMERA_DISTANCE_M: f64 = 0.30;
 /// Redraws of an empty view before giving up.
 const MAX_REDRAWS: usize = 100;

@@ -98,7 +98,7 @@ pub struct SceneSpec {
     pub camera: PinholeCamera,
     /// Depth sensor model.
     pub sensor: SensorModel,
-    /// Whether masks get SPEC §3.4-like boundary noise.
+    /// Whether masks get method §3.4-like boundary noise.
     pub mask_noise: bool,
 }
 

@@ -217,7 +217,7 @@ pub fn shade(
     }
 }
 
-/// Mask boundary noise like SPEC §3.4: one random affine warp of the label image per frame (rotation
+/// Mask boundary noise like method §3.4: one random affine warp of the label image per frame (rotation
 /// U(0, 1)° about the image centre, vertical shift round(U(−4.8, 4.8)) px, scale U(0.999, 1.001)),
 /// nearest-neighbour, filled with background.
 pub fn noisy_labels(labels: &LabelImage, seed: u64, frame: u64) -> LabelImage {

@@ -1,6 +1,6 @@
 //! Procedural shape families for the six categories of the paper. Each family draws its parameters from a
 //! seeded RNG, so hundreds of clearly different instances come out, at metric sizes within the category size
-//! ranges of SPEC §3.4.
+//! ranges of method §3.4.
 //!
 //! Canonical frame (DESIGN.md): y up, centred on the bounding box, metres. Fronts: mug handle toward +x;
 //! laptop base in the xz plane with the hinge along x at the −z edge and the lid rising from it; camera lens
@@ -495,7 +495,7 @@ mod tests {
 
     #[test]
     fn families_produce_valid_meshes_of_plausible_size() {
-        // Longest side in metres per family, generous bounds around SPEC §3.4's size priors.
+        // Longest side in metres per family, generous bounds around method §3.4's size priors.
         let ranges = [
             (ShapeFamily::Mug, 0.08, 0.2),
             (ShapeFamily::Bowl, 0.1, 0.24),

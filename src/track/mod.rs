@@ -15,7 +15,7 @@ use crate::segment::FrameDetections;
 /// Settings of the association (metres unless noted).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackerSettings {
-    /// Depth beyond this is ignored (SPEC §5.2 far field).
+    /// Depth beyond this is ignored (method §5.2 far field).
     pub far_field: f64,
     /// Points whose depth differs from the detection's median depth by more than this are boundary
     /// outliers (background seen through mask edges).

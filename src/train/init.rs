@@ -1,4 +1,4 @@
-//! `sdfest train init`: trains the initialization network of one category (SPEC §3.5) on synthetic views
+//! `sdfest train init`: trains the initialization network of one category (method §3.5) on synthetic views
 //! drawn on the fly from the category's VAE ([`super::init_views`]): Adam lr 1e-3, batch 32, loss
 //! `1·MSE(latent) + 1000·MSE(position) + 1000·MSE(scale) + 5·CE(orientation)`, every point set of a batch
 //! subsampled without replacement to `min(smallest set, max_points)`. Checkpoints, a JSON-lines log and
@@ -50,9 +50,9 @@ pub struct InitTrainConfig {
     pub out: PathBuf,
     /// Total iterations (a resumed run continues to this count).
     pub iterations: u64,
-    /// Sets per batch (SPEC: 32).
+    /// Sets per batch (method: 32).
     pub batch_size: usize,
-    /// Most points per set (SPEC: 2500).
+    /// Most points per set (method: 2500).
     pub max_points: usize,
     /// Adam learning rate.
     pub learning_rate: f64,
@@ -334,7 +334,7 @@ pub fn draw_views(
         .collect()
 }
 
-/// SPEC §3.5 collate: every set subsampled without replacement to `min(smallest set, max_points)`.
+/// method §3.5 collate: every set subsampled without replacement to `min(smallest set, max_points)`.
 /// Returns the `(B·M, 3)` points, M and the targets.
 pub fn collate(
     views: &[SyntheticView],
@@ -561,7 +561,7 @@ pub fn train_init(
     })
 }
 
-/// Held-out figures of an initialization network (SPEC-style synthetic views from a seed stream that
+/// Held-out figures of an initialization network (§3.4-style synthetic views from a seed stream that
 /// training never draws).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct InitQuality {
@@ -629,7 +629,7 @@ pub fn evaluate_init(
     let held_out = seed.wrapping_add(HELD_OUT_OFFSET);
     let drawn = draw_views(decoder, views, &grid, held_out, 0, count)?;
     // Neighbour radius: the median over cells of the largest angle from a cell centre to one of its
-    // neighbours (the maximum is dominated by the twisted south-pole cells, SPEC §9.14).
+    // neighbours (the maximum is dominated by the twisted south-pole cells, method §9.14).
     let radius = median(
         (0..grid.len())
             .map(|c| {
@@ -720,7 +720,7 @@ struct ViewScore {
     latent_rms: f64,
 }
 
-/// The category's view settings (SPEC §3.4 priors from `category.toml`).
+/// The category's view settings (method §3.4 priors from `category.toml`).
 pub fn category_views(config: &CategoryConfig) -> ViewConfig {
     ViewConfig::for_category(config)
 }

@@ -1,5 +1,5 @@
-//! Synthetic training views for the initialization network (SPEC §3.4, `SDFVAEViewDataset`): a shape drawn
-//! from the VAE prior, placed in front of the SPEC camera (640×480, 90° field of view) at a random distance,
+//! Synthetic training views for the initialization network (method §3.4, `SDFVAEViewDataset`): a shape drawn
+//! from the VAE prior, placed in front of the reference camera (640×480, 90° field of view) at a random distance,
 //! image position, orientation and size, rendered by the sphere tracer, then degraded as the original does:
 //! a slightly shifted and rotated copy of the silhouette becomes the mask, the pixels it adds carry one
 //! constant outlier depth, and half of the views are blurred with a 5×5 Gaussian that mixes object and
@@ -8,7 +8,7 @@
 //!
 //! Deviations from the original, on purpose:
 //! - The horizontal image position is drawn from U(−320, 320) px; the original draws U(−320, 240) (a bug,
-//!   SPEC §3.4). [`ViewConfig::reference_x_bug`] restores it.
+//!   method §3.4). [`ViewConfig::reference_x_bug`] restores it.
 //! - A view with fewer than [`ViewConfig::min_points`] points is drawn again (the original only redraws empty
 //!   views; a handful of points would shrink the whole batch, which is subsampled to its smallest set).
 //! - Only the pixels near the object are processed (the mask transform moves no pixel by more than
@@ -25,13 +25,13 @@ use crate::render::render_depth;
 use crate::shape::FastDecoder;
 use crate::shape::registry::CategoryConfig;
 
-/// Width of the SPEC training camera, pixels.
+/// Width of the reference training camera, pixels.
 pub const VIEW_WIDTH: u32 = 640;
-/// Height of the SPEC training camera, pixels.
+/// Height of the reference training camera, pixels.
 pub const VIEW_HEIGHT: u32 = 480;
-/// Focal length of the SPEC camera: `640 / tan(45°) / 2`, pixels.
+/// Focal length of the reference camera: `640 / tan(45°) / 2`, pixels.
 pub const VIEW_FOCAL: f64 = 320.0;
-/// Relative hit threshold of the training renders (SPEC §3.4 `render_threshold`).
+/// Relative hit threshold of the training renders (method §3.4 `render_threshold`).
 pub const VIEW_RENDER_THRESHOLD: f64 = 0.004;
 /// Largest mask-noise rotation, degrees (torchvision `degrees=(0, 1)`).
 pub const MASK_MAX_ANGLE_DEG: f64 = 1.0;
@@ -46,7 +46,7 @@ pub const MASK_MARGIN_PX: u32 = 16;
 pub const OUTLIER_DEPTH_RANGE_M: (f64, f64) = (0.1, 2.0);
 /// Probability of the Gaussian blur (`gaussian_noise_probability`).
 pub const BLUR_PROBABILITY: f64 = 0.5;
-/// Rows 0..2 of the 5×5 blur kernel (`gaussian_filter(impulse, sigma=1)`, SPEC §3.4); rows 3, 4 mirror 1, 0.
+/// Rows 0..2 of the 5×5 blur kernel (`gaussian_filter(impulse, sigma=1)`, method §3.4); rows 3, 4 mirror 1, 0.
 pub const BLUR_KERNEL_ROWS: [[f32; 5]; 3] = [
     [0.00341325, 0.01414451, 0.02330747, 0.01414451, 0.00341325],
     [0.01414451, 0.05861496, 0.09658632, 0.05861496, 0.01414451],
@@ -55,7 +55,7 @@ pub const BLUR_KERNEL_ROWS: [[f32; 5]; 3] = [
 /// Draws of a view before giving up (a decoder that never yields a visible surface).
 pub const MAX_VIEW_ATTEMPTS: usize = 200;
 
-/// The SPEC §3.4 training camera in the OpenCV convention of this crate (the reference's `cx = 320` with
+/// The method §3.4 training camera in the OpenCV convention of this crate (the reference's `cx = 320` with
 /// pixel centres at +0.5 is 319.5 here).
 pub fn view_camera() -> PinholeCamera {
     PinholeCamera::new(
@@ -134,7 +134,7 @@ impl ViewConfig {
         Ok(())
     }
 
-    /// The SPEC §3.4 settings for a category (its distance range and size prior).
+    /// The method §3.4 settings for a category (its distance range and size prior).
     pub fn for_category(config: &CategoryConfig) -> Self {
         Self {
             distance_min_m: config.distance_min_m,
@@ -213,7 +213,7 @@ fn blur_kernel() -> [[f32; 5]; 5] {
     [r[0], r[1], r[2], r[1], r[0]]
 }
 
-/// Draws one view (SPEC §3.4). `rng` drives every random choice, so a view is reproducible from its seed.
+/// Draws one view (method §3.4). `rng` drives every random choice, so a view is reproducible from its seed.
 pub fn generate_view(
     decoder: &FastDecoder,
     config: &ViewConfig,
@@ -340,7 +340,7 @@ struct DegradedView {
     outliers: usize,
 }
 
-/// SPEC §3.4 augmentation steps 1–4 on the window around the rendered object.
+/// method §3.4 augmentation steps 1–4 on the window around the rendered object.
 fn degrade(depth: &[f32], hit_pixels: impl Iterator<Item = u32>, d: &Degradation) -> DegradedView {
     let mut hit_pixels = hit_pixels.peekable();
     if hit_pixels.peek().is_none() {

@@ -1,5 +1,5 @@
-//! Training of the per-category models: the SDF VAE (SPEC §1.3) and, on synthetic views rendered from it,
-//! the initialization network (SPEC §3.4–3.5).
+//! Training of the per-category models: the SDF VAE (method §1.3) and, on synthetic views rendered from it,
+//! the initialization network (method §3.4–3.5).
 
 pub mod adam;
 pub mod init;

@@ -2,7 +2,7 @@
 //! (latent = the encoder mean), decoded, meshed by marching cubes at the zero level and compared with the
 //! shape's ground-truth mesh (its outer surface: the faces of overlapping parts embedded in another part
 //! are not sampled), both at the category's nominal size (SDF scale = extent_mean / 2), by the
-//! SPEC §7 metrics on 10,000 surface samples each. The target grid itself is meshed and compared the same
+//! method §7 metrics on 10,000 surface samples each. The target grid itself is meshed and compared the same
 //! way: that is the ceiling the 64³ representation allows, so a VAE below the bar can be told apart from a
 //! grid too coarse for the family.
 

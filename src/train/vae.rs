@@ -1,4 +1,4 @@
-//! `sdfest train vae`: trains the SDF VAE of one category on an SDF dataset (SPEC §1.3): Adam lr 1e-3,
+//! `sdfest train vae`: trains the SDF VAE of one category on an SDF dataset (method §1.3): Adam lr 1e-3,
 //! batch 16, loss `10·L2_small + 1·L2_large + 1·L_pc + w·KLD` (sums, δ = 0.1; the KLD weight is 0 during
 //! the first 1000 iterations and 3 after; L_pc evaluates the reconstruction at surface points rendered
 //! from the target under a random rotation). Checkpoints, a JSON-lines log and `--resume`; deterministic
@@ -24,9 +24,9 @@ use crate::shape::{
 };
 use crate::synth::dataset::{ShapeDataset, Split, shape_seed};
 
-/// Distance of the target from the camera in the surface-point render, normalized units (SPEC §1.3).
+/// Distance of the target from the camera in the surface-point render, normalized units (method §1.3).
 const PC_RENDER_DISTANCE: f64 = 5.0;
-/// Relative hit threshold of the surface-point render (SPEC §1.3).
+/// Relative hit threshold of the surface-point render (method §1.3).
 const PC_RENDER_THRESHOLD: f64 = 0.01;
 /// From this iteration on, every checkpoint checks that the decoded mean shape still has a surface.
 const COLLAPSE_CHECK_AFTER: u64 = 1000;
@@ -188,7 +188,7 @@ pub struct TrainSummary {
     pub weights: PathBuf,
 }
 
-/// The camera of the surface-point render: 640×480, fx = fy = 320, centred (SPEC §1.3).
+/// The camera of the surface-point render: 640×480, fx = fy = 320, centred (method §1.3).
 pub fn pc_render_camera() -> PinholeCamera {
     PinholeCamera::new(640, 480, 320.0, 320.0, 319.5, 239.5)
 }
