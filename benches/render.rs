@@ -7,8 +7,8 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use sdfest::fit::{depth_loss, sdf_loss};
-use sdfest::geometry::camera::backproject_depth;
 use sdfest::geometry::{PinholeCamera, Similarity};
+use sdfest::io::backproject_depth;
 use sdfest::render::{RenderOptions, render_depth};
 use sdfest::shape::SdfGrid;
 

@@ -24,6 +24,8 @@ pub mod io;
 pub mod map;
 pub mod markup;
 pub mod mesh;
+pub mod optim;
+pub mod records;
 pub mod render;
 pub mod segment;
 pub mod shape;

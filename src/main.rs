@@ -567,7 +567,7 @@ fn run_eval(args: EvalArgs) -> Result<()> {
                     );
                 }
             }
-            let truth = sdfest::synth::groundtruth::GroundTruth::read(&gt_path)?;
+            let truth = sdfest::records::groundtruth::GroundTruth::read(&gt_path)?;
             let dir_of = |p: &std::path::Path| {
                 p.parent()
                     .map(|d| d.to_path_buf())
@@ -1295,16 +1295,16 @@ fn run(cli: Cli) -> Result<()> {
                     }
                     let (lo, hi) = mesh.bounds().context("empty mesh")?;
                     let e = hi - lo;
-                    let gt = sdfest::synth::groundtruth::GroundTruth {
-                        version: sdfest::synth::groundtruth::GROUNDTRUTH_VERSION,
+                    let gt = sdfest::records::groundtruth::GroundTruth {
+                        version: sdfest::records::groundtruth::GROUNDTRUTH_VERSION,
                         world_frame: "the object frame (identity pose at the origin), method §8"
                             .into(),
                         support_plane: None,
-                        objects: vec![sdfest::synth::groundtruth::GroundTruthObject {
+                        objects: vec![sdfest::records::groundtruth::GroundTruthObject {
                             id: 1,
                             category: category.clone(),
                             world_from_object:
-                                sdfest::synth::groundtruth::PoseRecord::from_isometry(
+                                sdfest::records::groundtruth::PoseRecord::from_isometry(
                                     &nalgebra::Isometry3::identity(),
                                 ),
                             scale: e.max() / (2.0 * sdfest::synth::mesh_sdf::NORMALIZED_EXTENT),

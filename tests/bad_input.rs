@@ -305,14 +305,14 @@ fn os_causes_are_printed_once_and_flags_by_name() {
 
 #[test]
 fn eval_rejects_absurd_scales_and_latents_of_the_wrong_size() {
-    use sdfest::export::scene_json::{InitRecord, ObjectTimings, StageTimings};
     use sdfest::export::{SceneFile, SceneObject};
+    use sdfest::records::scene::{InitRecord, ObjectTimings, StageTimings};
     let tmp = tempfile::tempdir().unwrap();
     let scene_path = tmp.path().join("scene.json");
     let object = SceneObject {
         track_id: 0,
         category: "mug".into(),
-        world_from_object: sdfest::synth::groundtruth::PoseRecord::from_isometry(
+        world_from_object: sdfest::records::groundtruth::PoseRecord::from_isometry(
             &nalgebra::Isometry3::identity(),
         ),
         scale_m: 1e300,

@@ -90,7 +90,7 @@ fn multiview_protocol_writes_sequences_with_ground_truth() {
     let seq = sdfest::io::Sequence::open(out.join("1000000_3v"), &Default::default()).unwrap();
     assert_eq!(seq.len(), 3);
     let gt =
-        sdfest::synth::groundtruth::GroundTruth::read(&out.join("1000000_3v/groundtruth.json"))
+        sdfest::records::groundtruth::GroundTruth::read(&out.join("1000000_3v/groundtruth.json"))
             .unwrap();
     assert_eq!(gt.objects[0].category, "mug");
     assert!(out.join("1000000_1v/meshes/001.obj").is_file());

@@ -474,7 +474,7 @@ fn scene_and_groundtruth_files() {
     std::fs::create_dir_all(&seed).unwrap();
     let gt = Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/tabletop/groundtruth.json");
     std::fs::copy(&gt, seed.join("groundtruth.json")).unwrap();
-    let truth = sdfest::synth::groundtruth::GroundTruth::read(&gt).unwrap();
+    let truth = sdfest::records::groundtruth::GroundTruth::read(&gt).unwrap();
     // A scene file with the ground truth's objects, as a map run would write it.
     let scene = sdfest::export::SceneFile {
         schema: sdfest::export::SCENE_SCHEMA.into(),
@@ -501,7 +501,7 @@ fn scene_and_groundtruth_files() {
                 residuals: Vec::new(),
                 final_loss: 0.01,
                 contact_shift_m: 0.0,
-                init: sdfest::export::scene_json::InitRecord {
+                init: sdfest::records::scene::InitRecord {
                     method: "grid".into(),
                     seed_frame: 0,
                     peak_probability: 0.2,
@@ -521,7 +521,7 @@ fn scene_and_groundtruth_files() {
             .map_err(|e| e.to_string())
     });
     fuzz_file_in("groundtruth.json", &seed, &["groundtruth.json"], 7, |p| {
-        sdfest::synth::groundtruth::GroundTruth::read(&p.join("groundtruth.json"))
+        sdfest::records::groundtruth::GroundTruth::read(&p.join("groundtruth.json"))
             .map(|g| g.objects.len())
             .map_err(|e| e.to_string())
     });

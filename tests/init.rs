@@ -44,7 +44,7 @@ fn grid_search_places_a_rendered_mug() {
             0.06,
         );
         let depth = render_depth(&mean, &camera, &truth, 0.005).unwrap().depth;
-        let points = sdfest::geometry::camera::backproject_depth(&camera, &depth, |_, _| true);
+        let points = sdfest::io::backproject_depth(&camera, &depth, |_, _| true);
         let est = initialize_view(&points, &mean, 0.055, &grid, None).unwrap();
         let position_error = (est.camera_from_object.isometry.translation.vector
             - truth.isometry.translation.vector)

@@ -7,9 +7,9 @@ use sdfest::eval::scene::evaluate_scene;
 use sdfest::geometry::PinholeCamera;
 use sdfest::io::{ReadOptions, Sequence};
 use sdfest::map::{MapError, MapSettings, NoProgress, map_sequence};
+use sdfest::records::groundtruth::GroundTruth;
 use sdfest::shape::registry::ModelRegistry;
 use sdfest::synth::ShapeFamily;
-use sdfest::synth::groundtruth::GroundTruth;
 use sdfest::synth::scene::{Scene, SceneSpec};
 
 /// Position and orientation bars of the issue (orientation symmetry-aware).

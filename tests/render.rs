@@ -494,7 +494,15 @@ fn invalid_inputs_are_errors() {
     let camera = spec_camera();
     let pose = spec_pose();
     assert!(render_depth(&sdf, &camera, &with_scale(&pose, 0.0), REFERENCE_THRESHOLD).is_err());
-    assert!(render_depth(&sdf, &camera, &with_scale(&pose, f64::NAN), REFERENCE_THRESHOLD).is_err());
+    assert!(
+        render_depth(
+            &sdf,
+            &camera,
+            &with_scale(&pose, f64::NAN),
+            REFERENCE_THRESHOLD
+        )
+        .is_err()
+    );
     assert!(render_depth(&sdf, &camera, &pose, -1.0).is_err());
     assert!(
         render_depth(

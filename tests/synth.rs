@@ -8,8 +8,8 @@ use rand::SeedableRng;
 use sdfest::geometry::{PinholeCamera, Similarity};
 use sdfest::io::{ReadOptions, Sequence};
 use sdfest::mesh::io::load_mesh;
+use sdfest::records::groundtruth::GroundTruth;
 use sdfest::synth::ShapeFamily;
-use sdfest::synth::groundtruth::GroundTruth;
 use sdfest::synth::scene::{Scene, SceneError, SceneSpec};
 use sdfest::synth::sensor::SensorModel;
 

@@ -39,7 +39,10 @@ fn check_spec_decoder(grid: &SdfGrid) {
     ];
     for ([x, y, z], v) in voxels {
         let got = grid.at(x, y, z) as f64;
-        assert!(close(got, v, 2e-6), "sdf[{x},{y},{z}] = {got}, reference {v}");
+        assert!(
+            close(got, v, 2e-6),
+            "sdf[{x},{y},{z}] = {got}, reference {v}"
+        );
     }
     let vals = grid.values();
     let sum: f64 = vals.iter().map(|&v| v as f64).sum();

@@ -303,7 +303,7 @@ pub fn sequences(
         scene
             .write(Some(&folder), None, &|_, _| {})
             .map_err(|e| ProtocolError::Synth(e.to_string()))?;
-        let gt = crate::synth::groundtruth::GroundTruth::read(&folder.join("groundtruth.json"))?;
+        let gt = crate::records::groundtruth::GroundTruth::read(&folder.join("groundtruth.json"))?;
         let seq = Sequence::open(&folder, &crate::io::ReadOptions::default())?;
         let run = dir.join("map");
         let result = match map_sequence(&seq, registry, settings, &NoProgress) {

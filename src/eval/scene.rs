@@ -12,7 +12,7 @@ use super::metrics::PointMetrics;
 use super::pose::{AxisAngle, PoseErrors, SymmetryAxis};
 use super::sampling::sample_surface;
 use crate::export::SceneFile;
-use crate::synth::groundtruth::GroundTruth;
+use crate::records::groundtruth::GroundTruth;
 use crate::track::hungarian;
 
 /// Predictions farther than this from a ground-truth object of their category are not matched to it,

@@ -5,11 +5,11 @@ pub mod appearance;
 pub mod glb;
 pub mod physics;
 pub mod run_dir;
-pub mod scene_json;
+pub mod scene_file;
 pub mod sidecars;
 
+pub use crate::records::scene::{SCENE_SCHEMA, SCENE_VERSION, SceneFile, SceneObject};
 pub use run_dir::{RUN_MARKER, RunDir, RunDirError};
-pub use scene_json::{SCENE_SCHEMA, SCENE_VERSION, SceneFile, SceneObject};
 
 use std::path::{Path, PathBuf};
 
@@ -162,7 +162,7 @@ pub fn write_map(
             sim_pose.translation.vector += p.normal * o.contact_shift_m;
         }
         let Some(shape) = physics::collision_shape(&o.fit.mesh) else {
-            result.skipped.push(scene_json::SkippedTrack {
+            result.skipped.push(crate::records::scene::SkippedTrack {
                 track_id: o.track_id,
                 category: Some(o.category.clone()),
                 reason: "degenerate mesh: no convex hull".into(),
@@ -203,7 +203,7 @@ pub fn write_map(
             })
         });
         let Some(mass) = mass else {
-            result.skipped.push(scene_json::SkippedTrack {
+            result.skipped.push(crate::records::scene::SkippedTrack {
                 track_id: o.track_id,
                 category: Some(o.category.clone()),
                 reason: "degenerate mesh: no volume".into(),
@@ -388,7 +388,7 @@ pub fn write_map(
             .push("no support plane: scene.urdf and the static collider are not written".into());
     }
     result.timings.export_s = started.elapsed().as_secs_f64();
-    let mut scene = result.to_scene_file(source);
+    let mut scene = scene_file::scene_file(result, source);
     scene.warnings.extend(report.warnings.iter().cloned());
     let path = dir.join(SCENE_FILE);
     write_file(&path, (scene.to_json() + "\n").as_bytes())?;

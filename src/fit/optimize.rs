@@ -11,9 +11,9 @@ use super::{
 };
 use crate::geometry::{PinholeCamera, Similarity};
 use crate::io::DepthImage;
+use crate::optim::Adam;
 use crate::render::{PoseGradient, RenderOptions, render_depth};
 use crate::shape::FastDecoder;
-use crate::train::adam::Adam;
 
 /// Latent size of the fast decoder.
 pub const LATENT: usize = 8;
@@ -39,7 +39,7 @@ impl FitView {
         world_from_camera: &Isometry3<f64>,
         depth: DepthImage,
     ) -> Self {
-        let points = crate::geometry::camera::backproject_depth(&camera, &depth, |_, _| true);
+        let points = crate::io::backproject_depth(&camera, &depth, |_, _| true);
         Self {
             camera,
             camera_from_world: world_from_camera.inverse(),

@@ -137,25 +137,6 @@ impl PinholeCamera {
     }
 }
 
-/// Back-projects every valid pixel of a depth image (metres, 0 = invalid) that passes `keep(u, v)` to camera
-/// frame points (OpenCV optical, metres), in row-major order.
-pub fn backproject_depth(
-    camera: &PinholeCamera,
-    depth: &crate::io::DepthImage,
-    mut keep: impl FnMut(u32, u32) -> bool,
-) -> Vec<Point3<f64>> {
-    let mut points = Vec::new();
-    for v in 0..depth.height {
-        for u in 0..depth.width {
-            let z = depth.get(u, v);
-            if z > 0.0 && keep(u, v) {
-                points.push(camera.backproject(u as f64, v as f64, z as f64));
-            }
-        }
-    }
-    points
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

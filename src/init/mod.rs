@@ -3,5 +3,6 @@
 
 pub mod fast_net;
 pub mod grid_search;
+pub mod model;
 pub mod network;
 pub mod network_init;

@@ -16,10 +16,10 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use rand::SeedableRng;
 
 use super::grid_search::ViewEstimate;
+use super::model::InitModel;
 use crate::geometry::so3_grid::{apply_prior, softmax};
 use crate::geometry::{Similarity, So3Grid};
 use crate::init::network::INIT_LATENT_SIZE;
-use crate::train::init::InitModel;
 
 /// Smallest scale the network may predict before it is replaced by the fallback, metres (its output is
 /// unconstrained and can be negative).

@@ -258,3 +258,22 @@ pub fn write_atomically<E: std::fmt::Display>(
         SequenceError::io("rename into", path, e)
     })
 }
+
+/// Back-projects every valid pixel of a depth image (metres, 0 = invalid) that passes `keep(u, v)` to camera
+/// frame points (OpenCV optical, metres), in row-major order.
+pub fn backproject_depth(
+    camera: &crate::geometry::PinholeCamera,
+    depth: &DepthImage,
+    mut keep: impl FnMut(u32, u32) -> bool,
+) -> Vec<nalgebra::Point3<f64>> {
+    let mut points = Vec::new();
+    for v in 0..depth.height {
+        for u in 0..depth.width {
+            let z = depth.get(u, v);
+            if z > 0.0 && keep(u, v) {
+                points.push(camera.backproject(u as f64, v as f64, z as f64));
+            }
+        }
+    }
+    points
+}

@@ -15,12 +15,11 @@ use std::time::Instant;
 use nalgebra::{Isometry3, Vector3};
 use rayon::prelude::*;
 
-use crate::export::scene_json::{SceneFile, SceneObject, SkippedTrack, StageTimings};
 use crate::fit::optimize::{FitSettings, FitView};
 use crate::geometry::So3Grid;
 use crate::io::{DepthImage, Frame, LabelImage, Sequence, SequenceError};
+use crate::records::scene::{SkippedTrack, StageTimings};
 use crate::segment::{DetectorSettings, FrameDetections, detect_on_support, from_masks};
-use crate::synth::groundtruth::PoseRecord;
 use crate::track::{Track, Tracker, TrackerSettings, clean_view_pixels};
 pub use models::{CategoryModel, ModelError};
 
@@ -231,62 +230,6 @@ pub struct MapResult {
     pub timings: StageTimings,
     /// Things a user should know (frames without a plane, unknown categories, ...).
     pub warnings: Vec<String>,
-}
-
-impl MapResult {
-    /// The `scene.json` of this result; `source` names the recording.
-    pub fn to_scene_file(&self, source: &str) -> SceneFile {
-        SceneFile {
-            schema: crate::export::SCENE_SCHEMA.into(),
-            version: crate::export::SCENE_VERSION,
-            source: source.into(),
-            frames: self.frames,
-            up: self.support.map(|p| [p.normal.x, p.normal.y, p.normal.z]),
-            support_plane: self
-                .support
-                .map(|p| crate::export::scene_json::PlaneRecord {
-                    normal: [p.normal.x, p.normal.y, p.normal.z],
-                    offset_m: p.offset,
-                }),
-            objects: self.objects.iter().map(scene_object).collect(),
-            skipped: self.skipped.clone(),
-            warnings: self.warnings.clone(),
-            timings: self.timings,
-        }
-    }
-}
-
-fn scene_object(o: &MappedObject) -> SceneObject {
-    let (lo, hi) = o.fit.mesh.bounds().unwrap_or_default();
-    let e = hi - lo;
-    SceneObject {
-        track_id: o.track_id,
-        category: o.category.clone(),
-        world_from_object: PoseRecord::from_isometry(&o.fit.state.world_from_object.isometry),
-        scale_m: o.fit.state.world_from_object.scale,
-        latent: o.fit.state.latent.to_vec(),
-        extents_m: [e.x, e.y, e.z],
-        mesh: Some(format!(
-            "{}/{}.obj",
-            crate::export::OBJECTS_DIR,
-            crate::export::object_name(&o.category, o.track_id)
-        )),
-        score: o.fit.score,
-        normalized_residual: o.fit.normalized_residual,
-        category_residuals: o.category_residuals.clone(),
-        views_used: o
-            .fit
-            .residuals
-            .iter()
-            .filter(|r| !r.dropped)
-            .map(|r| r.frame)
-            .collect(),
-        residuals: o.fit.residuals.clone(),
-        final_loss: o.fit.final_loss,
-        contact_shift_m: o.contact_shift_m,
-        init: o.fit.init.clone(),
-        timings: o.fit.timings,
-    }
 }
 
 /// A decoded frame and its detections (or why there are none).

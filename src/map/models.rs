@@ -2,9 +2,9 @@
 
 use std::path::PathBuf;
 
+use crate::init::model::{InitModel, load_init_weights};
 use crate::shape::registry::{CategoryConfig, ModelRegistry, RegistryError};
 use crate::shape::{FastDecoder, SdfGrid, VaeConfig, load_vae_safetensors};
-use crate::train::init::{InitModel, load_init_weights};
 
 /// Errors loading a category's models.
 #[derive(Debug, thiserror::Error)]

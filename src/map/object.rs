@@ -8,7 +8,6 @@ use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
 use super::models::CategoryModel;
 use super::{InitView, Initializer, MapSettings};
-use crate::export::scene_json::{InitRecord, ObjectTimings, ViewResidualRecord};
 use crate::fit::optimize::{FitSettings, FitState, FitView, fit_object, residuals};
 use crate::geometry::opengl::flip_vector;
 use crate::geometry::so3_grid::upright_prior;
@@ -16,6 +15,7 @@ use crate::geometry::{Similarity, So3Grid};
 use crate::init::grid_search::{ViewEstimate, initialize_view};
 use crate::init::network_init::network_view_estimate;
 use crate::mesh::TriangleMesh;
+use crate::records::scene::{InitRecord, ObjectTimings, ViewResidualRecord};
 use crate::shape::SdfGrid;
 use crate::synth::mesh_sdf::NORMALIZED_EXTENT;
 

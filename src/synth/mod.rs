@@ -6,7 +6,6 @@ pub mod shapes;
 
 pub use shapes::ShapeFamily;
 pub mod dataset;
-pub mod groundtruth;
 pub mod mesh_sdf;
 pub mod multiview;
 pub mod raycast;

@@ -14,7 +14,6 @@ use serde::{Deserialize, Serialize};
 
 use super::ShapeFamily;
 use super::dataset::{HELD_OUT_OFFSET, procedural_shape, shape_seed};
-use super::groundtruth::{GROUNDTRUTH_VERSION, GroundTruth, GroundTruthObject, PoseRecord};
 use super::mesh_sdf::NORMALIZED_EXTENT;
 use super::primitives::rounded_box;
 use super::raycast::RayScene;
@@ -23,6 +22,9 @@ use crate::geometry::{PinholeCamera, Similarity};
 use crate::io::mcap::{McapWriter, McapWriterOptions};
 use crate::io::{Frame, Instance, InstanceMasks, LabelImage, McapTopics, SequenceError};
 use crate::mesh::TriangleMesh;
+use crate::records::groundtruth::{
+    GROUNDTRUTH_VERSION, GroundTruth, GroundTruthObject, PoseRecord,
+};
 
 /// Placement attempts per object before the scene is declared impossible.
 const PLACEMENT_TRIES: usize = 2000;

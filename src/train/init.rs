@@ -6,7 +6,6 @@
 //! in PyTorch layout with PyTorch keys ([`save_state_dict_safetensors`]) and the architecture in the file's
 //! metadata, so a file describes itself.
 
-use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -17,7 +16,6 @@ use rand::seq::index::sample;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::adam::Adam;
 use super::init_views::{SyntheticView, ViewConfig, generate_view};
 use super::vae::{TrainError, io_err, open_log, write_checkpoint_dir};
 use crate::geometry::So3Grid;
@@ -25,19 +23,13 @@ use crate::geometry::so3_grid::geodesic_angle;
 use crate::init::fast_net::{FastInitNet, InitLossTerms, InitTargets};
 use crate::init::network::{INIT_LATENT_SIZE, InitNet, InitNetConfig};
 use crate::init::network_init::predict_subsets;
-use crate::shape::checkpoint::{
-    load_state_dict_safetensors, read_pytorch_state_dict, save_state_dict_safetensors,
-};
+use crate::optim::Adam;
+use crate::shape::checkpoint::read_pytorch_state_dict;
 use crate::shape::registry::{CategoryConfig, Symmetry};
 use crate::shape::{FastDecoder, StateDict};
 use crate::synth::dataset::{HELD_OUT_OFFSET, shape_seed};
 
-/// Final weights file name.
-pub const INIT_WEIGHTS: &str = "init.safetensors";
-/// Metadata key of the architecture (JSON of [`InitNetConfig`]).
-pub const META_CONFIG: &str = "sdfest.init_net";
-/// Metadata key of the training point count (views are subsampled to it at inference too).
-pub const META_POINTS: &str = "sdfest.points";
+pub use crate::init::model::{INIT_WEIGHTS, META_CONFIG, META_POINTS};
 const CHECKPOINT_DIR: &str = "checkpoint";
 const LOG_FILE: &str = "log.jsonl";
 
@@ -139,70 +131,7 @@ fn setup_err(what: &'static str) -> impl Fn(String) -> TrainError {
     move |reason| TrainError::Setting { name: what, reason }
 }
 
-/// A trained network ready for inference: weights, architecture and the training point count.
-#[derive(Debug, Clone)]
-pub struct InitModel {
-    /// Weights (hand-written passes, eval mode at inference).
-    pub net: FastInitNet,
-    /// Points per set the network was trained with.
-    pub points: usize,
-}
-
-/// Saves `net` with its architecture and point count in the file's metadata.
-pub fn save_init_weights(net: &FastInitNet, points: usize, path: &Path) -> Result<(), TrainError> {
-    let mut meta = HashMap::new();
-    let json = serde_json::to_string(net.config()).map_err(|e| TrainError::Setting {
-        name: "network",
-        reason: e.to_string(),
-    })?;
-    meta.insert(META_CONFIG.to_string(), json);
-    meta.insert(META_POINTS.to_string(), points.to_string());
-    Ok(save_state_dict_safetensors(
-        &net.to_state_dict(),
-        meta,
-        path,
-    )?)
-}
-
-/// Loads weights written by [`save_init_weights`].
-pub fn load_init_weights(path: &Path) -> Result<InitModel, TrainError> {
-    let (dict, meta) = load_state_dict_safetensors(path)?;
-    let bad = |reason: String| TrainError::BadCheckpoint {
-        path: path.to_path_buf(),
-        reason,
-    };
-    let config: InitNetConfig = meta
-        .get(META_CONFIG)
-        .ok_or_else(|| {
-            bad(format!(
-                "no `{META_CONFIG}` metadata (not an sdfest init network file)"
-            ))
-        })
-        .and_then(|j| {
-            serde_json::from_str(j).map_err(|e| {
-                bad(format!(
-                    "`{META_CONFIG}` metadata is not a valid architecture: {e}"
-                ))
-            })
-        })?;
-    let points: usize = meta
-        .get(META_POINTS)
-        .ok_or_else(|| bad(format!("no `{META_POINTS}` metadata")))?
-        .parse()
-        .map_err(|e| bad(format!("`{META_POINTS}` metadata is not a count: {e}")))?;
-    if points == 0 {
-        return Err(bad(format!("`{META_POINTS}` metadata is 0")));
-    }
-    let cells = So3Grid::new(1).map(|g| g.len()).unwrap_or(0);
-    if config.cells != cells {
-        return Err(bad(format!(
-            "{} orientation logits where the SO(3) grid of resolution 1 has {cells} cells",
-            config.cells
-        )));
-    }
-    let net = FastInitNet::from_state_dict(&config, &dict).map_err(|e| bad(e.to_string()))?;
-    Ok(InitModel { net, points })
-}
+pub use crate::init::model::{InitModel, load_init_weights, save_init_weights};
 
 fn initial_weights(config: &InitTrainConfig) -> Result<FastInitNet, TrainError> {
     let wrong = |path: &Path, e: String| TrainError::BadCheckpoint {
@@ -374,7 +303,7 @@ fn write_checkpoint(
     meta: &CheckpointState,
 ) -> Result<(), TrainError> {
     write_checkpoint_dir(run, CHECKPOINT_DIR, adam, meta, |weights| {
-        save_init_weights(net, meta.config.max_points, weights)
+        Ok(save_init_weights(net, meta.config.max_points, weights)?)
     })
 }
 

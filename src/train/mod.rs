@@ -1,7 +1,6 @@
 //! Training of the per-category models: the SDF VAE (method §1.3) and, on synthetic views rendered from it,
 //! the initialization network (method §3.4–3.5).
 
-pub mod adam;
 pub mod init;
 pub mod init_views;
 pub mod quality;

@@ -14,9 +14,9 @@ use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::adam::Adam;
 use crate::geometry::so3_grid::random_uniform_quaternion;
 use crate::geometry::{PinholeCamera, Similarity};
+use crate::optim::Adam;
 use crate::render::render_depth;
 use crate::shape::fast_vae::{FastVae, VaeLossTerms, VaeSample};
 use crate::shape::{
@@ -55,6 +55,9 @@ pub enum TrainError {
     /// Weights cannot be read or written.
     #[error(transparent)]
     Checkpoint(#[from] crate::shape::CheckpointError),
+    /// An initialization-network weights file is unusable.
+    #[error(transparent)]
+    InitWeights(#[from] crate::init::model::InitWeightsError),
     /// The loss or gradient computation failed.
     #[error("iteration {iteration}: {reason}")]
     Step {

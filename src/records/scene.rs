@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::synth::groundtruth::PoseRecord;
+use crate::records::groundtruth::PoseRecord;
 
 /// Schema identifier written in every file.
 pub const SCENE_SCHEMA: &str = "sdfest.scene";
