@@ -254,3 +254,55 @@ fn the_learned_initializer_seeds_the_fit() {
         assert_eq!(o.fit.init.method, "network");
     }
 }
+
+/// Regression (#15): `seed_cells: 0` with one view indexed an empty list inside rayon (a panic); every
+/// setting the pipeline indexes or divides by is now checked first and named in the error.
+#[test]
+fn settings_are_validated_before_any_work() {
+    let seq = Sequence::open(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/tabletop"),
+        &ReadOptions::default(),
+    )
+    .unwrap();
+    let defaults = MapSettings::default();
+    assert!(defaults.validate().is_ok());
+    let cases: Vec<(MapSettings, &str)> = vec![
+        (
+            MapSettings {
+                seed_cells: 0,
+                max_views: 1,
+                ..MapSettings::default()
+            },
+            "seed_cells",
+        ),
+        (
+            MapSettings {
+                hypotheses: 0,
+                ..MapSettings::default()
+            },
+            "hypotheses",
+        ),
+        (
+            MapSettings {
+                min_inlier_fraction: f64::NAN,
+                ..MapSettings::default()
+            },
+            "min_inlier_fraction",
+        ),
+        (
+            MapSettings {
+                fit: sdfest::fit::optimize::FitSettings {
+                    lr_latent: -1.0,
+                    ..defaults.fit
+                },
+                ..MapSettings::default()
+            },
+            "fit.lr_latent",
+        ),
+    ];
+    for (settings, field) in cases {
+        let e = map_sequence(&seq, &models(), &settings, &NoProgress).unwrap_err();
+        assert!(matches!(e, MapError::Settings(_)), "{e}");
+        assert!(e.to_string().contains(field), "{field}: {e}");
+    }
+}

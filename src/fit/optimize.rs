@@ -15,8 +15,7 @@ use crate::optim::Adam;
 use crate::render::{PoseGradient, RenderOptions, render_depth};
 use crate::shape::FastDecoder;
 
-/// Latent size of the fast decoder.
-pub const LATENT: usize = 8;
+use crate::shape::LATENT_SIZE;
 
 /// One observed view of the object: masked depth (metres, 0 outside the mask and beyond the far field), its
 /// camera and pose, and the back-projected points of that depth (camera frame).
@@ -97,7 +96,7 @@ pub struct FitState {
     /// Pose and scale of the normalized SDF frame in the world (scale = half the SDF cube side, metres).
     pub world_from_object: Similarity,
     /// Latent shape code.
-    pub latent: [f32; LATENT],
+    pub latent: [f32; LATENT_SIZE],
 }
 
 /// Residuals of one view at a state.
@@ -277,7 +276,7 @@ pub struct Optimizer<'a> {
     position: Vector3<f64>,
     orientation: Vector4<f64>,
     scale: f64,
-    latent: [f32; LATENT],
+    latent: [f32; LATENT_SIZE],
     adam: [Adam; 4],
     fixed_shape: Option<crate::shape::SdfGrid>,
     iteration: usize,
@@ -323,7 +322,7 @@ impl<'a> Optimizer<'a> {
                 Adam::new(settings.lr_position, &[3]),
                 Adam::new(settings.lr_orientation, &[4]),
                 Adam::new(settings.lr_scale, &[1]),
-                Adam::new(settings.lr_latent, &[LATENT]),
+                Adam::new(settings.lr_latent, &[LATENT_SIZE]),
             ],
             fixed_shape,
             iteration: 0,

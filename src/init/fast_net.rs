@@ -9,8 +9,8 @@
 //! [`InitNet`](super::network::InitNet) and SafeTensors / PyTorch files. Tested against burn autodiff
 //! (outputs and every gradient) and against the method §3.6 vectors.
 
-use super::network::{BN_EPSILON, BN_MOMENTUM, INIT_LATENT_SIZE, InitNetConfig, InitNetError};
-use crate::shape::{StateDict, StateEntry};
+use super::network::{BN_EPSILON, BN_MOMENTUM, InitNetConfig, InitNetError};
+use crate::shape::{LATENT_SIZE, StateDict, StateEntry};
 
 /// Weight of the latent MSE in the training loss (method §3.5).
 pub const LATENT_WEIGHT: f64 = 1.0;
@@ -205,19 +205,19 @@ pub struct FastOutputs {
 impl FastOutputs {
     /// Latent of sample `i`.
     pub fn latent(&self, i: usize) -> &[f32] {
-        &self.values[i * self.width..i * self.width + INIT_LATENT_SIZE]
+        &self.values[i * self.width..i * self.width + LATENT_SIZE]
     }
     /// Position of sample `i` (metres, relative to the centroid, OpenGL axes).
     pub fn position(&self, i: usize) -> &[f32] {
-        &self.values[i * self.width + INIT_LATENT_SIZE..i * self.width + INIT_LATENT_SIZE + 3]
+        &self.values[i * self.width + LATENT_SIZE..i * self.width + LATENT_SIZE + 3]
     }
     /// Scale of sample `i`, metres.
     pub fn scale(&self, i: usize) -> f32 {
-        self.values[i * self.width + INIT_LATENT_SIZE + 3]
+        self.values[i * self.width + LATENT_SIZE + 3]
     }
     /// Orientation logits of sample `i`.
     pub fn logits(&self, i: usize) -> &[f32] {
-        &self.values[i * self.width + INIT_LATENT_SIZE + 4..(i + 1) * self.width]
+        &self.values[i * self.width + LATENT_SIZE + 4..(i + 1) * self.width]
     }
 }
 
@@ -717,7 +717,7 @@ impl FastInitNet {
         let b = outputs.batch;
         let w = outputs.width;
         let g = self.config.cells;
-        if targets.latent.len() != b * INIT_LATENT_SIZE
+        if targets.latent.len() != b * LATENT_SIZE
             || targets.position.len() != b * 3
             || targets.scale.len() != b
             || targets.cell.len() != b
@@ -727,14 +727,14 @@ impl FastInitNet {
         }
         let mut grad = vec![0.0f32; b * w];
         let mut terms = InitLossTerms::default();
-        let lat_n = (b * INIT_LATENT_SIZE) as f64;
+        let lat_n = (b * LATENT_SIZE) as f64;
         let pos_n = (b * 3) as f64;
         for i in 0..b {
             let row = &mut grad[i * w..(i + 1) * w];
             for (j, (&p, &t)) in outputs
                 .latent(i)
                 .iter()
-                .zip(&targets.latent[i * INIT_LATENT_SIZE..(i + 1) * INIT_LATENT_SIZE])
+                .zip(&targets.latent[i * LATENT_SIZE..(i + 1) * LATENT_SIZE])
                 .enumerate()
             {
                 let d = (p - t) as f64;
@@ -749,11 +749,11 @@ impl FastInitNet {
             {
                 let d = (p - t) as f64;
                 terms.position += d * d / pos_n;
-                row[INIT_LATENT_SIZE + j] = (POSITION_WEIGHT * 2.0 * d / pos_n) as f32;
+                row[LATENT_SIZE + j] = (POSITION_WEIGHT * 2.0 * d / pos_n) as f32;
             }
             let d = (outputs.scale(i) - targets.scale[i]) as f64;
             terms.scale += d * d / b as f64;
-            row[INIT_LATENT_SIZE + 3] = (SCALE_WEIGHT * 2.0 * d / b as f64) as f32;
+            row[LATENT_SIZE + 3] = (SCALE_WEIGHT * 2.0 * d / b as f64) as f32;
             let logits = outputs.logits(i);
             let max = logits.iter().fold(f32::NEG_INFINITY, |a, &v| a.max(v)) as f64;
             let sum: f64 = logits.iter().map(|&v| (v as f64 - max).exp()).sum();
@@ -762,7 +762,7 @@ impl FastInitNet {
             for (j, &l) in logits.iter().enumerate() {
                 let p = (l as f64 - lse).exp();
                 let t = if j == targets.cell[i] { 1.0 } else { 0.0 };
-                row[INIT_LATENT_SIZE + 4 + j] = (ORIENTATION_WEIGHT * (p - t) / b as f64) as f32;
+                row[LATENT_SIZE + 4 + j] = (ORIENTATION_WEIGHT * (p - t) / b as f64) as f32;
             }
         }
         terms.total = LATENT_WEIGHT * terms.latent

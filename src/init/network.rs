@@ -23,10 +23,9 @@ use crate::shape::StateDict;
 pub const BN_EPSILON: f64 = 1e-5;
 /// PyTorch `BatchNorm1d` momentum of the running statistics.
 pub const BN_MOMENTUM: f64 = 0.1;
-/// Latent size of the SDFEst shape models.
-pub const INIT_LATENT_SIZE: usize = 8;
+use crate::shape::LATENT_SIZE;
 /// Outputs before the orientation logits: latent (8), position (3), scale (1).
-pub const NON_ORIENTATION_OUTPUTS: usize = INIT_LATENT_SIZE + 4;
+pub const NON_ORIENTATION_OUTPUTS: usize = LATENT_SIZE + 4;
 
 /// Errors of the network configuration and inputs.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -371,13 +370,11 @@ impl InitNet {
         let out = self.head.forward(self.backbone.forward(points));
         let [b, n] = out.dims();
         InitNetOutput {
-            latent: out.clone().slice([0..b, 0..INIT_LATENT_SIZE]),
-            position: out
-                .clone()
-                .slice([0..b, INIT_LATENT_SIZE..INIT_LATENT_SIZE + 3]),
+            latent: out.clone().slice([0..b, 0..LATENT_SIZE]),
+            position: out.clone().slice([0..b, LATENT_SIZE..LATENT_SIZE + 3]),
             scale: out
                 .clone()
-                .slice([0..b, INIT_LATENT_SIZE + 3..NON_ORIENTATION_OUTPUTS]),
+                .slice([0..b, LATENT_SIZE + 3..NON_ORIENTATION_OUTPUTS]),
             logits: out.slice([0..b, NON_ORIENTATION_OUTPUTS..n]),
         }
     }

@@ -19,7 +19,7 @@ use super::grid_search::ViewEstimate;
 use super::model::InitModel;
 use crate::geometry::so3_grid::{apply_prior, softmax};
 use crate::geometry::{Similarity, So3Grid};
-use crate::init::network::INIT_LATENT_SIZE;
+use crate::shape::LATENT_SIZE;
 
 /// Smallest scale the network may predict before it is replaced by the fallback, metres (its output is
 /// unconstrained and can be negative).
@@ -33,7 +33,7 @@ pub const INFERENCE_SUBSETS: usize = 8;
 #[derive(Debug, Clone)]
 pub struct SubsetPrediction {
     /// Latent shape.
-    pub latent: [f32; INIT_LATENT_SIZE],
+    pub latent: [f32; LATENT_SIZE],
     /// Position relative to the centroid, metres (OpenGL camera axes).
     pub position: [f64; 3],
     /// Scale (half the SDF cube side), metres.
@@ -73,7 +73,7 @@ pub fn predict_subsets(
         .map_err(|e| NetworkInitError::Network(e.to_string()))?;
     let cells = model.net.config().cells;
     let mut prediction = SubsetPrediction {
-        latent: [0.0; INIT_LATENT_SIZE],
+        latent: [0.0; LATENT_SIZE],
         position: [0.0; 3],
         scale: 0.0,
         probabilities: vec![0.0; cells],
@@ -150,7 +150,7 @@ pub struct NetworkEstimate {
     /// object in the *OpenGL* camera frame (see [`ViewEstimate::cell_rotation`]).
     pub estimate: ViewEstimate,
     /// Predicted latent shape.
-    pub latent: [f32; INIT_LATENT_SIZE],
+    pub latent: [f32; LATENT_SIZE],
     /// Predicted scale (half the SDF cube side), metres, before any fallback.
     pub raw_scale_m: f64,
 }

@@ -135,6 +135,69 @@ impl Default for MapSettings {
     }
 }
 
+impl MapSettings {
+    /// Checks every setting that the pipeline divides by, indexes with or iterates over, naming the field:
+    /// counts that must be at least 1, and distances, learning rates, weights and fractions that must be
+    /// finite and in range. [`map_sequence`] calls it first.
+    pub fn validate(&self) -> Result<(), MapError> {
+        let bad =
+            |field: &str, reason: String| Err(MapError::Settings(format!("{field}: {reason}")));
+        for (field, value) in [
+            ("max_views", self.max_views),
+            ("seed_cells", self.seed_cells),
+            ("hypotheses", self.hypotheses),
+            ("headings", self.headings),
+            ("frame_stride", self.frame_stride),
+            ("tracker.min_views", self.tracker.min_views),
+            (
+                "tracker.max_points_per_view",
+                self.tracker.max_points_per_view,
+            ),
+            (
+                "tracker.max_points_per_track",
+                self.tracker.max_points_per_track,
+            ),
+        ] {
+            if value == 0 {
+                return bad(field, "must be at least 1".into());
+            }
+        }
+        for (field, value) in [
+            ("detector.far_field", self.detector.far_field),
+            ("tracker.far_field", self.tracker.far_field),
+            ("tracker.gate_distance", self.tracker.gate_distance),
+            ("tracker.overlap_radius", self.tracker.overlap_radius),
+            ("fit.threshold", self.fit.threshold),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return bad(field, format!("{value} must be a positive finite number"));
+            }
+        }
+        for (field, value) in [
+            ("fit.lr_position", self.fit.lr_position),
+            ("fit.lr_orientation", self.fit.lr_orientation),
+            ("fit.lr_scale", self.fit.lr_scale),
+            ("fit.lr_latent", self.fit.lr_latent),
+            ("fit.depth_weight", self.fit.depth_weight),
+            ("fit.sdf_weight", self.fit.sdf_weight),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return bad(field, format!("{value} must be a finite number ≥ 0"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.min_inlier_fraction) {
+            return bad(
+                "min_inlier_fraction",
+                format!("{} must be in [0, 1]", self.min_inlier_fraction),
+            );
+        }
+        if self.category.as_deref().is_some_and(str::is_empty) {
+            return bad("category", "is empty".into());
+        }
+        Ok(())
+    }
+}
+
 /// Progress reports of the pipeline (the CLI draws bars; the default does nothing).
 pub trait MapProgress: Sync {
     /// A stage starts with `total` steps.
@@ -256,11 +319,7 @@ pub fn map_sequence(
     settings: &MapSettings,
     progress: &dyn MapProgress,
 ) -> Result<MapResult, MapError> {
-    if settings.max_views == 0 || settings.frame_stride == 0 {
-        return Err(MapError::Settings(
-            "views per track and frame stride must be at least 1".into(),
-        ));
-    }
+    settings.validate()?;
     let path = sequence.info().path.display().to_string();
     let posed = (0..sequence.len())
         .filter(|&i| sequence.meta(i).is_some_and(|m| m.has_pose))

@@ -71,7 +71,7 @@ impl CategoryModel {
         let decoder = FastDecoder::from_decoder(&vae.decoder)
             .map_err(|e| load_err(format!("{}: {e}", weights.display())))?;
         let mean_shape = decoder
-            .forward(&[0.0; crate::fit::optimize::LATENT])
+            .forward(&[0.0; crate::shape::LATENT_SIZE])
             .map_err(|e| load_err(e.to_string()))?;
         let init_net = match &config.init {
             Some(file) => {

@@ -187,7 +187,7 @@ pub fn fit_track(
     // Per-view grid probabilities, moved to the world with each view's pose; the network also predicts
     // each view's latent.
     let mut estimates: Vec<(usize, ViewEstimate)> = Vec::new();
-    let mut latents: Vec<[f32; crate::fit::optimize::LATENT]> = Vec::new();
+    let mut latents: Vec<[f32; crate::shape::LATENT_SIZE]> = Vec::new();
     for (i, v) in views.iter().enumerate() {
         if v.fit.points.is_empty() {
             continue;
@@ -225,7 +225,7 @@ pub fn fit_track(
             prior.as_deref(),
         )
         .map_err(fit_error)?;
-        latents.push([0.0; crate::fit::optimize::LATENT]);
+        latents.push([0.0; crate::shape::LATENT_SIZE]);
         estimates.push((i, est));
     }
     let seed = match settings.init_view {
@@ -245,7 +245,7 @@ pub fn fit_track(
         .iter()
         .position(|e| std::ptr::eq(e, seed))
         .filter(|_| !settings.mean_shape)
-        .map_or([0.0; crate::fit::optimize::LATENT], |k| latents[k]);
+        .map_or([0.0; crate::shape::LATENT_SIZE], |k| latents[k]);
     let to_world = |view: usize, est: &ViewEstimate, cell: usize| -> Similarity {
         let camera_from_object = Similarity::new(
             Isometry3::from_parts(

@@ -27,14 +27,13 @@ use super::kernels::{
 };
 use super::vae::{ResizeTap, SdfDecoder, resize_taps};
 
-/// Latent size the kernel is specialised to.
-pub const FAST_LATENT: usize = 8;
+use super::vae::LATENT_SIZE;
 /// Output resolution.
 pub const FAST_RESOLUTION: usize = 64;
 /// Number of output voxels, 64³.
 pub const FAST_VOXELS: usize = FAST_RESOLUTION * FAST_RESOLUTION * FAST_RESOLUTION;
 
-const FC: [usize; 4] = [FAST_LATENT, 20, 50, 8192];
+const FC: [usize; 4] = [LATENT_SIZE, 20, 50, 8192];
 // (channels in, channels out, input side) of conv0..conv2; conv3 is 4→1, 1×1.
 const C0: (usize, usize, usize) = (16, 16, 8);
 const C1: (usize, usize, usize) = (16, 8, 16);
@@ -94,7 +93,7 @@ pub enum FastDecoderError {
 /// inputs for the weight gradients), from [`FastDecoder::forward_with_tape`].
 #[derive(Debug, Clone)]
 pub struct DecoderTape {
-    z: [f32; FAST_LATENT],
+    z: [f32; LATENT_SIZE],
     h: [Vec<f32>; 3],
     /// Conv inputs (the fc output viewed as a volume, and the two resized volumes) with their
     /// nonzero-row flags.
@@ -119,7 +118,7 @@ impl DecoderTape {
 #[derive(Debug, Clone)]
 pub(crate) struct DecoderGrads {
     /// With respect to the latent.
-    pub latent: [f32; FAST_LATENT],
+    pub latent: [f32; LATENT_SIZE],
     /// With respect to the pre-activation outputs of fc0, fc1, fc2 (ReLU-masked): the bias gradients,
     /// and with the fc inputs ([`DecoderTape::fc_inputs`]) the weight gradients as outer products.
     pub fc_out: [Vec<f32>; 3],
@@ -300,7 +299,7 @@ impl FastDecoder {
     }
 
     /// Decodes a latent into the 64³ SDF grid (normalized units).
-    pub fn forward(&self, latent: &[f32; FAST_LATENT]) -> Result<SdfGrid, FastDecoderError> {
+    pub fn forward(&self, latent: &[f32; LATENT_SIZE]) -> Result<SdfGrid, FastDecoderError> {
         self.forward_with_tape(latent).map(|(g, _)| g)
     }
 
@@ -308,7 +307,7 @@ impl FastDecoder {
     /// iteration decodes once and back-propagates once.
     pub fn forward_with_tape(
         &self,
-        latent: &[f32; FAST_LATENT],
+        latent: &[f32; LATENT_SIZE],
     ) -> Result<(SdfGrid, DecoderTape), FastDecoderError> {
         if let Some((index, &value)) = latent.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(FastDecoderError::NonFiniteLatent { index, value });
@@ -362,7 +361,7 @@ impl FastDecoder {
         &self,
         tape: &DecoderTape,
         grad_sdf: &[f32],
-    ) -> Result<[f32; FAST_LATENT], FastDecoderError> {
+    ) -> Result<[f32; LATENT_SIZE], FastDecoderError> {
         self.backward_impl(tape, grad_sdf, false).map(|g| g.latent)
     }
 
@@ -448,7 +447,7 @@ impl FastDecoder {
         let mut g_h0 = dense_transpose(&g_h1, &self.fc_w[1], FC[1]);
         relu_mask(&mut g_h0, &tape.h[0]);
         let g_z = dense_transpose(&g_h0, &self.fc_w[0], FC[0]);
-        let mut latent = [0.0f32; FAST_LATENT];
+        let mut latent = [0.0f32; LATENT_SIZE];
         latent.copy_from_slice(&g_z);
         Ok(DecoderGrads {
             latent,
@@ -461,9 +460,9 @@ impl FastDecoder {
     /// Vector-Jacobian product at `latent` (decodes once, then back-propagates `grad_sdf`).
     pub fn vjp(
         &self,
-        latent: &[f32; FAST_LATENT],
+        latent: &[f32; LATENT_SIZE],
         grad_sdf: &[f32],
-    ) -> Result<[f32; FAST_LATENT], FastDecoderError> {
+    ) -> Result<[f32; LATENT_SIZE], FastDecoderError> {
         let (_, tape) = self.forward_with_tape(latent)?;
         self.backward(&tape, grad_sdf)
     }

@@ -13,13 +13,14 @@
 //!   they are reduced in sample order, so results do not depend on the thread count. The fc weight
 //!   gradients are formed once per batch as sums of outer products of the per-sample vectors.
 
+use crate::shape::LATENT_SIZE;
 use multiversion::multiversion;
 use nalgebra::Point3;
 use rayon::prelude::*;
 
 use super::checkpoint::{StateDict, StateEntry, vae_keys};
 use super::fast_decoder::{
-    DecoderGrads, DecoderTape, FAST_LATENT, FAST_RESOLUTION, FastDecoder, FastDecoderError,
+    DecoderGrads, DecoderTape, FAST_RESOLUTION, FastDecoder, FastDecoderError,
 };
 use super::grid::{GridError, SdfGrid};
 use super::kernels::{
@@ -128,7 +129,7 @@ pub struct VaeSample<'a> {
     /// The target SDF, 64³, normalized units.
     pub target: &'a SdfGrid,
     /// Standard-normal reparameterization noise: `z = mean + exp(0.5·log_var)·eps`.
-    pub eps: [f32; FAST_LATENT],
+    pub eps: [f32; LATENT_SIZE],
     /// Surface points in normalized object coordinates where the reconstruction should be 0 (the
     /// `L_pc` term; points outside the grid contribute nothing, method §5.3).
     pub surface_points: &'a [[f32; 3]],
@@ -193,9 +194,9 @@ struct EncoderTape {
 /// The forward pass of one sample.
 struct SampleForward {
     enc: EncoderTape,
-    mean: [f32; FAST_LATENT],
-    log_var: [f32; FAST_LATENT],
-    eps: [f32; FAST_LATENT],
+    mean: [f32; LATENT_SIZE],
+    log_var: [f32; LATENT_SIZE],
+    eps: [f32; LATENT_SIZE],
     dec: DecoderTape,
     terms: VaeLossTerms,
     /// ∂ total / ∂ reconstruction, 64³.
@@ -208,8 +209,8 @@ struct SampleGrads {
     enc_w: [Vec<f32>; 3],
     enc_b: [Vec<f32>; 3],
     feat: Vec<f32>,
-    g_mean: [f32; FAST_LATENT],
-    g_log_var: [f32; FAST_LATENT],
+    g_mean: [f32; LATENT_SIZE],
+    g_log_var: [f32; LATENT_SIZE],
     dec: DecoderGrads,
     fc_in: [Vec<f32>; 3],
 }
@@ -289,7 +290,7 @@ impl FastVae {
     pub fn encode(
         &self,
         target: &SdfGrid,
-    ) -> Result<([f32; FAST_LATENT], [f32; FAST_LATENT]), FastVaeError> {
+    ) -> Result<([f32; LATENT_SIZE], [f32; LATENT_SIZE]), FastVaeError> {
         target
             .require_resolution(FAST_RESOLUTION)
             .map_err(|cause| FastVaeError::Target { sample: 0, cause })?;
@@ -337,7 +338,7 @@ impl FastVae {
     fn encoder_forward(
         &self,
         target: &[f32],
-    ) -> (EncoderTape, [f32; FAST_LATENT], [f32; FAST_LATENT]) {
+    ) -> (EncoderTape, [f32; LATENT_SIZE], [f32; LATENT_SIZE]) {
         let enc = &self.encoder;
         let k = self.kernel;
         let x = split_input(target);
@@ -365,7 +366,7 @@ impl FastVae {
                 }
             }
         }
-        let head = |w: &[f32], b: &[f32]| -> [f32; FAST_LATENT] {
+        let head = |w: &[f32], b: &[f32]| -> [f32; LATENT_SIZE] {
             std::array::from_fn(|o| dot(&w[o * FEATURES..(o + 1) * FEATURES], &feat) + b[o])
         };
         let mean = head(&enc.wm, &enc.bm);
@@ -404,7 +405,7 @@ impl FastVae {
                 what: "log variance",
             });
         }
-        let z: [f32; FAST_LATENT] =
+        let z: [f32; LATENT_SIZE] =
             std::array::from_fn(|i| mean[i] + (0.5 * log_var[i]).exp() * s.eps[i]);
         let (recon, dec) = self
             .decoder
@@ -451,9 +452,9 @@ impl FastVae {
             .backward_with_weights(&f.dec, &f.grad_recon)
             .map_err(|cause| FastVaeError::Decoder { sample, cause })?;
         // Through the reparameterization and the KLD.
-        let mut g_mean = [0.0f32; FAST_LATENT];
-        let mut g_log_var = [0.0f32; FAST_LATENT];
-        for i in 0..FAST_LATENT {
+        let mut g_mean = [0.0f32; LATENT_SIZE];
+        let mut g_log_var = [0.0f32; LATENT_SIZE];
+        for i in 0..LATENT_SIZE {
             let (m, lv, gz) = (f.mean[i], f.log_var[i], dec.latent[i]);
             let sigma = (0.5 * lv).exp();
             g_mean[i] = gz + kld_weight * m;
@@ -477,14 +478,14 @@ impl FastVae {
     fn encoder_backward(
         &self,
         t: &EncoderTape,
-        g_mean: &[f32; FAST_LATENT],
-        g_log_var: &[f32; FAST_LATENT],
+        g_mean: &[f32; LATENT_SIZE],
+        g_log_var: &[f32; LATENT_SIZE],
     ) -> ([Vec<f32>; 3], [Vec<f32>; 3]) {
         let enc = &self.encoder;
         let k = self.kernel;
         // Feature gradient through both heads, masked by the last ReLU, into (x, c, y, z) rows of 8.
         let mut df = vec![0.0f32; FEATURES];
-        for o in 0..FAST_LATENT {
+        for o in 0..LATENT_SIZE {
             axpy(
                 &mut df,
                 g_mean[o],
@@ -565,10 +566,10 @@ impl FastVae {
         let feats: Vec<&[f32]> = grads.iter().map(|g| g.feat.as_slice()).collect();
         let gm: Vec<&[f32]> = grads.iter().map(|g| &g.g_mean[..]).collect();
         let gl: Vec<&[f32]> = grads.iter().map(|g| &g.g_log_var[..]).collect();
-        out[6].values = outer_sum(&gm, &feats, FAST_LATENT, FEATURES);
-        out[7].values = sum(&|g| &g.g_mean, FAST_LATENT);
-        out[8].values = outer_sum(&gl, &feats, FAST_LATENT, FEATURES);
-        out[9].values = sum(&|g| &g.g_log_var, FAST_LATENT);
+        out[6].values = outer_sum(&gm, &feats, LATENT_SIZE, FEATURES);
+        out[7].values = sum(&|g| &g.g_mean, LATENT_SIZE);
+        out[8].values = outer_sum(&gl, &feats, LATENT_SIZE, FEATURES);
+        out[9].values = sum(&|g| &g.g_log_var, LATENT_SIZE);
         // Decoder fc layers: Σ_b g_out_b ⊗ input_b, PyTorch layout (out, in).
         for l in 0..3 {
             let gs: Vec<&[f32]> = grads.iter().map(|g| g.dec.fc_out[l].as_slice()).collect();

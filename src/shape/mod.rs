@@ -15,4 +15,4 @@ pub use checkpoint::{
 pub use fast_decoder::{ConvKernel, DecoderTape, FastDecoder, FastDecoderError};
 pub use fast_vae::{FastVae, FastVaeError, VaeLossTerms, VaeSample};
 pub use grid::{GridError, SdfGrid, TrilinearSample};
-pub use vae::{SdfDecoder, SdfEncoder, SdfVae, VaeConfig, VaeError, VaeOutput};
+pub use vae::{LATENT_SIZE, SdfDecoder, SdfEncoder, SdfVae, VaeConfig, VaeError, VaeOutput};

@@ -176,7 +176,7 @@ pub fn paper_category(name: &str) -> Option<CategoryConfig> {
     };
     Some(CategoryConfig {
         name: name.into(),
-        latent_size: 8,
+        latent_size: super::LATENT_SIZE,
         resolution: 64,
         symmetry,
         extent_mean_m: mean,

@@ -15,8 +15,9 @@ use burn::tensor::{Distribution, Tensor, TensorData};
 
 use super::grid::SdfGrid;
 
-/// The latent size of every released SDFEst model.
-pub const SDFEST_LATENT_SIZE: usize = 8;
+/// The latent size of every SDFEst shape model: the one constant for it in the crate (the fast decoder,
+/// the fit, the initialization network and the records all use this).
+pub const LATENT_SIZE: usize = 8;
 /// The SDF resolution of every released SDFEst model (and the only one the architecture supports).
 pub const SDFEST_RESOLUTION: usize = 64;
 /// Widths of the decoder's fully connected layers after the latent (method §1.2).
@@ -86,7 +87,7 @@ pub struct VaeConfig {
 impl Default for VaeConfig {
     fn default() -> Self {
         Self {
-            latent_size: SDFEST_LATENT_SIZE,
+            latent_size: LATENT_SIZE,
             resolution: SDFEST_RESOLUTION,
         }
     }

@@ -21,9 +21,10 @@ use super::vae::{TrainError, io_err, open_log, write_checkpoint_dir};
 use crate::geometry::So3Grid;
 use crate::geometry::so3_grid::geodesic_angle;
 use crate::init::fast_net::{FastInitNet, InitLossTerms, InitTargets};
-use crate::init::network::{INIT_LATENT_SIZE, InitNet, InitNetConfig};
+use crate::init::network::{InitNet, InitNetConfig};
 use crate::init::network_init::predict_subsets;
 use crate::optim::Adam;
+use crate::shape::LATENT_SIZE;
 use crate::shape::checkpoint::read_pytorch_state_dict;
 use crate::shape::registry::{CategoryConfig, Symmetry};
 use crate::shape::{FastDecoder, StateDict};
@@ -279,7 +280,7 @@ pub fn collate(
     let mut points = Vec::with_capacity(views.len() * m * 3);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut targets = InitTargets {
-        latent: Vec::with_capacity(views.len() * INIT_LATENT_SIZE),
+        latent: Vec::with_capacity(views.len() * LATENT_SIZE),
         position: Vec::with_capacity(views.len() * 3),
         scale: Vec::with_capacity(views.len()),
         cell: Vec::with_capacity(views.len()),
@@ -608,7 +609,7 @@ pub fn evaluate_init(
                 .zip(&v.latent)
                 .map(|(a, b)| ((a - b) as f64).powi(2))
                 .sum::<f64>()
-                / INIT_LATENT_SIZE as f64;
+                / LATENT_SIZE as f64;
             Ok(ViewScore {
                 position_m: dp,
                 scale_m: ds,

@@ -20,9 +20,9 @@ use rand::Rng;
 use crate::geometry::opengl::flip_pose;
 use crate::geometry::so3_grid::random_uniform_quaternion;
 use crate::geometry::{PinholeCamera, Similarity, So3Grid};
-use crate::init::network::INIT_LATENT_SIZE;
 use crate::render::render_depth;
 use crate::shape::FastDecoder;
+use crate::shape::LATENT_SIZE;
 use crate::shape::registry::CategoryConfig;
 
 /// Width of the reference training camera, pixels.
@@ -160,7 +160,7 @@ pub struct SyntheticView {
     /// Centred points, OpenGL camera frame, metres.
     pub points: Vec<[f32; 3]>,
     /// The latent the shape was decoded from.
-    pub latent: [f32; INIT_LATENT_SIZE],
+    pub latent: [f32; LATENT_SIZE],
     /// Object position minus the centroid, OpenGL camera frame, metres.
     pub position: [f32; 3],
     /// Half the SDF cube side, metres.
@@ -223,7 +223,7 @@ pub fn generate_view(
     config.validate()?;
     let camera = view_camera();
     for _ in 0..MAX_VIEW_ATTEMPTS {
-        let mut latent = [0f32; INIT_LATENT_SIZE];
+        let mut latent = [0f32; LATENT_SIZE];
         for v in latent.iter_mut() {
             *v = normal(rng) as f32;
         }
