@@ -1,6 +1,7 @@
 //! Decoder timings (criterion): the burn-flex reference and the hand-written [`FastDecoder`], plus a batch-16
 //! VAE training step on burn autodiff. `cargo bench --bench decoder`; the PyTorch baseline for the same
 //! work is `benches/torch_decoder.py`. Weights: the method §3.6 deterministic VAE; latent: the method §3.6 z.
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)] // benches stop at the line that failed; criterion generates `main`
 
 use std::time::Duration;
 

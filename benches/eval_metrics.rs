@@ -1,5 +1,6 @@
 //! Evaluation timings (criterion): surface sampling, all point metrics and the diameter at the multi-view
 //! evaluation size (20k × 20k points, method §8). `cargo bench --bench eval_metrics`.
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)] // benches stop at the line that failed; criterion generates `main`
 
 use std::hint::black_box;
 

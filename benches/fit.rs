@@ -1,6 +1,7 @@
 //! One full optimization iteration of method §5.2 (decode + latent VJP + render + depth and SDF losses +
 //! backward + Adam) for 1 and 10 views: 640×480, a mug-sized object (scale 0.07 m) at 0.5 m, with the mug
 //! VAE of this repository. `cargo bench --bench fit`
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)] // benches stop at the line that failed; criterion generates `main`
 use std::path::Path;
 
 use criterion::{Criterion, criterion_group, criterion_main};

@@ -6,6 +6,7 @@
 //! Configurations: the widths the shipped models train with (backbone 64,64,64,64,512, head 256,128,128,
 //! 256 points per set) and the SDFEst widths (128,128,128,128,1024 / 512,256,128) at the same points.
 //! Batch 32. No optimizer step is timed (Adam is the same for both).
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)] // benches stop at the line that failed; criterion generates `main`
 
 use std::time::Duration;
 

@@ -1,6 +1,7 @@
 //! Renderer and loss timings for one view: 640×480, a mug-sized object (scale 0.07 m) at 0.5 m, 64³ SDF.
 //!
 //! `CARGO_TARGET_DIR=/work/main/target cargo bench --bench render -- --quick`
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)] // benches stop at the line that failed; criterion generates `main`
 
 use std::hint::black_box;
 

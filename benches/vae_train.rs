@@ -5,6 +5,7 @@
 //! Weights: the method §3.6 deterministic VAE, and (fast only) a PyTorch-default-like random init. Batch:
 //! 16 ellipsoid SDFs of different sizes and centres, fixed noise, 2500 surface points each (about what
 //! the method §1.3 render gives).
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)] // benches stop at the line that failed; criterion generates `main`
 
 use std::time::Duration;
 

@@ -1,5 +1,6 @@
 //! Regression tests of #14: what used to be accepted silently (or crashed, or said the wrong thing) is now a
 //! clear error naming the file, field or flag, or a counted warning in the run summary and `scene.json`.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 mod common;
 

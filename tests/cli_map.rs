@@ -1,5 +1,6 @@
 //! `sdfest map` and `sdfest eval` from the command line: outputs appear only when complete, and bad input
 //! is a clear message and a failing exit code.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 mod common;
 

@@ -1,4 +1,5 @@
 //! The `sdf` and `synth multiview` commands end to end.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::process::Command;
 

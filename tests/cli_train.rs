@@ -1,5 +1,6 @@
 //! `sdfest train vae --meshes DIR` on a user's own meshes: bad meshes are reported and skipped, the model
 //! lands in the models folder under its own category name, and an empty set is an error.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::process::Command;
 

@@ -1,5 +1,6 @@
 //! Pose and shape metrics against the cpas-toolbox test vectors of method §7, surface sampling, correctness
 //! thresholds and aggregation.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};

@@ -1,5 +1,6 @@
 //! The evaluation protocols at a tiny size (the full-size runs are documented in the README): the
 //! multi-view protocol of method §8 and map-then-evaluate over a synthetic sequence, with the mug model.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::path::Path;
 

@@ -1,5 +1,6 @@
 //! The exported scene of a mapped synthetic mug scene: glTF that the `gltf` reader accepts with the
 //! expected nodes, collision pieces and extras, simulator sidecars with positive masses, and overlays.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::path::Path;
 

@@ -1,5 +1,6 @@
 //! The fast VAE training step (`FastVae`) against burn autodiff on the same method §1.3 loss, against an
 //! independent f64 reference (loss terms and central finite differences), and on bad input.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use burn::prelude::Device;
 use burn::tensor::{Int, Tensor, TensorData};

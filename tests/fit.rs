@@ -1,5 +1,6 @@
 //! Joint multi-view fit (method §5.2) on views rendered from the decoder's own shape: from a perturbed start,
 //! the optimization must reduce the loss and move the pose and scale toward the truth.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::path::Path;
 

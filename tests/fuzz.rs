@@ -8,6 +8,7 @@
 //! fails the test with the mutation that caused it. An abort (e.g. an allocation failure) fails the test
 //! binary. `SDFEST_FUZZ_INPUTS=N` runs more inputs per parser; deeper, coverage-guided runs are the
 //! `cargo fuzz` targets under `fuzz/` (see `fuzz/README.md`).
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 mod common;
 

@@ -1,4 +1,5 @@
 //! The training-free initializer places the decoded mean mug of a rendered view.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::path::Path;
 

@@ -1,6 +1,7 @@
 //! The initialization network (method §3): the §3.6 conformance vectors for both implementations (burn module
 //! and the hand-written training passes), the parameter count, and the hand-written backward pass against
 //! burn autodiff.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use burn::prelude::Device;
 use burn::tensor::{Tensor, TensorData};

@@ -1,5 +1,6 @@
 //! Readers and writers of the folder, TUM RGB-D, Redwood and single-pair formats, on the real samples shipped under `sequences/`
 //! and on small generated sequences, including bad input.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::path::{Path, PathBuf};
 

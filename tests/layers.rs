@@ -2,6 +2,7 @@
 //! (`docs/architecture.md` explains each). This test reads the `crate::` paths of every file under `src/`
 //! (test modules and comments left out) and fails on an edge that points up or sideways, which also rules
 //! out every import circle between modules.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;

@@ -1,4 +1,5 @@
 //! The fitting losses (method §5.2–5.3), their gradients (finite differences) and the multi-view chain rule.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3, Vector4};
 use rand::{Rng, SeedableRng};

@@ -1,5 +1,6 @@
 //! The mapping pipeline end to end: synthetic tabletop scenes (recording masks, and the embedded detector
 //! without them) against their ground truth, the shipped sample, and bad input.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::path::{Path, PathBuf};
 

@@ -1,4 +1,5 @@
 //! Marching cubes (method §5.4) on analytic SDFs: measures, watertightness, orientation, topology.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::f64::consts::PI;
 

@@ -1,5 +1,6 @@
 //! Damaged and inconsistent MCAP recordings: each gives the right error kind, naming the file and topic,
 //! and nothing panics.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::borrow::Cow;
 use std::collections::BTreeMap;

@@ -1,5 +1,6 @@
 //! MCAP reading against a fixture written by the official Python `mcap` + `mcap-ros2-support` packages
 //! (tests/fixtures/make_ros2_fixture.py), and a round trip through our writer.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::path::{Path, PathBuf};
 

@@ -1,5 +1,6 @@
 //! Mesh file reading and writing: the hand-made cube fixtures of every format, write→read round trips, each
 //! kind of bad input, and truncated or byte-flipped versions of every fixture (which must never panic).
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::path::{Path, PathBuf};
 

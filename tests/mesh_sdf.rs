@@ -1,4 +1,5 @@
 //! Mesh → SDF against closed-form SDFs, on open meshes, and the method §1.4 normalization.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::f64::consts::PI;
 

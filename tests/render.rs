@@ -1,4 +1,5 @@
 //! The renderer against the method §4.3 vectors, plus finite-difference checks of its gradients.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::collections::HashMap;
 

@@ -1,5 +1,6 @@
 //! The run folder: outputs never overlap inputs, `--force` replaces only earlier run folders, and folders left
 //! by interrupted runs are recovered or reported instead of blocking later runs.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use sdfest::export::{RUN_MARKER, RunDir, RunDirError};
 use std::path::Path;

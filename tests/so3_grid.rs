@@ -1,4 +1,6 @@
 //! SO(3) grid and HEALPix against the reference vectors of method §2 and §10.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+// tests and benches stop at the line that failed
 
 // The reference vectors are printed floats, some of which happen to be close to π/4 or π/8.
 #![allow(clippy::approx_constant)]

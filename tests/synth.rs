@@ -1,5 +1,6 @@
 //! The synthetic world: scenes are deterministic, their ground truth reprojects onto the masks, the
 //! multi-view protocol places the camera as method §8 says, and impossible scenes are clear errors.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::path::Path;
 

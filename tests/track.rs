@@ -1,5 +1,6 @@
 //! Association on the shipped synthetic sequence: every ground-truth object gets exactly one track and no
 //! track mixes two objects, with the per-frame labels scrambled so only geometry can link the views.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;

@@ -1,5 +1,6 @@
 //! VAE training smoke test: a tiny procedural dataset, `sdfest train vae --iterations 50` end to end, then a
 //! resume that continues where the checkpoint left off.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use sdfest::synth::ShapeFamily;
 use sdfest::synth::dataset::generate_procedural;

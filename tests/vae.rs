@@ -1,5 +1,6 @@
 //! The SDFEst VAE against method §3.6: deterministic weights, PyTorch checkpoints, our own weight files,
 //! and the hand-written fast decoder against the burn reference.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
 use burn::module::Module;
 use burn::prelude::Device;

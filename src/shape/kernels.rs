@@ -212,26 +212,32 @@ mod x86 {
         const L: usize = 8;
         #[inline(always)]
         unsafe fn zero() -> __m256 {
+            // SAFETY: callers run with AVX2 and FMA enabled (the impl's contract); a pointer is valid for 8 values (the method's contract).
             unsafe { _mm256_setzero_ps() }
         }
         #[inline(always)]
         unsafe fn splat(x: f32) -> __m256 {
+            // SAFETY: callers run with AVX2 and FMA enabled (the impl's contract); a pointer is valid for 8 values (the method's contract).
             unsafe { _mm256_set1_ps(x) }
         }
         #[inline(always)]
         unsafe fn load(p: *const f32) -> __m256 {
+            // SAFETY: callers run with AVX2 and FMA enabled (the impl's contract); a pointer is valid for 8 values (the method's contract).
             unsafe { _mm256_loadu_ps(p) }
         }
         #[inline(always)]
         unsafe fn store(p: *mut f32, v: __m256) {
+            // SAFETY: callers run with AVX2 and FMA enabled (the impl's contract); a pointer is valid for 8 values (the method's contract).
             unsafe { _mm256_storeu_ps(p, v) }
         }
         #[inline(always)]
         unsafe fn fma(a: __m256, b: __m256, c: __m256) -> __m256 {
+            // SAFETY: callers run with AVX2 and FMA enabled (the impl's contract); a pointer is valid for 8 values (the method's contract).
             unsafe { _mm256_fmadd_ps(a, b, c) }
         }
         #[inline(always)]
         unsafe fn add(a: __m256, b: __m256) -> __m256 {
+            // SAFETY: callers run with AVX2 and FMA enabled (the impl's contract); a pointer is valid for 8 values (the method's contract).
             unsafe { _mm256_add_ps(a, b) }
         }
     }
@@ -243,26 +249,32 @@ mod x86 {
         const L: usize = 16;
         #[inline(always)]
         unsafe fn zero() -> __m512 {
+            // SAFETY: callers run with AVX-512F enabled (the impl's contract); a pointer is valid for 16 values (the method's contract).
             unsafe { _mm512_setzero_ps() }
         }
         #[inline(always)]
         unsafe fn splat(x: f32) -> __m512 {
+            // SAFETY: callers run with AVX-512F enabled (the impl's contract); a pointer is valid for 16 values (the method's contract).
             unsafe { _mm512_set1_ps(x) }
         }
         #[inline(always)]
         unsafe fn load(p: *const f32) -> __m512 {
+            // SAFETY: callers run with AVX-512F enabled (the impl's contract); a pointer is valid for 16 values (the method's contract).
             unsafe { _mm512_loadu_ps(p) }
         }
         #[inline(always)]
         unsafe fn store(p: *mut f32, v: __m512) {
+            // SAFETY: callers run with AVX-512F enabled (the impl's contract); a pointer is valid for 16 values (the method's contract).
             unsafe { _mm512_storeu_ps(p, v) }
         }
         #[inline(always)]
         unsafe fn fma(a: __m512, b: __m512, c: __m512) -> __m512 {
+            // SAFETY: callers run with AVX-512F enabled (the impl's contract); a pointer is valid for 16 values (the method's contract).
             unsafe { _mm512_fmadd_ps(a, b, c) }
         }
         #[inline(always)]
         unsafe fn add(a: __m512, b: __m512) -> __m512 {
+            // SAFETY: callers run with AVX-512F enabled (the impl's contract); a pointer is valid for 16 values (the method's contract).
             unsafe { _mm512_add_ps(a, b) }
         }
     }
@@ -438,9 +450,11 @@ unsafe fn conv_rows<S: Simd, const CB: usize, const NV: usize>(
     let mut tmp = [0.0f32; MAX_LANES];
     for y in 0..n_out {
         // SAFETY (all vector calls): `S`'s features are available (caller contract).
+        // SAFETY: register-only vector op; `S`'s CPU features are available (this function's contract).
         let mut acc = [[unsafe { S::zero() }; NV]; CB];
         if let Some(b) = job.bias {
             for (co, a) in acc.iter_mut().enumerate() {
+                // SAFETY: register-only vector op; `S`'s CPU features are available (this function's contract).
                 *a = [unsafe { S::splat(b[co0 + co]) }; NV];
             }
         }
@@ -452,6 +466,7 @@ unsafe fn conv_rows<S: Simd, const CB: usize, const NV: usize>(
                         continue;
                     }
                     for (tz, &off) in dz.iter().enumerate() {
+                        // SAFETY: register-only vector op; `S`'s CPU features are available (this function's contract).
                         let mut v = [unsafe { S::zero() }; NV];
                         for (k, v) in v.iter_mut().enumerate() {
                             // SAFETY: `row` is a row of the input (`fits`: x·s + 2 < slabs, y·s + 2 < n)
@@ -461,8 +476,10 @@ unsafe fn conv_rows<S: Simd, const CB: usize, const NV: usize>(
                         let wb = (ci * TAPS + (dx * 3 + dy) * 3 + tz) * job.co_total + co0;
                         let wr = &job.w[wb..wb + CB];
                         for (a, &wc) in acc.iter_mut().zip(wr) {
+                            // SAFETY: register-only vector op; `S`'s CPU features are available (this function's contract).
                             let wv = unsafe { S::splat(wc) };
                             for (a, &v) in a.iter_mut().zip(&v) {
+                                // SAFETY: register-only vector op; `S`'s CPU features are available (this function's contract).
                                 *a = unsafe { S::fma(v, wv, *a) };
                             }
                         }
@@ -603,9 +620,12 @@ impl WGradJob<'_> {
                 // configuration; `ci < c_in` and the partial buffer has `co · 27 · lanes` values.
                 match isa {
                     #[cfg(target_arch = "x86_64")]
+                    // SAFETY: as above: the ISA was detected and the bounds checked (`fits`).
                     Isa::Avx512 if wide => unsafe { wgrad_avx512::<CBZ, NZ>(self, ci, &mut part) },
                     #[cfg(target_arch = "x86_64")]
+                    // SAFETY: as above: the ISA was detected and the bounds checked (`fits`).
                     Isa::Avx512 | Isa::Avx2 => unsafe { wgrad_avx2::<CB, NV>(self, ci, &mut part) },
+                    // SAFETY: as above: the ISA was detected and the bounds checked (`fits`).
                     _ => unsafe { wgrad_rows::<Portable, CB, NV>(self, ci, &mut part) },
                 }
                 part.chunks_exact(lanes).map(lane_sum).collect()
@@ -708,6 +728,7 @@ unsafe fn wgrad_rows<S: Simd, const CB: usize, const NV: usize>(
             for dx in 0..3 {
                 for dy in 0..3 {
                     // SAFETY (all vector calls): `S`'s features are available (caller contract).
+                    // SAFETY: register-only vector op; `S`'s CPU features are available (this function's contract).
                     let mut acc = [[[unsafe { S::zero() }; NV]; 3]; CB];
                     let mut any = false;
                     for (y, &gy) in gnz.iter().enumerate().take(n_out) {
@@ -717,6 +738,7 @@ unsafe fn wgrad_rows<S: Simd, const CB: usize, const NV: usize>(
                         }
                         any = true;
                         for k in 0..NV {
+                            // SAFETY: register-only vector op; `S`'s CPU features are available (this function's contract).
                             let mut gv = [unsafe { S::zero() }; CB];
                             for (cb, gv) in gv.iter_mut().enumerate() {
                                 // SAFETY: `g_row` is a row of `grad` (`fits`: n_out + pad ≤ g.n) and
@@ -730,6 +752,7 @@ unsafe fn wgrad_rows<S: Simd, const CB: usize, const NV: usize>(
                                 // `off + lanes ≤ max_dz + lanes ≤ rs_in`.
                                 let v = unsafe { S::load(ip.add(in_row * rs_in + off + S::L * k)) };
                                 for (a, &gv) in acc.iter_mut().zip(&gv) {
+                                    // SAFETY: register-only vector op; `S`'s CPU features are available (this function's contract).
                                     a[tz][k] = unsafe { S::fma(gv, v, a[tz][k]) };
                                 }
                             }
