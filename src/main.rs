@@ -743,12 +743,14 @@ fn run_map(args: MapArgs) -> Result<()> {
     let bars = MapBars {
         bar: std::sync::Mutex::new(None),
     };
-    let mut result = sdfest::map::map_sequence(&sequence, &registry, &settings, &bars)?;
+    let result = sdfest::map::map_sequence(&sequence, &registry, &settings, &bars)?;
     let bar = progress_bar(0, "export");
     bar.tick();
-    let (_, report) = sdfest::export::write_map(
+    // The summary is printed from the scene file as written (objects whose mesh could not be exported are
+    // listed as skipped there, and its warnings hold the pipeline's and the export's).
+    let (scene, report) = sdfest::export::write_map(
         run_dir.path(),
-        &mut result,
+        &result,
         Some(&sequence),
         &args.input.display().to_string(),
     )?;
@@ -759,36 +761,35 @@ fn run_map(args: MapArgs) -> Result<()> {
     text += &format!(
         "mapped {} ({} frames, {} tracks): {} objects\n",
         args.input.display(),
-        result.frames,
+        scene.frames,
         result.tracks,
-        result.objects.len()
+        scene.objects.len()
     );
-    for o in &result.objects {
-        let p = o.fit.state.world_from_object.isometry.translation.vector;
-        let used = o.fit.residuals.iter().filter(|r| !r.dropped).count();
+    for o in &scene.objects {
+        let p = o.world_from_object.translation;
         text += &format!(
             "  {:<8} track {:>2}  at ({:+.3}, {:+.3}, {:+.3}) m  scale {:.3} m  score {:.2}  views {}/{}\n",
             o.category,
             o.track_id,
-            p.x,
-            p.y,
-            p.z,
-            o.fit.state.world_from_object.scale,
-            o.fit.score,
-            used,
-            o.fit.residuals.len()
+            p[0],
+            p[1],
+            p[2],
+            o.scale_m,
+            o.score,
+            o.views_used.len(),
+            o.residuals.len()
         );
     }
-    for s in &result.skipped {
+    for s in &scene.skipped {
         text += &format!("  skipped track {}: {}\n", s.track_id, s.reason);
     }
-    for w in result.warnings.iter().chain(&report.warnings) {
+    for w in &scene.warnings {
         text += &format!("  warning: {w}\n");
     }
     for n in &notes {
         text += &format!("  note: {n}\n");
     }
-    let t = &result.timings;
+    let t = &scene.timings;
     text += &format!(
         "time: detect {:.2} s, track {:.2} s, init {:.2} s, fit {:.2} s, export {:.2} s (total {:.2} s)\n",
         t.detect_s,

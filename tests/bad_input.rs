@@ -4,17 +4,12 @@
 
 mod common;
 
+use common::sdfest;
+
 use std::path::Path;
-use std::process::Command;
 
 use nalgebra::{Point3, Vector3};
 use sdfest::io::{ReadOptions, Sequence, SequenceError};
-
-fn sdfest() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_sdfest"));
-    c.current_dir(env!("CARGO_MANIFEST_DIR"));
-    c
-}
 
 fn open(path: &Path) -> Result<Sequence, SequenceError> {
     Sequence::open(path, &ReadOptions::default())

@@ -4,13 +4,9 @@
 
 mod common;
 
-use std::process::Command;
+use common::sdfest;
 
-fn sdfest() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_sdfest"));
-    c.current_dir(env!("CARGO_MANIFEST_DIR"));
-    c
-}
+use std::process::Command;
 
 #[test]
 fn a_missing_input_fails_without_leaving_an_output_folder() {

@@ -1,11 +1,9 @@
 //! The `sdf` and `synth multiview` commands end to end.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
-use std::process::Command;
+mod common;
 
-fn sdfest() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_sdfest"))
-}
+use common::sdfest;
 
 #[test]
 fn sdf_converts_user_meshes_and_reports_bad_ones() {

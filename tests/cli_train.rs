@@ -2,14 +2,12 @@
 //! lands in the models folder under its own category name, and an empty set is an error.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
-use std::process::Command;
+mod common;
+
+use common::sdfest;
 
 use sdfest::synth::ShapeFamily;
 use sdfest::synth::dataset::procedural_shape;
-
-fn sdfest() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_sdfest"))
-}
 
 #[test]
 fn trains_a_user_category_from_a_mesh_folder() {

@@ -38,7 +38,7 @@ fn exports_a_scene_for_viewers_and_simulators() {
         .write(Some(&folder), None, &|_, _| {})
         .unwrap();
     let seq = Sequence::open(&folder, &ReadOptions::default()).unwrap();
-    let mut result = map_sequence(
+    let result = map_sequence(
         &seq,
         &ModelRegistry::new(&models),
         &MapSettings::default(),
@@ -47,7 +47,7 @@ fn exports_a_scene_for_viewers_and_simulators() {
     .unwrap();
     let out = tmp.path().join("out");
     std::fs::create_dir_all(&out).unwrap();
-    let (scene, report) = sdfest::export::write_map(&out, &mut result, Some(&seq), "test").unwrap();
+    let (scene, report) = sdfest::export::write_map(&out, &result, Some(&seq), "test").unwrap();
     assert_eq!(scene.objects.len(), 2, "{:?}", report.warnings);
     assert!(scene.support_plane.is_some());
 

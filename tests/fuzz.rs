@@ -210,7 +210,7 @@ fn fuzz_file_in(
         .collect();
     let work = tempfile::tempdir().unwrap();
     let copy = work.path().join(seed_dir.file_name().unwrap());
-    copy_tree(seed_dir, &copy);
+    common::copy_tree(seed_dir, &copy);
     assert!(read(&copy).is_ok(), "{name}: the undamaged seed must read");
     let mut tally = Tally::default();
     for k in 0..inputs() {
@@ -233,18 +233,6 @@ fn fuzz_file_in(
     eprintln!("{name}: {tally:?}");
     assert!(tally.inputs >= inputs());
     tally
-}
-
-fn copy_tree(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        if e.file_type().unwrap().is_dir() {
-            copy_tree(&e.path(), &to.join(e.file_name()));
-        } else {
-            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
-        }
-    }
 }
 
 /// Tiny 16×12 images of a frame: depth with a hole, color, and a mask with labels 1 and 2.

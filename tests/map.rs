@@ -57,10 +57,10 @@ fn mug_scene(dir: &Path, seed: u64) -> PathBuf {
 /// Maps `folder`, writes the result beside it and checks every ground-truth object against the bars.
 fn map_and_check(folder: &Path, out: &Path, registry: &ModelRegistry, settings: &MapSettings) {
     let seq = Sequence::open(folder, &ReadOptions::default()).unwrap();
-    let mut result = map_sequence(&seq, registry, settings, &NoProgress).unwrap();
+    let result = map_sequence(&seq, registry, settings, &NoProgress).unwrap();
     let out = out.to_path_buf();
     std::fs::create_dir_all(&out).unwrap();
-    let (scene, _) = sdfest::export::write_map(&out, &mut result, Some(&seq), "test").unwrap();
+    let (scene, _) = sdfest::export::write_map(&out, &result, Some(&seq), "test").unwrap();
     let gt = GroundTruth::read(&folder.join("groundtruth.json")).unwrap();
     let eval = evaluate_scene(&scene, &out, &gt, folder, 2000, 0);
     eprintln!("{}", eval.to_markdown());

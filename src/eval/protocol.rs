@@ -307,10 +307,10 @@ pub fn sequences(
         let seq = Sequence::open(&folder, &crate::io::ReadOptions::default())?;
         let run = dir.join("map");
         let result = match map_sequence(&seq, registry, settings, &NoProgress) {
-            Ok(mut r) => std::fs::create_dir_all(&run)
+            Ok(r) => std::fs::create_dir_all(&run)
                 .map_err(|e| e.to_string())
                 .and_then(|_| {
-                    crate::export::write_map(&run, &mut r, None, &folder.display().to_string())
+                    crate::export::write_map(&run, &r, None, &folder.display().to_string())
                         .map_err(|e| e.to_string())
                 })
                 .map(|(scene, _)| scene),

@@ -114,11 +114,12 @@ pub struct ExportReport {
 /// Writes a map's outputs into `dir` (a [`RunDir`] staging folder): per object the visual mesh
 /// (`objects/<name>.obj`, object frame, metres), its convex pieces (`collision/<name>_hull<k>.obj`), a URDF
 /// (`urdf/<name>.urdf`) and overlay pictures (`overlays/`, when `sequence` is given: it also colors the
-/// meshes); `scene.glb`, `scene.urdf` (support), `scene.xml` (MJCF), and last `scene.json`. Objects whose
-/// mesh is degenerate move to the scene's skipped list. Sets the result's export time.
+/// meshes); `scene.glb`, `scene.urdf` (support), `scene.xml` (MJCF), and last `scene.json`, which is
+/// returned. Objects whose mesh is degenerate are left out of the files and listed as skipped in the
+/// returned scene; `result` itself is not changed.
 pub fn write_map(
     dir: &Path,
-    result: &mut MapResult,
+    result: &MapResult,
     sequence: Option<&crate::io::Sequence>,
     source: &str,
 ) -> Result<(SceneFile, ExportReport), ExportError> {
@@ -152,8 +153,9 @@ pub fn write_map(
     }
     let mut glb_objects = Vec::new();
     let mut sim_objects = Vec::new();
-    let mut kept = Vec::new();
-    for o in std::mem::take(&mut result.objects) {
+    let mut kept: Vec<&crate::map::MappedObject> = Vec::new();
+    let mut skipped = Vec::new();
+    for o in &result.objects {
         let name = object_name(&o.category, o.track_id);
         let pose = o.fit.state.world_from_object.isometry;
         // Simulator files get the object resting on the support plane.
@@ -162,7 +164,7 @@ pub fn write_map(
             sim_pose.translation.vector += p.normal * o.contact_shift_m;
         }
         let Some(shape) = physics::collision_shape(&o.fit.mesh) else {
-            result.skipped.push(crate::records::scene::SkippedTrack {
+            skipped.push(crate::records::scene::SkippedTrack {
                 track_id: o.track_id,
                 category: Some(o.category.clone()),
                 reason: "degenerate mesh: no convex hull".into(),
@@ -203,7 +205,7 @@ pub fn write_map(
             })
         });
         let Some(mass) = mass else {
-            result.skipped.push(crate::records::scene::SkippedTrack {
+            skipped.push(crate::records::scene::SkippedTrack {
                 track_id: o.track_id,
                 category: Some(o.category.clone()),
                 reason: "degenerate mesh: no volume".into(),
@@ -247,7 +249,7 @@ pub fn write_map(
                     &views[k],
                     &o.fit.sdf,
                     &o.fit.state.world_from_object,
-                    crate::fit::optimize::FitSettings::default().threshold,
+                    result.fit_threshold,
                 ) {
                     let rel = format!("{OVERLAYS_DIR}/{name}_frame{frame:06}.png");
                     image
@@ -306,18 +308,14 @@ pub fn write_map(
         sim_objects.push(sim);
         kept.push(o);
     }
-    result.objects = kept;
     // One picture of the whole map over the frame that sees the most objects.
     if let Some((_, frame)) = frames.iter().max_by_key(|(i, _)| {
-        result
-            .objects
-            .iter()
+        kept.iter()
             .filter(|o| o.observed.iter().any(|v| v.0 == **i))
             .count()
     }) && let Some(world_from_camera) = frame.world_from_camera
     {
-        let members: Vec<(&crate::shape::SdfGrid, crate::geometry::Similarity, &[u32])> = result
-            .objects
+        let members: Vec<(&crate::shape::SdfGrid, crate::geometry::Similarity, &[u32])> = kept
             .iter()
             .filter_map(|o| {
                 let mask = o.observed.iter().find(|v| v.0 == frame.index)?;
@@ -331,11 +329,7 @@ pub fn write_map(
             color: frame.color.as_ref(),
             mask: &[],
         };
-        if let Ok(image) = appearance::scene_overlay(
-            &view,
-            &members,
-            crate::fit::optimize::FitSettings::default().threshold,
-        ) {
+        if let Ok(image) = appearance::scene_overlay(&view, &members, result.fit_threshold) {
             mkdir(&dir.join(OVERLAYS_DIR))?;
             let rel = format!("{OVERLAYS_DIR}/scene_frame{:06}.png", frame.index);
             image
@@ -351,8 +345,7 @@ pub fn write_map(
         .support
         .map(|p| p.normal)
         .unwrap_or_else(nalgebra::Vector3::z);
-    let positions: Vec<nalgebra::Point3<f64>> = result
-        .objects
+    let positions: Vec<nalgebra::Point3<f64>> = kept
         .iter()
         .map(|o| nalgebra::Point3::from(o.fit.state.world_from_object.isometry.translation.vector))
         .collect();
@@ -387,8 +380,12 @@ pub fn write_map(
             .warnings
             .push("no support plane: scene.urdf and the static collider are not written".into());
     }
-    result.timings.export_s = started.elapsed().as_secs_f64();
     let mut scene = scene_file::scene_file(result, source);
+    scene
+        .objects
+        .retain(|s| kept.iter().any(|o| o.track_id == s.track_id));
+    scene.skipped.extend(skipped);
+    scene.timings.export_s = started.elapsed().as_secs_f64();
     scene.warnings.extend(report.warnings.iter().cloned());
     let path = dir.join(SCENE_FILE);
     write_file(&path, (scene.to_json() + "\n").as_bytes())?;

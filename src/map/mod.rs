@@ -281,6 +281,9 @@ pub struct MappedObject {
 pub struct MapResult {
     /// Fitted objects, by track id.
     pub objects: Vec<MappedObject>,
+    /// Surface threshold of the renderer the fit used (normalized SDF units), for drawing the fit as it
+    /// was optimized.
+    pub fit_threshold: f64,
     /// Tracks that produced no object.
     pub skipped: Vec<SkippedTrack>,
     /// Tracks after association.
@@ -574,6 +577,7 @@ pub fn map_sequence(
     };
     Ok(MapResult {
         objects,
+        fit_threshold: settings.fit.threshold,
         skipped,
         tracks: tracks.len(),
         support,

@@ -32,23 +32,32 @@ pub fn rewrite(bytes: &[u8], chunked: bool) -> Vec<u8> {
     w.into_inner().into_inner()
 }
 
-/// A copy of the shipped sample folder (`sequences/tabletop`) as `dir/seq`, for tests that damage it.
-pub fn copy_sample(dir: &std::path::Path) -> std::path::PathBuf {
-    fn copy(from: &std::path::Path, to: &std::path::Path) {
-        std::fs::create_dir_all(to).unwrap();
-        for e in std::fs::read_dir(from).unwrap() {
-            let e = e.unwrap();
-            if e.file_type().unwrap().is_dir() {
-                copy(&e.path(), &to.join(e.file_name()));
-            } else {
-                std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
-            }
+/// Copies the folder `from` to `to` (created), recursively.
+pub fn copy_tree(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        if e.file_type().unwrap().is_dir() {
+            copy_tree(&e.path(), &to.join(e.file_name()));
+        } else {
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
         }
     }
+}
+
+/// A copy of the shipped sample folder (`sequences/tabletop`) as `dir/seq`, for tests that damage it.
+pub fn copy_sample(dir: &std::path::Path) -> std::path::PathBuf {
     let seq = dir.join("seq");
-    copy(
+    copy_tree(
         &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/tabletop"),
         &seq,
     );
     seq
+}
+
+/// The `sdfest` binary of this build, run from the crate root.
+pub fn sdfest() -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_sdfest"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
 }
