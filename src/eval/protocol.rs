@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use super::metrics::{DistanceScale, PointMetrics};
 use super::sampling::sample_surface;
 use crate::io::{MemorySource, MissingPose, Sequence};
-use crate::map::{InitView, MapSettings, NoProgress, map_sequence};
+use crate::map::{InitView, MapSettings, Mapper, NoProgress};
 use crate::shape::registry::ModelRegistry;
 use crate::synth::ShapeFamily;
 use crate::synth::dataset::{HELD_OUT_OFFSET, procedural_shape};
@@ -132,6 +132,9 @@ pub enum ProtocolError {
     /// Synthetic data generation failed.
     #[error("{0}")]
     Synth(String),
+    /// The category models cannot be loaded, or the settings are invalid.
+    #[error(transparent)]
+    Map(#[from] crate::map::MapError),
 }
 
 /// Runs the multi-view protocol on `shapes` held-out procedural shapes of `category` for each view count,
@@ -150,6 +153,20 @@ pub fn multiview(
     // One RNG stream over all shapes and view counts, as the reference does.
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut per_count: Vec<Vec<Option<PointMetrics>>> = vec![Vec::new(); view_counts.len()];
+    // The models are loaded once per view count, not once per shape.
+    let mappers: Vec<Mapper> = view_counts
+        .iter()
+        .map(|&n| {
+            Mapper::new(
+                registry,
+                MapSettings {
+                    max_views: n,
+                    category: Some(category.into()),
+                    ..settings.clone()
+                },
+            )
+        })
+        .collect::<Result<_, _>>()?;
     for k in 0..shapes {
         let index = HELD_OUT_OFFSET + k as u64;
         let mesh = procedural_shape(family, 0, index);
@@ -167,12 +184,7 @@ pub fn multiview(
                 )),
                 MissingPose::Skip,
             )?;
-            let s = MapSettings {
-                max_views: n,
-                category: Some(category.into()),
-                ..settings.clone()
-            };
-            let metrics = match map_sequence(&seq, registry, &s, &NoProgress) {
+            let metrics = match mappers[c].map(&seq, &NoProgress) {
                 Ok(result) => match result.objects.first() {
                     Some(o) => {
                         let est = crate::mesh::extract_surface(
@@ -289,6 +301,7 @@ pub fn sequences(
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<SequenceResult>, ProtocolError> {
     let tmp = std::env::temp_dir().join(format!("sdfest-protocol-{}", std::process::id()));
+    let mapper = Mapper::new(registry, settings.clone())?;
     let mut out = Vec::new();
     for &seed in &protocol.seeds {
         let dir = tmp.join(format!("scene-{seed}"));
@@ -306,7 +319,7 @@ pub fn sequences(
         let gt = crate::records::groundtruth::GroundTruth::read(&folder.join("groundtruth.json"))?;
         let seq = Sequence::open(&folder, &crate::io::ReadOptions::default())?;
         let run = dir.join("map");
-        let result = match map_sequence(&seq, registry, settings, &NoProgress) {
+        let result = match mapper.map(&seq, &NoProgress) {
             Ok(r) => std::fs::create_dir_all(&run)
                 .map_err(|e| e.to_string())
                 .and_then(|_| {

@@ -103,16 +103,40 @@ impl SceneEvaluation {
     }
 }
 
+/// Where an evaluation finds the meshes that a scene or ground-truth file names (object frame, metres).
+pub trait MeshSource {
+    /// The mesh named `name` (a path relative to the file's folder, e.g. `objects/mug_0.obj`).
+    fn mesh(&self, name: &str) -> Result<std::borrow::Cow<'_, crate::mesh::TriangleMesh>, String>;
+}
+
+/// Meshes read from files relative to a folder.
+impl MeshSource for Path {
+    fn mesh(&self, name: &str) -> Result<std::borrow::Cow<'_, crate::mesh::TriangleMesh>, String> {
+        crate::mesh::io::load_mesh(&self.join(name))
+            .map(std::borrow::Cow::Owned)
+            .map_err(|e| e.to_string())
+    }
+}
+
+/// Meshes held in memory by name (e.g. [`crate::export::scene_file::object_meshes`] of a map result).
+impl MeshSource for std::collections::HashMap<String, crate::mesh::TriangleMesh> {
+    fn mesh(&self, name: &str) -> Result<std::borrow::Cow<'_, crate::mesh::TriangleMesh>, String> {
+        self.get(name)
+            .map(std::borrow::Cow::Borrowed)
+            .ok_or_else(|| format!("no mesh named {name}"))
+    }
+}
+
 fn load_posed_points(
-    path: &Path,
+    meshes: &(impl MeshSource + ?Sized),
+    name: &str,
     pose: &Isometry3<f64>,
-    scale: f64,
     n: usize,
     seed: u64,
 ) -> Result<Vec<Point3<f64>>, String> {
-    let mesh = crate::mesh::io::load_mesh(path).map_err(|e| e.to_string())?;
-    let pts = sample_surface(&mesh, n, seed).map_err(|e| format!("{}: {e}", path.display()))?;
-    Ok(pts.into_iter().map(|p| pose * (p * scale)).collect())
+    let mesh = meshes.mesh(name)?;
+    let pts = sample_surface(&mesh, n, seed).map_err(|e| format!("{name}: {e}"))?;
+    Ok(pts.into_iter().map(|p| pose * p).collect())
 }
 
 /// Compares `scene` (its meshes relative to `scene_dir`) with `gt` (meshes relative to `gt_dir`).
@@ -122,6 +146,19 @@ pub fn evaluate_scene(
     scene_dir: &Path,
     gt: &GroundTruth,
     gt_dir: &Path,
+    points: usize,
+    seed: u64,
+) -> SceneEvaluation {
+    evaluate_scene_with(scene, scene_dir, gt, gt_dir, points, seed)
+}
+
+/// [`evaluate_scene`] with the meshes from any [`MeshSource`]: a folder, or meshes in memory, so that a
+/// map result can be evaluated without writing it first.
+pub fn evaluate_scene_with(
+    scene: &SceneFile,
+    scene_meshes: &(impl MeshSource + ?Sized),
+    gt: &GroundTruth,
+    gt_meshes: &(impl MeshSource + ?Sized),
     points: usize,
     seed: u64,
 ) -> SceneEvaluation {
@@ -178,15 +215,11 @@ pub fn evaluate_scene(
             AxisAngle::Robust,
         );
         let shape = if points > 0 {
-            let gt_points = load_posed_points(&gt_dir.join(&g.mesh), &gt_pose, 1.0, points, seed);
+            let gt_points = load_posed_points(gt_meshes, &g.mesh, &gt_pose, points, seed);
             let pred_points = match &p.mesh {
-                Some(mesh) => load_posed_points(
-                    &scene_dir.join(mesh),
-                    &pred_pose,
-                    1.0,
-                    points,
-                    seed.wrapping_add(1),
-                ),
+                Some(mesh) => {
+                    load_posed_points(scene_meshes, mesh, &pred_pose, points, seed.wrapping_add(1))
+                }
                 None => Err(format!("track {}: no mesh in the scene file", p.track_id)),
             };
             match (gt_points, pred_points) {

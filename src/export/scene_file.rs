@@ -24,6 +24,23 @@ pub fn scene_file(result: &MapResult, source: &str) -> SceneFile {
     }
 }
 
+/// The visual meshes of a map result (object frame, metres) under the names its [`scene_file`] gives
+/// them (`objects/<category>_<track>.obj`), for evaluating a result in memory
+/// ([`crate::eval::scene::evaluate_scene_with`]).
+pub fn object_meshes(
+    result: &MapResult,
+) -> std::collections::HashMap<String, crate::mesh::TriangleMesh> {
+    result
+        .objects
+        .iter()
+        .map(|o| (mesh_name(o), o.fit.mesh.clone()))
+        .collect()
+}
+
+fn mesh_name(o: &crate::map::MappedObject) -> String {
+    format!("{OBJECTS_DIR}/{}.obj", object_name(&o.category, o.track_id))
+}
+
 fn scene_object(o: &crate::map::MappedObject) -> SceneObject {
     let (lo, hi) = o.fit.mesh.bounds().unwrap_or_default();
     let e = hi - lo;
@@ -34,11 +51,7 @@ fn scene_object(o: &crate::map::MappedObject) -> SceneObject {
         scale_m: o.fit.state.world_from_object.scale,
         latent: o.fit.state.latent.to_vec(),
         extents_m: [e.x, e.y, e.z],
-        mesh: Some(format!(
-            "{}/{}.obj",
-            OBJECTS_DIR,
-            object_name(&o.category, o.track_id)
-        )),
+        mesh: Some(mesh_name(o)),
         score: o.fit.score,
         normalized_residual: o.fit.normalized_residual,
         category_residuals: o.category_residuals.clone(),

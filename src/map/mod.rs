@@ -315,14 +315,100 @@ fn detect(frame: &Frame, settings: &DetectorSettings) -> Result<FrameDetections,
     detect_on_support(frame, settings).map_err(|e| e.to_string())
 }
 
-/// Maps a sequence with the category models of `registry`.
+/// Maps a sequence with the category models of `registry` (loads them first: to map several recordings,
+/// make a [`Mapper`] once and call [`Mapper::map`]).
 pub fn map_sequence(
     sequence: &Sequence,
     registry: &crate::shape::registry::ModelRegistry,
     settings: &MapSettings,
     progress: &dyn MapProgress,
 ) -> Result<MapResult, MapError> {
-    settings.validate()?;
+    Mapper::new(registry, settings.clone())?.map(sequence, progress)
+}
+
+/// The mapping pipeline with its settings and the category models loaded once, for mapping many
+/// recordings (an evaluation protocol, a batch of scans) without reloading the networks each time.
+#[derive(Debug)]
+pub struct Mapper {
+    settings: MapSettings,
+    models: BTreeMap<String, CategoryModel>,
+    /// Categories of the registry whose models did not load (reported with every result).
+    model_warnings: Vec<String>,
+}
+
+impl Mapper {
+    /// Validates `settings` and loads the models: the one category of `settings.category`, which must
+    /// load, or every category of `registry` that does (the others are reported in each result's
+    /// warnings).
+    pub fn new(
+        registry: &crate::shape::registry::ModelRegistry,
+        settings: MapSettings,
+    ) -> Result<Self, MapError> {
+        settings.validate()?;
+        let needed: Vec<String> = match &settings.category {
+            Some(c) => vec![c.clone()],
+            None => registry.categories(),
+        };
+        let mut models = BTreeMap::new();
+        let mut model_warnings = Vec::new();
+        for name in &needed {
+            match CategoryModel::load(registry, name) {
+                Ok(m) => {
+                    models.insert(name.clone(), m);
+                }
+                // A category fixed by the user must load.
+                Err(e) if settings.category.is_some() => return Err(e.into()),
+                Err(e) => model_warnings.push(format!("category model not used: {e}")),
+            }
+        }
+        if models.is_empty() {
+            return Err(MapError::NoModels(format!(
+                "none of [{}] in {} loads",
+                needed.join(", "),
+                registry.root().display()
+            )));
+        }
+        Ok(Self {
+            settings,
+            models,
+            model_warnings,
+        })
+    }
+
+    /// The settings every [`Mapper::map`] uses.
+    pub fn settings(&self) -> &MapSettings {
+        &self.settings
+    }
+
+    /// The categories whose models are loaded.
+    pub fn categories(&self) -> impl Iterator<Item = &str> {
+        self.models.keys().map(String::as_str)
+    }
+
+    /// Maps one recording: detections, tracks, initialization and the joint fit of every object, in the
+    /// recording's world frame.
+    pub fn map(
+        &self,
+        sequence: &Sequence,
+        progress: &dyn MapProgress,
+    ) -> Result<MapResult, MapError> {
+        map_with_models(
+            sequence,
+            &self.models,
+            &self.model_warnings,
+            &self.settings,
+            progress,
+        )
+    }
+}
+
+fn map_with_models(
+    sequence: &Sequence,
+    models: &BTreeMap<String, CategoryModel>,
+    model_warnings: &[String],
+    settings: &MapSettings,
+    progress: &dyn MapProgress,
+) -> Result<MapResult, MapError> {
     let path = sequence.info().path.display().to_string();
     let posed = (0..sequence.len())
         .filter(|&i| sequence.meta(i).is_some_and(|m| m.has_pose))
@@ -491,29 +577,8 @@ pub fn map_sequence(
         _ => support.map(|p| p.normal),
     };
 
-    // Stage 2: models.
-    let needed: Vec<String> = match &settings.category {
-        Some(c) => vec![c.clone()],
-        None => registry.categories(),
-    };
-    let mut models: BTreeMap<String, CategoryModel> = BTreeMap::new();
-    for name in &needed {
-        match CategoryModel::load(registry, name) {
-            Ok(m) => {
-                models.insert(name.clone(), m);
-            }
-            // A category fixed by the user must load.
-            Err(e) if settings.category.is_some() => return Err(e.into()),
-            Err(e) => warnings.push(format!("category model not used: {e}")),
-        }
-    }
-    if models.is_empty() {
-        return Err(MapError::NoModels(format!(
-            "none of [{}] in {} loads",
-            needed.join(", "),
-            registry.root().display()
-        )));
-    }
+    // Stage 2: the models, loaded by the Mapper.
+    warnings.extend(model_warnings.iter().cloned());
 
     // Stage 3: views per track, then fit (rayon across tracks).
     let t_fit = Instant::now();
@@ -539,7 +604,7 @@ pub fn map_sequence(
                 selection,
                 &kept,
                 &depths,
-                &models,
+                models,
                 (up, support.as_ref()),
                 &grid,
                 settings,
