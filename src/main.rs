@@ -481,12 +481,7 @@ fn run_eval(args: EvalArgs) -> Result<()> {
                 .out
                 .unwrap_or_else(|| PathBuf::from("outputs/eval_sequence"));
             let categories: Vec<sdfest::synth::ShapeFamily> = if args.scene_categories.is_empty() {
-                registry
-                    .categories()
-                    .iter()
-                    .filter(|c| registry.dir(c).join("vae.safetensors").is_file())
-                    .filter_map(|c| sdfest::synth::ShapeFamily::from_name(c))
-                    .collect()
+                protocol::trained_families(&registry)
             } else {
                 args.scene_categories
                     .iter()
@@ -499,17 +494,13 @@ fn run_eval(args: EvalArgs) -> Result<()> {
                     args.models.display()
                 );
             }
-            let spec = sdfest::synth::scene::SceneSpec {
+            let proto = protocol::SequenceProtocol::new(
+                args.seed,
+                args.scenes,
                 categories,
-                frames: args.frames,
-                camera: PinholeCamera::new(320, 240, 262.5, 262.5, 159.5, 119.5),
-                ..Default::default()
-            };
-            let proto = protocol::SequenceProtocol {
-                seeds: (args.seed..args.seed + args.scenes).collect(),
-                scene: spec,
-                points: args.points,
-            };
+                args.frames,
+                args.points,
+            );
             let bar = progress_bar(args.scenes * ablations.len() as u64, "scenes");
             let mut markdown = String::new();
             let mut all = Vec::new();
@@ -1227,21 +1218,9 @@ fn run(cli: Cli) -> Result<()> {
                 );
                 return Ok(());
             }
-            std::fs::create_dir_all(&category_dir)?;
-            let weights = category_dir.join(sdfest::train::vae::VAE_WEIGHTS);
-            std::fs::copy(&summary.weights, &weights)
-                .with_context(|| format!("copying weights to {}", weights.display()))?;
-            let toml_path = category_dir.join(sdfest::shape::registry::CATEGORY_FILE);
-            if !toml_path.is_file() {
-                let config = sdfest::shape::registry::paper_category(&category).unwrap_or(
-                    sdfest::shape::registry::CategoryConfig {
-                        name: category.clone(),
-                        ..sdfest::shape::registry::paper_category("mug")
-                            .context("built-in mug settings")?
-                    },
-                );
-                std::fs::write(&toml_path, toml::to_string(&config)?)?;
-            }
+            let installed =
+                sdfest::train::install::install_vae(&category_dir, &category, &summary.weights)?;
+            let weights = installed.weights;
             println!(
                 "trained {category} VAE to iteration {} ({} this run) in {:.0} s ({:.0} ms per iteration); last loss {}",
                 summary.iteration,
@@ -1266,76 +1245,20 @@ fn run(cli: Cli) -> Result<()> {
             seed,
             out,
         }) => {
-            use rand::SeedableRng;
             let family = parse_family(&category)?;
-            if out.exists() {
-                bail!("{} already exists; remove it first", out.display());
-            }
-            let staging = out.with_extension("partial");
-            let _ = std::fs::remove_dir_all(&staging);
-            std::fs::create_dir_all(&staging)?;
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             let bar = progress_bar((shapes * views.len()) as u64, "sequences");
-            for k in 0..shapes {
-                let index = sdfest::synth::dataset::HELD_OUT_OFFSET + k as u64;
-                let mesh = sdfest::synth::dataset::procedural_shape(family, 0, index);
-                for &n in &views {
-                    let frames =
-                        sdfest::synth::multiview::render_views(&mesh, &category, n, &mut rng)
-                            .with_context(|| {
-                                format!("{category} shape {index}: no non-empty view")
-                            })?;
-                    let dir = staging.join(format!("{index}_{n}v"));
-                    let mut writer = sdfest::io::folder::FolderWriter::create(
-                        &dir,
-                        &sdfest::synth::multiview::protocol_camera(),
-                        4000.0,
-                    )?;
-                    for f in &frames {
-                        writer.write_frame(f)?;
-                    }
-                    let (lo, hi) = mesh.bounds().context("empty mesh")?;
-                    let e = hi - lo;
-                    let gt = sdfest::records::groundtruth::GroundTruth {
-                        version: sdfest::records::groundtruth::GROUNDTRUTH_VERSION,
-                        world_frame: "the object frame (identity pose at the origin), method §8"
-                            .into(),
-                        support_plane: None,
-                        objects: vec![sdfest::records::groundtruth::GroundTruthObject {
-                            id: 1,
-                            category: category.clone(),
-                            world_from_object:
-                                sdfest::records::groundtruth::PoseRecord::from_isometry(
-                                    &nalgebra::Isometry3::identity(),
-                                ),
-                            scale: e.max() / (2.0 * sdfest::synth::mesh_sdf::NORMALIZED_EXTENT),
-                            extents: [e.x, e.y, e.z],
-                            mesh: "meshes/001.obj".into(),
-                            shape_seed: 0,
-                            shape_index: index,
-                        }],
-                        generator: serde_json::json!({"protocol": "method §8", "views": n, "seed": seed}),
-                    };
-                    let mesh_dir = writer.staging_dir().join("meshes");
-                    std::fs::create_dir_all(&mesh_dir)?;
-                    let plain = sdfest::mesh::TriangleMesh {
-                        normals: Vec::new(),
-                        ..mesh.clone()
-                    };
-                    sdfest::mesh::io::write_obj(&mesh_dir.join("001.obj"), &plain)?;
-                    std::fs::write(
-                        writer.staging_dir().join("groundtruth.json"),
-                        serde_json::to_string_pretty(&gt)?,
-                    )?;
-                    writer.finish()?;
-                    bar.inc(1);
-                }
-            }
+            let written = sdfest::synth::multiview::write_protocol_sequences(
+                family,
+                &category,
+                shapes,
+                &views,
+                seed,
+                &out,
+                &|| bar.inc(1),
+            )?;
             bar.finish_and_clear();
-            std::fs::rename(&staging, &out)?;
             println!(
-                "{} sequences ({shapes} held-out {category} shapes × views {views:?}) -> {}",
-                shapes * views.len(),
+                "{written} sequences ({shapes} held-out {category} shapes × views {views:?}) -> {}",
                 out.display()
             );
         }
@@ -1429,19 +1352,16 @@ fn run(cli: Cli) -> Result<()> {
             );
             let mut weights = summary.weights.clone();
             if install {
-                weights = category_dir.join(sdfest::train::init::INIT_WEIGHTS);
-                std::fs::copy(&summary.weights, &weights)
-                    .with_context(|| format!("copying weights to {}", weights.display()))?;
-                let toml_path = category_dir.join(sdfest::shape::registry::CATEGORY_FILE);
-                let mut cat = model.config.clone();
-                cat.init = Some(sdfest::train::init::INIT_WEIGHTS.to_string());
-                let tmp = toml_path.with_extension("toml.partial");
-                std::fs::write(&tmp, toml::to_string(&cat)?)?;
-                std::fs::rename(&tmp, &toml_path)?;
+                let installed = sdfest::train::install::install_init(
+                    &category_dir,
+                    &model.config,
+                    &summary.weights,
+                )?;
+                weights = installed.weights;
                 println!(
                     "  weights -> {} (named in {})",
                     weights.display(),
-                    toml_path.display()
+                    installed.config.display()
                 );
             } else {
                 println!(

@@ -281,6 +281,50 @@ pub struct SequenceProtocol {
     pub points: usize,
 }
 
+impl SequenceProtocol {
+    /// The camera of the protocol's scenes: 320×240, f = 262.5 px (a Kinect-like 62° field of view at
+    /// half the sensor resolution, as the shipped sample).
+    pub fn camera() -> crate::geometry::PinholeCamera {
+        crate::geometry::PinholeCamera::new(320, 240, 262.5, 262.5, 159.5, 119.5)
+    }
+
+    /// The protocol over `scenes` seeds from `first_seed`, with `categories` drawn into the scenes
+    /// (`frames` per scene; [`SequenceProtocol::camera`]) and `points` per mesh for the shape metrics.
+    pub fn new(
+        first_seed: u64,
+        scenes: u64,
+        categories: Vec<ShapeFamily>,
+        frames: usize,
+        points: usize,
+    ) -> Self {
+        Self {
+            seeds: (first_seed..first_seed + scenes).collect(),
+            scene: crate::synth::scene::SceneSpec {
+                categories,
+                frames,
+                camera: Self::camera(),
+                ..Default::default()
+            },
+            points,
+        }
+    }
+}
+
+/// The procedural families of the categories in `registry` that have trained VAE weights: what the
+/// sequence protocol can draw and map.
+pub fn trained_families(registry: &ModelRegistry) -> Vec<ShapeFamily> {
+    registry
+        .categories()
+        .iter()
+        .filter(|c| {
+            registry
+                .config(c)
+                .is_ok_and(|config| registry.dir(c).join(&config.vae).is_file())
+        })
+        .filter_map(|c| ShapeFamily::from_name(c))
+        .collect()
+}
+
 /// Per scene: the comparison with its ground truth.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SequenceResult {

@@ -81,3 +81,166 @@ pub fn render_views(
     }
     Some(frames)
 }
+
+/// Errors writing the protocol's sequences.
+#[derive(Debug, thiserror::Error)]
+pub enum ProtocolWriteError {
+    /// The destination exists.
+    #[error("{} already exists; remove it first", path.display())]
+    Exists {
+        /// The destination.
+        path: std::path::PathBuf,
+    },
+    /// No non-empty view of a shape could be drawn.
+    #[error("{category} shape {index}: no non-empty view")]
+    NoView {
+        /// Category.
+        category: String,
+        /// Shape index.
+        index: u64,
+    },
+    /// Writing a sequence failed.
+    #[error(transparent)]
+    Sequence(#[from] crate::io::SequenceError),
+    /// Writing a mesh failed.
+    #[error(transparent)]
+    Mesh(#[from] crate::mesh::io::MeshIoError),
+    /// A file-system operation failed.
+    #[error("cannot {action} {}: {cause}", path.display())]
+    Io {
+        /// What was attempted.
+        action: &'static str,
+        /// The path.
+        path: std::path::PathBuf,
+        /// Cause.
+        cause: std::io::Error,
+    },
+}
+
+/// Writes the protocol as sdfest folders under `out` (which must not exist): for each of `shapes`
+/// held-out shapes of `family` and each count in `views`, a folder `<index>_<n>v` with the rendered views,
+/// the mesh (`meshes/001.obj`, object frame = world frame) and `groundtruth.json`. One random stream
+/// (seeded by `seed`) draws all view directions, as method §8 does. Everything is written under a
+/// temporary name and renamed into place at the end. `progress()` after each sequence. Returns the number
+/// of sequences written.
+pub fn write_protocol_sequences(
+    family: super::ShapeFamily,
+    category: &str,
+    shapes: usize,
+    views: &[usize],
+    seed: u64,
+    out: &std::path::Path,
+    progress: &dyn Fn(),
+) -> Result<usize, ProtocolWriteError> {
+    use rand::SeedableRng;
+    if out.exists() {
+        return Err(ProtocolWriteError::Exists {
+            path: out.to_path_buf(),
+        });
+    }
+    let io = |action: &'static str, path: &std::path::Path| {
+        let path = path.to_path_buf();
+        move |cause| ProtocolWriteError::Io {
+            action,
+            path,
+            cause,
+        }
+    };
+    let staging = out.with_extension("partial");
+    let _ = std::fs::remove_dir_all(&staging);
+    std::fs::create_dir_all(&staging).map_err(io("create", &staging))?;
+    let result = (|| {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut written = 0;
+        for k in 0..shapes {
+            let index = super::dataset::HELD_OUT_OFFSET + k as u64;
+            let mesh = super::dataset::procedural_shape(family, 0, index);
+            for &n in views {
+                let frames = render_views(&mesh, category, n, &mut rng).ok_or_else(|| {
+                    ProtocolWriteError::NoView {
+                        category: category.into(),
+                        index,
+                    }
+                })?;
+                write_sequence(
+                    &staging.join(format!("{index}_{n}v")),
+                    &mesh,
+                    category,
+                    &frames,
+                    n,
+                    seed,
+                    index,
+                )?;
+                written += 1;
+                progress();
+            }
+        }
+        Ok(written)
+    })();
+    match result {
+        Ok(n) => {
+            std::fs::rename(&staging, out).map_err(io("rename into", out))?;
+            Ok(n)
+        }
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&staging);
+            Err(e)
+        }
+    }
+}
+
+fn write_sequence(
+    dir: &std::path::Path,
+    mesh: &TriangleMesh,
+    category: &str,
+    frames: &[Frame],
+    views: usize,
+    seed: u64,
+    index: u64,
+) -> Result<(), ProtocolWriteError> {
+    use crate::records::groundtruth::{
+        GROUNDTRUTH_VERSION, GroundTruth, GroundTruthObject, PoseRecord,
+    };
+    let mut writer = crate::io::folder::FolderWriter::create(dir, &protocol_camera(), 4000.0)?;
+    for f in frames {
+        writer.write_frame(f)?;
+    }
+    let (lo, hi) = mesh.bounds().unwrap_or_default();
+    let e = hi - lo;
+    let gt = GroundTruth {
+        version: GROUNDTRUTH_VERSION,
+        world_frame: "the object frame (identity pose at the origin), method §8".into(),
+        support_plane: None,
+        objects: vec![GroundTruthObject {
+            id: 1,
+            category: category.into(),
+            world_from_object: PoseRecord::from_isometry(&Isometry3::identity()),
+            scale: e.max() / (2.0 * super::mesh_sdf::NORMALIZED_EXTENT),
+            extents: [e.x, e.y, e.z],
+            mesh: "meshes/001.obj".into(),
+            shape_seed: 0,
+            shape_index: index,
+        }],
+        generator: serde_json::json!({"protocol": "method §8", "views": views, "seed": seed}),
+    };
+    let mesh_dir = writer.staging_dir().join("meshes");
+    std::fs::create_dir_all(&mesh_dir).map_err(|cause| ProtocolWriteError::Io {
+        action: "create",
+        path: mesh_dir.clone(),
+        cause,
+    })?;
+    let plain = TriangleMesh {
+        normals: Vec::new(),
+        ..mesh.clone()
+    };
+    crate::mesh::io::write_obj(&mesh_dir.join("001.obj"), &plain)?;
+    let gt_path = writer.staging_dir().join("groundtruth.json");
+    let text = serde_json::to_string_pretty(&gt).unwrap_or_default();
+    std::fs::write(&gt_path, text).map_err(|cause| ProtocolWriteError::Io {
+        action: "write",
+        path: gt_path.clone(),
+        cause,
+    })?;
+    writer.finish()?;
+    Ok(())
+}

@@ -3,5 +3,6 @@
 
 pub mod init;
 pub mod init_views;
+pub mod install;
 pub mod quality;
 pub mod vae;
