@@ -105,7 +105,8 @@ fn modules_use_only_lower_layers() {
             .to_string_lossy()
             .trim_end_matches(".rs")
             .to_string();
-        if top == "lib" || top == "main" {
+        // The binary (`main.rs` and its `cli/` modules) is above every layer and uses the crate as `sdfest::`.
+        if top == "lib" || top == "main" || top == "cli" {
             continue;
         }
         let Some(&from) = layer_of.get(top.as_str()) else {

@@ -31,6 +31,8 @@ use crate::shape::{FastDecoder, StateDict};
 use crate::synth::dataset::{HELD_OUT_OFFSET, shape_seed};
 
 pub use crate::init::model::{INIT_WEIGHTS, META_CONFIG, META_POINTS};
+/// Default checkpoint interval, iterations (the CLI's `--checkpoint-every` default too).
+pub const DEFAULT_CHECKPOINT_EVERY: u64 = 500;
 const CHECKPOINT_DIR: &str = "checkpoint";
 const LOG_FILE: &str = "log.jsonl";
 
@@ -77,7 +79,7 @@ impl InitTrainConfig {
             learning_rate: 1e-3,
             seed: 0,
             log_every: 50,
-            checkpoint_every: 1000,
+            checkpoint_every: DEFAULT_CHECKPOINT_EVERY,
             network: InitNetConfig::default(),
             init: None,
             clean_iterations: 0,

@@ -1,0 +1,551 @@
+//! The command line's options (clap): every command and its flags, and their conversion to library
+//! settings where that is pure parsing.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+use sdfest::geometry::PinholeCamera;
+use sdfest::io::{McapTopics, MissingPose, ReadOptions};
+
+/// `--initializer`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum InitializerArg {
+    /// The category's initialization network where it has one, else the grid search.
+    Auto,
+    /// The initialization network (a category without one is an error).
+    Network,
+    /// The training-free grid search against the mean shape.
+    Grid,
+}
+
+impl From<InitializerArg> for sdfest::map::Initializer {
+    fn from(a: InitializerArg) -> Self {
+        match a {
+            InitializerArg::Auto => Self::Auto,
+            InitializerArg::Network => Self::Network,
+            InitializerArg::Grid => Self::GridSearch,
+        }
+    }
+}
+
+/// `--init-view`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum InitViewArg {
+    /// The view whose SO(3)-grid probability peaks highest (method §5.2).
+    Best,
+    /// The first view of the track.
+    First,
+}
+
+impl From<InitViewArg> for sdfest::map::InitView {
+    fn from(a: InitViewArg) -> Self {
+        match a {
+            InitViewArg::Best => Self::Best,
+            InitViewArg::First => Self::First,
+        }
+    }
+}
+
+#[derive(Parser)]
+#[command(
+    name = "sdfest",
+    version,
+    about = "Object-level 3D maps from posed RGB-D recordings (SDFEst)"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Print what a recording holds: format, topics or files, frames, intrinsics, depth range, poses, masks.
+    Inspect {
+        /// An .mcap file or a sequence folder (sdfest, TUM RGB-D, Redwood .log, single RGB-D pair).
+        path: PathBuf,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        input: InputArgs,
+    },
+    /// Map a posed RGB-D recording: detect, track, initialize and fit every object; write scene.json and
+    /// the meshes to the output folder.
+    Map(MapArgs),
+    /// Evaluate: compare a map (scene.json or its run folder) with a ground truth (groundtruth.json or a
+    /// synthetic sequence folder), writing metrics.json and metrics.md; or run a protocol (`--protocol
+    /// multiview`: method §8 on held-out shapes, the paper's Table IV; `--protocol sequence`: map + eval over
+    /// synthetic tabletop sequences), with the ablations of method §5.5.
+    Eval(EvalArgs),
+    /// Generate synthetic data: procedural shape datasets, tabletop scenes and sequences.
+    #[command(subcommand)]
+    Synth(SynthCommand),
+    /// Train the per-category models.
+    #[command(subcommand)]
+    Train(TrainCommand),
+    /// Convert your own meshes (OBJ, STL, PLY, glTF/GLB; files or folders) into an SDF training dataset
+    /// for a new category.
+    Sdf(SdfArgs),
+}
+
+#[derive(Subcommand)]
+pub enum TrainCommand {
+    /// Train (or fine-tune, or resume) the initialization network of a category (method §3.4–3.5) on synthetic
+    /// views drawn on the fly from its VAE. Ends with the held-out figures (`eval-init`).
+    Init {
+        /// Category name: MODELS/CATEGORY must hold its VAE.
+        #[arg(long)]
+        category: String,
+        /// Models folder.
+        #[arg(long, default_value = "models")]
+        models: PathBuf,
+        /// Run folder for checkpoints, the log and the weights (default: MODELS/CATEGORY/init_training; only
+        /// then are the weights installed into MODELS/CATEGORY and named in its category.toml).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Iterations to reach (the original: 500,000 on a GPU).
+        #[arg(long, default_value_t = 500_000)]
+        iterations: u64,
+        /// Sets per batch.
+        #[arg(long, default_value_t = 32)]
+        batch_size: usize,
+        /// Most points per set (the original: 2500).
+        #[arg(long, default_value_t = 2500)]
+        points: usize,
+        /// Backbone widths, comma-separated (the original: 128,128,128,128,1024).
+        #[arg(long, default_value = "128,128,128,128,1024", value_delimiter = ',')]
+        backbone: Vec<usize>,
+        /// Head widths, comma-separated (the original: 512,256,128).
+        #[arg(long, default_value = "512,256,128", value_delimiter = ',')]
+        head: Vec<usize>,
+        /// Adam learning rate (on `--resume` it replaces the run's: a manual schedule).
+        #[arg(long, default_value_t = 1e-3)]
+        learning_rate: f64,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Checkpoint interval, iterations.
+        #[arg(long, default_value_t = sdfest::train::init::DEFAULT_CHECKPOINT_EVERY)]
+        checkpoint_every: u64,
+        /// Continue from the run folder's last checkpoint.
+        #[arg(long)]
+        resume: bool,
+        /// Start from these weights: an original SDFEst init checkpoint (.pt) or our .safetensors.
+        #[arg(long)]
+        init: Option<PathBuf>,
+        /// Held-out views evaluated at the end (0: none).
+        #[arg(long, default_value_t = 500)]
+        eval_views: usize,
+        /// Curriculum: draw the first N iterations' views without mask noise, outliers and blur.
+        #[arg(long, default_value_t = 0)]
+        clean_iterations: u64,
+    },
+    /// Held-out figures of an initialization network on synthetic views it was never trained on: median
+    /// position and scale error, top-1 cell (with neighbours; about the symmetry axis for bottle, bowl, can).
+    EvalInit {
+        /// Category.
+        #[arg(long)]
+        category: String,
+        /// Models folder.
+        #[arg(long, default_value = "models")]
+        models: PathBuf,
+        /// Weights (default: the ones MODELS/CATEGORY/category.toml names).
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        /// Views.
+        #[arg(long, default_value_t = 500)]
+        views: usize,
+        /// Seed of the held-out stream.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Views without mask noise, outliers and blur (the method §3.4 augmentation is on by default).
+        #[arg(long)]
+        clean: bool,
+        /// Random point subsets per view whose outputs are averaged (mapping uses 8; 1 = one subset).
+        #[arg(long, default_value_t = sdfest::init::network_init::INFERENCE_SUBSETS)]
+        subsets: usize,
+        /// Also write the figures as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// Reconstruction quality of a VAE on held-out procedural shapes (encode → decode → marching cubes →
+    /// chamfer and F@1cm at the category's nominal size).
+    EvalVae {
+        /// Category.
+        #[arg(long)]
+        category: String,
+        /// Dataset with the held-out split (default: data/shapes/CATEGORY).
+        #[arg(long)]
+        dataset: Option<PathBuf>,
+        /// Weights (default: the newest in MODELS/CATEGORY).
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        /// Models folder.
+        #[arg(long, default_value = "models")]
+        models: PathBuf,
+        /// Held-out shapes evaluated at most.
+        #[arg(long, default_value_t = 30)]
+        shapes: usize,
+    },
+    /// Train (or fine-tune, or resume) the SDF VAE of a category (method §1.3).
+    Vae {
+        /// Category name; the model goes to MODELS/CATEGORY/.
+        #[arg(long)]
+        category: String,
+        /// SDF dataset folder (default: data/shapes/CATEGORY, generated from the procedural family if absent).
+        #[arg(long)]
+        dataset: Option<PathBuf>,
+        /// Models folder.
+        #[arg(long, default_value = "models")]
+        models: PathBuf,
+        /// Run folder for checkpoints and the log (default: MODELS/CATEGORY/vae_training).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Iterations to reach.
+        #[arg(long, default_value_t = 100_000)]
+        iterations: u64,
+        /// Samples per batch.
+        #[arg(long, default_value_t = 16)]
+        batch_size: usize,
+        /// Adam learning rate.
+        #[arg(long, default_value_t = 1e-3)]
+        learning_rate: f64,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Checkpoint interval, iterations.
+        #[arg(long, default_value_t = sdfest::train::vae::VaeTrainConfig::default().checkpoint_every)]
+        checkpoint_every: u64,
+        /// Continue from the run folder's last checkpoint.
+        #[arg(long)]
+        resume: bool,
+        /// Start from these weights: an original SDFEst PyTorch checkpoint (.pt) or our .safetensors.
+        #[arg(long)]
+        init: Option<PathBuf>,
+        /// Train on your own meshes (a folder of OBJ/STL/PLY/glTF/GLB, searched recursively): converted to
+        /// SDFs into the dataset folder first (every 10th mesh held out); unreadable or rejected meshes are
+        /// reported and skipped
+        #[arg(long)]
+        meshes: Option<PathBuf>,
+        /// Training shapes to generate when the dataset is absent.
+        #[arg(long, default_value_t = 300)]
+        shapes: usize,
+        /// KL-divergence weight after the warm-up (method §1.3: 3).
+        #[arg(long, default_value_t = 3.0)]
+        kld_weight: f32,
+        /// Iterations with KL weight 0 before it steps to `--kld-weight` (method §1.3: 1000).
+        #[arg(long, default_value_t = 1000)]
+        kld_warm_up: u64,
+    },
+}
+
+#[derive(Subcommand)]
+pub enum SynthCommand {
+    /// Procedural shapes of one category converted to SDF grids: a training dataset folder.
+    Shapes {
+        /// Category: bottle, bowl, camera, can, laptop or mug.
+        #[arg(long)]
+        category: String,
+        /// Training shapes.
+        #[arg(long, default_value_t = 400)]
+        train: usize,
+        /// Held-out shapes (never trained on).
+        #[arg(long, default_value_t = 40)]
+        held_out: usize,
+        /// Base seed; shape i is generated from (seed, i).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// SDF grid resolution.
+        #[arg(long, default_value_t = 64)]
+        resolution: usize,
+        /// Output folder (must not exist).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// A tabletop scene with several objects, rendered along a camera orbit by exact ray casting, with a
+    /// depth noise model, instance masks, shaded color and groundtruth.json.
+    Scene {
+        /// Output folder in the sdfest folder layout (must not exist).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Also (or only) write an MCAP recording (ROS 2 CDR) to this file.
+        #[arg(long)]
+        mcap: Option<PathBuf>,
+        /// Number of objects.
+        #[arg(long, default_value_t = 4)]
+        objects: usize,
+        /// Category pool, comma-separated (default: all six).
+        #[arg(long, value_delimiter = ',')]
+        categories: Vec<String>,
+        /// Frames along the orbit.
+        #[arg(long, default_value_t = 30)]
+        frames: usize,
+        /// Scene seed (layout, shapes, trajectory, noise).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Table size "WIDTH,DEPTH" in metres.
+        #[arg(long, default_value = "1.0,0.8")]
+        table: String,
+        /// Unconstrained object orientations instead of resting upright.
+        #[arg(long)]
+        unconstrained: bool,
+        /// Add method §3.4-like boundary noise to the masks.
+        #[arg(long)]
+        mask_noise: bool,
+        /// Exact depth (no noise model).
+        #[arg(long)]
+        exact_depth: bool,
+        /// Image size "WIDTH,HEIGHT"; the focal length scales with the width (525 px at 640).
+        #[arg(long, default_value = "640,480")]
+        size: String,
+        /// Orbit radius around the table centre, metres.
+        #[arg(long, default_value_t = 0.75)]
+        orbit_radius: f64,
+        /// Camera height above the table, metres.
+        #[arg(long, default_value_t = 0.5)]
+        orbit_height: f64,
+        /// Arc of the orbit, degrees.
+        #[arg(long, default_value_t = 150.0)]
+        arc: f64,
+        /// Intrinsics "fx,fy,cx,cy,width,height" (pixels, pixel centres at integers); overrides --size.
+        #[arg(long)]
+        intrinsics: Option<String>,
+    },
+    /// The single-object multi-view protocol of method §8: held-out shapes at the origin, 1–3 views each from
+    /// uniform random directions at 0.30 m (640×480, fx = fy = 320), exact depth and masks; one folder
+    /// sequence with groundtruth.json per shape and view count.
+    Multiview {
+        /// Category (procedural family).
+        #[arg(long)]
+        category: String,
+        /// Held-out shapes.
+        #[arg(long, default_value_t = 10)]
+        shapes: usize,
+        /// View counts, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
+        views: Vec<usize>,
+        /// Seed of the view directions (one stream over all shapes and view counts, as method §8).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder (must not exist): OUT/<shape>_<views>v/.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+/// Options of `sdfest sdf`.
+#[derive(Args)]
+pub struct SdfArgs {
+    /// Mesh files or folders (searched recursively).
+    #[arg(required = true)]
+    pub meshes: Vec<PathBuf>,
+    /// Category name stored in the dataset.
+    #[arg(long)]
+    pub category: String,
+    /// Every N-th mesh (sorted by path) is held out; 0 holds out none.
+    #[arg(long, default_value_t = 10)]
+    pub held_out_every: usize,
+    /// SDF grid resolution.
+    #[arg(long, default_value_t = 64)]
+    pub resolution: usize,
+    /// Output dataset folder (must not exist).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Options of `sdfest eval`.
+#[derive(Args)]
+pub struct EvalArgs {
+    /// scene.json, or the run folder holding it (without --protocol).
+    pub pred: Option<PathBuf>,
+    /// groundtruth.json, or the sequence folder holding it (without --protocol).
+    pub gt: Option<PathBuf>,
+    /// Run a protocol instead: multiview or sequence.
+    #[arg(long, value_parser = ["multiview", "sequence"])]
+    pub protocol: Option<String>,
+    /// Category of the multiview protocol (held-out procedural shapes).
+    #[arg(long, default_value = "mug")]
+    pub category: String,
+    /// Held-out shapes of the multiview protocol.
+    #[arg(long, default_value_t = 30)]
+    pub shapes: usize,
+    /// View counts of the multiview protocol, comma-separated.
+    #[arg(long, default_value = "1,2,3", value_delimiter = ',')]
+    pub views: Vec<usize>,
+    /// Scenes of the sequence protocol (seeds 0..N).
+    #[arg(long, default_value_t = 5)]
+    pub scenes: u64,
+    /// Categories of the sequence protocol's scenes, comma-separated (default: every category with a model).
+    #[arg(long, value_delimiter = ',')]
+    pub scene_categories: Vec<String>,
+    /// Frames per sequence of the sequence protocol.
+    #[arg(long, default_value_t = 20)]
+    pub frames: usize,
+    /// Ablation (method §5.5): standard, best_view, depth_only, sdf_only, init_only, no_shape_opt,
+    /// mean_shape, or all.
+    #[arg(long, default_value = "standard")]
+    pub ablation: String,
+    /// Per-view initializer of the protocols (see `map --initializer`).
+    #[arg(long, value_enum, default_value_t = InitializerArg::Auto)]
+    pub initializer: InitializerArg,
+    /// Models folder.
+    #[arg(long, default_value = "models")]
+    pub models: PathBuf,
+    /// Output folder for metrics.json and metrics.md (default: beside the scene file, or
+    /// outputs/eval_<protocol>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Points sampled per mesh for the shape metrics (0 skips them).
+    #[arg(long, default_value_t = sdfest::eval::scene::DEFAULT_POINTS)]
+    pub points: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// Options of `sdfest map`.
+#[derive(Args)]
+pub struct MapArgs {
+    /// An .mcap file or a sequence folder (sdfest, TUM RGB-D, Redwood .log, single RGB-D pair).
+    pub input: PathBuf,
+    /// Output folder (default: outputs/<input name>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Replace the output folder if it exists.
+    #[arg(long)]
+    pub force: bool,
+    /// Models folder.
+    #[arg(long, default_value = "models")]
+    pub models: PathBuf,
+    /// Category of objects found by the embedded detector (default: the best-fitting model per object).
+    #[arg(long)]
+    pub category: Option<String>,
+    /// Views per object used by the fit.
+    #[arg(long, default_value_t = sdfest::map::MapSettings::default().max_views)]
+    pub views: usize,
+    /// Which view seeds each object.
+    #[arg(long, value_enum, default_value_t = InitViewArg::Best)]
+    pub init_view: InitViewArg,
+    /// Per-view initializer.
+    #[arg(long, value_enum, default_value_t = InitializerArg::Auto)]
+    pub initializer: InitializerArg,
+    /// Orientation prior for every object: it stands upright on the support plane (by default only
+    /// objects found by the embedded detector get it).
+    #[arg(long, conflicts_with = "no_upright")]
+    pub upright: bool,
+    /// No upright prior, not even for objects found by the embedded detector.
+    #[arg(long)]
+    pub no_upright: bool,
+    /// Iterations of the joint optimization (method §5.2 default 50).
+    #[arg(long, default_value_t = sdfest::fit::optimize::FitSettings::default().iterations)]
+    pub iterations: usize,
+    /// Orientation hypotheses refined by a short fit per object (1 = the seed view's best cell only).
+    #[arg(long, default_value_t = sdfest::map::MapSettings::default().hypotheses)]
+    pub hypotheses: usize,
+    /// Use every N-th frame.
+    #[arg(long, default_value_t = 1)]
+    pub stride: usize,
+    /// Depth beyond this is ignored by the detector, the association and the fit, metres (method §5.2: 2).
+    #[arg(long, default_value_t = 2.0)]
+    pub far_field: f64,
+    /// Keep the latent at the mean shape (no shape optimization).
+    #[arg(long)]
+    pub no_shape_optimization: bool,
+    #[command(flatten)]
+    pub input_args: InputArgs,
+}
+
+/// Options for reading a recording.
+#[derive(Args, Clone)]
+pub struct InputArgs {
+    /// MCAP depth image topic (sensor_msgs/msg/Image, 16UC1 mm or 32FC1 m).
+    #[arg(long, default_value_t = McapTopics::default().depth)]
+    pub depth_topic: String,
+    /// MCAP color image topic.
+    #[arg(long, default_value_t = McapTopics::default().color)]
+    pub color_topic: String,
+    /// MCAP CameraInfo topic of the depth image.
+    #[arg(long, default_value_t = McapTopics::default().camera_info)]
+    pub camera_info_topic: String,
+    /// MCAP instance label image topic (mono16/16UC1).
+    #[arg(long, default_value_t = McapTopics::default().masks)]
+    pub mask_topic: String,
+    /// MCAP vision_msgs/msg/Detection2DArray topic with each label's category.
+    #[arg(long, default_value_t = McapTopics::default().detections)]
+    pub detections_topic: String,
+    /// Fixed frame of the /tf tree (default: its root).
+    #[arg(long)]
+    pub fixed_frame: Option<String>,
+    /// Intrinsics for formats without them: "fx,fy,cx,cy,width,height" (pixels; pixel centres at integers).
+    #[arg(long)]
+    pub intrinsics: Option<String>,
+    /// Depth PNG units per metre where the format does not fix them (TUM 5000, Redwood 1000).
+    #[arg(long)]
+    pub depth_scale: Option<f64>,
+    /// Fail on frames without a camera pose instead of skipping them with a warning.
+    #[arg(long)]
+    pub require_poses: bool,
+}
+
+impl InputArgs {
+    pub fn read_options(&self) -> Result<ReadOptions> {
+        let camera = self
+            .intrinsics
+            .as_deref()
+            .map(parse_intrinsics)
+            .transpose()?;
+        if let Some(s) = self.depth_scale {
+            sdfest::io::folder::check_depth_scale("--depth-scale", s)
+                .map_err(anyhow::Error::msg)?;
+        }
+        Ok(ReadOptions {
+            missing_pose: if self.require_poses {
+                MissingPose::Error
+            } else {
+                MissingPose::Skip
+            },
+            topics: McapTopics {
+                depth: self.depth_topic.clone(),
+                color: self.color_topic.clone(),
+                camera_info: self.camera_info_topic.clone(),
+                masks: self.mask_topic.clone(),
+                detections: self.detections_topic.clone(),
+                fixed_frame: self.fixed_frame.clone(),
+            },
+            camera,
+            depth_units_per_metre: self.depth_scale,
+        })
+    }
+}
+
+pub fn parse_intrinsics(s: &str) -> Result<PinholeCamera> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| {
+            format!("--intrinsics '{s}': expected numbers fx,fy,cx,cy,width,height")
+        })?;
+    let [fx, fy, cx, cy, w, h] = v[..] else {
+        bail!(
+            "--intrinsics '{s}': expected 6 numbers fx,fy,cx,cy,width,height, got {}",
+            v.len()
+        );
+    };
+    if !(w.fract() == 0.0
+        && h.fract() == 0.0
+        && w >= 1.0
+        && h >= 1.0
+        && w <= f64::from(u32::MAX)
+        && h <= f64::from(u32::MAX))
+    {
+        bail!("--intrinsics '{s}': width and height must be whole numbers of pixels");
+    }
+    let camera = PinholeCamera::new(w as u32, h as u32, fx, fy, cx, cy);
+    camera
+        .validate()
+        .map_err(|reason| anyhow::anyhow!("--intrinsics '{s}': {reason}"))?;
+    Ok(camera)
+}
