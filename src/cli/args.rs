@@ -94,245 +94,273 @@ pub enum Command {
 pub enum TrainCommand {
     /// Train (or fine-tune, or resume) the initialization network of a category (method §3.4–3.5) on synthetic
     /// views drawn on the fly from its VAE. Ends with the held-out figures (`eval-init`).
-    Init {
-        /// Category name: MODELS/CATEGORY must hold its VAE.
-        #[arg(long)]
-        category: String,
-        /// Models folder.
-        #[arg(long, default_value = "models")]
-        models: PathBuf,
-        /// Run folder for checkpoints, the log and the weights (default: MODELS/CATEGORY/init_training; only
-        /// then are the weights installed into MODELS/CATEGORY and named in its category.toml).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Iterations to reach (the original: 500,000 on a GPU).
-        #[arg(long, default_value_t = 500_000)]
-        iterations: u64,
-        /// Sets per batch.
-        #[arg(long, default_value_t = 32)]
-        batch_size: usize,
-        /// Most points per set (the original: 2500).
-        #[arg(long, default_value_t = 2500)]
-        points: usize,
-        /// Backbone widths, comma-separated (the original: 128,128,128,128,1024).
-        #[arg(long, default_value = "128,128,128,128,1024", value_delimiter = ',')]
-        backbone: Vec<usize>,
-        /// Head widths, comma-separated (the original: 512,256,128).
-        #[arg(long, default_value = "512,256,128", value_delimiter = ',')]
-        head: Vec<usize>,
-        /// Adam learning rate (on `--resume` it replaces the run's: a manual schedule).
-        #[arg(long, default_value_t = 1e-3)]
-        learning_rate: f64,
-        /// Seed.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Checkpoint interval, iterations.
-        #[arg(long, default_value_t = sdfest::train::init::DEFAULT_CHECKPOINT_EVERY)]
-        checkpoint_every: u64,
-        /// Continue from the run folder's last checkpoint.
-        #[arg(long)]
-        resume: bool,
-        /// Start from these weights: an original SDFEst init checkpoint (.pt) or our .safetensors.
-        #[arg(long)]
-        init: Option<PathBuf>,
-        /// Held-out views evaluated at the end (0: none).
-        #[arg(long, default_value_t = 500)]
-        eval_views: usize,
-        /// Curriculum: draw the first N iterations' views without mask noise, outliers and blur.
-        #[arg(long, default_value_t = 0)]
-        clean_iterations: u64,
-    },
+    Init(InitArgs),
     /// Held-out figures of an initialization network on synthetic views it was never trained on: median
     /// position and scale error, top-1 cell (with neighbours; about the symmetry axis for bottle, bowl, can).
-    EvalInit {
-        /// Category.
-        #[arg(long)]
-        category: String,
-        /// Models folder.
-        #[arg(long, default_value = "models")]
-        models: PathBuf,
-        /// Weights (default: the ones MODELS/CATEGORY/category.toml names).
-        #[arg(long)]
-        weights: Option<PathBuf>,
-        /// Views.
-        #[arg(long, default_value_t = 500)]
-        views: usize,
-        /// Seed of the held-out stream.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Views without mask noise, outliers and blur (the method §3.4 augmentation is on by default).
-        #[arg(long)]
-        clean: bool,
-        /// Random point subsets per view whose outputs are averaged (mapping uses 8; 1 = one subset).
-        #[arg(long, default_value_t = sdfest::init::network_init::INFERENCE_SUBSETS)]
-        subsets: usize,
-        /// Also write the figures as JSON to this file.
-        #[arg(long)]
-        json: Option<PathBuf>,
-    },
+    EvalInit(EvalInitArgs),
     /// Reconstruction quality of a VAE on held-out procedural shapes (encode → decode → marching cubes →
     /// chamfer and F@1cm at the category's nominal size).
-    EvalVae {
-        /// Category.
-        #[arg(long)]
-        category: String,
-        /// Dataset with the held-out split (default: data/shapes/CATEGORY).
-        #[arg(long)]
-        dataset: Option<PathBuf>,
-        /// Weights (default: the newest in MODELS/CATEGORY).
-        #[arg(long)]
-        weights: Option<PathBuf>,
-        /// Models folder.
-        #[arg(long, default_value = "models")]
-        models: PathBuf,
-        /// Held-out shapes evaluated at most.
-        #[arg(long, default_value_t = 30)]
-        shapes: usize,
-    },
+    EvalVae(EvalVaeArgs),
     /// Train (or fine-tune, or resume) the SDF VAE of a category (method §1.3).
-    Vae {
-        /// Category name; the model goes to MODELS/CATEGORY/.
-        #[arg(long)]
-        category: String,
-        /// SDF dataset folder (default: data/shapes/CATEGORY, generated from the procedural family if absent).
-        #[arg(long)]
-        dataset: Option<PathBuf>,
-        /// Models folder.
-        #[arg(long, default_value = "models")]
-        models: PathBuf,
-        /// Run folder for checkpoints and the log (default: MODELS/CATEGORY/vae_training).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Iterations to reach.
-        #[arg(long, default_value_t = 100_000)]
-        iterations: u64,
-        /// Samples per batch.
-        #[arg(long, default_value_t = 16)]
-        batch_size: usize,
-        /// Adam learning rate.
-        #[arg(long, default_value_t = 1e-3)]
-        learning_rate: f64,
-        /// Seed.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Checkpoint interval, iterations.
-        #[arg(long, default_value_t = sdfest::train::vae::VaeTrainConfig::default().checkpoint_every)]
-        checkpoint_every: u64,
-        /// Continue from the run folder's last checkpoint.
-        #[arg(long)]
-        resume: bool,
-        /// Start from these weights: an original SDFEst PyTorch checkpoint (.pt) or our .safetensors.
-        #[arg(long)]
-        init: Option<PathBuf>,
-        /// Train on your own meshes (a folder of OBJ/STL/PLY/glTF/GLB, searched recursively): converted to
-        /// SDFs into the dataset folder first (every 10th mesh held out); unreadable or rejected meshes are
-        /// reported and skipped
-        #[arg(long)]
-        meshes: Option<PathBuf>,
-        /// Training shapes to generate when the dataset is absent.
-        #[arg(long, default_value_t = 300)]
-        shapes: usize,
-        /// KL-divergence weight after the warm-up (method §1.3: 3).
-        #[arg(long, default_value_t = 3.0)]
-        kld_weight: f32,
-        /// Iterations with KL weight 0 before it steps to `--kld-weight` (method §1.3: 1000).
-        #[arg(long, default_value_t = 1000)]
-        kld_warm_up: u64,
-    },
+    Vae(VaeArgs),
+}
+
+/// Options of `TrainCommand::Init`.
+#[derive(Args)]
+pub struct InitArgs {
+    /// Category name: MODELS/CATEGORY must hold its VAE.
+    #[arg(long)]
+    pub category: String,
+    /// Models folder.
+    #[arg(long, default_value = "models")]
+    pub models: PathBuf,
+    /// Run folder for checkpoints, the log and the weights (default: MODELS/CATEGORY/init_training; only
+    /// then are the weights installed into MODELS/CATEGORY and named in its category.toml).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Iterations to reach (the original: 500,000 on a GPU).
+    #[arg(long, default_value_t = 500_000)]
+    pub iterations: u64,
+    /// Sets per batch.
+    #[arg(long, default_value_t = 32)]
+    pub batch_size: usize,
+    /// Most points per set (the original: 2500).
+    #[arg(long, default_value_t = 2500)]
+    pub points: usize,
+    /// Backbone widths, comma-separated (the original: 128,128,128,128,1024).
+    #[arg(long, default_value = "128,128,128,128,1024", value_delimiter = ',')]
+    pub backbone: Vec<usize>,
+    /// Head widths, comma-separated (the original: 512,256,128).
+    #[arg(long, default_value = "512,256,128", value_delimiter = ',')]
+    pub head: Vec<usize>,
+    /// Adam learning rate (on `--resume` it replaces the run's: a manual schedule).
+    #[arg(long, default_value_t = 1e-3)]
+    pub learning_rate: f64,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Checkpoint interval, iterations.
+    #[arg(long, default_value_t = sdfest::train::init::DEFAULT_CHECKPOINT_EVERY)]
+    pub checkpoint_every: u64,
+    /// Continue from the run folder's last checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Start from these weights: an original SDFEst init checkpoint (.pt) or our .safetensors.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// Held-out views evaluated at the end (0: none).
+    #[arg(long, default_value_t = 500)]
+    pub eval_views: usize,
+    /// Curriculum: draw the first N iterations' views without mask noise, outliers and blur.
+    #[arg(long, default_value_t = 0)]
+    pub clean_iterations: u64,
+}
+
+/// Options of `TrainCommand::EvalInit`.
+#[derive(Args)]
+pub struct EvalInitArgs {
+    /// Category.
+    #[arg(long)]
+    pub category: String,
+    /// Models folder.
+    #[arg(long, default_value = "models")]
+    pub models: PathBuf,
+    /// Weights (default: the ones MODELS/CATEGORY/category.toml names).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Views.
+    #[arg(long, default_value_t = 500)]
+    pub views: usize,
+    /// Seed of the held-out stream.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Views without mask noise, outliers and blur (the method §3.4 augmentation is on by default).
+    #[arg(long)]
+    pub clean: bool,
+    /// Random point subsets per view whose outputs are averaged (mapping uses 8; 1 = one subset).
+    #[arg(long, default_value_t = sdfest::init::network_init::INFERENCE_SUBSETS)]
+    pub subsets: usize,
+    /// Also write the figures as JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// Options of `TrainCommand::EvalVae`.
+#[derive(Args)]
+pub struct EvalVaeArgs {
+    /// Category.
+    #[arg(long)]
+    pub category: String,
+    /// Dataset with the held-out split (default: data/shapes/CATEGORY).
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Weights (default: the newest in MODELS/CATEGORY).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Models folder.
+    #[arg(long, default_value = "models")]
+    pub models: PathBuf,
+    /// Held-out shapes evaluated at most.
+    #[arg(long, default_value_t = 30)]
+    pub shapes: usize,
+}
+
+/// Options of `TrainCommand::Vae`.
+#[derive(Args)]
+pub struct VaeArgs {
+    /// Category name; the model goes to MODELS/CATEGORY/.
+    #[arg(long)]
+    pub category: String,
+    /// SDF dataset folder (default: data/shapes/CATEGORY, generated from the procedural family if absent).
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Models folder.
+    #[arg(long, default_value = "models")]
+    pub models: PathBuf,
+    /// Run folder for checkpoints and the log (default: MODELS/CATEGORY/vae_training).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Iterations to reach.
+    #[arg(long, default_value_t = 100_000)]
+    pub iterations: u64,
+    /// Samples per batch.
+    #[arg(long, default_value_t = 16)]
+    pub batch_size: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    pub learning_rate: f64,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Checkpoint interval, iterations.
+    #[arg(long, default_value_t = sdfest::train::vae::VaeTrainConfig::default().checkpoint_every)]
+    pub checkpoint_every: u64,
+    /// Continue from the run folder's last checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Start from these weights: an original SDFEst PyTorch checkpoint (.pt) or our .safetensors.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// Train on your own meshes (a folder of OBJ/STL/PLY/glTF/GLB, searched recursively): converted to
+    /// SDFs into the dataset folder first (every 10th mesh held out); unreadable or rejected meshes are
+    /// reported and skipped
+    #[arg(long)]
+    pub meshes: Option<PathBuf>,
+    /// Training shapes to generate when the dataset is absent.
+    #[arg(long, default_value_t = 300)]
+    pub shapes: usize,
+    /// KL-divergence weight after the warm-up (method §1.3: 3).
+    #[arg(long, default_value_t = 3.0)]
+    pub kld_weight: f32,
+    /// Iterations with KL weight 0 before it steps to `--kld-weight` (method §1.3: 1000).
+    #[arg(long, default_value_t = 1000)]
+    pub kld_warm_up: u64,
 }
 
 #[derive(Subcommand)]
 pub enum SynthCommand {
     /// Procedural shapes of one category converted to SDF grids: a training dataset folder.
-    Shapes {
-        /// Category: bottle, bowl, camera, can, laptop or mug.
-        #[arg(long)]
-        category: String,
-        /// Training shapes.
-        #[arg(long, default_value_t = 400)]
-        train: usize,
-        /// Held-out shapes (never trained on).
-        #[arg(long, default_value_t = 40)]
-        held_out: usize,
-        /// Base seed; shape i is generated from (seed, i).
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// SDF grid resolution.
-        #[arg(long, default_value_t = 64)]
-        resolution: usize,
-        /// Output folder (must not exist).
-        #[arg(long)]
-        out: PathBuf,
-    },
+    Shapes(ShapesArgs),
     /// A tabletop scene with several objects, rendered along a camera orbit by exact ray casting, with a
     /// depth noise model, instance masks, shaded color and groundtruth.json.
-    Scene {
-        /// Output folder in the sdfest folder layout (must not exist).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Also (or only) write an MCAP recording (ROS 2 CDR) to this file.
-        #[arg(long)]
-        mcap: Option<PathBuf>,
-        /// Number of objects.
-        #[arg(long, default_value_t = 4)]
-        objects: usize,
-        /// Category pool, comma-separated (default: all six).
-        #[arg(long, value_delimiter = ',')]
-        categories: Vec<String>,
-        /// Frames along the orbit.
-        #[arg(long, default_value_t = 30)]
-        frames: usize,
-        /// Scene seed (layout, shapes, trajectory, noise).
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Table size "WIDTH,DEPTH" in metres.
-        #[arg(long, default_value = "1.0,0.8")]
-        table: String,
-        /// Unconstrained object orientations instead of resting upright.
-        #[arg(long)]
-        unconstrained: bool,
-        /// Add method §3.4-like boundary noise to the masks.
-        #[arg(long)]
-        mask_noise: bool,
-        /// Exact depth (no noise model).
-        #[arg(long)]
-        exact_depth: bool,
-        /// Image size "WIDTH,HEIGHT"; the focal length scales with the width (525 px at 640).
-        #[arg(long, default_value = "640,480")]
-        size: String,
-        /// Orbit radius around the table centre, metres.
-        #[arg(long, default_value_t = 0.75)]
-        orbit_radius: f64,
-        /// Camera height above the table, metres.
-        #[arg(long, default_value_t = 0.5)]
-        orbit_height: f64,
-        /// Arc of the orbit, degrees.
-        #[arg(long, default_value_t = 150.0)]
-        arc: f64,
-        /// Intrinsics "fx,fy,cx,cy,width,height" (pixels, pixel centres at integers); overrides --size.
-        #[arg(long)]
-        intrinsics: Option<String>,
-    },
+    Scene(SceneArgs),
     /// The single-object multi-view protocol of method §8: held-out shapes at the origin, 1–3 views each from
     /// uniform random directions at 0.30 m (640×480, fx = fy = 320), exact depth and masks; one folder
     /// sequence with groundtruth.json per shape and view count.
-    Multiview {
-        /// Category (procedural family).
-        #[arg(long)]
-        category: String,
-        /// Held-out shapes.
-        #[arg(long, default_value_t = 10)]
-        shapes: usize,
-        /// View counts, comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
-        views: Vec<usize>,
-        /// Seed of the view directions (one stream over all shapes and view counts, as method §8).
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Output folder (must not exist): OUT/<shape>_<views>v/.
-        #[arg(long)]
-        out: PathBuf,
-    },
+    Multiview(MultiviewArgs),
+}
+
+/// Options of `SynthCommand::Shapes`.
+#[derive(Args)]
+pub struct ShapesArgs {
+    /// Category: bottle, bowl, camera, can, laptop or mug.
+    #[arg(long)]
+    pub category: String,
+    /// Training shapes.
+    #[arg(long, default_value_t = 400)]
+    pub train: usize,
+    /// Held-out shapes (never trained on).
+    #[arg(long, default_value_t = 40)]
+    pub held_out: usize,
+    /// Base seed; shape i is generated from (seed, i).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// SDF grid resolution.
+    #[arg(long, default_value_t = 64)]
+    pub resolution: usize,
+    /// Output folder (must not exist).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Options of `SynthCommand::Scene`.
+#[derive(Args)]
+pub struct SceneArgs {
+    /// Output folder in the sdfest folder layout (must not exist).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Also (or only) write an MCAP recording (ROS 2 CDR) to this file.
+    #[arg(long)]
+    pub mcap: Option<PathBuf>,
+    /// Number of objects.
+    #[arg(long, default_value_t = 4)]
+    pub objects: usize,
+    /// Category pool, comma-separated (default: all six).
+    #[arg(long, value_delimiter = ',')]
+    pub categories: Vec<String>,
+    /// Frames along the orbit.
+    #[arg(long, default_value_t = 30)]
+    pub frames: usize,
+    /// Scene seed (layout, shapes, trajectory, noise).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Table size "WIDTH,DEPTH" in metres.
+    #[arg(long, default_value = "1.0,0.8")]
+    pub table: String,
+    /// Unconstrained object orientations instead of resting upright.
+    #[arg(long)]
+    pub unconstrained: bool,
+    /// Add method §3.4-like boundary noise to the masks.
+    #[arg(long)]
+    pub mask_noise: bool,
+    /// Exact depth (no noise model).
+    #[arg(long)]
+    pub exact_depth: bool,
+    /// Image size "WIDTH,HEIGHT"; the focal length scales with the width (525 px at 640).
+    #[arg(long, default_value = "640,480")]
+    pub size: String,
+    /// Orbit radius around the table centre, metres.
+    #[arg(long, default_value_t = 0.75)]
+    pub orbit_radius: f64,
+    /// Camera height above the table, metres.
+    #[arg(long, default_value_t = 0.5)]
+    pub orbit_height: f64,
+    /// Arc of the orbit, degrees.
+    #[arg(long, default_value_t = 150.0)]
+    pub arc: f64,
+    /// Intrinsics "fx,fy,cx,cy,width,height" (pixels, pixel centres at integers); overrides --size.
+    #[arg(long)]
+    pub intrinsics: Option<String>,
+}
+
+/// Options of `SynthCommand::Multiview`.
+#[derive(Args)]
+pub struct MultiviewArgs {
+    /// Category (procedural family).
+    #[arg(long)]
+    pub category: String,
+    /// Held-out shapes.
+    #[arg(long, default_value_t = 10)]
+    pub shapes: usize,
+    /// View counts, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
+    pub views: Vec<usize>,
+    /// Seed of the view directions (one stream over all shapes and view counts, as method §8).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output folder (must not exist): OUT/<shape>_<views>v/.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 /// Options of `sdfest sdf`.

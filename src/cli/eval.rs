@@ -48,152 +48,174 @@ pub fn write_metrics(
     Ok(())
 }
 
+/// `sdfest eval`: a map against its ground truth, or a protocol (`--protocol multiview|sequence`).
 pub fn run_eval(args: EvalArgs) -> Result<()> {
-    use sdfest::eval::protocol;
     let registry = sdfest::shape::registry::ModelRegistry::new(&args.models);
     let ablations = parse_ablations(&args.ablation)?;
     match args.protocol.as_deref() {
-        Some("multiview") => {
-            let out = args.out.unwrap_or_else(|| {
-                PathBuf::from(format!("outputs/eval_multiview_{}", args.category))
-            });
-            let total = (args.shapes * args.views.len() * ablations.len()) as u64;
-            let bar = progress_bar(total, "views");
-            let mut markdown = String::new();
-            let mut all = Vec::new();
-            for a in &ablations {
-                let settings = a.apply(sdfest::map::MapSettings {
-                    initializer: args.initializer.into(),
-                    ..protocol::multiview_settings()
-                });
-                let rows = protocol::multiview(
-                    &args.category,
-                    args.shapes,
-                    &args.views,
-                    &settings,
-                    &registry,
-                    args.seed,
-                    &|| bar.inc(1),
-                )?;
-                markdown += &format!(
-                    "### {a:?}\n\n{}\n",
-                    protocol::multiview_markdown(&args.category, &rows)
-                );
-                all.push(serde_json::json!({"ablation": a, "rows": rows}));
-            }
-            bar.finish_and_clear();
-            write_metrics(&out, &all, &markdown)?;
-            emit(&format!(
-                "{markdown}wrote {}/metrics.json and metrics.md\n",
-                out.display()
-            ))
+        Some("multiview") => multiview_protocol(args, &registry, &ablations),
+        Some(_) => sequence_protocol(args, &registry, &ablations),
+        None => scene_against_truth(args, &registry),
+    }
+}
+
+/// `--protocol multiview`: method §8 on held-out shapes (Table IV; Table V with the ablations).
+fn multiview_protocol(
+    args: EvalArgs,
+    registry: &sdfest::shape::registry::ModelRegistry,
+    ablations: &[sdfest::eval::protocol::Ablation],
+) -> Result<()> {
+    use sdfest::eval::protocol;
+    let out = args
+        .out
+        .unwrap_or_else(|| PathBuf::from(format!("outputs/eval_multiview_{}", args.category)));
+    let total = (args.shapes * args.views.len() * ablations.len()) as u64;
+    let bar = progress_bar(total, "views");
+    let mut markdown = String::new();
+    let mut all = Vec::new();
+    for a in ablations {
+        let settings = a.apply(sdfest::map::MapSettings {
+            initializer: args.initializer.into(),
+            ..protocol::multiview_settings()
+        });
+        let rows = protocol::multiview(
+            &args.category,
+            args.shapes,
+            &args.views,
+            &settings,
+            registry,
+            args.seed,
+            &|| bar.inc(1),
+        )?;
+        markdown += &format!(
+            "### {a:?}\n\n{}\n",
+            protocol::multiview_markdown(&args.category, &rows)
+        );
+        all.push(serde_json::json!({"ablation": a, "rows": rows}));
+    }
+    bar.finish_and_clear();
+    write_metrics(&out, &all, &markdown)?;
+    emit(&format!(
+        "{markdown}wrote {}/metrics.json and metrics.md\n",
+        out.display()
+    ))
+}
+
+/// `--protocol sequence`: map + eval over synthetic tabletop sequences.
+fn sequence_protocol(
+    args: EvalArgs,
+    registry: &sdfest::shape::registry::ModelRegistry,
+    ablations: &[sdfest::eval::protocol::Ablation],
+) -> Result<()> {
+    use sdfest::eval::protocol;
+    let out = args
+        .out
+        .unwrap_or_else(|| PathBuf::from("outputs/eval_sequence"));
+    let categories: Vec<sdfest::synth::ShapeFamily> = if args.scene_categories.is_empty() {
+        protocol::trained_families(registry)
+    } else {
+        args.scene_categories
+            .iter()
+            .map(|c| parse_family(c))
+            .collect::<Result<_>>()?
+    };
+    if categories.is_empty() {
+        bail!(
+            "no category with a trained model in {}",
+            args.models.display()
+        );
+    }
+    let proto = protocol::SequenceProtocol::new(
+        args.seed,
+        args.scenes,
+        categories,
+        args.frames,
+        args.points,
+    );
+    let bar = progress_bar(args.scenes * ablations.len() as u64, "scenes");
+    let mut markdown = String::new();
+    let mut all = Vec::new();
+    for a in ablations {
+        let settings = a.apply(sdfest::map::MapSettings {
+            initializer: args.initializer.into(),
+            ..sdfest::map::MapSettings::default()
+        });
+        let results = protocol::sequences(&proto, &settings, registry, &|| bar.inc(1))?;
+        if *a == protocol::Ablation::Standard {
+            std::fs::create_dir_all(&out)?;
+            let evals: Vec<&sdfest::eval::scene::SceneEvaluation> =
+                results.iter().map(|r| &r.evaluation).collect();
+            write_plots(&out, &evals)?;
         }
-        Some(_) => {
-            let out = args
-                .out
-                .unwrap_or_else(|| PathBuf::from("outputs/eval_sequence"));
-            let categories: Vec<sdfest::synth::ShapeFamily> = if args.scene_categories.is_empty() {
-                protocol::trained_families(&registry)
-            } else {
-                args.scene_categories
-                    .iter()
-                    .map(|c| parse_family(c))
-                    .collect::<Result<_>>()?
-            };
-            if categories.is_empty() {
-                bail!(
-                    "no category with a trained model in {}",
-                    args.models.display()
-                );
-            }
-            let proto = protocol::SequenceProtocol::new(
-                args.seed,
-                args.scenes,
-                categories,
-                args.frames,
-                args.points,
+        markdown += &format!("### {a:?}\n\n{}\n", protocol::sequences_markdown(&results));
+        all.push(serde_json::json!({"ablation": a, "scenes": results}));
+    }
+    bar.finish_and_clear();
+    write_metrics(&out, &all, &markdown)?;
+    emit(&format!(
+        "{markdown}wrote {}/metrics.json and metrics.md\n",
+        out.display()
+    ))
+}
+
+/// PRED (a scene.json or its run folder) against GT (a groundtruth.json or its folder).
+fn scene_against_truth(
+    args: EvalArgs,
+    registry: &sdfest::shape::registry::ModelRegistry,
+) -> Result<()> {
+    let (Some(pred), Some(gt)) = (args.pred, args.gt) else {
+        bail!("give PRED and GT (a scene.json and a groundtruth.json), or --protocol");
+    };
+    let scene_path = if pred.is_dir() {
+        pred.join(sdfest::export::SCENE_FILE)
+    } else {
+        pred.clone()
+    };
+    let gt_path = if gt.is_dir() {
+        gt.join("groundtruth.json")
+    } else {
+        gt.clone()
+    };
+    let scene = sdfest::export::SceneFile::read(&scene_path)?;
+    // A latent only means something to the model it came from.
+    for o in &scene.objects {
+        if let Ok(config) = registry.config(&o.category)
+            && o.latent.len() != config.latent_size
+        {
+            bail!(
+                "{}: object {} ({}): latent has {} values, the {} model in {} has {}",
+                scene_path.display(),
+                o.track_id,
+                o.category,
+                o.latent.len(),
+                o.category,
+                args.models.display(),
+                config.latent_size
             );
-            let bar = progress_bar(args.scenes * ablations.len() as u64, "scenes");
-            let mut markdown = String::new();
-            let mut all = Vec::new();
-            for a in &ablations {
-                let settings = a.apply(sdfest::map::MapSettings {
-                    initializer: args.initializer.into(),
-                    ..sdfest::map::MapSettings::default()
-                });
-                let results = protocol::sequences(&proto, &settings, &registry, &|| bar.inc(1))?;
-                if *a == protocol::Ablation::Standard {
-                    std::fs::create_dir_all(&out)?;
-                    let evals: Vec<&sdfest::eval::scene::SceneEvaluation> =
-                        results.iter().map(|r| &r.evaluation).collect();
-                    write_plots(&out, &evals)?;
-                }
-                markdown += &format!("### {a:?}\n\n{}\n", protocol::sequences_markdown(&results));
-                all.push(serde_json::json!({"ablation": a, "scenes": results}));
-            }
-            bar.finish_and_clear();
-            write_metrics(&out, &all, &markdown)?;
-            emit(&format!(
-                "{markdown}wrote {}/metrics.json and metrics.md\n",
-                out.display()
-            ))
-        }
-        None => {
-            let (Some(pred), Some(gt)) = (args.pred, args.gt) else {
-                bail!("give PRED and GT (a scene.json and a groundtruth.json), or --protocol");
-            };
-            let scene_path = if pred.is_dir() {
-                pred.join(sdfest::export::SCENE_FILE)
-            } else {
-                pred.clone()
-            };
-            let gt_path = if gt.is_dir() {
-                gt.join("groundtruth.json")
-            } else {
-                gt.clone()
-            };
-            let scene = sdfest::export::SceneFile::read(&scene_path)?;
-            // A latent only means something to the model it came from.
-            for o in &scene.objects {
-                if let Ok(config) = registry.config(&o.category)
-                    && o.latent.len() != config.latent_size
-                {
-                    bail!(
-                        "{}: object {} ({}): latent has {} values, the {} model in {} has {}",
-                        scene_path.display(),
-                        o.track_id,
-                        o.category,
-                        o.latent.len(),
-                        o.category,
-                        args.models.display(),
-                        config.latent_size
-                    );
-                }
-            }
-            let truth = sdfest::records::groundtruth::GroundTruth::read(&gt_path)?;
-            let dir_of = |p: &std::path::Path| {
-                p.parent()
-                    .map(|d| d.to_path_buf())
-                    .unwrap_or_else(|| PathBuf::from("."))
-            };
-            let evaluation = sdfest::eval::scene::evaluate_scene(
-                &scene,
-                &dir_of(&scene_path),
-                &truth,
-                &dir_of(&gt_path),
-                args.points,
-                args.seed,
-            );
-            let out = args.out.unwrap_or_else(|| dir_of(&scene_path));
-            let markdown = evaluation.to_markdown();
-            write_metrics(&out, &evaluation, &markdown)?;
-            write_plots(&out, &[&evaluation])?;
-            let mut text = markdown;
-            for w in &evaluation.warnings {
-                text += &format!("warning: {w}\n");
-            }
-            text += &format!("wrote {}/metrics.json and metrics.md\n", out.display());
-            emit(&text)
         }
     }
+    let truth = sdfest::records::groundtruth::GroundTruth::read(&gt_path)?;
+    let dir_of = |p: &std::path::Path| {
+        p.parent()
+            .map(|d| d.to_path_buf())
+            .unwrap_or_else(|| PathBuf::from("."))
+    };
+    let evaluation = sdfest::eval::scene::evaluate_scene(
+        &scene,
+        &dir_of(&scene_path),
+        &truth,
+        &dir_of(&gt_path),
+        args.points,
+        args.seed,
+    );
+    let out = args.out.unwrap_or_else(|| dir_of(&scene_path));
+    let markdown = evaluation.to_markdown();
+    write_metrics(&out, &evaluation, &markdown)?;
+    write_plots(&out, &[&evaluation])?;
+    let mut text = markdown;
+    for w in &evaluation.warnings {
+        text += &format!("warning: {w}\n");
+    }
+    text += &format!("wrote {}/metrics.json and metrics.md\n", out.display());
+    emit(&text)
 }

@@ -114,12 +114,34 @@ pub fn run_map(args: MapArgs) -> Result<()> {
     bar.finish_and_clear();
     let notes = run_dir.notes().to_vec();
     let dest = run_dir.commit()?;
+    let text = summary(
+        &args.input,
+        &scene,
+        result.tracks,
+        &notes,
+        &dest,
+        report.files.len(),
+        started.elapsed().as_secs_f64(),
+    );
+    emit(&text)
+}
+
+/// The run summary: what was found, skipped and warned about, the time per stage, and where it was written.
+fn summary(
+    input: &std::path::Path,
+    scene: &sdfest::export::SceneFile,
+    tracks: usize,
+    notes: &[String],
+    dest: &std::path::Path,
+    files: usize,
+    total_s: f64,
+) -> String {
     let mut text = String::new();
     text += &format!(
         "mapped {} ({} frames, {} tracks): {} objects\n",
-        args.input.display(),
+        input.display(),
         scene.frames,
-        result.tracks,
+        tracks,
         scene.objects.len()
     );
     for o in &scene.objects {
@@ -143,23 +165,18 @@ pub fn run_map(args: MapArgs) -> Result<()> {
     for w in &scene.warnings {
         text += &format!("  warning: {w}\n");
     }
-    for n in &notes {
+    for n in notes {
         text += &format!("  note: {n}\n");
     }
     let t = &scene.timings;
     text += &format!(
         "time: detect {:.2} s, track {:.2} s, init {:.2} s, fit {:.2} s, export {:.2} s (total {:.2} s)\n",
-        t.detect_s,
-        t.track_s,
-        t.init_s,
-        t.fit_s,
-        t.export_s,
-        started.elapsed().as_secs_f64()
+        t.detect_s, t.track_s, t.init_s, t.fit_s, t.export_s, total_s
     );
     text += &format!(
         "wrote {} ({} files: scene.json, scene.glb, scene.xml, scene.urdf, objects/, collision/, urdf/, overlays/)\n",
         dest.display(),
-        report.files.len()
+        files
     );
-    emit(&text)
+    text
 }
