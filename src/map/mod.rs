@@ -23,7 +23,7 @@ use crate::segment::{DetectorSettings, FrameDetections, detect_on_support, from_
 use crate::track::{Track, Tracker, TrackerSettings, clean_view_pixels};
 pub use models::{CategoryModel, ModelError};
 
-pub use object::{ObjectFit, ObservedView, fit_track};
+pub use object::{ObjectFit, ObservedView, TrackFitError, fit_track};
 pub use views::{ViewCandidate, select_views};
 
 /// Frames read and detected in parallel per batch (then associated in order).

@@ -16,7 +16,7 @@ use crate::init::grid_search::{ViewEstimate, initialize_view};
 use crate::init::network_init::network_view_estimate;
 use crate::mesh::TriangleMesh;
 use crate::records::scene::{InitRecord, ObjectTimings, ViewResidualRecord};
-use crate::shape::SdfGrid;
+use crate::shape::{LATENT_SIZE, SdfGrid};
 use crate::synth::mesh_sdf::NORMALIZED_EXTENT;
 
 /// Concentration of the upright prior (method §5.2 prior; see `so3_grid::DEFAULT_UPRIGHT_KAPPA`).
@@ -148,22 +148,69 @@ fn multi_view_sdf_score(
         / world_points.len() as f64
 }
 
-fn fit_error(e: impl std::fmt::Display) -> String {
-    e.to_string()
+/// Why a track was not fitted with a category model (the reason recorded for a skipped track).
+#[derive(Debug, thiserror::Error)]
+pub enum TrackFitError {
+    /// No selected view has depth on the object.
+    #[error("no view with depth")]
+    NoViews,
+    /// No selected view has points on the object.
+    #[error("no view with points")]
+    NoPoints,
+    /// `--initializer network` for a category without a network.
+    #[error("category '{0}' has no initialization network (use the grid search, or train one)")]
+    NoNetwork(String),
+    /// The upright prior could not be built.
+    #[error(transparent)]
+    Prior(#[from] crate::geometry::so3_grid::PriorError),
+    /// The initialization network failed on a view (`--initializer network`).
+    #[error(transparent)]
+    Network(#[from] crate::init::network_init::NetworkInitError),
+    /// The grid search failed on a view.
+    #[error(transparent)]
+    GridSearch(#[from] crate::init::grid_search::GridSearchError),
+    /// The decoder failed (a non-finite latent).
+    #[error(transparent)]
+    Decoder(#[from] crate::shape::FastDecoderError),
+    /// Every orientation hypothesis diverged in its short fit.
+    #[error("every orientation hypothesis diverged")]
+    HypothesesDiverged,
+    /// The joint optimization failed.
+    #[error("joint optimization failed: {0}")]
+    Joint(crate::fit::optimize::FitError),
+    /// The refinement without the dropped views failed.
+    #[error("refinement failed: {0}")]
+    Refinement(crate::fit::optimize::FitError),
+    /// Rendering the final state failed.
+    #[error(transparent)]
+    Residuals(crate::fit::optimize::FitError),
+    /// The loss or the score is not finite.
+    #[error("the optimization diverged (non-finite loss)")]
+    Diverged,
+    /// Marching cubes failed.
+    #[error(transparent)]
+    Mesh(#[from] crate::mesh::MeshError),
+    /// The fitted shape has no zero level inside the grid.
+    #[error("the fitted shape has no surface (empty mesh)")]
+    EmptyMesh,
 }
 
-/// Fits one track's views with one category model. Errors are reasons for leaving the track out
-/// (divergence, no points, empty mesh).
+/// One view's initialization: its index among the track's views and the estimate.
+type IndexedEstimate = (usize, ViewEstimate);
+
+/// Fits one track's views with one category model: per-view initialization, the seed view, orientation
+/// hypotheses (each refined by a short fit), the joint fit over all views, outlier views dropped and the
+/// rest refined, then the mesh and the residuals. An error is the reason for leaving the track out.
 pub fn fit_track(
     model: &CategoryModel,
     views: &[ObservedView],
     up: Option<Vector3<f64>>,
     grid: &So3Grid,
     settings: &MapSettings,
-) -> Result<ObjectFit, String> {
+) -> Result<ObjectFit, TrackFitError> {
     let started = Instant::now();
     if views.is_empty() {
-        return Err("no view with depth".into());
+        return Err(TrackFitError::NoViews);
     }
     let world_points: Vec<Point3<f64>> = views
         .iter()
@@ -177,17 +224,111 @@ pub fn fit_track(
     let network = match settings.initializer {
         Initializer::GridSearch => None,
         Initializer::Auto => model.init_net.as_ref(),
-        Initializer::Network => Some(model.init_net.as_ref().ok_or_else(|| {
-            format!(
-                "category '{}' has no initialization network (use the grid search, or train one)",
-                model.config.name
-            )
-        })?),
+        Initializer::Network => Some(
+            model
+                .init_net
+                .as_ref()
+                .ok_or_else(|| TrackFitError::NoNetwork(model.config.name.clone()))?,
+        ),
     };
-    // Per-view grid probabilities, moved to the world with each view's pose; the network also predicts
-    // each view's latent.
-    let mut estimates: Vec<(usize, ViewEstimate)> = Vec::new();
-    let mut latents: Vec<[f32; crate::shape::LATENT_SIZE]> = Vec::new();
+    let (estimates, latents) = view_estimates(model, views, up, grid, settings, network, scale)?;
+    let (seed, seed_latent) = seed_view(&estimates, &latents, settings)?;
+    let hypotheses = orientation_hypotheses(
+        model,
+        views,
+        grid,
+        settings,
+        &estimates,
+        seed,
+        network.map(|_| &seed_latent),
+        &world_points,
+    )?;
+    let fit_views: Vec<FitView> = views.iter().map(|v| v.fit.clone()).collect();
+    let n_hypotheses = hypotheses.len();
+    let init_s = started.elapsed().as_secs_f64();
+    let fit_started = Instant::now();
+    let start = best_hypothesis(model, &fit_views, &hypotheses, seed_latent, settings)?;
+    let JointFit {
+        state,
+        sdf,
+        losses,
+        kept,
+        residuals: all,
+    } = joint_fit(model, &fit_views, &start, settings)?;
+    let records: Vec<ViewResidualRecord> = all
+        .iter()
+        .zip(views)
+        .zip(&kept)
+        .map(|((r, v), k)| ViewResidualRecord {
+            frame: v.frame,
+            depth_loss_m: r.depth_loss,
+            sdf_loss_m: r.sdf_loss,
+            inlier_fraction: r.inlier_fraction,
+            dropped: !k,
+        })
+        .collect();
+    let used: Vec<&ViewResidualRecord> = records.iter().filter(|r| !r.dropped).collect();
+    let n = used.len().max(1) as f64;
+    let score = used
+        .iter()
+        .map(|r| r.inlier_fraction.unwrap_or(0.0))
+        .sum::<f64>()
+        / n;
+    // Without iterations (init only) the loss is that of the initial state.
+    let final_loss = losses.last().copied().unwrap_or_else(|| {
+        all.iter()
+            .map(|r| {
+                settings.fit.depth_weight * r.depth_loss + settings.fit.sdf_weight * r.sdf_loss
+            })
+            .sum()
+    });
+    if !final_loss.is_finite() || !score.is_finite() {
+        return Err(TrackFitError::Diverged);
+    }
+    let mesh = crate::mesh::extract_surface(&sdf, MESH_ISO_LEVEL, state.world_from_object.scale)?;
+    if mesh.triangles.is_empty() {
+        return Err(TrackFitError::EmptyMesh);
+    }
+    let normalized = normalized_residual(used.iter().map(|r| (r.inlier_fraction, r.sdf_loss_m)));
+    Ok(ObjectFit {
+        state,
+        sdf,
+        mesh,
+        residuals: records,
+        normalized_residual: normalized,
+        score,
+        final_loss,
+        init: InitRecord {
+            method: if network.is_some() {
+                "network"
+            } else {
+                "grid_search"
+            }
+            .into(),
+            seed_frame: views[seed.0].frame,
+            peak_probability: seed.1.peak,
+            hypotheses: n_hypotheses,
+        },
+        timings: ObjectTimings {
+            init_s,
+            fit_s: fit_started.elapsed().as_secs_f64(),
+        },
+    })
+}
+
+/// Per-view grid probabilities, moved to the world with each view's pose, and each view's latent (the
+/// network's, or 0 for the grid search). Views without points are left out.
+fn view_estimates(
+    model: &CategoryModel,
+    views: &[ObservedView],
+    up: Option<Vector3<f64>>,
+    grid: &So3Grid,
+    settings: &MapSettings,
+    network: Option<&crate::init::model::InitModel>,
+    scale: f64,
+) -> Result<(Vec<IndexedEstimate>, Vec<[f32; LATENT_SIZE]>), TrackFitError> {
+    let mut estimates: Vec<IndexedEstimate> = Vec::new();
+    let mut latents: Vec<[f32; LATENT_SIZE]> = Vec::new();
     for (i, v) in views.iter().enumerate() {
         if v.fit.points.is_empty() {
             continue;
@@ -196,9 +337,7 @@ pub fn fit_track(
         if let Some(net) = network {
             // The network's cells are rotations in the OpenGL camera frame: so is the prior's up vector.
             let prior = match up_camera {
-                Some(u) => {
-                    Some(upright_prior(grid, &flip_vector(&u), UPRIGHT_KAPPA).map_err(fit_error)?)
-                }
+                Some(u) => Some(upright_prior(grid, &flip_vector(&u), UPRIGHT_KAPPA)?),
                 None => None,
             };
             let range = network_scale_range(model.config.extent_mean_m, model.config.extent_std_m);
@@ -209,12 +348,12 @@ pub fn fit_track(
                     continue;
                 }
                 // `auto` falls back to the grid search for this view; `network` makes it a reason.
-                Err(e) if settings.initializer == Initializer::Network => return Err(fit_error(e)),
+                Err(e) if settings.initializer == Initializer::Network => return Err(e.into()),
                 Err(_) => {}
             }
         }
         let prior = match up_camera {
-            Some(u) => Some(upright_prior(grid, &u, UPRIGHT_KAPPA).map_err(fit_error)?),
+            Some(u) => Some(upright_prior(grid, &u, UPRIGHT_KAPPA)?),
             None => None,
         };
         let est = initialize_view(
@@ -223,29 +362,53 @@ pub fn fit_track(
             scale,
             grid,
             prior.as_deref(),
-        )
-        .map_err(fit_error)?;
-        latents.push([0.0; crate::shape::LATENT_SIZE]);
+        )?;
+        latents.push([0.0; LATENT_SIZE]);
         estimates.push((i, est));
     }
+    Ok((estimates, latents))
+}
+
+/// The view that seeds the track (method §5.2 "best": the highest grid peak, strictly greater, starting
+/// from 0; or the first) and its latent (0 with `mean_shape`).
+fn seed_view<'a>(
+    estimates: &'a [IndexedEstimate],
+    latents: &[[f32; LATENT_SIZE]],
+    settings: &MapSettings,
+) -> Result<(&'a IndexedEstimate, [f32; LATENT_SIZE]), TrackFitError> {
     let seed = match settings.init_view {
         InitView::First => estimates.first(),
-        // Strictly greater, starting from 0 (method §5.2 "best").
-        InitView::Best => {
-            estimates
-                .iter()
-                .fold(None, |b: Option<&(usize, ViewEstimate)>, e| match b {
-                    Some(b) if b.1.peak >= e.1.peak => Some(b),
-                    _ => Some(e),
-                })
-        }
+        InitView::Best => estimates
+            .iter()
+            .fold(None, |b: Option<&IndexedEstimate>, e| match b {
+                Some(b) if b.1.peak >= e.1.peak => Some(b),
+                _ => Some(e),
+            }),
     }
-    .ok_or("no view with points")?;
-    let seed_latent = estimates
+    .ok_or(TrackFitError::NoPoints)?;
+    let latent = estimates
         .iter()
         .position(|e| std::ptr::eq(e, seed))
         .filter(|_| !settings.mean_shape)
-        .map_or([0.0; crate::shape::LATENT_SIZE], |k| latents[k]);
+        .map_or([0.0; LATENT_SIZE], |k| latents[k]);
+    Ok((seed, latent))
+}
+
+/// Orientation hypotheses in the world, best first: the seed view's best distinct cells and (with more
+/// than one hypothesis) every other view's best cell, ranked by the SDF of all views' points against the
+/// seed's shape (`network_latent` decoded, else the mean shape), the best `settings.hypotheses` kept and
+/// each also turned about its up axis (or flipped, for rotationally symmetric categories).
+#[allow(clippy::too_many_arguments)] // the steps of one fit, each named where it is passed
+fn orientation_hypotheses(
+    model: &CategoryModel,
+    views: &[ObservedView],
+    grid: &So3Grid,
+    settings: &MapSettings,
+    estimates: &[IndexedEstimate],
+    seed: &IndexedEstimate,
+    network_latent: Option<&[f32; LATENT_SIZE]>,
+    world_points: &[Point3<f64>],
+) -> Result<Vec<Similarity>, TrackFitError> {
     let to_world = |view: usize, est: &ViewEstimate, cell: usize| -> Similarity {
         let camera_from_object = Similarity::new(
             Isometry3::from_parts(
@@ -256,7 +419,6 @@ pub fn fit_track(
         );
         camera_from_object.premultiply(&views[view].world_from_camera)
     };
-    // Hypotheses: the seed view's best distinct cells, then every other view's best cell.
     let mut hypotheses: Vec<Similarity> = top_cells(&seed.1, grid, settings.seed_cells)
         .into_iter()
         .map(|c| to_world(seed.0, &seed.1, c))
@@ -270,13 +432,13 @@ pub fn fit_track(
         );
     }
     // Hypotheses are ranked against the seed's shape: the network's latent, or the mean shape.
-    let seed_shape = match network {
-        Some(_) => model.decoder.forward(&seed_latent).map_err(fit_error)?,
+    let seed_shape = match network_latent {
+        Some(latent) => model.decoder.forward(latent)?,
         None => model.mean_shape.clone(),
     };
     let mut scored: Vec<(f64, Similarity)> = hypotheses
         .into_iter()
-        .map(|h| (multi_view_sdf_score(&seed_shape, &world_points, &h), h))
+        .map(|h| (multi_view_sdf_score(&seed_shape, world_points, &h), h))
         .collect();
     scored.sort_by(|a, b| a.0.total_cmp(&b.0));
     scored.truncate(settings.hypotheses.max(1));
@@ -300,151 +462,124 @@ pub fn fit_track(
             })
             .collect(),
     };
-    let scored: Vec<(f64, Similarity)> = scored
+    Ok(scored
         .into_iter()
-        .flat_map(|(score, h)| {
+        .flat_map(|(_, h)| {
             turns.iter().map(move |turn| {
                 let mut turned = h;
                 turned.isometry.rotation = h.isometry.rotation * turn;
-                (score, turned)
+                turned
             })
         })
-        .collect();
-    let fit_views: Vec<FitView> = views.iter().map(|v| v.fit.clone()).collect();
+        .collect())
+}
+
+/// The start of the joint fit: the only hypothesis, or the one whose short fit ends with the lowest
+/// normalized residual.
+fn best_hypothesis(
+    model: &CategoryModel,
+    fit_views: &[FitView],
+    hypotheses: &[Similarity],
+    latent: [f32; LATENT_SIZE],
+    settings: &MapSettings,
+) -> Result<FitState, TrackFitError> {
     let initial = |pose: Similarity| FitState {
         world_from_object: pose,
-        latent: seed_latent,
+        latent,
     };
-    let n_hypotheses = scored.len();
-    let init_s = started.elapsed().as_secs_f64();
-    let fit_started = Instant::now();
-    let mut start = initial(scored[0].1);
-    if n_hypotheses > 1 && settings.hypothesis_iterations > 0 {
-        // Shape and pose, as in the final fit: measured on synthetic mug scenes, 15 pose-only iterations
-        // picked the wrong heading for 3 of 4 mugs, 30 iterations with the shape free for 1 of 4 (whose
-        // handle may be hidden in every view).
-        let short = FitSettings {
-            iterations: settings.hypothesis_iterations,
-            ..settings.fit
-        };
-        let mut best: Option<(f64, FitState)> = None;
-        for (_, h) in &scored {
-            // A hypothesis that diverges is just a bad hypothesis.
-            if let Ok(r) = fit_object(&model.decoder, &fit_views, &initial(*h), &short) {
-                let loss = normalized_residual(
-                    r.residuals.iter().map(|v| (v.inlier_fraction, v.sdf_loss)),
-                );
-                if loss.is_finite() && best.as_ref().is_none_or(|b| loss < b.0) {
-                    best = Some((loss, r.state));
-                }
+    let first = hypotheses.first().ok_or(TrackFitError::NoPoints)?;
+    if hypotheses.len() == 1 || settings.hypothesis_iterations == 0 {
+        return Ok(initial(*first));
+    }
+    // Shape and pose, as in the final fit: measured on synthetic mug scenes, 15 pose-only iterations
+    // picked the wrong heading for 3 of 4 mugs, 30 iterations with the shape free for 1 of 4 (whose
+    // handle may be hidden in every view).
+    let short = FitSettings {
+        iterations: settings.hypothesis_iterations,
+        ..settings.fit
+    };
+    let mut best: Option<(f64, FitState)> = None;
+    for h in hypotheses {
+        // A hypothesis that diverges is just a bad hypothesis.
+        if let Ok(r) = fit_object(&model.decoder, fit_views, &initial(*h), &short) {
+            let loss =
+                normalized_residual(r.residuals.iter().map(|v| (v.inlier_fraction, v.sdf_loss)));
+            if loss.is_finite() && best.as_ref().is_none_or(|b| loss < b.0) {
+                best = Some((loss, r.state));
             }
         }
-        start = best.ok_or("every orientation hypothesis diverged")?.1;
     }
-    let mut result = fit_object(&model.decoder, &fit_views, &start, &settings.fit)
-        .map_err(|e| format!("joint optimization failed: {e}"))?;
-    // Views that the fit does not explain (wrong association, occlusion) are dropped, then the rest refined.
+    Ok(best.ok_or(TrackFitError::HypothesesDiverged)?.1)
+}
+
+/// What the joint fit of one track ends with.
+struct JointFit {
+    /// Final state.
+    state: FitState,
+    /// Its decoded SDF.
+    sdf: SdfGrid,
+    /// Loss per iteration (of the refinement, when there was one).
+    losses: Vec<f64>,
+    /// Which views were kept.
+    kept: Vec<bool>,
+    /// Every view's residuals at the final state.
+    residuals: Vec<crate::fit::optimize::ViewResidual>,
+}
+
+/// The joint fit over all views from `start`; views that it does not explain (wrong association,
+/// occlusion: inlier fraction below the setting) are then dropped and the rest refined.
+fn joint_fit(
+    model: &CategoryModel,
+    fit_views: &[FitView],
+    start: &FitState,
+    settings: &MapSettings,
+) -> Result<JointFit, TrackFitError> {
+    let mut result = fit_object(&model.decoder, fit_views, start, &settings.fit)
+        .map_err(TrackFitError::Joint)?;
     let mut kept: Vec<bool> = result
         .residuals
         .iter()
         .map(|r| r.inlier_fraction.unwrap_or(0.0) >= settings.min_inlier_fraction)
         .collect();
     if !kept.iter().any(|k| *k) {
-        kept = vec![true; views.len()];
+        kept = vec![true; fit_views.len()];
     }
-    let refined = kept.iter().any(|k| !k) && settings.refine_iterations > 0;
-    if refined {
-        let kept_views: Vec<FitView> = fit_views
-            .iter()
-            .zip(&kept)
-            .filter(|(_, k)| **k)
-            .map(|(v, _)| v.clone())
-            .collect();
-        let refine = FitSettings {
-            iterations: settings.refine_iterations,
-            ..settings.fit
-        };
-        let refined = fit_object(&model.decoder, &kept_views, &result.state, &refine)
-            .map_err(|e| format!("refinement failed: {e}"))?;
-        result.state = refined.state;
-        result.losses = refined.losses;
+    if !(kept.iter().any(|k| !k) && settings.refine_iterations > 0) {
+        // fit_object already rendered every view at its final state.
+        return Ok(JointFit {
+            sdf: model.decoder.forward(&result.state.latent)?,
+            residuals: std::mem::take(&mut result.residuals),
+            state: result.state,
+            losses: result.losses,
+            kept,
+        });
     }
-    let sdf = model
-        .decoder
-        .forward(&result.state.latent)
-        .map_err(fit_error)?;
-    // fit_object already rendered every view at its final state; only a refinement moves the state again.
-    let all = if refined {
-        residuals(
-            &sdf,
-            &fit_views,
-            &result.state.world_from_object,
-            settings.fit.threshold,
-        )
-        .map_err(fit_error)?
-    } else {
-        std::mem::take(&mut result.residuals)
-    };
-    let records: Vec<ViewResidualRecord> = all
+    let kept_views: Vec<FitView> = fit_views
         .iter()
-        .zip(views)
         .zip(&kept)
-        .map(|((r, v), k)| ViewResidualRecord {
-            frame: v.frame,
-            depth_loss_m: r.depth_loss,
-            sdf_loss_m: r.sdf_loss,
-            inlier_fraction: r.inlier_fraction,
-            dropped: !k,
-        })
+        .filter(|(_, k)| **k)
+        .map(|(v, _)| v.clone())
         .collect();
-    let used: Vec<&ViewResidualRecord> = records.iter().filter(|r| !r.dropped).collect();
-    let n = used.len().max(1) as f64;
-    let score = used
-        .iter()
-        .map(|r| r.inlier_fraction.unwrap_or(0.0))
-        .sum::<f64>()
-        / n;
-    // Without iterations (init only) the loss is that of the initial state.
-    let final_loss = result.losses.last().copied().unwrap_or_else(|| {
-        all.iter()
-            .map(|r| {
-                settings.fit.depth_weight * r.depth_loss + settings.fit.sdf_weight * r.sdf_loss
-            })
-            .sum()
-    });
-    if !final_loss.is_finite() || !score.is_finite() {
-        return Err("the optimization diverged (non-finite loss)".into());
-    }
-    let mesh =
-        crate::mesh::extract_surface(&sdf, MESH_ISO_LEVEL, result.state.world_from_object.scale)
-            .map_err(fit_error)?;
-    if mesh.triangles.is_empty() {
-        return Err("the fitted shape has no surface (empty mesh)".into());
-    }
-    let normalized = normalized_residual(used.iter().map(|r| (r.inlier_fraction, r.sdf_loss_m)));
-    Ok(ObjectFit {
-        state: result.state,
+    let refine = FitSettings {
+        iterations: settings.refine_iterations,
+        ..settings.fit
+    };
+    let refined = fit_object(&model.decoder, &kept_views, &result.state, &refine)
+        .map_err(TrackFitError::Refinement)?;
+    let sdf = model.decoder.forward(&refined.state.latent)?;
+    let all = residuals(
+        &sdf,
+        fit_views,
+        &refined.state.world_from_object,
+        settings.fit.threshold,
+    )
+    .map_err(TrackFitError::Residuals)?;
+    Ok(JointFit {
+        state: refined.state,
         sdf,
-        mesh,
-        residuals: records,
-        normalized_residual: normalized,
-        score,
-        final_loss,
-        init: InitRecord {
-            method: if network.is_some() {
-                "network"
-            } else {
-                "grid_search"
-            }
-            .into(),
-            seed_frame: views[seed.0].frame,
-            peak_probability: seed.1.peak,
-            hypotheses: n_hypotheses,
-        },
-        timings: ObjectTimings {
-            init_s,
-            fit_s: fit_started.elapsed().as_secs_f64(),
-        },
+        losses: refined.losses,
+        kept,
+        residuals: all,
     })
 }
 
