@@ -129,28 +129,7 @@ pub fn write_map(
     for d in [OBJECTS_DIR, COLLISION_DIR, URDF_DIR] {
         mkdir(&dir.join(d))?;
     }
-    // Frames of the views the objects used, loaded once.
-    let mut frames: std::collections::BTreeMap<usize, crate::io::Frame> = Default::default();
-    if let Some(seq) = sequence {
-        let mut needed: Vec<usize> = result
-            .objects
-            .iter()
-            .flat_map(|o| o.observed.iter().map(|v| v.0))
-            .collect();
-        needed.sort_unstable();
-        needed.dedup();
-        for i in needed {
-            match seq.frame(i) {
-                Ok(mut f) => {
-                    if f.world_from_camera.is_none() {
-                        f.world_from_camera = Some(nalgebra::Isometry3::identity());
-                    }
-                    frames.insert(i, f);
-                }
-                Err(e) => report.warnings.push(format!("frame {i} not reloaded: {e}")),
-            }
-        }
-    }
+    let frames = reload_frames(result, sequence, &mut report);
     let mut glb_objects = Vec::new();
     let mut sim_objects = Vec::new();
     let mut kept: Vec<&crate::map::MappedObject> = Vec::new();
@@ -178,32 +157,7 @@ pub fn write_map(
             report.warnings.push(format!("{name}: {note}"));
         }
         let density = o.density_kg_m3;
-        let mass = physics::mass_properties(&o.fit.mesh, density).or_else(|| {
-            // An open visual mesh: the pieces' union stands in for the solid.
-            let parts: Vec<physics::MassProperties> = shape
-                .pieces
-                .iter()
-                .filter_map(|p| physics::mass_properties(p, density))
-                .collect();
-            let m: f64 = parts.iter().map(|p| p.mass_kg).sum();
-            (m > 0.0).then(|| {
-                let com = parts.iter().fold(nalgebra::Vector3::zeros(), |a, p| {
-                    a + p.center_of_mass.coords * p.mass_kg
-                }) / m;
-                let inertia = parts.iter().fold(nalgebra::Matrix3::zeros(), |a, p| {
-                    let d = p.center_of_mass.coords - com;
-                    a + p.inertia
-                        + p.mass_kg
-                            * (nalgebra::Matrix3::identity() * d.dot(&d) - d * d.transpose())
-                });
-                physics::MassProperties {
-                    volume_m3: parts.iter().map(|p| p.volume_m3).sum(),
-                    mass_kg: m,
-                    center_of_mass: nalgebra::Point3::from(com),
-                    inertia,
-                }
-            })
-        });
+        let mass = object_mass(&o.fit.mesh, &shape.pieces, density);
         let Some(mass) = mass else {
             skipped.push(crate::records::scene::SkippedTrack {
                 track_id: o.track_id,
@@ -238,61 +192,9 @@ pub fn write_map(
             })
             .collect();
         let colors = appearance::vertex_colors(&o.fit.mesh, &pose, &views);
-        if !views.is_empty() {
-            mkdir(&dir.join(OVERLAYS_DIR))?;
-            let n = views.len();
-            let mut picks = vec![0, n / 2, n - 1];
-            picks.dedup();
-            for k in picks.into_iter().take(OVERLAY_VIEWS) {
-                let frame = o.observed[k].0;
-                if let Ok(image) = appearance::overlay(
-                    &views[k],
-                    &o.fit.sdf,
-                    &o.fit.state.world_from_object,
-                    result.fit_threshold,
-                ) {
-                    let rel = format!("{OVERLAYS_DIR}/{name}_frame{frame:06}.png");
-                    image
-                        .write_png(&dir.join(&rel))
-                        .map_err(|e| ExportError::Io {
-                            path: dir.join(&rel),
-                            cause: std::io::Error::other(e.to_string()),
-                        })?;
-                    report.files.push(rel);
-                }
-            }
-        }
-        let eig = mass.inertia.symmetric_eigen();
-        let mut axes = eig.eigenvectors;
-        if axes.determinant() < 0.0 {
-            axes.column_mut(2).neg_mut();
-        }
+        write_object_overlays(dir, o, &views, &name, result.fit_threshold, &mut report)?;
+        glb_objects.push(glb_object(&name, sim_pose, o, colors, &shape, &mass));
         let com = mass.center_of_mass.coords;
-        glb_objects.push(glb::GlbObject {
-            name: name.clone(),
-            world_from_object: sim_pose,
-            visual: o.fit.mesh.clone(),
-            colors,
-            hulls: shape.pieces.clone(),
-            mass: Some(glb::GlbMass {
-                mass_kg: mass.mass_kg,
-                center_of_mass: [com.x, com.y, com.z],
-                inertia_diagonal: [eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]],
-                inertia_orientation: nalgebra::UnitQuaternion::from_matrix(&axes),
-            }),
-            extras: serde_json::json!({
-                "category": o.category,
-                "track_id": o.track_id,
-                "latent": o.fit.state.latent,
-                "scale_m": o.fit.state.world_from_object.scale,
-                "score": o.fit.score,
-                "views_used": o.fit.residuals.iter().filter(|r| !r.dropped).map(|r| r.frame).collect::<Vec<_>>(),
-                "residuals": o.fit.residuals,
-                "collision": shape.method,
-                "mass_kg": mass.mass_kg,
-                "contact_shift_m": o.contact_shift_m,
-            }),
-        });
         let sim = sidecars::SimObject {
             name: name.clone(),
             world_from_object: sim_pose,
@@ -308,7 +210,173 @@ pub fn write_map(
         sim_objects.push(sim);
         kept.push(o);
     }
-    // One picture of the whole map over the frame that sees the most objects.
+    write_scene_overlay(dir, &frames, &kept, result.fit_threshold, &mut report)?;
+    write_scene_files(dir, result, &kept, glb_objects, &sim_objects, &mut report)?;
+    let mut scene = scene_file::scene_file(result, source);
+    scene
+        .objects
+        .retain(|s| kept.iter().any(|o| o.track_id == s.track_id));
+    scene.skipped.extend(skipped);
+    scene.timings.export_s = started.elapsed().as_secs_f64();
+    scene.warnings.extend(report.warnings.iter().cloned());
+    let path = dir.join(SCENE_FILE);
+    write_file(&path, (scene.to_json() + "\n").as_bytes())?;
+    report.files.push(SCENE_FILE.into());
+    Ok((scene, report))
+}
+
+/// The frames of the views the objects used, loaded once (an unposed single frame gets the identity pose);
+/// a frame that cannot be read again is a warning.
+fn reload_frames(
+    result: &MapResult,
+    sequence: Option<&crate::io::Sequence>,
+    report: &mut ExportReport,
+) -> std::collections::BTreeMap<usize, crate::io::Frame> {
+    let mut frames: std::collections::BTreeMap<usize, crate::io::Frame> = Default::default();
+    if let Some(seq) = sequence {
+        let mut needed: Vec<usize> = result
+            .objects
+            .iter()
+            .flat_map(|o| o.observed.iter().map(|v| v.0))
+            .collect();
+        needed.sort_unstable();
+        needed.dedup();
+        for i in needed {
+            match seq.frame(i) {
+                Ok(mut f) => {
+                    if f.world_from_camera.is_none() {
+                        f.world_from_camera = Some(nalgebra::Isometry3::identity());
+                    }
+                    frames.insert(i, f);
+                }
+                Err(e) => report.warnings.push(format!("frame {i} not reloaded: {e}")),
+            }
+        }
+    }
+    frames
+}
+
+/// Mass properties of an object's visual mesh at `density`; an open visual mesh gets those of the union of
+/// its convex pieces instead. `None` when neither has a volume.
+fn object_mass(
+    mesh: &crate::mesh::TriangleMesh,
+    pieces: &[crate::mesh::TriangleMesh],
+    density: f64,
+) -> Option<physics::MassProperties> {
+    physics::mass_properties(mesh, density).or_else(|| {
+        // An open visual mesh: the pieces' union stands in for the solid.
+        let parts: Vec<physics::MassProperties> = pieces
+            .iter()
+            .filter_map(|p| physics::mass_properties(p, density))
+            .collect();
+        let m: f64 = parts.iter().map(|p| p.mass_kg).sum();
+        (m > 0.0).then(|| {
+            let com = parts.iter().fold(nalgebra::Vector3::zeros(), |a, p| {
+                a + p.center_of_mass.coords * p.mass_kg
+            }) / m;
+            let inertia = parts.iter().fold(nalgebra::Matrix3::zeros(), |a, p| {
+                let d = p.center_of_mass.coords - com;
+                a + p.inertia
+                    + p.mass_kg * (nalgebra::Matrix3::identity() * d.dot(&d) - d * d.transpose())
+            });
+            physics::MassProperties {
+                volume_m3: parts.iter().map(|p| p.volume_m3).sum(),
+                mass_kg: m,
+                center_of_mass: nalgebra::Point3::from(com),
+                inertia,
+            }
+        })
+    })
+}
+
+/// Up to [`OVERLAY_VIEWS`] pictures of an object's fit over its first, middle and last view.
+fn write_object_overlays(
+    dir: &Path,
+    o: &crate::map::MappedObject,
+    views: &[appearance::ObservedImage],
+    name: &str,
+    threshold: f64,
+    report: &mut ExportReport,
+) -> Result<(), ExportError> {
+    if views.is_empty() {
+        return Ok(());
+    }
+    mkdir(&dir.join(OVERLAYS_DIR))?;
+    let n = views.len();
+    let mut picks = vec![0, n / 2, n - 1];
+    picks.dedup();
+    for k in picks.into_iter().take(OVERLAY_VIEWS) {
+        let frame = o.observed[k].0;
+        if let Ok(image) = appearance::overlay(
+            &views[k],
+            &o.fit.sdf,
+            &o.fit.state.world_from_object,
+            threshold,
+        ) {
+            let rel = format!("{OVERLAYS_DIR}/{name}_frame{frame:06}.png");
+            image
+                .write_png(&dir.join(&rel))
+                .map_err(|e| ExportError::Io {
+                    path: dir.join(&rel),
+                    cause: std::io::Error::other(e.to_string()),
+                })?;
+            report.files.push(rel);
+        }
+    }
+    Ok(())
+}
+
+/// The `scene.glb` node of an object: visual mesh with vertex colors, convex pieces, mass properties
+/// (principal axes) and the fit's record as extras.
+fn glb_object(
+    name: &str,
+    sim_pose: nalgebra::Isometry3<f64>,
+    o: &crate::map::MappedObject,
+    colors: Option<Vec<[f32; 3]>>,
+    shape: &physics::CollisionShape,
+    mass: &physics::MassProperties,
+) -> glb::GlbObject {
+    let eig = mass.inertia.symmetric_eigen();
+    let mut axes = eig.eigenvectors;
+    if axes.determinant() < 0.0 {
+        axes.column_mut(2).neg_mut();
+    }
+    let com = mass.center_of_mass.coords;
+    glb::GlbObject {
+        name: name.to_string(),
+        world_from_object: sim_pose,
+        visual: o.fit.mesh.clone(),
+        colors,
+        hulls: shape.pieces.clone(),
+        mass: Some(glb::GlbMass {
+            mass_kg: mass.mass_kg,
+            center_of_mass: [com.x, com.y, com.z],
+            inertia_diagonal: [eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]],
+            inertia_orientation: nalgebra::UnitQuaternion::from_matrix(&axes),
+        }),
+        extras: serde_json::json!({
+            "category": o.category,
+            "track_id": o.track_id,
+            "latent": o.fit.state.latent,
+            "scale_m": o.fit.state.world_from_object.scale,
+            "score": o.fit.score,
+            "views_used": o.fit.residuals.iter().filter(|r| !r.dropped).map(|r| r.frame).collect::<Vec<_>>(),
+            "residuals": o.fit.residuals,
+            "collision": shape.method,
+            "mass_kg": mass.mass_kg,
+            "contact_shift_m": o.contact_shift_m,
+        }),
+    }
+}
+
+/// One picture of the whole map over the frame that sees the most objects.
+fn write_scene_overlay(
+    dir: &Path,
+    frames: &std::collections::BTreeMap<usize, crate::io::Frame>,
+    kept: &[&crate::map::MappedObject],
+    threshold: f64,
+    report: &mut ExportReport,
+) -> Result<(), ExportError> {
     if let Some((_, frame)) = frames.iter().max_by_key(|(i, _)| {
         kept.iter()
             .filter(|o| o.observed.iter().any(|v| v.0 == **i))
@@ -322,14 +390,14 @@ pub fn write_map(
                 Some((&o.fit.sdf, o.fit.state.world_from_object, mask.1.as_slice()))
             })
             .collect();
-        let view = ObservedImage {
+        let view = appearance::ObservedImage {
             camera: frame.camera,
             world_from_camera,
             depth: &frame.depth,
             color: frame.color.as_ref(),
             mask: &[],
         };
-        if let Ok(image) = appearance::scene_overlay(&view, &members, result.fit_threshold) {
+        if let Ok(image) = appearance::scene_overlay(&view, &members, threshold) {
             mkdir(&dir.join(OVERLAYS_DIR))?;
             let rel = format!("{OVERLAYS_DIR}/scene_frame{:06}.png", frame.index);
             image
@@ -341,6 +409,19 @@ pub fn write_map(
             report.files.push(rel);
         }
     }
+    Ok(())
+}
+
+/// The whole-scene files: `scene.glb` (objects and the support as a static box), `scene.xml` (MJCF) and
+/// `scene.urdf` (the support), for the exported objects `kept`.
+fn write_scene_files(
+    dir: &Path,
+    result: &MapResult,
+    kept: &[&crate::map::MappedObject],
+    glb_objects: Vec<glb::GlbObject>,
+    sim_objects: &[sidecars::SimObject],
+    report: &mut ExportReport,
+) -> Result<(), ExportError> {
     let up = result
         .support
         .map(|p| p.normal)
@@ -364,7 +445,7 @@ pub fn write_map(
     )?;
     write_file(
         &dir.join("scene.xml"),
-        sidecars::scene_mjcf(&sim_objects, sim_support.as_ref(), &up).as_bytes(),
+        sidecars::scene_mjcf(sim_objects, sim_support.as_ref(), &up).as_bytes(),
     )?;
     report
         .files
@@ -380,15 +461,5 @@ pub fn write_map(
             .warnings
             .push("no support plane: scene.urdf and the static collider are not written".into());
     }
-    let mut scene = scene_file::scene_file(result, source);
-    scene
-        .objects
-        .retain(|s| kept.iter().any(|o| o.track_id == s.track_id));
-    scene.skipped.extend(skipped);
-    scene.timings.export_s = started.elapsed().as_secs_f64();
-    scene.warnings.extend(report.warnings.iter().cloned());
-    let path = dir.join(SCENE_FILE);
-    write_file(&path, (scene.to_json() + "\n").as_bytes())?;
-    report.files.push(SCENE_FILE.into());
-    Ok((scene, report))
+    Ok(())
 }
