@@ -409,6 +409,89 @@ fn map_with_models(
     settings: &MapSettings,
     progress: &dyn MapProgress,
 ) -> Result<MapResult, MapError> {
+    let mut warnings = sequence.warnings();
+    let (frames, identity_world) = posed_frames(sequence, settings, &mut warnings)?;
+    // Stage 1: detections per frame (parallel), association in frame order.
+    let Detected {
+        tracks,
+        kept,
+        planes,
+        detect_s,
+        track_s,
+    } = detect_and_track(
+        sequence,
+        &frames,
+        identity_world,
+        settings,
+        progress,
+        &mut warnings,
+    )?;
+    let support = average_plane(&planes);
+    if support.is_none() && settings.upright == UprightPrior::Always {
+        warnings.push("no support plane found: the upright prior is not applied".into());
+    }
+    let up = match settings.upright {
+        UprightPrior::Off => None,
+        _ => support.map(|p| p.normal),
+    };
+
+    // Stage 2: the models, loaded by the Mapper.
+    warnings.extend(model_warnings.iter().cloned());
+
+    let t_fit = Instant::now();
+    let (mut objects, skipped) = fit_tracks(
+        sequence,
+        &tracks,
+        &kept,
+        models,
+        (up, support.as_ref()),
+        settings,
+        progress,
+    )?;
+    let fit_total = t_fit.elapsed().as_secs_f64();
+    // Objects resting on the support plane should touch it in a simulator: the fit cannot see their
+    // bottom, which often ends up a few millimetres inside the table. The shift is recorded for the
+    // simulator files; the fitted pose stays the estimate (moving it cost 2–3 mm of position accuracy on
+    // synthetic mugs).
+    if let Some(plane) = &support {
+        for o in &mut objects {
+            settle_on_support(o, plane);
+        }
+    }
+    // Split the fit stage's wall time by the objects' own init/fit shares.
+    let (init_sum, fit_sum) = objects.iter().fold((0.0, 0.0), |a, o| {
+        (a.0 + o.fit.timings.init_s, a.1 + o.fit.timings.fit_s)
+    });
+    let init_share = if init_sum + fit_sum > 0.0 {
+        init_sum / (init_sum + fit_sum)
+    } else {
+        0.0
+    };
+    Ok(MapResult {
+        objects,
+        fit_threshold: settings.fit.threshold,
+        skipped,
+        tracks: tracks.len(),
+        support,
+        frames: frames.len(),
+        timings: StageTimings {
+            detect_s,
+            track_s,
+            init_s: fit_total * init_share,
+            fit_s: fit_total * (1.0 - init_share),
+            export_s: 0.0,
+        },
+        warnings,
+    })
+}
+
+/// The frames to map (posed ones, after the stride) and whether a lone unposed frame defines the world;
+/// frames without a pose are counted in `warnings`.
+fn posed_frames(
+    sequence: &Sequence,
+    settings: &MapSettings,
+    warnings: &mut Vec<String>,
+) -> Result<(Vec<usize>, bool), MapError> {
     let path = sequence.info().path.display().to_string();
     let posed = (0..sequence.len())
         .filter(|&i| sequence.meta(i).is_some_and(|m| m.has_pose))
@@ -421,7 +504,6 @@ fn map_with_models(
             frames: sequence.len(),
         });
     }
-    let mut warnings = sequence.warnings();
     if identity_world {
         warnings.push("the recording has no camera pose: its one frame defines the world".into());
     } else if posed < sequence.len() {
@@ -440,6 +522,34 @@ fn map_with_models(
         .filter(|&i| identity_world || sequence.meta(i).is_some_and(|m| m.has_pose))
         .collect();
 
+    Ok((frames, identity_world))
+}
+
+/// What the detection stage hands to the fit.
+struct Detected {
+    /// Object tracks.
+    tracks: Vec<Track>,
+    /// Pose and labels of every frame with detections, by frame index.
+    kept: HashMap<usize, KeptFrame>,
+    /// Support planes seen, world frame (normal up).
+    planes: Vec<crate::segment::Plane>,
+    /// Detection time (without association), seconds.
+    detect_s: f64,
+    /// Association time, seconds.
+    track_s: f64,
+}
+
+/// Detections of every frame (recorded masks, or the embedded detector), associated into tracks in frame
+/// order; the support planes seen; frames without detections counted in `warnings`.
+fn detect_and_track(
+    sequence: &Sequence,
+    frames: &[usize],
+    identity_world: bool,
+    settings: &MapSettings,
+    progress: &dyn MapProgress,
+    warnings: &mut Vec<String>,
+) -> Result<Detected, MapError> {
+    let path = sequence.info().path.display().to_string();
     // A lone unposed frame was taken by a hand-held or mounted camera held roughly upright: the support
     // is a plane facing image-up, not a wall behind the objects.
     let detector = DetectorSettings {
@@ -449,7 +559,6 @@ fn map_with_models(
             .or(identity_world.then(|| -Vector3::y())),
         ..settings.detector
     };
-    // Stage 1: detections per frame (parallel), association in frame order.
     let t0 = Instant::now();
     let mut track_s = 0.0;
     progress.start("detect", frames.len() as u64);
@@ -568,24 +677,31 @@ fn map_with_models(
             ),
         });
     }
-    let support = average_plane(&planes);
-    if support.is_none() && settings.upright == UprightPrior::Always {
-        warnings.push("no support plane found: the upright prior is not applied".into());
-    }
-    let up = match settings.upright {
-        UprightPrior::Off => None,
-        _ => support.map(|p| p.normal),
-    };
+    Ok(Detected {
+        tracks,
+        kept,
+        planes,
+        detect_s,
+        track_s,
+    })
+}
 
-    // Stage 2: the models, loaded by the Mapper.
-    warnings.extend(model_warnings.iter().cloned());
-
-    // Stage 3: views per track, then fit (rayon across tracks).
-    let t_fit = Instant::now();
+/// Stage 3: views per track, then the fit of each (rayon across tracks). Returns the fitted objects and
+/// the tracks left out with their reason.
+#[allow(clippy::type_complexity)]
+fn fit_tracks(
+    sequence: &Sequence,
+    tracks: &[Track],
+    kept: &HashMap<usize, KeptFrame>,
+    models: &BTreeMap<String, CategoryModel>,
+    (up, support): (Option<Vector3<f64>>, Option<&crate::segment::Plane>),
+    settings: &MapSettings,
+    progress: &dyn MapProgress,
+) -> Result<(Vec<MappedObject>, Vec<SkippedTrack>), MapError> {
     let grid = So3Grid::new(1).map_err(|e| MapError::Settings(e.to_string()))?;
     let selections: Vec<Vec<(usize, Vec<u16>)>> = tracks
         .iter()
-        .map(|t| select_track_views(t, &kept, settings.max_views))
+        .map(|t| select_track_views(t, kept, settings.max_views))
         .collect();
     let mut needed_frames: Vec<usize> = selections.iter().flatten().map(|v| v.0).collect();
     needed_frames.sort_unstable();
@@ -602,10 +718,10 @@ fn map_with_models(
             let r = fit_one(
                 track,
                 selection,
-                &kept,
+                kept,
                 &depths,
                 models,
-                (up, support.as_ref()),
+                (up, support),
                 &grid,
                 settings,
             );
@@ -614,7 +730,6 @@ fn map_with_models(
         })
         .collect();
     progress.finish();
-    let fit_total = t_fit.elapsed().as_secs_f64();
     let (mut objects, mut skipped) = (Vec::new(), Vec::new());
     for o in outcomes {
         match o {
@@ -622,40 +737,7 @@ fn map_with_models(
             Err(s) => skipped.push(s),
         }
     }
-    // Objects resting on the support plane should touch it in a simulator: the fit cannot see their
-    // bottom, which often ends up a few millimetres inside the table. The shift is recorded for the
-    // simulator files; the fitted pose stays the estimate (moving it cost 2–3 mm of position accuracy on
-    // synthetic mugs).
-    if let Some(plane) = &support {
-        for o in &mut objects {
-            settle_on_support(o, plane);
-        }
-    }
-    // Split the fit stage's wall time by the objects' own init/fit shares.
-    let (init_sum, fit_sum) = objects.iter().fold((0.0, 0.0), |a, o| {
-        (a.0 + o.fit.timings.init_s, a.1 + o.fit.timings.fit_s)
-    });
-    let init_share = if init_sum + fit_sum > 0.0 {
-        init_sum / (init_sum + fit_sum)
-    } else {
-        0.0
-    };
-    Ok(MapResult {
-        objects,
-        fit_threshold: settings.fit.threshold,
-        skipped,
-        tracks: tracks.len(),
-        support,
-        frames: frames.len(),
-        timings: StageTimings {
-            detect_s,
-            track_s,
-            init_s: fit_total * init_share,
-            fit_s: fit_total * (1.0 - init_share),
-            export_s: 0.0,
-        },
-        warnings,
-    })
+    Ok((objects, skipped))
 }
 
 /// A category explains a detector cluster only if its fitted SDF cube side lies within this many prior
