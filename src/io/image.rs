@@ -266,12 +266,25 @@ pub fn backproject_depth(
     depth: &DepthImage,
     mut keep: impl FnMut(u32, u32) -> bool,
 ) -> Vec<nalgebra::Point3<f64>> {
+    backproject_depth_pixels(camera, depth, |u, v, _| keep(u, v))
+        .into_iter()
+        .map(|(p, _)| p)
+        .collect()
+}
+
+/// [`backproject_depth`] with each point's pixel `(u, v)`, and `keep(u, v, depth_m)` also seeing the
+/// depth (e.g. for a far-field cut).
+pub fn backproject_depth_pixels(
+    camera: &crate::geometry::PinholeCamera,
+    depth: &DepthImage,
+    mut keep: impl FnMut(u32, u32, f32) -> bool,
+) -> Vec<(nalgebra::Point3<f64>, (u32, u32))> {
     let mut points = Vec::new();
     for v in 0..depth.height {
         for u in 0..depth.width {
             let z = depth.get(u, v);
-            if z > 0.0 && keep(u, v) {
-                points.push(camera.backproject(u as f64, v as f64, z as f64));
+            if z > 0.0 && keep(u, v, z) {
+                points.push((camera.backproject(u as f64, v as f64, z as f64), (u, v)));
             }
         }
     }

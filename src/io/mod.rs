@@ -35,7 +35,10 @@ pub fn first_frames<T: std::fmt::Display>(numbers: &[T]) -> String {
     text.join(", ")
 }
 pub use frame::{Frame, Instance, InstanceMasks};
-pub use image::{ColorImage, DepthImage, LabelImage, backproject_depth, write_atomically};
+pub use image::{
+    ColorImage, DepthImage, LabelImage, backproject_depth, backproject_depth_pixels,
+    write_atomically,
+};
 pub use sequence::{
     FrameMeta, FrameSource, McapTopics, MemorySource, MissingPose, ReadOptions, Sequence,
     SequenceFormat, SequenceInfo,

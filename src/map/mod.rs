@@ -592,15 +592,7 @@ fn detect_and_track(
             let Some(world_from_camera) = frame.world_from_camera else {
                 continue;
             };
-            if let Some(m) = &frame.masks {
-                let present = m.labels.labels();
-                absent_labels.extend(
-                    m.instances
-                        .iter()
-                        .filter(|i| !present.contains(&i.label))
-                        .map(|i| format!("frame {} label {}", frame.index, i.label)),
-                );
-            }
+            absent_labels.extend(labels_absent_from_mask(&frame));
             if frame.depth.valid_count() > 0 {
                 with_depth += 1;
             }
@@ -625,21 +617,10 @@ fn detect_and_track(
             }
             // Recordings with masks: the plane from a few frames, for the upright prior and the export.
             // Only the background is searched: a large flat side of an object is not a support.
-            if let Some(masks) = &frame.masks
-                && planes.len() < UP_FRAMES
+            if planes.len() < UP_FRAMES
+                && let Some(plane) = background_support(&frame, &detector)
             {
-                let mut background = frame.clone();
-                background.masks = None;
-                for (d, l) in background.depth.data.iter_mut().zip(&masks.labels.data) {
-                    if *l != 0 {
-                        *d = 0.0;
-                    }
-                }
-                if let Ok(d) = detect_on_support(&background, &detector)
-                    && let Some(plane) = d.support_plane
-                {
-                    planes.push(plane_to_world(&plane, &world_from_camera));
-                }
+                planes.push(plane_to_world(&plane, &world_from_camera));
             }
         }
     }
@@ -647,22 +628,7 @@ fn detect_and_track(
     if with_depth == 0 {
         return Err(MapError::NoDepth { path });
     }
-    if !absent_labels.is_empty() {
-        warnings.push(format!(
-            "{} detection(s) name a label that does not occur in their frame's mask ({}): ignored",
-            absent_labels.len(),
-            crate::io::first_frames(&absent_labels)
-        ));
-    }
-    if !failures.is_empty() {
-        warnings.push(format!(
-            "{} of {} frames gave no detections (first: frame {}: {})",
-            failures.len(),
-            frames.len(),
-            failures[0].0,
-            failures[0].1
-        ));
-    }
+    warnings.extend(detection_warnings(&absent_labels, &failures, frames.len()));
     let t = Instant::now();
     let tracks = tracker.finish();
     track_s += t.elapsed().as_secs_f64();
@@ -684,6 +650,56 @@ fn detect_and_track(
         detect_s,
         track_s,
     })
+}
+
+/// The support plane of a frame with recorded masks (camera frame), searched in its background only: a
+/// large flat side of an object is not a support. `None` without masks or without a plane.
+fn background_support(frame: &Frame, detector: &DetectorSettings) -> Option<crate::segment::Plane> {
+    let masks = frame.masks.as_ref()?;
+    let mut background = frame.clone();
+    background.masks = None;
+    for (d, l) in background.depth.data.iter_mut().zip(&masks.labels.data) {
+        if *l != 0 {
+            *d = 0.0;
+        }
+    }
+    detect_on_support(&background, detector).ok()?.support_plane
+}
+
+/// The detections of a frame whose label does not occur in its mask ("frame F label L"), to be counted.
+fn labels_absent_from_mask(frame: &Frame) -> Vec<String> {
+    let Some(m) = &frame.masks else {
+        return Vec::new();
+    };
+    let present = m.labels.labels();
+    m.instances
+        .iter()
+        .filter(|i| !present.contains(&i.label))
+        .map(|i| format!("frame {} label {}", frame.index, i.label))
+        .collect()
+}
+
+/// The counted warnings of the detection stage: detections without mask pixels, frames without detections.
+fn detection_warnings(
+    absent_labels: &[String],
+    failures: &[(usize, String)],
+    frames: usize,
+) -> Vec<String> {
+    let mut warnings = Vec::new();
+    if !absent_labels.is_empty() {
+        warnings.push(format!(
+            "{} detection(s) name a label that does not occur in their frame's mask ({}): ignored",
+            absent_labels.len(),
+            crate::io::first_frames(absent_labels)
+        ));
+    }
+    if let Some((frame, reason)) = failures.first() {
+        warnings.push(format!(
+            "{} of {frames} frames gave no detections (first: frame {frame}: {reason})",
+            failures.len(),
+        ));
+    }
+    warnings
 }
 
 /// Stage 3: views per track, then the fit of each (rayon across tracks). Returns the fitted objects and
@@ -874,35 +890,7 @@ fn fit_one(
         category: track.category.clone(),
         reason,
     };
-    let mut views = Vec::new();
-    for (frame, labels) in selection {
-        let (Some(k), Some((depth, camera))) = (kept.get(frame), depths.get(frame)) else {
-            continue;
-        };
-        let mut pixels = clean_view_pixels(depth, &k.labels, labels, &settings.tracker);
-        // Mask edges bleed onto the table: points on or below the support plane are not the object's.
-        if let Some(plane) = support {
-            let w = depth.width;
-            pixels.retain(|&(i, d)| {
-                let p = k.world_from_camera * camera.backproject((i % w) as f64, (i / w) as f64, d);
-                // Far below the plane is another support (a shelf seen in other frames), not bleed.
-                let h = plane.distance(&p);
-                !(-SUPPORT_BAND_BELOW_M..=SUPPORT_CLEARANCE_M).contains(&h)
-            });
-        }
-        if pixels.len() < MIN_VIEW_PIXELS {
-            continue;
-        }
-        let mut masked = DepthImage::zeros(depth.width, depth.height);
-        for (i, d) in pixels {
-            masked.data[i as usize] = d as f32;
-        }
-        views.push(ObservedView {
-            frame: *frame,
-            world_from_camera: k.world_from_camera,
-            fit: FitView::new(*camera, &k.world_from_camera, masked),
-        });
-    }
+    let views = observed_views(selection, kept, depths, support, settings);
     if views.is_empty() {
         return Err(skip(format!(
             "no view with at least {MIN_VIEW_PIXELS} valid depth pixels"
@@ -981,4 +969,46 @@ fn fit_one(
             })
             .collect(),
     })
+}
+
+/// The track's selected views as fit inputs: each view's mask pixels with clean depth, minus the points on
+/// or just below the support plane (mask edges bleed onto the table); views with fewer than
+/// [`MIN_VIEW_PIXELS`] left are dropped.
+fn observed_views(
+    selection: &[(usize, Vec<u16>)],
+    kept: &HashMap<usize, KeptFrame>,
+    depths: &HashMap<usize, (DepthImage, crate::geometry::PinholeCamera)>,
+    support: Option<&crate::segment::Plane>,
+    settings: &MapSettings,
+) -> Vec<ObservedView> {
+    let mut views = Vec::new();
+    for (frame, labels) in selection {
+        let (Some(k), Some((depth, camera))) = (kept.get(frame), depths.get(frame)) else {
+            continue;
+        };
+        let mut pixels = clean_view_pixels(depth, &k.labels, labels, &settings.tracker);
+        // Mask edges bleed onto the table: points on or below the support plane are not the object's.
+        if let Some(plane) = support {
+            let w = depth.width;
+            pixels.retain(|&(i, d)| {
+                let p = k.world_from_camera * camera.backproject((i % w) as f64, (i / w) as f64, d);
+                // Far below the plane is another support (a shelf seen in other frames), not bleed.
+                let h = plane.distance(&p);
+                !(-SUPPORT_BAND_BELOW_M..=SUPPORT_CLEARANCE_M).contains(&h)
+            });
+        }
+        if pixels.len() < MIN_VIEW_PIXELS {
+            continue;
+        }
+        let mut masked = DepthImage::zeros(depth.width, depth.height);
+        for (i, d) in pixels {
+            masked.data[i as usize] = d as f32;
+        }
+        views.push(ObservedView {
+            frame: *frame,
+            world_from_camera: k.world_from_camera,
+            fit: FitView::new(*camera, &k.world_from_camera, masked),
+        });
+    }
+    views
 }

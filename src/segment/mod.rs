@@ -220,33 +220,45 @@ pub fn detect_on_support(
     frame: &Frame,
     settings: &DetectorSettings,
 ) -> Result<FrameDetections, SegmentError> {
-    let cam = &frame.camera;
-    let (w, h) = (frame.depth.width, frame.depth.height);
     let stride = settings.stride.max(1);
-    let mut points = Vec::new();
-    let mut pixels = Vec::new();
-    for v in (0..h).step_by(stride as usize) {
-        for u in (0..w).step_by(stride as usize) {
-            let d = frame.depth.get(u, v) as f64;
-            if d > 0.0 && d <= settings.far_field {
-                points.push(cam.backproject(u as f64, v as f64, d));
-                pixels.push((u, v));
-            }
-        }
-    }
-    if points.len() < 100 {
+    // Every stride-th pixel of the near field (the full image would only slow RANSAC down).
+    let (points, pixels): (Vec<Point3<f64>>, Vec<(u32, u32)>) =
+        crate::io::backproject_depth_pixels(&frame.camera, &frame.depth, |u, v, d| {
+            u % stride == 0 && v % stride == 0 && f64::from(d) <= settings.far_field
+        })
+        .into_iter()
+        .unzip();
+    if points.len() < MIN_DETECTOR_POINTS {
         return Err(SegmentError::TooLittleDepth {
             frame: frame.index,
             valid: points.len(),
         });
     }
-    let cos_tilt = MAX_PLANE_TILT_DEG.to_radians().cos();
-    let accept = |p: &Plane| {
-        settings
-            .up_hint
-            .is_none_or(|up| p.normal.dot(&up).abs() >= cos_tilt)
+    let (planes, best_inliers) = dominant_planes(&points, settings);
+    let Some((plane, clusters)) = choose_support(&planes, &points, settings) else {
+        return Err(SegmentError::NoPlane {
+            frame: frame.index,
+            inliers: best_inliers,
+            points: points.len(),
+            min_fraction: 100.0 * settings.min_plane_fraction,
+        });
     };
-    // Sequential RANSAC: the dominant planes of the view (table, floor, walls, panels).
+    let (labels, detections) = label_clusters(frame, &plane, &clusters, &pixels, settings);
+    Ok(FrameDetections {
+        frame: frame.index,
+        labels,
+        detections,
+        support_plane: Some(plane),
+    })
+}
+
+/// Fewest back-projected points the embedded detector works with (and that sequential RANSAC goes on
+/// with after removing a plane).
+const MIN_DETECTOR_POINTS: usize = 100;
+
+/// Sequential RANSAC: the dominant planes of the view (table, floor, walls, panels), each with its normal
+/// toward the camera, and the largest inlier count seen.
+fn dominant_planes(points: &[Point3<f64>], settings: &DetectorSettings) -> (Vec<Plane>, usize) {
     let mut remaining: Vec<usize> = (0..points.len()).collect();
     let mut planes: Vec<Plane> = Vec::new();
     let mut best_inliers = 0;
@@ -275,12 +287,27 @@ pub fn detect_on_support(
             .filter(|(_, f)| !f)
             .map(|(i, _)| i)
             .collect();
-        if remaining.len() < 100 {
+        if remaining.len() < MIN_DETECTOR_POINTS {
             break;
         }
     }
-    // The support is the acceptable plane with the most object points standing on it; points on the other,
-    // steep planes (walls, panels behind the objects) are not objects.
+    (planes, best_inliers)
+}
+
+/// The support: the acceptable plane (within the tilt limit of the up hint) with the most object points
+/// standing on it, with those points' clusters; points on the other, steep planes (walls, panels behind
+/// the objects) are not objects.
+fn choose_support(
+    planes: &[Plane],
+    points: &[Point3<f64>],
+    settings: &DetectorSettings,
+) -> Option<(Plane, Vec<Vec<usize>>)> {
+    let cos_tilt = MAX_PLANE_TILT_DEG.to_radians().cos();
+    let accept = |p: &Plane| {
+        settings
+            .up_hint
+            .is_none_or(|up| p.normal.dot(&up).abs() >= cos_tilt)
+    };
     let mut best: Option<(usize, Plane, Vec<Vec<usize>>)> = None;
     for (k, plane) in planes.iter().enumerate() {
         if !accept(plane) {
@@ -292,20 +319,27 @@ pub fn detect_on_support(
             .filter(|(j, p)| *j != k && p.normal.dot(&plane.normal).abs() < WALL_COS)
             .map(|(_, p)| *p)
             .collect();
-        let clusters = objects_on(plane, &points, &walls, settings);
+        let clusters = objects_on(plane, points, &walls, settings);
         let score: usize = clusters.iter().map(|c| c.len()).sum();
         if best.as_ref().is_none_or(|(s, _, _)| score > *s) {
             best = Some((score, *plane, clusters));
         }
     }
-    let Some((_, plane, clusters)) = best else {
-        return Err(SegmentError::NoPlane {
-            frame: frame.index,
-            inliers: best_inliers,
-            points: points.len(),
-            min_fraction: 100.0 * settings.min_plane_fraction,
-        });
-    };
+    best.map(|(_, plane, clusters)| (plane, clusters))
+}
+
+/// The label image of the clusters (one label each, from 1): valid full-resolution pixels above the plane
+/// take the label of their strided cell.
+fn label_clusters(
+    frame: &Frame,
+    plane: &Plane,
+    clusters: &[Vec<usize>],
+    pixels: &[(u32, u32)],
+    settings: &DetectorSettings,
+) -> (LabelImage, Vec<Detection>) {
+    let cam = &frame.camera;
+    let (w, h) = (frame.depth.width, frame.depth.height);
+    let stride = settings.stride.max(1);
     let mut coarse =
         vec![0u16; (w as usize).div_ceil(stride as usize) * (h as usize).div_ceil(stride as usize)];
     let cw = (w as usize).div_ceil(stride as usize);
@@ -315,7 +349,7 @@ pub fn detect_on_support(
             break;
         }
         let label = detections.len() as u16 + 1;
-        for &i in &members {
+        for &i in members {
             let (u, v) = pixels[i];
             coarse[(v / stride) as usize * cw + (u / stride) as usize] = label;
         }
@@ -326,7 +360,6 @@ pub fn detect_on_support(
             pixels: 0,
         });
     }
-    // Full-resolution mask: valid pixels above the plane take the label of their strided cell.
     let mut labels = LabelImage {
         width: w,
         height: h,
@@ -346,10 +379,5 @@ pub fn detect_on_support(
             }
         }
     }
-    Ok(FrameDetections {
-        frame: frame.index,
-        labels,
-        detections,
-        support_plane: Some(plane),
-    })
+    (labels, detections)
 }
