@@ -162,44 +162,21 @@ pub fn evaluate_scene_with(
     points: usize,
     seed: u64,
 ) -> SceneEvaluation {
-    let (n, m) = (gt.objects.len(), scene.objects.len());
+    let m = scene.objects.len();
     let mut warnings = Vec::new();
-    // Cost: distance for same-category pairs within the gate; the "no match" columns cost the gate.
-    let cols = m + n;
-    let mut costs = vec![f64::INFINITY; n * cols];
-    for (i, g) in gt.objects.iter().enumerate() {
-        let gp = g.world_from_object.translation;
-        for (j, p) in scene.objects.iter().enumerate() {
-            let pp = p.world_from_object.translation;
-            let d = ((gp[0] - pp[0]).powi(2) + (gp[1] - pp[1]).powi(2) + (gp[2] - pp[2]).powi(2))
-                .sqrt();
-            costs[i * cols + j] = if p.category == g.category && d <= MATCH_RADIUS_M {
-                d
-            } else {
-                1e6
-            };
-        }
-        for k in 0..n {
-            costs[i * cols + m + k] = if k == i { MATCH_RADIUS_M } else { 1e6 };
-        }
-    }
-    let assignment = if n > 0 {
-        hungarian::assign(&costs, n, cols)
-    } else {
-        Vec::new()
-    };
+    // For each ground-truth object the prediction it is matched with, if any.
+    let matches = match_objects(scene, gt);
     let mut matched = Vec::new();
     let mut missed = Vec::new();
     let mut used = vec![false; m];
     for (i, g) in gt.objects.iter().enumerate() {
-        let j = assignment[i];
-        if j >= m || costs[i * cols + j] > MATCH_RADIUS_M {
+        let Some(j) = matches[i] else {
             missed.push(Unmatched {
                 id: g.id as usize,
                 category: g.category.clone(),
             });
             continue;
-        }
+        };
         used[j] = true;
         let p = &scene.objects[j];
         let (Some(gt_pose), Some(pred_pose)) = (
@@ -276,6 +253,42 @@ pub fn evaluate_scene_with(
         false_positives,
         warnings,
     }
+}
+
+/// The prediction matched with each ground-truth object: same category, within [`MATCH_RADIUS_M`], one
+/// to one, by the least total distance (Hungarian, with a "no match" column per object at the gate).
+fn match_objects(scene: &SceneFile, gt: &GroundTruth) -> Vec<Option<usize>> {
+    let (n, m) = (gt.objects.len(), scene.objects.len());
+    // Cost: distance for same-category pairs within the gate; the "no match" columns cost the gate.
+    let cols = m + n;
+    let mut costs = vec![f64::INFINITY; n * cols];
+    for (i, g) in gt.objects.iter().enumerate() {
+        let gp = g.world_from_object.translation;
+        for (j, p) in scene.objects.iter().enumerate() {
+            let pp = p.world_from_object.translation;
+            let d = ((gp[0] - pp[0]).powi(2) + (gp[1] - pp[1]).powi(2) + (gp[2] - pp[2]).powi(2))
+                .sqrt();
+            costs[i * cols + j] = if p.category == g.category && d <= MATCH_RADIUS_M {
+                d
+            } else {
+                1e6
+            };
+        }
+        for k in 0..n {
+            costs[i * cols + m + k] = if k == i { MATCH_RADIUS_M } else { 1e6 };
+        }
+    }
+    let assignment = if n > 0 {
+        hungarian::assign(&costs, n, cols)
+    } else {
+        Vec::new()
+    };
+    (0..n)
+        .map(|i| {
+            let j = assignment[i];
+            (j < m && costs[i * cols + j] <= MATCH_RADIUS_M).then_some(j)
+        })
+        .collect()
 }
 
 impl SceneEvaluation {
