@@ -212,20 +212,7 @@ fn init(args: InitArgs) -> Result<()> {
     }
     println!("  checkpoints and log -> {}", out.display());
     if eval_views > 0 {
-        let trained = sdfest::train::init::load_init_weights(&weights)?;
-        let q = sdfest::train::init::evaluate_init(
-            &trained,
-            &model.decoder,
-            &views,
-            model.config.symmetry,
-            eval_views,
-            seed,
-            sdfest::init::network_init::INFERENCE_SUBSETS,
-        )?;
-        print_init_quality(&category, &q);
-        let path = out.join("quality.json");
-        std::fs::write(&path, serde_json::to_string_pretty(&q)?)?;
-        println!("  held-out figures -> {}", path.display());
+        held_out_figures(&category, &model, &views, &weights, eval_views, seed, &out)?;
     }
     Ok(())
 }
@@ -410,5 +397,33 @@ fn prepare_dataset(
             dataset.display()
         );
     }
+    Ok(())
+}
+
+/// The held-out figures of a just-trained network (`eval_views` views from `seed`), printed and written
+/// to `out/quality.json`.
+fn held_out_figures(
+    category: &str,
+    model: &sdfest::map::CategoryModel,
+    views: &sdfest::train::init_views::ViewConfig,
+    weights: &std::path::Path,
+    eval_views: usize,
+    seed: u64,
+    out: &std::path::Path,
+) -> Result<()> {
+    let trained = sdfest::train::init::load_init_weights(weights)?;
+    let q = sdfest::train::init::evaluate_init(
+        &trained,
+        &model.decoder,
+        views,
+        model.config.symmetry,
+        eval_views,
+        seed,
+        sdfest::init::network_init::INFERENCE_SUBSETS,
+    )?;
+    print_init_quality(category, &q);
+    let path = out.join("quality.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&q)?)?;
+    println!("  held-out figures -> {}", path.display());
     Ok(())
 }
