@@ -179,6 +179,61 @@ pub fn look_at(eye: &Point3<f64>, target: &Point3<f64>) -> Isometry3<f64> {
     )
 }
 
+/// An object drawn for a scene, before it is placed on the table.
+struct Candidate {
+    family: ShapeFamily,
+    shape_index: u64,
+    mesh: TriangleMesh,
+    rotation: UnitQuaternion<f64>,
+    min_z: f64,
+    radius: f64,
+    scale: f64,
+    albedo: [f32; 3],
+}
+
+/// The scene's objects in draw order: category from the shuffled `pool`, a held-out shape, an orientation
+/// (upright with a random heading, or uniform), its footprint on the table, SDF scale and color.
+fn draw_candidates(
+    spec: &SceneSpec,
+    pool: &[ShapeFamily],
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> Result<Vec<Candidate>, SceneError> {
+    let mut candidates = Vec::with_capacity(spec.objects);
+    for k in 0..spec.objects {
+        let family = pool[k % pool.len()];
+        let shape_index = HELD_OUT_OFFSET + rng.random_range(0..10_000u64);
+        let mesh = procedural_shape(family, spec.shape_seed, shape_index);
+        let (lo, hi) = mesh.bounds().ok_or(SceneError::Parameter {
+            name: "shape",
+            reason: "empty mesh".into(),
+        })?;
+        let rotation = if spec.upright {
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.random_range(0.0..TAU))
+                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), FRAC_PI_2)
+        } else {
+            crate::geometry::so3_grid::random_uniform_quaternion(rng)
+        };
+        // Footprint: the rotated mesh's extent in the table plane.
+        let rotated: Vec<Point3<f64>> = mesh.vertices.iter().map(|v| rotation * v).collect();
+        let min_z = rotated.iter().map(|v| v.z).fold(f64::INFINITY, f64::min);
+        let radius =
+            rotated.iter().map(|v| v.x.hypot(v.y)).fold(0.0, f64::max) + PLACEMENT_MARGIN_M;
+        let scale = (hi - lo).max() / (2.0 * NORMALIZED_EXTENT);
+        let albedo = albedo_for(family, rng);
+        candidates.push(Candidate {
+            family,
+            shape_index,
+            mesh,
+            rotation,
+            min_z,
+            radius,
+            scale,
+            albedo,
+        });
+    }
+    Ok(candidates)
+}
+
 impl Scene {
     /// Lays out a scene from a spec (deterministic for the spec's seeds).
     pub fn generate(spec: &SceneSpec) -> Result<Self, SceneError> {
@@ -190,49 +245,7 @@ impl Scene {
             pool.swap(i, rng.random_range(0..=i));
         }
         let (tw, td) = spec.table_size_m;
-        struct Candidate {
-            family: ShapeFamily,
-            shape_index: u64,
-            mesh: TriangleMesh,
-            rotation: UnitQuaternion<f64>,
-            min_z: f64,
-            radius: f64,
-            scale: f64,
-            albedo: [f32; 3],
-        }
-        let mut candidates = Vec::with_capacity(spec.objects);
-        for k in 0..spec.objects {
-            let family = pool[k % pool.len()];
-            let shape_index = HELD_OUT_OFFSET + rng.random_range(0..10_000u64);
-            let mesh = procedural_shape(family, spec.shape_seed, shape_index);
-            let (lo, hi) = mesh.bounds().ok_or(SceneError::Parameter {
-                name: "shape",
-                reason: "empty mesh".into(),
-            })?;
-            let rotation = if spec.upright {
-                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.random_range(0.0..TAU))
-                    * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), FRAC_PI_2)
-            } else {
-                crate::geometry::so3_grid::random_uniform_quaternion(&mut rng)
-            };
-            // Footprint: the rotated mesh's extent in the table plane.
-            let rotated: Vec<Point3<f64>> = mesh.vertices.iter().map(|v| rotation * v).collect();
-            let min_z = rotated.iter().map(|v| v.z).fold(f64::INFINITY, f64::min);
-            let radius =
-                rotated.iter().map(|v| v.x.hypot(v.y)).fold(0.0, f64::max) + PLACEMENT_MARGIN_M;
-            let scale = (hi - lo).max() / (2.0 * NORMALIZED_EXTENT);
-            let albedo = albedo_for(family, &mut rng);
-            candidates.push(Candidate {
-                family,
-                shape_index,
-                mesh,
-                rotation,
-                min_z,
-                radius,
-                scale,
-                albedo,
-            });
-        }
+        let candidates = draw_candidates(spec, &pool, &mut rng)?;
         // Largest footprints first: they are the hard ones to fit.
         let mut order: Vec<usize> = (0..candidates.len()).collect();
         order.sort_by(|&a, &b| candidates[b].radius.total_cmp(&candidates[a].radius));

@@ -344,76 +344,16 @@ pub fn train_init(
     resume: bool,
     progress: &dyn Fn(u64, Option<&InitLogLine>),
 ) -> Result<InitTrainSummary, TrainError> {
-    if config.batch_size < 2 {
-        return Err(TrainError::Setting {
-            name: "batch_size",
-            reason: "must be at least 2 (batch norm over the batch)".into(),
-        });
-    }
-    if config.max_points == 0 || config.log_every == 0 || config.checkpoint_every == 0 {
-        return Err(TrainError::Setting {
-            name: "max_points / log_every / checkpoint_every",
-            reason: "must be at least 1".into(),
-        });
-    }
-    config.network.validate().map_err(|e| TrainError::Setting {
-        name: "network",
-        reason: e.to_string(),
-    })?;
-    views
-        .validate()
-        .map_err(|e| setup_err("view priors")(e.to_string()))?;
-    let grid = So3Grid::new(1).map_err(|e| TrainError::Setting {
-        name: "grid",
-        reason: e.to_string(),
-    })?;
-    if grid.len() != config.network.cells {
-        return Err(TrainError::Setting {
-            name: "network.cells",
-            reason: format!(
-                "{} logits for a grid of {} cells",
-                config.network.cells,
-                grid.len()
-            ),
-        });
-    }
+    let grid = check_settings(config, views)?;
     std::fs::create_dir_all(&config.out).map_err(io_err("create", &config.out))?;
-    let (mut net, mut adam, start) = if resume
-        && config.out.join(CHECKPOINT_DIR).join("state.json").is_file()
-    {
-        let (net, adam, meta) = read_checkpoint(&config.out)?;
-        if net.config() != &config.network {
-            return Err(TrainError::BadCheckpoint {
-                path: config.out.join(CHECKPOINT_DIR),
-                reason: "the checkpoint's architecture differs from the requested one".into(),
-            });
-        }
-        // The iteration target, the curriculum and the learning rate (a manual schedule) may change on
-        // resume; what defines the run may not.
-        let was = &meta.config;
-        let differs = [
-            ("batch size", was.batch_size != config.batch_size),
-            ("points", was.max_points != config.max_points),
-            ("seed", was.seed != config.seed),
-            ("category", was.category != config.category),
-        ];
-        if let Some((what, _)) = differs.iter().find(|(_, d)| *d) {
-            return Err(TrainError::BadCheckpoint {
-                path: config.out.join(CHECKPOINT_DIR),
-                reason: format!(
-                    "the run was started with another {what}; resume with the run's own settings \
-                         (state.json) or start a new run folder"
-                ),
-            });
-        }
-        let mut adam = adam;
-        adam.lr = config.learning_rate;
-        (net, adam, meta.iteration)
-    } else {
-        let net = initial_weights(config)?;
-        let adam = Adam::new(config.learning_rate, &net.param_sizes());
-        (net, adam, 0)
-    };
+    let (mut net, mut adam, start) =
+        if resume && config.out.join(CHECKPOINT_DIR).join("state.json").is_file() {
+            resume_run(config)?
+        } else {
+            let net = initial_weights(config)?;
+            let adam = Adam::new(config.learning_rate, &net.param_sizes());
+            (net, adam, 0)
+        };
     let log_path = config.out.join(LOG_FILE);
     let mut log = open_log(&log_path, start)?;
     let started = Instant::now();
@@ -491,6 +431,77 @@ pub fn train_init(
         last,
         weights,
     })
+}
+
+/// Checks the run settings and returns the SO(3) grid whose cells the network's logits are.
+fn check_settings(config: &InitTrainConfig, views: &ViewConfig) -> Result<So3Grid, TrainError> {
+    if config.batch_size < 2 {
+        return Err(TrainError::Setting {
+            name: "batch_size",
+            reason: "must be at least 2 (batch norm over the batch)".into(),
+        });
+    }
+    if config.max_points == 0 || config.log_every == 0 || config.checkpoint_every == 0 {
+        return Err(TrainError::Setting {
+            name: "max_points / log_every / checkpoint_every",
+            reason: "must be at least 1".into(),
+        });
+    }
+    config.network.validate().map_err(|e| TrainError::Setting {
+        name: "network",
+        reason: e.to_string(),
+    })?;
+    views
+        .validate()
+        .map_err(|e| setup_err("view priors")(e.to_string()))?;
+    let grid = So3Grid::new(1).map_err(|e| TrainError::Setting {
+        name: "grid",
+        reason: e.to_string(),
+    })?;
+    if grid.len() != config.network.cells {
+        return Err(TrainError::Setting {
+            name: "network.cells",
+            reason: format!(
+                "{} logits for a grid of {} cells",
+                config.network.cells,
+                grid.len()
+            ),
+        });
+    }
+    Ok(grid)
+}
+
+/// The network, optimizer and iteration of the run folder's checkpoint, after checking that it belongs to
+/// the requested run (the iteration target, curriculum and learning rate may change on resume).
+fn resume_run(config: &InitTrainConfig) -> Result<(FastInitNet, Adam, u64), TrainError> {
+    let (net, adam, meta) = read_checkpoint(&config.out)?;
+    if net.config() != &config.network {
+        return Err(TrainError::BadCheckpoint {
+            path: config.out.join(CHECKPOINT_DIR),
+            reason: "the checkpoint's architecture differs from the requested one".into(),
+        });
+    }
+    // The iteration target, the curriculum and the learning rate (a manual schedule) may change on
+    // resume; what defines the run may not.
+    let was = &meta.config;
+    let differs = [
+        ("batch size", was.batch_size != config.batch_size),
+        ("points", was.max_points != config.max_points),
+        ("seed", was.seed != config.seed),
+        ("category", was.category != config.category),
+    ];
+    if let Some((what, _)) = differs.iter().find(|(_, d)| *d) {
+        return Err(TrainError::BadCheckpoint {
+            path: config.out.join(CHECKPOINT_DIR),
+            reason: format!(
+                "the run was started with another {what}; resume with the run's own settings \
+                     (state.json) or start a new run folder"
+            ),
+        });
+    }
+    let mut adam = adam;
+    adam.lr = config.learning_rate;
+    Ok((net, adam, meta.iteration))
 }
 
 /// Held-out figures of an initialization network (§3.4-style synthetic views from a seed stream that

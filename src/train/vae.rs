@@ -426,36 +426,7 @@ pub fn train_vae(
     resume: bool,
     progress: &dyn Fn(u64, Option<&LogLine>),
 ) -> Result<TrainSummary, TrainError> {
-    if config.batch_size == 0 {
-        return Err(TrainError::Setting {
-            name: "batch_size",
-            reason: "must be at least 1".into(),
-        });
-    }
-    let dataset = ShapeDataset::open(&config.dataset)?;
-    let vae_config = VaeConfig {
-        resolution: dataset.manifest.resolution,
-        ..VaeConfig::default()
-    };
-    vae_config.validate().map_err(|e| TrainError::Setting {
-        name: "dataset resolution",
-        reason: e.to_string(),
-    })?;
-    let entries = dataset.entries(Split::Train);
-    if entries.len() < config.batch_size {
-        return Err(TrainError::Setting {
-            name: "dataset",
-            reason: format!(
-                "{} training shapes, fewer than one batch of {}",
-                entries.len(),
-                config.batch_size
-            ),
-        });
-    }
-    let targets: Vec<SdfGrid> = entries
-        .iter()
-        .map(|e| dataset.load(e))
-        .collect::<Result<_, _>>()?;
+    let (vae_config, targets) = training_targets(config)?;
     let device = Device::flex();
     std::fs::create_dir_all(&config.out).map_err(io_err("create", &config.out))?;
     let (mut state, mut adam, start_iteration) =
@@ -476,7 +447,7 @@ pub fn train_vae(
         it += 1;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(shape_seed(config.seed, it));
         let picks = batch_indices(targets.len(), config.batch_size, config.seed, it);
-        let eps: Vec<[f32; 8]> = picks
+        let eps: Vec<[f32; crate::shape::LATENT_SIZE]> = picks
             .iter()
             .map(|_| std::array::from_fn(|_| standard_normal(&mut rng)))
             .collect();
@@ -565,6 +536,42 @@ pub fn train_vae(
         last,
         weights,
     })
+}
+
+/// The training split of the run's dataset, loaded, and the VAE configuration for its resolution; errors
+/// when the dataset cannot hold one batch.
+fn training_targets(config: &VaeTrainConfig) -> Result<(VaeConfig, Vec<SdfGrid>), TrainError> {
+    if config.batch_size == 0 {
+        return Err(TrainError::Setting {
+            name: "batch_size",
+            reason: "must be at least 1".into(),
+        });
+    }
+    let dataset = ShapeDataset::open(&config.dataset)?;
+    let vae_config = VaeConfig {
+        resolution: dataset.manifest.resolution,
+        ..VaeConfig::default()
+    };
+    vae_config.validate().map_err(|e| TrainError::Setting {
+        name: "dataset resolution",
+        reason: e.to_string(),
+    })?;
+    let entries = dataset.entries(Split::Train);
+    if entries.len() < config.batch_size {
+        return Err(TrainError::Setting {
+            name: "dataset",
+            reason: format!(
+                "{} training shapes, fewer than one batch of {}",
+                entries.len(),
+                config.batch_size
+            ),
+        });
+    }
+    let targets: Vec<SdfGrid> = entries
+        .iter()
+        .map(|e| dataset.load(e))
+        .collect::<Result<_, _>>()?;
+    Ok((vae_config, targets))
 }
 
 #[cfg(test)]
