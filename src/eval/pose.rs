@@ -3,7 +3,7 @@
 //! A prediction is correct under a set of [`Thresholds`] iff every threshold that is set holds: a position or
 //! orientation error *above* its threshold fails (so `error ≤ threshold` passes), and an F-score *below* its
 //! threshold fails. Poses are `camera_from_object` in the OpenCV camera frame, objects in the canonical
-//! frame (y up, DESIGN.md).
+//! frame (y up, docs/architecture.md).
 
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 

@@ -2,7 +2,7 @@
 //! seeded RNG, so hundreds of clearly different instances come out, at metric sizes within the category size
 //! ranges of method §3.4.
 //!
-//! Canonical frame (DESIGN.md): y up, centred on the bounding box, metres. Fronts: mug handle toward +x;
+//! Canonical frame (docs/architecture.md): y up, centred on the bounding box, metres. Fronts: mug handle toward +x;
 //! laptop base in the xz plane with the hinge along x at the −z edge and the lid rising from it; camera lens
 //! toward +z. Bottle, bowl and can are symmetric about y.
 
