@@ -439,14 +439,15 @@ pub fn load_pytorch_vae(
     let path = path.as_ref();
     config.validate()?;
     validate_pytorch(path, &vae_keys(config), "")?;
-    let mut vae = SdfVae::new(config, device)?;
-    let mut store = PytorchStore::from_file(path)
-        .with_key_remapping(r"^encoder\._features\.", "encoder.features.")
-        .with_key_remapping(r"^decoder\._fc_layers\.", "decoder.fc_layers.")
-        .with_key_remapping(r"^decoder\._conv_layers\.", "decoder.conv_layers.");
-    vae.load_from(&mut store)
-        .map_err(|e| store_error("loading", path, e))?;
-    Ok(vae)
+    load_pytorch(
+        SdfVae::new(config, device)?,
+        path,
+        &[
+            (r"^encoder\._features\.", "encoder.features."),
+            (r"^decoder\._fc_layers\.", "decoder.fc_layers."),
+            (r"^decoder\._conv_layers\.", "decoder.conv_layers."),
+        ],
+    )
 }
 
 /// Loads only the decoder from an original SDFEst checkpoint: a full-VAE file (`decoder.*` keys; the
@@ -460,14 +461,42 @@ pub fn load_pytorch_decoder(
     config.validate()?;
     let prefix = decoder_prefix(path)?;
     validate_pytorch(path, &decoder_keys(config), prefix)?;
-    let mut decoder = SdfDecoder::new(config, device)?;
-    let mut store = PytorchStore::from_file(path)
-        .with_key_remapping(r"^(decoder\.)?_fc_layers\.", "fc_layers.")
-        .with_key_remapping(r"^(decoder\.)?_conv_layers\.", "conv_layers.");
-    decoder
+    load_pytorch(
+        SdfDecoder::new(config, device)?,
+        path,
+        &[
+            (r"^(decoder\.)?_fc_layers\.", "fc_layers."),
+            (r"^(decoder\.)?_conv_layers\.", "conv_layers."),
+        ],
+    )
+}
+
+/// Loads `module`'s weights from a PyTorch checkpoint whose keys are mapped to burn's module paths by
+/// `remaps` (regex, replacement), in order. The one loader behind the PyTorch entry points.
+fn load_pytorch<M: Module>(
+    mut module: M,
+    path: &Path,
+    remaps: &[(&str, &str)],
+) -> Result<M, CheckpointError> {
+    let mut store = remaps
+        .iter()
+        .fold(PytorchStore::from_file(path), |store, &(from, to)| {
+            store.with_key_remapping(from, to)
+        });
+    module
         .load_from(&mut store)
         .map_err(|e| store_error("loading", path, e))?;
-    Ok(decoder)
+    Ok(module)
+}
+
+/// Loads `module`'s weights from a file written by [`save_safetensors`]. The one loader behind the
+/// SafeTensors entry points.
+fn load_safetensors<M: Module>(mut module: M, path: &Path) -> Result<M, CheckpointError> {
+    let mut store = SafetensorsStore::from_file(path);
+    module
+        .load_from(&mut store)
+        .map_err(|e| store_error("loading", path, e))?;
+    Ok(module)
 }
 
 /// Saves a module's weights (burn layout, burn module paths) as SafeTensors.
@@ -488,12 +517,7 @@ pub fn load_vae_safetensors(
     config: &VaeConfig,
     device: &Device,
 ) -> Result<SdfVae, CheckpointError> {
-    let path = path.as_ref();
-    let mut vae = SdfVae::new(config, device)?;
-    let mut store = SafetensorsStore::from_file(path);
-    vae.load_from(&mut store)
-        .map_err(|e| store_error("loading", path, e))?;
-    Ok(vae)
+    load_safetensors(SdfVae::new(config, device)?, path.as_ref())
 }
 
 /// Loads a decoder saved with [`save_safetensors`].
@@ -502,13 +526,7 @@ pub fn load_decoder_safetensors(
     config: &VaeConfig,
     device: &Device,
 ) -> Result<SdfDecoder, CheckpointError> {
-    let path = path.as_ref();
-    let mut decoder = SdfDecoder::new(config, device)?;
-    let mut store = SafetensorsStore::from_file(path);
-    decoder
-        .load_from(&mut store)
-        .map_err(|e| store_error("loading", path, e))?;
-    Ok(decoder)
+    load_safetensors(SdfDecoder::new(config, device)?, path.as_ref())
 }
 
 /// Every float32 tensor of a PyTorch checkpoint as an in-memory state dict (file order is not kept:
