@@ -1,7 +1,11 @@
 //! The fitting losses (method §5.2–5.3), their gradients (finite differences) and the multi-view chain rule.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3, Vector4};
+mod common;
+
+use common::{spec_sdf, tangents};
+
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sdfest::fit::{
@@ -14,14 +18,6 @@ use sdfest::render::{PoseGradient, Rendering, render_depth};
 use sdfest::shape::SdfGrid;
 
 /// The method §4.3 test SDF (two spheres).
-fn spec_sdf() -> SdfGrid {
-    SdfGrid::from_fn(64, |p| {
-        let a = (p - Point3::new(0.2, 0.0, 0.0)).norm() - 0.4;
-        let b = (p - Point3::new(-0.3, 0.2, 0.1)).norm() - 0.3;
-        a.min(b)
-    })
-}
-
 fn camera() -> PinholeCamera {
     PinholeCamera::new(640, 480, 320.0, 320.0, 319.5, 239.5)
 }
@@ -173,11 +169,6 @@ fn brute_force_sdf_loss(sdf: &SdfGrid, points: &[Point3<f64>], pose: &Similarity
         })
         .sum();
     sum / points.len() as f64
-}
-
-fn tangents(q: &UnitQuaternion<f64>) -> [Vector4<f64>; 3] {
-    let e = |x, y, z| (q.into_inner() * Quaternion::new(0.0, x, y, z)).coords;
-    [e(1.0, 0.0, 0.0), e(0.0, 1.0, 0.0), e(0.0, 0.0, 1.0)]
 }
 
 /// Central differences of `f` along the position axes, three quaternion tangents and the scale, compared to

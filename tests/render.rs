@@ -1,6 +1,10 @@
 //! The renderer against the method §4.3 vectors, plus finite-difference checks of its gradients.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
+mod common;
+
+use common::{spec_sdf, tangents};
+
 use std::collections::HashMap;
 
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3, Vector4};
@@ -12,15 +16,6 @@ const REFERENCE_HITS: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/tests/fixtures/reference/render_test_depth_hits.txt"
 );
-
-/// method §4.3 test SDF: union of two spheres on `linspace(-1, 1, 64)³`.
-fn spec_sdf() -> SdfGrid {
-    SdfGrid::from_fn(64, |p| {
-        let a = (p - Point3::new(0.2, 0.0, 0.0)).norm() - 0.4;
-        let b = (p - Point3::new(-0.3, 0.2, 0.1)).norm() - 0.3;
-        a.min(b)
-    })
-}
 
 /// method §4.3 orientation in the OpenGL camera frame.
 fn spec_q_gl() -> UnitQuaternion<f64> {
@@ -241,12 +236,6 @@ fn with_rotation(pose: &Similarity, q: Quaternion<f64>) -> Similarity {
 
 fn with_scale(pose: &Similarity, scale: f64) -> Similarity {
     Similarity::new(pose.isometry, scale)
-}
-
-/// Three orthonormal tangent directions of the unit sphere at `q` (as xyzw 4-vectors): `q ⊗ (e_i, 0)`.
-fn tangents(q: &UnitQuaternion<f64>) -> [Vector4<f64>; 3] {
-    let e = |x, y, z| (q.into_inner() * Quaternion::new(0.0, x, y, z)).coords;
-    [e(1.0, 0.0, 0.0), e(0.0, 1.0, 0.0), e(0.0, 0.0, 1.0)]
 }
 
 /// Central finite differences of `f` along every pose parameter: position axes, three quaternion tangents,

@@ -130,8 +130,8 @@ pub enum ProtocolError {
     #[error(transparent)]
     Sequence(#[from] crate::io::SequenceError),
     /// Synthetic data generation failed.
-    #[error("{0}")]
-    Synth(String),
+    #[error(transparent)]
+    Synth(#[from] crate::synth::scene::SceneError),
     /// The category models cannot be loaded, or the settings are invalid.
     #[error(transparent)]
     Map(#[from] crate::map::MapError),
@@ -336,6 +336,40 @@ pub struct SequenceResult {
     pub error: Option<String>,
 }
 
+/// Why one scene of the sequence protocol has no map.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneRunError {
+    /// Mapping failed.
+    #[error(transparent)]
+    Map(#[from] crate::map::MapError),
+    /// Writing the run folder failed.
+    #[error(transparent)]
+    Export(#[from] crate::export::ExportError),
+    /// The run folder cannot be created.
+    #[error("cannot create {}: {cause}", path.display())]
+    Io {
+        /// The folder.
+        path: std::path::PathBuf,
+        /// Cause.
+        cause: std::io::Error,
+    },
+}
+
+/// Maps `seq` and writes its run folder into `run`.
+fn map_and_write(
+    mapper: &Mapper,
+    seq: &Sequence,
+    run: &std::path::Path,
+    source: &str,
+) -> Result<crate::export::SceneFile, SceneRunError> {
+    let result = mapper.map(seq, &NoProgress)?;
+    std::fs::create_dir_all(run).map_err(|cause| SceneRunError::Io {
+        path: run.to_path_buf(),
+        cause,
+    })?;
+    Ok(crate::export::write_map(run, &result, None, source)?.0)
+}
+
 /// Generates each scene in a temporary folder, maps it with `settings`, and compares with its ground
 /// truth. `progress()` after each scene.
 pub fn sequences(
@@ -354,25 +388,15 @@ pub fn sequences(
             seed,
             ..protocol.scene.clone()
         };
-        let scene = crate::synth::scene::Scene::generate(&spec)
-            .map_err(|e| ProtocolError::Synth(e.to_string()))?;
+        let scene = crate::synth::scene::Scene::generate(&spec)?;
         let folder = dir.join("sequence");
-        scene
-            .write(Some(&folder), None, &|_, _| {})
-            .map_err(|e| ProtocolError::Synth(e.to_string()))?;
+        scene.write(Some(&folder), None, &|_, _| {})?;
         let gt = crate::records::groundtruth::GroundTruth::read(&folder.join("groundtruth.json"))?;
         let seq = Sequence::open(&folder, &crate::io::ReadOptions::default())?;
         let run = dir.join("map");
-        let result = match mapper.map(&seq, &NoProgress) {
-            Ok(r) => std::fs::create_dir_all(&run)
-                .map_err(|e| e.to_string())
-                .and_then(|_| {
-                    crate::export::write_map(&run, &r, None, &folder.display().to_string())
-                        .map_err(|e| e.to_string())
-                })
-                .map(|(scene, _)| scene),
-            Err(e) => Err(e.to_string()),
-        };
+        // A scene that fails to map is a recorded outcome of the protocol (its reason in the results),
+        // not an error of the protocol.
+        let result = map_and_write(&mapper, &seq, &run, &folder.display().to_string());
         let (evaluation, error) = match result {
             Ok(scene_file) => (
                 super::scene::evaluate_scene(
@@ -408,7 +432,7 @@ pub fn sequences(
         out.push(SequenceResult {
             seed,
             evaluation,
-            error,
+            error: error.map(|e| e.to_string()),
         });
         progress();
     }

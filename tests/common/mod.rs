@@ -61,3 +61,18 @@ pub fn sdfest() -> std::process::Command {
     c.current_dir(env!("CARGO_MANIFEST_DIR"));
     c
 }
+
+/// The reference test SDF of method §4.3: the union of two spheres on `linspace(-1, 1, 64)³`.
+pub fn spec_sdf() -> sdfest::shape::SdfGrid {
+    sdfest::shape::SdfGrid::from_fn(64, |p| {
+        let a = (p - nalgebra::Point3::new(0.2, 0.0, 0.0)).norm() - 0.4;
+        let b = (p - nalgebra::Point3::new(-0.3, 0.2, 0.1)).norm() - 0.3;
+        a.min(b)
+    })
+}
+
+/// Three orthonormal tangent directions of the unit sphere at `q` (as xyzw 4-vectors): `q ⊗ (e_i, 0)`.
+pub fn tangents(q: &nalgebra::UnitQuaternion<f64>) -> [nalgebra::Vector4<f64>; 3] {
+    let e = |x, y, z| (q.into_inner() * nalgebra::Quaternion::new(0.0, x, y, z)).coords;
+    [e(1.0, 0.0, 0.0), e(0.0, 1.0, 0.0), e(0.0, 0.0, 1.0)]
+}
