@@ -313,14 +313,12 @@ fn write_object_overlays(
             &o.fit.state.world_from_object,
             threshold,
         ) {
-            let rel = format!("{OVERLAYS_DIR}/{name}_frame{frame:06}.png");
-            image
-                .write_png(&dir.join(&rel))
-                .map_err(|e| ExportError::Io {
-                    path: dir.join(&rel),
-                    cause: std::io::Error::other(e.to_string()),
-                })?;
-            report.files.push(rel);
+            write_picture(
+                dir,
+                format!("{OVERLAYS_DIR}/{name}_frame{frame:06}.png"),
+                &image,
+                report,
+            )?;
         }
     }
     Ok(())
@@ -399,14 +397,12 @@ fn write_scene_overlay(
         };
         if let Ok(image) = appearance::scene_overlay(&view, &members, threshold) {
             mkdir(&dir.join(OVERLAYS_DIR))?;
-            let rel = format!("{OVERLAYS_DIR}/scene_frame{:06}.png", frame.index);
-            image
-                .write_png(&dir.join(&rel))
-                .map_err(|e| ExportError::Io {
-                    path: dir.join(&rel),
-                    cause: std::io::Error::other(e.to_string()),
-                })?;
-            report.files.push(rel);
+            write_picture(
+                dir,
+                format!("{OVERLAYS_DIR}/scene_frame{:06}.png", frame.index),
+                &image,
+                report,
+            )?;
         }
     }
     Ok(())
@@ -461,5 +457,22 @@ fn write_scene_files(
             .warnings
             .push("no support plane: scene.urdf and the static collider are not written".into());
     }
+    Ok(())
+}
+
+/// Writes an overlay picture to `dir/rel` and lists it in the report.
+fn write_picture(
+    dir: &Path,
+    rel: String,
+    image: &crate::io::ColorImage,
+    report: &mut ExportReport,
+) -> Result<(), ExportError> {
+    image
+        .write_png(&dir.join(&rel))
+        .map_err(|e| ExportError::Io {
+            path: dir.join(&rel),
+            cause: std::io::Error::other(e.to_string()),
+        })?;
+    report.files.push(rel);
     Ok(())
 }
