@@ -105,19 +105,42 @@ pub enum TrainCommand {
     Vae(VaeArgs),
 }
 
-/// Options of `TrainCommand::Init`.
+/// Options every trainer takes.
 #[derive(Args)]
-pub struct InitArgs {
-    /// Category name: MODELS/CATEGORY must hold its VAE.
+pub struct TrainRunArgs {
+    /// Category name: its models are MODELS/CATEGORY/ (`train init` needs its VAE there).
     #[arg(long)]
     pub category: String,
     /// Models folder.
     #[arg(long, default_value = "models")]
     pub models: PathBuf,
-    /// Run folder for checkpoints, the log and the weights (default: MODELS/CATEGORY/init_training; only
-    /// then are the weights installed into MODELS/CATEGORY and named in its category.toml).
+    /// Run folder for checkpoints, the log and the weights (default: MODELS/CATEGORY/vae_training or
+    /// init_training; only then are the weights installed into MODELS/CATEGORY and named in its
+    /// category.toml).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Adam learning rate (`train init --resume` replaces the run's with it: a manual schedule).
+    #[arg(long, default_value_t = 1e-3)]
+    pub learning_rate: f64,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Checkpoint interval, iterations.
+    #[arg(long, default_value_t = sdfest::train::DEFAULT_CHECKPOINT_EVERY)]
+    pub checkpoint_every: u64,
+    /// Continue from the run folder's last checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Start from these weights: an original SDFEst PyTorch checkpoint (.pt) or our .safetensors.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+}
+
+/// Options of `TrainCommand::Init`.
+#[derive(Args)]
+pub struct InitArgs {
+    #[command(flatten)]
+    pub run: TrainRunArgs,
     /// Iterations to reach (the original: 500,000 on a GPU).
     #[arg(long, default_value_t = 500_000)]
     pub iterations: u64,
@@ -133,21 +156,6 @@ pub struct InitArgs {
     /// Head widths, comma-separated (the original: 512,256,128).
     #[arg(long, default_value = "512,256,128", value_delimiter = ',')]
     pub head: Vec<usize>,
-    /// Adam learning rate (on `--resume` it replaces the run's: a manual schedule).
-    #[arg(long, default_value_t = 1e-3)]
-    pub learning_rate: f64,
-    /// Seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Checkpoint interval, iterations.
-    #[arg(long, default_value_t = sdfest::train::init::DEFAULT_CHECKPOINT_EVERY)]
-    pub checkpoint_every: u64,
-    /// Continue from the run folder's last checkpoint.
-    #[arg(long)]
-    pub resume: bool,
-    /// Start from these weights: an original SDFEst init checkpoint (.pt) or our .safetensors.
-    #[arg(long)]
-    pub init: Option<PathBuf>,
     /// Held-out views evaluated at the end (0: none).
     #[arg(long, default_value_t = 500)]
     pub eval_views: usize,
@@ -208,39 +216,17 @@ pub struct EvalVaeArgs {
 /// Options of `TrainCommand::Vae`.
 #[derive(Args)]
 pub struct VaeArgs {
-    /// Category name; the model goes to MODELS/CATEGORY/.
-    #[arg(long)]
-    pub category: String,
+    #[command(flatten)]
+    pub run: TrainRunArgs,
     /// SDF dataset folder (default: data/shapes/CATEGORY, generated from the procedural family if absent).
     #[arg(long)]
     pub dataset: Option<PathBuf>,
-    /// Models folder.
-    #[arg(long, default_value = "models")]
-    pub models: PathBuf,
-    /// Run folder for checkpoints and the log (default: MODELS/CATEGORY/vae_training).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
     /// Iterations to reach.
     #[arg(long, default_value_t = 100_000)]
     pub iterations: u64,
     /// Samples per batch.
     #[arg(long, default_value_t = 16)]
     pub batch_size: usize,
-    /// Adam learning rate.
-    #[arg(long, default_value_t = 1e-3)]
-    pub learning_rate: f64,
-    /// Seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Checkpoint interval, iterations.
-    #[arg(long, default_value_t = sdfest::train::vae::VaeTrainConfig::default().checkpoint_every)]
-    pub checkpoint_every: u64,
-    /// Continue from the run folder's last checkpoint.
-    #[arg(long)]
-    pub resume: bool,
-    /// Start from these weights: an original SDFEst PyTorch checkpoint (.pt) or our .safetensors.
-    #[arg(long)]
-    pub init: Option<PathBuf>,
     /// Train on your own meshes (a folder of OBJ/STL/PLY/glTF/GLB, searched recursively): converted to
     /// SDFs into the dataset folder first (every 10th mesh held out); unreadable or rejected meshes are
     /// reported and skipped

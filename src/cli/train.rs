@@ -21,17 +21,20 @@ pub fn run(command: TrainCommand) -> Result<()> {
 /// `TrainCommand::Vae`.
 fn vae(args: VaeArgs) -> Result<()> {
     let VaeArgs {
-        category,
+        run:
+            TrainRunArgs {
+                category,
+                models,
+                out,
+                learning_rate,
+                seed,
+                checkpoint_every,
+                resume,
+                init,
+            },
         dataset,
-        models,
-        out,
         iterations,
         batch_size,
-        learning_rate,
-        seed,
-        checkpoint_every,
-        resume,
-        init,
         meshes,
         shapes,
         kld_weight,
@@ -108,19 +111,22 @@ fn vae(args: VaeArgs) -> Result<()> {
 /// `TrainCommand::Init`.
 fn init(args: InitArgs) -> Result<()> {
     let InitArgs {
-        category,
-        models,
-        out,
+        run:
+            TrainRunArgs {
+                category,
+                models,
+                out,
+                learning_rate,
+                seed,
+                checkpoint_every,
+                resume,
+                init,
+            },
         iterations,
         batch_size,
         points,
         backbone,
         head,
-        learning_rate,
-        seed,
-        checkpoint_every,
-        resume,
-        init,
         eval_views,
         clean_iterations,
     } = args;

@@ -30,9 +30,8 @@ use crate::shape::registry::{CategoryConfig, Symmetry};
 use crate::shape::{FastDecoder, StateDict};
 use crate::synth::dataset::{HELD_OUT_OFFSET, shape_seed};
 
+pub use super::DEFAULT_CHECKPOINT_EVERY;
 pub use crate::init::model::{INIT_WEIGHTS, META_CONFIG, META_POINTS};
-/// Default checkpoint interval, iterations (the CLI's `--checkpoint-every` default too).
-pub const DEFAULT_CHECKPOINT_EVERY: u64 = 500;
 const CHECKPOINT_DIR: &str = "checkpoint";
 const LOG_FILE: &str = "log.jsonl";
 

@@ -6,3 +6,6 @@ pub mod init_views;
 pub mod install;
 pub mod quality;
 pub mod vae;
+
+/// Default checkpoint interval of both trainers, iterations (the CLI's `--checkpoint-every` default).
+pub const DEFAULT_CHECKPOINT_EVERY: u64 = 500;

@@ -140,7 +140,7 @@ impl Default for VaeTrainConfig {
             batch_size: 16,
             learning_rate: 1e-3,
             seed: 0,
-            checkpoint_every: 500,
+            checkpoint_every: super::DEFAULT_CHECKPOINT_EVERY,
             log_every: 10,
             warm_up_iterations: 1000,
             kld_weight: 3.0,
