@@ -302,54 +302,8 @@ pub fn scene_glb(
     let mut shapes: Vec<Value> = Vec::new();
     let mut children = Vec::new();
     for o in objects {
-        let visual_material = if o.colors.is_some() {
-            white
-        } else {
-            material(&mut b, &format!("{}-gray", o.name), [0.7, 0.7, 0.7])
-        };
-        let visual_mesh = b.mesh(
-            &o.visual,
-            o.colors.as_deref(),
-            Some(visual_material),
-            &o.name,
-        );
-        let mut visual = empty_node(format!("{}-visual", o.name));
-        visual.mesh = Some(visual_mesh);
-        let mut kids = vec![b.node(visual)];
-        for (k, hull) in o.hulls.iter().enumerate() {
-            let name = format!("{}-hull{k}", o.name);
-            let mesh = b.mesh(hull, None, Some(collider_material), &name);
-            shapes.push(js!({"type": "convex", "convex": {"mesh": mesh.value()}}));
-            let mut node = empty_node(format!("{name}{COLLISION_SUFFIX}"));
-            // Godot's importer turns the mesh of a `-convcolonly` node into its collision shape.
-            node.mesh = Some(mesh);
-            node_extension(&mut node, js!({"collider": {"shape": shapes.len() - 1}}));
-            kids.push(b.node(node));
-        }
-        let mut node = empty_node(o.name.clone());
-        pose_of(&mut node, &o.world_from_object);
-        node.children = Some(kids);
-        node.extras = raw_extras(&o.extras);
-        if let Some(GlbMass {
-            mass_kg: mass,
-            center_of_mass: com,
-            inertia_diagonal: inertia,
-            inertia_orientation: axes,
-        }) = &o.mass
-        {
-            let q = axes.coords;
-            node_extension(
-                &mut node,
-                js!({"motion": {
-                    "type": "dynamic",
-                    "mass": mass,
-                    "centerOfMass": com,
-                    "inertiaDiagonal": inertia,
-                    "inertiaOrientation": [q.x, q.y, q.z, q.w],
-                }}),
-            );
-        }
-        children.push(b.node(node));
+        let node = object_node(&mut b, o, white, collider_material, &mut shapes);
+        children.push(node);
     }
     if let Some(s) = support {
         let half = s.size.map(|v| v / 2.0);
@@ -384,6 +338,12 @@ pub fn scene_glb(
         b.root.extensions = Some(json::extensions::root::Root { others });
         b.root.extensions_used = vec![OMI_PHYSICS_SHAPE.into(), OMI_PHYSICS_BODY.into()];
     }
+    into_glb(b)
+}
+
+/// The GLB container of a finished document: header, JSON chunk, BIN chunk (glTF 2.0 §4.4), each padded
+/// to 4 bytes.
+fn into_glb(mut b: Builder) -> Vec<u8> {
     while !b.bin.len().is_multiple_of(4) {
         b.bin.push(0);
     }
@@ -411,4 +371,63 @@ pub fn scene_glb(
     out.extend_from_slice(b"BIN\0");
     out.extend_from_slice(&b.bin);
     out
+}
+
+/// An object's node: its visual mesh, one `-convcolonly` child per convex piece (each also an OMI physics
+/// shape, appended to `shapes`), its pose, extras and mass properties.
+fn object_node(
+    b: &mut Builder,
+    o: &GlbObject,
+    white: json::Index<json::Material>,
+    collider_material: json::Index<json::Material>,
+    shapes: &mut Vec<Value>,
+) -> json::Index<json::Node> {
+    let visual_material = if o.colors.is_some() {
+        white
+    } else {
+        material(b, &format!("{}-gray", o.name), [0.7, 0.7, 0.7])
+    };
+    let visual_mesh = b.mesh(
+        &o.visual,
+        o.colors.as_deref(),
+        Some(visual_material),
+        &o.name,
+    );
+    let mut visual = empty_node(format!("{}-visual", o.name));
+    visual.mesh = Some(visual_mesh);
+    let mut kids = vec![b.node(visual)];
+    for (k, hull) in o.hulls.iter().enumerate() {
+        let name = format!("{}-hull{k}", o.name);
+        let mesh = b.mesh(hull, None, Some(collider_material), &name);
+        shapes.push(js!({"type": "convex", "convex": {"mesh": mesh.value()}}));
+        let mut node = empty_node(format!("{name}{COLLISION_SUFFIX}"));
+        // Godot's importer turns the mesh of a `-convcolonly` node into its collision shape.
+        node.mesh = Some(mesh);
+        node_extension(&mut node, js!({"collider": {"shape": shapes.len() - 1}}));
+        kids.push(b.node(node));
+    }
+    let mut node = empty_node(o.name.clone());
+    pose_of(&mut node, &o.world_from_object);
+    node.children = Some(kids);
+    node.extras = raw_extras(&o.extras);
+    if let Some(GlbMass {
+        mass_kg: mass,
+        center_of_mass: com,
+        inertia_diagonal: inertia,
+        inertia_orientation: axes,
+    }) = &o.mass
+    {
+        let q = axes.coords;
+        node_extension(
+            &mut node,
+            js!({"motion": {
+                "type": "dynamic",
+                "mass": mass,
+                "centerOfMass": com,
+                "inertiaDiagonal": inertia,
+                "inertiaOrientation": [q.x, q.y, q.z, q.w],
+            }}),
+        );
+    }
+    b.node(node)
 }
