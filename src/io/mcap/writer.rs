@@ -222,20 +222,7 @@ impl McapWriter {
             )?;
         }
 
-        let cam = &frame.camera;
-        let info = CameraInfoMsg {
-            header: header.clone(),
-            height: cam.height,
-            width: cam.width,
-            distortion_model: "plumb_bob".into(),
-            d: vec![0.0; 5],
-            k: [cam.fx, 0.0, cam.cx, 0.0, cam.fy, cam.cy, 0.0, 0.0, 1.0],
-            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: [
-                cam.fx, 0.0, cam.cx, 0.0, 0.0, cam.fy, cam.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
-            ],
-            ..Default::default()
-        };
+        let info = camera_info_msg(&frame.camera, header.clone());
         let topic = self.topics.camera_info.clone();
         self.write(
             &topic,
@@ -273,25 +260,7 @@ impl McapWriter {
                     .to_cdr()
                     .map_err(cdr)?,
             )?;
-            let boxes = bounding_boxes(&masks.labels);
-            let detections = masks
-                .instances
-                .iter()
-                .map(|inst| Detection2D {
-                    header: header.clone(),
-                    results: vec![ObjectHypothesisWithPose {
-                        class_id: inst.category.clone(),
-                        score: inst.score as f64,
-                        ..Default::default()
-                    }],
-                    bbox: boxes.get(&inst.label).copied().unwrap_or_default(),
-                    id: inst.label.to_string(),
-                })
-                .collect();
-            let msg = Detection2DArrayMsg {
-                header: header.clone(),
-                detections,
-            };
+            let msg = detections_msg(masks, &header);
             let topic = self.topics.detections.clone();
             self.write(
                 &topic,
@@ -367,4 +336,45 @@ fn bounding_boxes(labels: &LabelImage) -> HashMap<u16, BoundingBox2D> {
             (l, bbox)
         })
         .collect()
+}
+
+/// The `CameraInfo` of a pinhole camera: no distortion, identity rectification, `P = [K | 0]`.
+fn camera_info_msg(cam: &crate::geometry::PinholeCamera, header: Header) -> CameraInfoMsg {
+    CameraInfoMsg {
+        header,
+        height: cam.height,
+        width: cam.width,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: [cam.fx, 0.0, cam.cx, 0.0, cam.fy, cam.cy, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [
+            cam.fx, 0.0, cam.cx, 0.0, 0.0, cam.fy, cam.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ],
+        ..Default::default()
+    }
+}
+
+/// The `Detection2DArray` of a frame's instances: label as `id`, category as `class_id`, and the label's
+/// bounding box.
+fn detections_msg(masks: &crate::io::InstanceMasks, header: &Header) -> Detection2DArrayMsg {
+    let boxes = bounding_boxes(&masks.labels);
+    let detections = masks
+        .instances
+        .iter()
+        .map(|inst| Detection2D {
+            header: header.clone(),
+            results: vec![ObjectHypothesisWithPose {
+                class_id: inst.category.clone(),
+                score: inst.score as f64,
+                ..Default::default()
+            }],
+            bbox: boxes.get(&inst.label).copied().unwrap_or_default(),
+            id: inst.label.to_string(),
+        })
+        .collect();
+    Detection2DArrayMsg {
+        header: header.clone(),
+        detections,
+    }
 }
