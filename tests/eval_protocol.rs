@@ -2,35 +2,21 @@
 //! multi-view protocol of method §8 and map-then-evaluate over a synthetic sequence, with the mug model.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
-use std::path::Path;
+mod common;
+
+use common::models_with;
 
 use sdfest::eval::protocol::{
     Ablation, SequenceProtocol, multiview, multiview_markdown, multiview_settings, sequences,
     sequences_markdown,
 };
 use sdfest::geometry::PinholeCamera;
-use sdfest::shape::registry::ModelRegistry;
 use sdfest::synth::ShapeFamily;
 use sdfest::synth::scene::SceneSpec;
 
-fn mug_models() -> (tempfile::TempDir, ModelRegistry) {
-    let dir = tempfile::tempdir().unwrap();
-    let from = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/mug");
-    std::fs::create_dir_all(dir.path().join("mug")).unwrap();
-    // The model files (category.toml and the weights it names), not the training folders.
-    for e in std::fs::read_dir(&from).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_file() {
-            std::fs::copy(&p, dir.path().join("mug").join(p.file_name().unwrap())).unwrap();
-        }
-    }
-    let reg = ModelRegistry::new(dir.path());
-    (dir, reg)
-}
-
 #[test]
 fn multiview_protocol_runs_and_more_views_do_not_hurt() {
-    let (_d, reg) = mug_models();
+    let (_d, reg) = models_with(&["mug"]);
     let rows = multiview("mug", 2, &[1, 3], &multiview_settings(), &reg, 0, &|| {}).unwrap();
     eprintln!("{}", multiview_markdown("mug", &rows));
     assert_eq!(rows.len(), 2);
@@ -61,7 +47,7 @@ fn multiview_protocol_runs_and_more_views_do_not_hurt() {
 
 #[test]
 fn sequence_protocol_maps_and_scores_a_scene() {
-    let (_d, reg) = mug_models();
+    let (_d, reg) = models_with(&["mug"]);
     let protocol = SequenceProtocol {
         seeds: vec![3],
         scene: SceneSpec {

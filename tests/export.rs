@@ -2,28 +2,20 @@
 //! expected nodes, collision pieces and extras, simulator sidecars with positive masses, and overlays.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
-use std::path::Path;
+mod common;
+
+use common::models_with;
 
 use sdfest::geometry::PinholeCamera;
 use sdfest::io::{ReadOptions, Sequence};
 use sdfest::map::{MapSettings, NoProgress, map_sequence};
-use sdfest::shape::registry::ModelRegistry;
 use sdfest::synth::ShapeFamily;
 use sdfest::synth::scene::{Scene, SceneSpec};
 
 #[test]
 fn exports_a_scene_for_viewers_and_simulators() {
     let tmp = tempfile::tempdir().unwrap();
-    let models = tmp.path().join("models");
-    let from = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/mug");
-    std::fs::create_dir_all(models.join("mug")).unwrap();
-    // The model files (category.toml and the weights it names), not the training folders.
-    for e in std::fs::read_dir(&from).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_file() {
-            std::fs::copy(&p, models.join("mug").join(p.file_name().unwrap())).unwrap();
-        }
-    }
+    let (_models, registry) = models_with(&["mug"]);
     let spec = SceneSpec {
         categories: vec![ShapeFamily::Mug],
         objects: 2,
@@ -38,13 +30,7 @@ fn exports_a_scene_for_viewers_and_simulators() {
         .write(Some(&folder), None, &|_, _| {})
         .unwrap();
     let seq = Sequence::open(&folder, &ReadOptions::default()).unwrap();
-    let result = map_sequence(
-        &seq,
-        &ModelRegistry::new(&models),
-        &MapSettings::default(),
-        &NoProgress,
-    )
-    .unwrap();
+    let result = map_sequence(&seq, &registry, &MapSettings::default(), &NoProgress).unwrap();
     let out = tmp.path().join("out");
     std::fs::create_dir_all(&out).unwrap();
     let (scene, report) = sdfest::export::write_map(&out, &result, Some(&seq), "test").unwrap();

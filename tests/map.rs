@@ -2,6 +2,10 @@
 //! without them) against their ground truth, the shipped sample, and bad input.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
 
+mod common;
+
+use common::models_with;
+
 use std::path::{Path, PathBuf};
 
 use sdfest::eval::scene::evaluate_scene;
@@ -19,24 +23,6 @@ const MAX_ORIENTATION_DEG: f64 = 10.0;
 
 fn models() -> ModelRegistry {
     ModelRegistry::new(Path::new(env!("CARGO_MANIFEST_DIR")).join("models"))
-}
-
-/// A registry with only the given categories (the others may still be training in `models/`).
-fn models_with(categories: &[&str]) -> (tempfile::TempDir, ModelRegistry) {
-    let dir = tempfile::tempdir().unwrap();
-    for c in categories {
-        let from = Path::new(env!("CARGO_MANIFEST_DIR")).join("models").join(c);
-        std::fs::create_dir_all(dir.path().join(c)).unwrap();
-        // The model files (category.toml, weights), not the training folders.
-        for e in std::fs::read_dir(&from).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_file() {
-                std::fs::copy(&p, dir.path().join(c).join(p.file_name().unwrap())).unwrap();
-            }
-        }
-    }
-    let reg = ModelRegistry::new(dir.path());
-    (dir, reg)
 }
 
 fn mug_scene(dir: &Path, seed: u64) -> PathBuf {

@@ -76,3 +76,25 @@ pub fn tangents(q: &nalgebra::UnitQuaternion<f64>) -> [nalgebra::Vector4<f64>; 3
     let e = |x, y, z| (q.into_inner() * nalgebra::Quaternion::new(0.0, x, y, z)).coords;
     [e(1.0, 0.0, 0.0), e(0.0, 1.0, 0.0), e(0.0, 0.0, 1.0)]
 }
+
+/// A registry with only the given categories (the others may still be training in `models/`).
+pub fn models_with(
+    categories: &[&str],
+) -> (tempfile::TempDir, sdfest::shape::registry::ModelRegistry) {
+    let dir = tempfile::tempdir().unwrap();
+    for c in categories {
+        let from = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("models")
+            .join(c);
+        std::fs::create_dir_all(dir.path().join(c)).unwrap();
+        // The model files (category.toml, weights), not the training folders.
+        for e in std::fs::read_dir(&from).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_file() {
+                std::fs::copy(&p, dir.path().join(c).join(p.file_name().unwrap())).unwrap();
+            }
+        }
+    }
+    let reg = sdfest::shape::registry::ModelRegistry::new(dir.path());
+    (dir, reg)
+}
