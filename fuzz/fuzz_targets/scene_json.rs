@@ -10,6 +10,6 @@ fuzz_target!(|data: &[u8]| {
     let path = dir.path().join("scene.json");
     if std::fs::write(&path, data).is_ok() {
         let _ = sdfest::export::SceneFile::read(&path);
-        let _ = sdfest::synth::groundtruth::GroundTruth::read(&path);
+        let _ = sdfest::records::GroundTruth::read(&path);
     }
 });
