@@ -321,7 +321,7 @@ fn eval_rejects_absurd_scales_and_latents_of_the_wrong_size() {
         views_used: vec![0],
         residuals: Vec::new(),
         final_loss: 0.0,
-        contact_shift_m: 0.0,
+        support_gap_m: None,
         init: InitRecord {
             method: "grid".into(),
             seed_frame: 0,

@@ -489,7 +489,7 @@ fn scene_and_groundtruth_files() {
                 views_used: vec![0, 5, 10],
                 residuals: Vec::new(),
                 final_loss: 0.01,
-                contact_shift_m: 0.0,
+                support_gap_m: None,
                 init: sdfest::records::scene::InitRecord {
                     method: "grid".into(),
                     seed_frame: 0,

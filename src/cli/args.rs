@@ -446,15 +446,24 @@ pub struct MapArgs {
     #[arg(long, value_enum, default_value_t = InitializerArg::Auto)]
     pub initializer: InitializerArg,
     /// Orientation prior for every object: it stands upright on the support plane (by default only
-    /// objects found by the embedded detector get it).
+    /// objects resting on the support get it: those found by the embedded detector, and recorded tracks
+    /// whose lowest points come within 3 cm of the plane).
     #[arg(long, conflicts_with = "no_upright")]
     pub upright: bool,
-    /// No upright prior, not even for objects found by the embedded detector.
+    /// No upright prior, not even for objects resting on the support (scenes where objects may lie on
+    /// their side); symmetric objects are then also tried upside down.
     #[arg(long)]
     pub no_upright: bool,
     /// Iterations of the joint optimization (method §5.2 default 50).
     #[arg(long, default_value_t = sdfest::fit::optimize::FitSettings::default().iterations)]
     pub iterations: usize,
+    /// Weight of the free-space term (rendered surface where the camera saw through); 0 turns it off.
+    #[arg(long, default_value_t = sdfest::fit::optimize::FitSettings::default().free_space_weight)]
+    pub free_space_weight: f64,
+    /// Weight of the support terms (resting objects may not cross the support plane and should touch
+    /// it; the contact term gets a third of it); 0 turns them off.
+    #[arg(long, default_value_t = sdfest::fit::optimize::FitSettings::default().support_weight)]
+    pub support_weight: f64,
     /// Orientation hypotheses refined by a short fit per object (1 = the seed view's best cell only).
     #[arg(long, default_value_t = sdfest::map::MapSettings::default().hypotheses)]
     pub hypotheses: usize,

@@ -84,7 +84,7 @@ pub fn run_map(args: MapArgs) -> Result<()> {
         } else if args.no_upright {
             sdfest::map::UprightPrior::Off
         } else {
-            sdfest::map::UprightPrior::Detected
+            sdfest::map::UprightPrior::Resting
         },
         category: args.category,
         hypotheses: args.hypotheses,
@@ -92,6 +92,9 @@ pub fn run_map(args: MapArgs) -> Result<()> {
         fit: sdfest::fit::optimize::FitSettings {
             iterations: args.iterations,
             shape_optimization: !args.no_shape_optimization,
+            free_space_weight: args.free_space_weight,
+            support_weight: args.support_weight,
+            contact_weight: args.support_weight * sdfest::fit::optimize::CONTACT_SHARE_OF_SUPPORT,
             ..defaults.fit
         },
         ..defaults

@@ -137,11 +137,8 @@ pub fn write_map(
     for o in &result.objects {
         let name = object_name(&o.category, o.track_id);
         let pose = o.fit.state.world_from_object.isometry;
-        // Simulator files get the object resting on the support plane.
-        let mut sim_pose = pose;
-        if let Some(p) = &result.support {
-            sim_pose.translation.vector += p.normal * o.contact_shift_m;
-        }
+        // The fit put resting objects on the support: the simulator gets the fitted pose.
+        let sim_pose = pose;
         let Some(shape) = physics::collision_shape(&o.fit.mesh) else {
             skipped.push(crate::records::scene::SkippedTrack {
                 track_id: o.track_id,
@@ -362,7 +359,7 @@ fn glb_object(
             "residuals": o.fit.residuals,
             "collision": shape.method,
             "mass_kg": mass.mass_kg,
-            "contact_shift_m": o.contact_shift_m,
+            "support_gap_m": o.support_gap_m,
         }),
     }
 }

@@ -64,7 +64,7 @@ fn scene_object(o: &crate::map::MappedObject) -> SceneObject {
             .collect(),
         residuals: o.fit.residuals.clone(),
         final_loss: o.fit.final_loss,
-        contact_shift_m: o.contact_shift_m,
+        support_gap_m: o.support_gap_m,
         init: o.fit.init.clone(),
         timings: o.fit.timings,
     }

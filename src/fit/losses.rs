@@ -1,5 +1,5 @@
-//! The fitting losses of method §5.2 (depth) and §5.3 (SDF at observed points) with their gradients, and the
-//! per-view inlier fraction.
+//! The fitting losses of method §5.2 (depth) and §5.3 (SDF at observed points) with their gradients, the
+//! free-space and support terms we add to them, and the per-view inlier fraction.
 
 use nalgebra::Point3;
 use rayon::prelude::*;
@@ -129,6 +129,62 @@ pub fn depth_loss(rendering: &Rendering, observed: &DepthImage) -> Result<DepthL
     })
 }
 
+/// Observed depth farther than the rendered surface by more than this marks that surface as lying in
+/// observed free space (Kinect-like noise, quantization and mixed edge pixels stay below it), metres.
+pub const FREE_SPACE_MARGIN_M: f64 = 0.006;
+
+/// The free-space term of one view (our addition to method §5.2): the camera saw *through* the place where
+/// the object is rendered, so that surface is not there.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FreeSpaceLoss {
+    /// Sum over violating hits of `D − margin − D̂` divided by the normalizer, metres.
+    pub loss: f64,
+    /// Hits whose observed depth lies more than the margin behind the rendered depth.
+    pub violations: usize,
+    /// `dL/dD̂` per hit in [`Rendering::hits`] order: `−1/normalizer` on violating hits, 0 elsewhere.
+    pub grad_depth: Vec<f64>,
+}
+
+/// The free-space hinge of one view: for every rendered hit whose pixel has a valid depth in `free_space`
+/// (the frame's observed depth outside the object's own pixels, metres, 0 = unknown) farther than the
+/// rendered depth plus `margin`, the loss grows by the excess, pushing the surface back along the ray until
+/// the ray misses. An unknown depth says nothing; an observed surface in front of the render (an occluder)
+/// is not free space. Dividing by `normalizer` (the view's observed object pixels) makes one free-space
+/// pixel weigh as much as one observed pixel of the depth loss.
+pub fn free_space_loss(
+    rendering: &Rendering,
+    free_space: &DepthImage,
+    normalizer: usize,
+    margin: f64,
+) -> Result<FreeSpaceLoss, LossError> {
+    check_size(rendering, free_space)?;
+    let hits = rendering.hits();
+    let mut grad_depth = vec![0.0; hits.len()];
+    let inv = 1.0 / normalizer.max(1) as f64;
+    let mut sum = 0.0;
+    let mut violations = 0usize;
+    for (hit, g) in hits.iter().zip(grad_depth.iter_mut()) {
+        let d = free_space
+            .data
+            .get(hit.pixel as usize)
+            .copied()
+            .unwrap_or(0.0);
+        if hit.depth > 0.0 && valid_depth(d) {
+            let excess = d as f64 - margin - hit.depth;
+            if excess > 0.0 {
+                sum += excess;
+                violations += 1;
+                *g = -inv;
+            }
+        }
+    }
+    Ok(FreeSpaceLoss {
+        loss: sum * inv,
+        violations,
+        grad_depth,
+    })
+}
+
 /// Inlier statistics of one view (method §5.2 step 4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct InlierCount {
@@ -219,8 +275,6 @@ pub fn accumulate_sdf_loss(
             point: [p.x, p.y, p.z],
         });
     }
-    let q = camera_from_object.isometry.rotation;
-    let r = rotation_matrix(&q);
     if points_camera.is_empty() {
         return Ok(SdfLoss {
             loss: 0.0,
@@ -229,13 +283,61 @@ pub fn accumulate_sdf_loss(
             pose: PoseGradient::default(),
         });
     }
-    let grid = GridView::new(sdf);
-    let rt = r.transpose();
-    let p = camera_from_object.isometry.translation.vector;
-    let scale = camera_from_object.scale;
-    let inv_step = grid.inv_step;
     // dL/d(metric value) = sign(value) · weight / N.
     let coef = weight / points_camera.len() as f64;
+    let samples = accumulate_sdf_samples(
+        sdf,
+        points_camera,
+        camera_from_object,
+        |metric| {
+            let sign = if metric > 0.0 {
+                1.0
+            } else if metric < 0.0 {
+                -1.0
+            } else {
+                0.0
+            };
+            (metric.abs(), sign * coef)
+        },
+        grad_sdf,
+    );
+    let (sum, inside, pose) = (samples.sum, samples.inside, samples.pose);
+    Ok(SdfLoss {
+        loss: sum / points_camera.len() as f64,
+        points: points_camera.len(),
+        inside,
+        pose,
+    })
+}
+
+/// What [`accumulate_sdf_samples`] sums.
+pub(crate) struct SdfSamples {
+    /// Sum of the per-sample loss values.
+    pub sum: f64,
+    /// Samples inside the grid.
+    pub inside: usize,
+    /// Pose gradient of the summed loss derivatives, in the frame of the points.
+    pub pose: PoseGradient,
+}
+
+/// Samples the metric SDF `s · SDF(o)` at points given in a target frame (`o = Rᵀ(x − p)/s` through
+/// `target_from_object`), and for each sample inside the grid calls `per_sample(metric)`, which returns the
+/// sample's loss value and `dL/d(metric)`; the derivatives are scattered into `grad_sdf` and chained to the
+/// pose. Points outside the grid contribute nothing. Inputs must be validated by the caller.
+pub(crate) fn accumulate_sdf_samples(
+    sdf: &SdfGrid,
+    points: &[Point3<f64>],
+    target_from_object: &Similarity,
+    per_sample: impl Fn(f64) -> (f64, f64) + Sync,
+    grad_sdf: &mut [f32],
+) -> SdfSamples {
+    let q = target_from_object.isometry.rotation;
+    let r = rotation_matrix(&q);
+    let grid = GridView::new(sdf);
+    let rt = r.transpose();
+    let p = target_from_object.isometry.translation.vector;
+    let scale = target_from_object.scale;
+    let inv_step = grid.inv_step;
 
     struct Part {
         acc: PoseAccumulator,
@@ -244,7 +346,8 @@ pub fn accumulate_sdf_loss(
         /// Corner-000 index and the 8 weighted contributions to the SDF gradient, per point with a gradient.
         scatter: Vec<(u32, [f32; 8])>,
     }
-    let parts: Vec<Part> = points_camera
+    let per_sample = &per_sample;
+    let parts: Vec<Part> = points
         .par_chunks(POINTS_PER_TASK)
         .map(|points| {
             let mut part = Part {
@@ -261,22 +364,15 @@ pub fn accumulate_sdf_loss(
                     continue;
                 };
                 let (value, grad_c) = grid.value_and_gradient(&cell);
-                let metric = value * scale;
-                part.sum += metric.abs();
+                let (loss, g) = per_sample(value * scale);
+                part.sum += loss;
                 part.inside += 1;
-                let g = if metric > 0.0 {
-                    coef
-                } else if metric < 0.0 {
-                    -coef
-                } else {
-                    0.0
-                };
-                let grad_n = [
-                    grad_c[0] * inv_step,
-                    grad_c[1] * inv_step,
-                    grad_c[2] * inv_step,
-                ];
                 if g != 0.0 {
+                    let grad_n = [
+                        grad_c[0] * inv_step,
+                        grad_c[1] * inv_step,
+                        grad_c[2] * inv_step,
+                    ];
                     part.acc.add(g, value, grad_n, n, [v.x, v.y, v.z]);
                     let coef = g * scale;
                     part.scatter.push((
@@ -306,10 +402,9 @@ pub fn accumulate_sdf_loss(
             }
         }
     }
-    Ok(SdfLoss {
-        loss: sum / points_camera.len() as f64,
-        points: points_camera.len(),
+    SdfSamples {
+        sum,
         inside,
         pose: acc.finish(&q, &r),
-    })
+    }
 }

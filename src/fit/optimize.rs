@@ -6,6 +6,8 @@
 
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3, Vector4};
 
+use super::losses::{FREE_SPACE_MARGIN_M, free_space_loss};
+use super::support::{SupportLoss, support_loss};
 use super::{
     accumulate_sdf_loss, camera_from_object, depth_loss, inlier_count, pose_gradient_to_world,
 };
@@ -13,6 +15,7 @@ use crate::geometry::{PinholeCamera, Similarity};
 use crate::io::DepthImage;
 use crate::optim::Adam;
 use crate::render::{PoseGradient, RenderOptions, render_depth};
+use crate::segment::Plane;
 use crate::shape::FastDecoder;
 
 use crate::shape::LATENT_SIZE;
@@ -29,6 +32,9 @@ pub struct FitView {
     pub depth: DepthImage,
     /// Observed points, camera frame (OpenCV optical), metres.
     pub points: Vec<Point3<f64>>,
+    /// The frame's observed depth outside the object's own pixels (metres, 0 = unknown): where it lies
+    /// behind the rendered surface the camera saw through that surface. `None`: no free-space term.
+    pub free_space: Option<DepthImage>,
 }
 
 impl FitView {
@@ -44,9 +50,24 @@ impl FitView {
             camera_from_world: world_from_camera.inverse(),
             depth,
             points,
+            free_space: None,
         }
     }
+
+    /// The same view with the free-space term: `free_space` is the frame's depth outside the object's
+    /// pixels (same size as the view's depth, metres, 0 = unknown).
+    pub fn with_free_space(mut self, free_space: DepthImage) -> Self {
+        self.free_space = Some(free_space);
+        self
+    }
 }
+
+/// Default weight of the support penetration hinge: that of the SDF loss, since both measure metres of
+/// surface where it should not be.
+pub const DEFAULT_SUPPORT_WEIGHT: f64 = 3.0;
+/// The contact term's weight as a share of the support weight: a gentle pull onto the plane, which the
+/// observed points can overrule (a fit must not drag an object down to a table it does not touch).
+pub const CONTACT_SHARE_OF_SUPPORT: f64 = 1.0 / 3.0;
 
 /// Settings of the optimization (method §5.2 defaults).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -65,6 +86,14 @@ pub struct FitSettings {
     pub depth_weight: f64,
     /// Weight of the SDF loss.
     pub sdf_weight: f64,
+    /// Weight of the free-space term (views with a free-space depth only; 0 turns it off).
+    pub free_space_weight: f64,
+    /// How far behind the rendered surface the observed depth must lie to count as free space, metres.
+    pub free_space_margin: f64,
+    /// Weight of the support penetration hinge (objects fitted on a support plane only; 0 turns it off).
+    pub support_weight: f64,
+    /// Weight of the support contact term (the lowest point pulled onto the plane; 0 turns it off).
+    pub contact_weight: f64,
     /// Relative hit threshold of the renderer.
     pub threshold: f64,
     /// Whether the latent is optimized (else it stays at its initial value).
@@ -83,6 +112,10 @@ impl Default for FitSettings {
             lr_latent: 1e-2,
             depth_weight: 1.0,
             sdf_weight: 3.0,
+            free_space_weight: 1.0,
+            free_space_margin: FREE_SPACE_MARGIN_M,
+            support_weight: DEFAULT_SUPPORT_WEIGHT,
+            contact_weight: DEFAULT_SUPPORT_WEIGHT * CONTACT_SHARE_OF_SUPPORT,
             threshold: 0.005,
             shape_optimization: true,
             render: RenderOptions::default(),
@@ -110,6 +143,9 @@ pub struct ViewResidual {
     pub sdf_loss: f64,
     /// Fraction of observed pixels with |D − D̂|/D < 0.03 (`None` without observed pixels).
     pub inlier_fraction: Option<f64>,
+    /// Rendered pixels lying in observed free space (beyond the margin) per observed object pixel; 0
+    /// without a free-space depth.
+    pub free_space_fraction: f64,
 }
 
 /// What the optimization returns.
@@ -181,6 +217,7 @@ struct Evaluation {
 fn evaluate(
     sdf: &crate::shape::SdfGrid,
     views: &[FitView],
+    support: Option<&Plane>,
     world_from_object: &Similarity,
     settings: &FitSettings,
     iteration: usize,
@@ -188,17 +225,46 @@ fn evaluate(
     let mut grad_sdf = vec![0.0f32; sdf.values().len()];
     let mut pose = PoseGradient::default();
     let mut loss = 0.0;
+    if let Some(plane) = support {
+        let sl = support_loss(
+            sdf,
+            world_from_object,
+            plane,
+            settings.support_weight,
+            settings.contact_weight,
+            &mut grad_sdf,
+        );
+        loss += support_value(&sl, settings);
+        pose.add_scaled(&sl.pose, 1.0);
+    }
     for view in views {
         let cfo = camera_from_object(&view.camera_from_world, world_from_object);
         let rendering = render_depth(sdf, &view.camera, &cfo, settings.threshold)
             .map_err(|cause| FitError::Render { iteration, cause })?;
         let dl = depth_loss(&rendering, &view.depth)
             .map_err(|cause| FitError::Loss { iteration, cause })?;
-        let weighted: Vec<f64> = dl
+        let mut weighted: Vec<f64> = dl
             .grad_depth
             .iter()
             .map(|g| g * settings.depth_weight)
             .collect();
+        if let Some(free) = view
+            .free_space
+            .as_ref()
+            .filter(|_| settings.free_space_weight > 0.0)
+        {
+            let fl = free_space_loss(
+                &rendering,
+                free,
+                view.points.len(),
+                settings.free_space_margin,
+            )
+            .map_err(|cause| FitError::Loss { iteration, cause })?;
+            loss += settings.free_space_weight * fl.loss;
+            for (w, g) in weighted.iter_mut().zip(&fl.grad_depth) {
+                *w += settings.free_space_weight * g;
+            }
+        }
         let gp = rendering
             .accumulate_backward(
                 sdf,
@@ -225,12 +291,20 @@ fn evaluate(
     })
 }
 
-/// Residuals of every view for a decoded shape and pose.
+/// The weighted value of the support terms.
+fn support_value(loss: &SupportLoss, settings: &FitSettings) -> f64 {
+    settings.support_weight * loss.penetration_m
+        + settings.contact_weight * loss.gap_m.map_or(0.0, f64::abs)
+}
+
+/// Residuals of every view for a decoded shape and pose (`free_space_margin`: see
+/// [`FitSettings::free_space_margin`]).
 pub fn residuals(
     sdf: &crate::shape::SdfGrid,
     views: &[FitView],
     world_from_object: &Similarity,
     threshold: f64,
+    free_space_margin: f64,
 ) -> Result<Vec<ViewResidual>, FitError> {
     views
         .iter()
@@ -257,11 +331,24 @@ pub fn residuals(
                 iteration: 0,
                 cause,
             })?;
+            let free_space_fraction = match &view.free_space {
+                Some(free) => {
+                    let fl = free_space_loss(&rendering, free, 1, free_space_margin).map_err(
+                        |cause| FitError::Loss {
+                            iteration: 0,
+                            cause,
+                        },
+                    )?;
+                    fl.violations as f64 / view.points.len().max(1) as f64
+                }
+                None => 0.0,
+            };
             Ok(ViewResidual {
                 depth_loss: dl.loss,
                 overlap: dl.overlap,
                 sdf_loss: sl.loss,
                 inlier_fraction: inl.fraction(),
+                free_space_fraction,
             })
         })
         .collect()
@@ -272,6 +359,7 @@ pub fn residuals(
 pub struct Optimizer<'a> {
     decoder: &'a FastDecoder,
     views: &'a [FitView],
+    support: Option<Plane>,
     settings: FitSettings,
     position: Vector3<f64>,
     orientation: Vector4<f64>,
@@ -308,6 +396,7 @@ impl<'a> Optimizer<'a> {
         Ok(Self {
             decoder,
             views,
+            support: None,
             settings: *settings,
             position: initial.world_from_object.isometry.translation.vector,
             orientation: initial
@@ -327,6 +416,13 @@ impl<'a> Optimizer<'a> {
             fixed_shape,
             iteration: 0,
         })
+    }
+
+    /// The same optimizer with the support terms: the object rests on `plane` (world frame, unit normal
+    /// pointing up), may not cross it and should touch it.
+    pub fn with_support(mut self, plane: Plane) -> Self {
+        self.support = Some(plane);
+        self
     }
 
     /// The current variables.
@@ -356,6 +452,7 @@ impl<'a> Optimizer<'a> {
         let eval = evaluate(
             &sdf,
             self.views,
+            self.support.as_ref(),
             &world_from_object,
             &self.settings,
             iteration,
@@ -423,7 +520,21 @@ pub fn fit_object(
     initial: &FitState,
     settings: &FitSettings,
 ) -> Result<FitResult, FitError> {
+    fit_object_on(decoder, views, None, initial, settings)
+}
+
+/// [`fit_object`] for an object resting on `support` (world frame, normal up), with the support terms.
+pub fn fit_object_on(
+    decoder: &FastDecoder,
+    views: &[FitView],
+    support: Option<&Plane>,
+    initial: &FitState,
+    settings: &FitSettings,
+) -> Result<FitResult, FitError> {
     let mut optimizer = Optimizer::new(decoder, views, initial, settings)?;
+    if let Some(plane) = support {
+        optimizer = optimizer.with_support(*plane);
+    }
     let losses = (0..settings.iterations)
         .map(|_| optimizer.step())
         .collect::<Result<Vec<f64>, _>>()?;
@@ -434,7 +545,13 @@ pub fn fit_object(
             iteration: settings.iterations,
             cause,
         })?;
-    let residuals = residuals(&sdf, views, &state.world_from_object, settings.threshold)?;
+    let residuals = residuals(
+        &sdf,
+        views,
+        &state.world_from_object,
+        settings.threshold,
+        settings.free_space_margin,
+    )?;
     Ok(FitResult {
         state,
         losses,

@@ -58,17 +58,26 @@ pub enum Initializer {
     GridSearch,
 }
 
-/// When the orientation prior "the object stands upright on the support plane" is applied.
+/// When the orientation prior "the object stands upright on the support plane, its +y along the plane's
+/// normal" is applied. With the prior, rotationally symmetric objects are no longer also tried upside down.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum UprightPrior {
-    /// Never.
+    /// Never (`--no-upright`: scenes where objects may lie on their side).
     Off,
-    /// For objects found by the embedded detector, which by construction stand on the support plane
-    /// (the default).
-    Detected,
-    /// For every object (`--upright`); for recordings with masks the plane is fitted to a few frames.
+    /// For objects resting on the support plane (the default): every object found by the embedded
+    /// detector, and a recorded track whose lowest observed points come within [`RESTING_MAX_GAP_M`] of
+    /// the plane.
+    Resting,
+    /// For every object (`--upright`), resting or not.
     Always,
 }
+
+/// A track rests on the support plane when the lowest of its observed points (2nd percentile of their
+/// height) lies at most this above the plane, metres: points within [`SUPPORT_CLEARANCE_M`] of it are
+/// dropped as mask bleed, and an elevated camera sees a resting object's near side down to the table.
+pub const RESTING_MAX_GAP_M: f64 = 0.03;
+/// Percentile of the observed point heights taken as the track's lowest point (robust to stray points).
+const RESTING_PERCENTILE: f64 = 0.02;
 
 /// Settings of the pipeline.
 #[derive(Debug, Clone, PartialEq)]
@@ -121,7 +130,7 @@ impl Default for MapSettings {
             init_view: InitView::Best,
             initializer: Initializer::Auto,
             mean_shape: false,
-            upright: UprightPrior::Detected,
+            upright: UprightPrior::Resting,
             category: None,
             seed_cells: 6,
             hypotheses: 2,
@@ -269,9 +278,9 @@ pub struct MappedObject {
     pub category_residuals: Vec<(String, f64)>,
     /// Density of the category for the exported mass, kg/m³.
     pub density_kg_m3: f64,
-    /// Shift along the support normal that puts the object on the plane in the simulator files (0 if it
-    /// does not rest on it), metres; not applied to the fitted pose.
-    pub contact_shift_m: f64,
+    /// Distance from the fitted mesh's lowest point to the support plane (negative: below it), metres, for
+    /// objects fitted as resting on it; `None` otherwise.
+    pub support_gap_m: Option<f64>,
     /// Per view fitted: frame and the row-major pixel indices of the object's cleaned mask.
     pub observed: Vec<(usize, Vec<u32>)>,
 }
@@ -439,7 +448,7 @@ fn map_with_models(
     warnings.extend(model_warnings.iter().cloned());
 
     let t_fit = Instant::now();
-    let (mut objects, skipped) = fit_tracks(
+    let (objects, skipped) = fit_tracks(
         sequence,
         &tracks,
         &kept,
@@ -449,15 +458,6 @@ fn map_with_models(
         progress,
     )?;
     let fit_total = t_fit.elapsed().as_secs_f64();
-    // Objects resting on the support plane should touch it in a simulator: the fit cannot see their
-    // bottom, which often ends up a few millimetres inside the table. The shift is recorded for the
-    // simulator files; the fitted pose stays the estimate (moving it cost 2–3 mm of position accuracy on
-    // synthetic mugs).
-    if let Some(plane) = &support {
-        for o in &mut objects {
-            settle_on_support(o, plane);
-        }
-    }
     // Split the fit stage's wall time by the objects' own init/fit shares.
     let (init_sum, fit_sum) = objects.iter().fold((0.0, 0.0), |a, o| {
         (a.0 + o.fit.timings.init_s, a.1 + o.fit.timings.fit_s)
@@ -768,28 +768,36 @@ fn plausible(fit: &ObjectFit, config: &crate::shape::registry::CategoryConfig) -
         && fit.normalized_residual <= MAX_DETECTOR_RESIDUAL
 }
 
-/// Objects whose lowest surface point lies up to this above the support plane are moved onto it, metres…
-pub const CONTACT_RANGE_M: f64 = 0.02;
-/// …or up to this below it (the unseen underside of a fit extends into the table: 28 mm for the sample's
-/// can), provided the object's centre is above the plane, metres.
-pub const CONTACT_DEPTH_M: f64 = 0.05;
+/// Whether the views' observed points (world frame) come down to the support plane: the 2nd percentile
+/// of their heights above it lies within [`RESTING_MAX_GAP_M`] (and not below the plane's noise band).
+fn rests_on(views: &[ObservedView], plane: &crate::segment::Plane) -> bool {
+    let mut heights: Vec<f64> = views
+        .iter()
+        .flat_map(|v| {
+            v.fit
+                .points
+                .iter()
+                .map(|p| plane.distance(&(v.world_from_camera * p)))
+        })
+        .collect();
+    if heights.is_empty() {
+        return false;
+    }
+    let k = ((heights.len() - 1) as f64 * RESTING_PERCENTILE).round() as usize;
+    let lowest = *heights.select_nth_unstable_by(k, f64::total_cmp).1;
+    (-SUPPORT_BAND_BELOW_M..=RESTING_MAX_GAP_M).contains(&lowest)
+}
 
-fn settle_on_support(o: &mut MappedObject, plane: &crate::segment::Plane) {
-    let pose = o.fit.state.world_from_object.isometry;
-    let lowest = o
-        .fit
+/// Height of the mesh's lowest vertex above the plane, metres (negative: below it).
+fn support_gap(fit: &ObjectFit, plane: &crate::segment::Plane) -> Option<f64> {
+    let pose = fit.state.world_from_object.isometry;
+    let lowest = fit
         .mesh
         .vertices
         .iter()
         .map(|p| plane.distance(&(pose * p)))
         .fold(f64::INFINITY, f64::min);
-    let centre_height = plane.distance(&nalgebra::Point3::from(pose.translation.vector));
-    if lowest.is_finite()
-        && centre_height > 0.0
-        && (-CONTACT_DEPTH_M..=CONTACT_RANGE_M).contains(&lowest)
-    {
-        o.contact_shift_m = -lowest;
-    }
+    lowest.is_finite().then_some(lowest)
 }
 
 fn plane_to_world(
@@ -908,10 +916,12 @@ fn fit_one(
         },
         (None, None) => models.values().collect(),
     };
-    // Detector clusters stand on the support plane by construction; tracks from masks only on request.
+    // Detector clusters stand on the support plane by construction; recorded tracks when their points
+    // come down to it.
+    let resting = support.filter(|plane| track.category.is_none() || rests_on(&views, plane));
     let up = match settings.upright {
         UprightPrior::Always => up,
-        UprightPrior::Detected if track.category.is_none() => up,
+        UprightPrior::Resting if resting.is_some() => up,
         _ => None,
     };
     let mut best: Option<(String, f64, ObjectFit)> = None;
@@ -919,7 +929,7 @@ fn fit_one(
     let mut reasons = Vec::new();
     let chosen_by_fit = candidates.len() > 1 || track.category.is_none();
     for model in candidates {
-        match fit_track(model, &views, up, grid, settings) {
+        match fit_track(model, &views, up, resting, grid, settings) {
             // A detector cluster is only an object of a category that explains it at a plausible size.
             Ok(fit) if chosen_by_fit && !plausible(&fit, &model.config) => {
                 reasons.push(format!(
@@ -946,13 +956,14 @@ fn fit_one(
     let Some((category, density_kg_m3, fit)) = best else {
         return Err(skip(reasons.join("; ")));
     };
+    let support_gap_m = resting.and_then(|plane| support_gap(&fit, plane));
     Ok(MappedObject {
         track_id: track.id,
         category,
         fit,
         category_residuals: if tried.len() > 1 { tried } else { Vec::new() },
         density_kg_m3,
-        contact_shift_m: 0.0,
+        support_gap_m,
         observed: views
             .iter()
             .map(|v| {
@@ -1001,13 +1012,17 @@ fn observed_views(
             continue;
         }
         let mut masked = DepthImage::zeros(depth.width, depth.height);
+        // Free space: everything the frame observed except the object's own pixels (its mask pixels
+        // dropped above are background or table seen past the object's edge).
+        let mut free_space = depth.clone();
         for (i, d) in pixels {
             masked.data[i as usize] = d as f32;
+            free_space.data[i as usize] = 0.0;
         }
         views.push(ObservedView {
             frame: *frame,
             world_from_camera: k.world_from_camera,
-            fit: FitView::new(*camera, &k.world_from_camera, masked),
+            fit: FitView::new(*camera, &k.world_from_camera, masked).with_free_space(free_space),
         });
     }
     views

@@ -8,7 +8,7 @@ use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
 use super::models::CategoryModel;
 use super::{InitView, Initializer, MapSettings};
-use crate::fit::optimize::{FitSettings, FitState, FitView, fit_object, residuals};
+use crate::fit::optimize::{FitSettings, FitState, FitView, fit_object_on, residuals};
 use crate::geometry::opengl::flip_vector;
 use crate::geometry::so3_grid::upright_prior;
 use crate::geometry::{Similarity, So3Grid};
@@ -16,6 +16,7 @@ use crate::init::grid_search::{ViewEstimate, initialize_view};
 use crate::init::network_init::network_view_estimate;
 use crate::mesh::TriangleMesh;
 use crate::records::scene::{InitRecord, ObjectTimings, ViewResidualRecord};
+use crate::segment::Plane;
 use crate::shape::{LATENT_SIZE, SdfGrid};
 use crate::synth::mesh_sdf::NORMALIZED_EXTENT;
 
@@ -200,11 +201,14 @@ type IndexedEstimate = (usize, ViewEstimate);
 
 /// Fits one track's views with one category model: per-view initialization, the seed view, orientation
 /// hypotheses (each refined by a short fit), the joint fit over all views, outlier views dropped and the
-/// rest refined, then the mesh and the residuals. An error is the reason for leaving the track out.
+/// rest refined, then the mesh and the residuals. `up` (world frame) applies the upright prior; `support`
+/// (world frame, normal up) is the plane the object rests on, which it may not cross and should touch.
+/// An error is the reason for leaving the track out.
 pub fn fit_track(
     model: &CategoryModel,
     views: &[ObservedView],
     up: Option<Vector3<f64>>,
+    support: Option<&Plane>,
     grid: &So3Grid,
     settings: &MapSettings,
 ) -> Result<ObjectFit, TrackFitError> {
@@ -242,19 +246,27 @@ pub fn fit_track(
         seed,
         network.map(|_| &seed_latent),
         &world_points,
+        up.is_some(),
     )?;
     let fit_views: Vec<FitView> = views.iter().map(|v| v.fit.clone()).collect();
     let n_hypotheses = hypotheses.len();
     let init_s = started.elapsed().as_secs_f64();
     let fit_started = Instant::now();
-    let start = best_hypothesis(model, &fit_views, &hypotheses, seed_latent, settings)?;
+    let start = best_hypothesis(
+        model,
+        &fit_views,
+        support,
+        &hypotheses,
+        seed_latent,
+        settings,
+    )?;
     let JointFit {
         state,
         sdf,
         losses,
         kept,
         residuals: all,
-    } = joint_fit(model, &fit_views, &start, settings)?;
+    } = joint_fit(model, &fit_views, support, &start, settings)?;
     let records: Vec<ViewResidualRecord> = all
         .iter()
         .zip(views)
@@ -264,6 +276,7 @@ pub fn fit_track(
             depth_loss_m: r.depth_loss,
             sdf_loss_m: r.sdf_loss,
             inlier_fraction: r.inlier_fraction,
+            free_space_fraction: r.free_space_fraction,
             dropped: !k,
         })
         .collect();
@@ -289,7 +302,10 @@ pub fn fit_track(
     if mesh.triangles.is_empty() {
         return Err(TrackFitError::EmptyMesh);
     }
-    let normalized = normalized_residual(used.iter().map(|r| (r.inlier_fraction, r.sdf_loss_m)));
+    let normalized = normalized_residual(
+        used.iter()
+            .map(|r| (r.inlier_fraction, r.free_space_fraction, r.sdf_loss_m)),
+    );
     Ok(ObjectFit {
         state,
         sdf,
@@ -397,7 +413,8 @@ fn seed_view<'a>(
 /// Orientation hypotheses in the world, best first: the seed view's best distinct cells and (with more
 /// than one hypothesis) every other view's best cell, ranked by the SDF of all views' points against the
 /// seed's shape (`network_latent` decoded, else the mean shape), the best `settings.hypotheses` kept and
-/// each also turned about its up axis (or flipped, for rotationally symmetric categories).
+/// each also turned about its up axis (or flipped, for rotationally symmetric categories, unless the
+/// upright prior gave the up axis its sign: `signed_up`).
 #[allow(clippy::too_many_arguments)] // the steps of one fit, each named where it is passed
 fn orientation_hypotheses(
     model: &CategoryModel,
@@ -408,6 +425,7 @@ fn orientation_hypotheses(
     seed: &IndexedEstimate,
     network_latent: Option<&[f32; LATENT_SIZE]>,
     world_points: &[Point3<f64>],
+    signed_up: bool,
 ) -> Result<Vec<Similarity>, TrackFitError> {
     let to_world = |view: usize, est: &ViewEstimate, cell: usize| -> Similarity {
         let camera_from_object = Similarity::new(
@@ -449,6 +467,10 @@ fn orientation_hypotheses(
     // half-turn about its x axis.
     let turns: Vec<nalgebra::UnitQuaternion<f64>> = match model.config.symmetry {
         _ if settings.headings <= 1 => vec![nalgebra::UnitQuaternion::identity()],
+        // On a support the prior knows which way is up: a flipped can would stand on its lid.
+        crate::shape::registry::Symmetry::Y if signed_up => {
+            vec![nalgebra::UnitQuaternion::identity()]
+        }
         crate::shape::registry::Symmetry::Y => vec![
             nalgebra::UnitQuaternion::identity(),
             nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
@@ -479,6 +501,7 @@ fn orientation_hypotheses(
 fn best_hypothesis(
     model: &CategoryModel,
     fit_views: &[FitView],
+    support: Option<&Plane>,
     hypotheses: &[Similarity],
     latent: [f32; LATENT_SIZE],
     settings: &MapSettings,
@@ -501,9 +524,12 @@ fn best_hypothesis(
     let mut best: Option<(f64, FitState)> = None;
     for h in hypotheses {
         // A hypothesis that diverges is just a bad hypothesis.
-        if let Ok(r) = fit_object(&model.decoder, fit_views, &initial(*h), &short) {
-            let loss =
-                normalized_residual(r.residuals.iter().map(|v| (v.inlier_fraction, v.sdf_loss)));
+        if let Ok(r) = fit_object_on(&model.decoder, fit_views, support, &initial(*h), &short) {
+            let loss = normalized_residual(
+                r.residuals
+                    .iter()
+                    .map(|v| (v.inlier_fraction, v.free_space_fraction, v.sdf_loss)),
+            );
             if loss.is_finite() && best.as_ref().is_none_or(|b| loss < b.0) {
                 best = Some((loss, r.state));
             }
@@ -531,10 +557,11 @@ struct JointFit {
 fn joint_fit(
     model: &CategoryModel,
     fit_views: &[FitView],
+    support: Option<&Plane>,
     start: &FitState,
     settings: &MapSettings,
 ) -> Result<JointFit, TrackFitError> {
-    let mut result = fit_object(&model.decoder, fit_views, start, &settings.fit)
+    let mut result = fit_object_on(&model.decoder, fit_views, support, start, &settings.fit)
         .map_err(TrackFitError::Joint)?;
     let mut kept: Vec<bool> = result
         .residuals
@@ -564,7 +591,7 @@ fn joint_fit(
         iterations: settings.refine_iterations,
         ..settings.fit
     };
-    let refined = fit_object(&model.decoder, &kept_views, &result.state, &refine)
+    let refined = fit_object_on(&model.decoder, &kept_views, support, &result.state, &refine)
         .map_err(TrackFitError::Refinement)?;
     let sdf = model.decoder.forward(&refined.state.latent)?;
     let all = residuals(
@@ -572,6 +599,7 @@ fn joint_fit(
         fit_views,
         &refined.state.world_from_object,
         settings.fit.threshold,
+        settings.fit.free_space_margin,
     )
     .map_err(TrackFitError::Residuals)?;
     Ok(JointFit {
@@ -583,13 +611,15 @@ fn joint_fit(
     })
 }
 
-/// Mean (1 − inlier fraction) plus mean |SDF| / [`RESIDUAL_DISTANCE_M`] over views given as
-/// (inlier fraction, SDF loss in metres); a view without observed pixels counts as no inliers.
-pub fn normalized_residual(views: impl Iterator<Item = (Option<f64>, f64)>) -> f64 {
+/// Mean over views of (1 − inlier fraction) + free-space fraction, plus mean |SDF| /
+/// [`RESIDUAL_DISTANCE_M`], over views given as (inlier fraction, free-space fraction, SDF loss in metres);
+/// a view without observed pixels counts as no inliers. Surface rendered where the camera saw through
+/// counts like an observed pixel left unexplained.
+pub fn normalized_residual(views: impl Iterator<Item = (Option<f64>, f64, f64)>) -> f64 {
     let (mut n, mut outliers, mut sdf) = (0usize, 0.0, 0.0);
-    for (inliers, sdf_loss) in views {
+    for (inliers, free_space, sdf_loss) in views {
         n += 1;
-        outliers += 1.0 - inliers.unwrap_or(0.0);
+        outliers += 1.0 - inliers.unwrap_or(0.0) + free_space;
         sdf += sdf_loss;
     }
     if n == 0 {

@@ -23,6 +23,10 @@ pub struct ViewResidualRecord {
     pub sdf_loss_m: f64,
     /// Fraction of observed pixels with |D − D̂|/D < 0.03.
     pub inlier_fraction: Option<f64>,
+    /// Rendered pixels lying more than the free-space margin in front of the observed depth (the camera
+    /// saw through them), per observed object pixel.
+    #[serde(default)]
+    pub free_space_fraction: f64,
     /// Whether the view was dropped as an outlier before the final refinement.
     pub dropped: bool,
 }
@@ -77,7 +81,8 @@ pub struct SceneObject {
     pub mesh: Option<String>,
     /// Fit quality in [0, 1]: the mean inlier fraction of the views used.
     pub score: f64,
-    /// Mean (1 − inlier fraction) + mean |SDF| / 1 cm of the views used (lower is better).
+    /// Mean (1 − inlier fraction + free-space fraction) + mean |SDF| / 1 cm of the views used (lower is
+    /// better).
     pub normalized_residual: f64,
     /// When the category was chosen by fitting every model: each category tried and its normalized
     /// residual.
@@ -89,10 +94,11 @@ pub struct SceneObject {
     pub residuals: Vec<ViewResidualRecord>,
     /// Weighted total loss of the last iteration.
     pub final_loss: f64,
-    /// Shift along the support normal (`up`) that puts the object on the support plane in the simulator
-    /// files (`scene.glb`, URDF, MJCF), metres; 0 if it does not rest on it. `world_from_object` is the
-    /// fitted pose without it.
-    pub contact_shift_m: f64,
+    /// Distance from the object's lowest surface point to the support plane it rests on (negative: below
+    /// it), metres; `None` when it does not rest on the support. The fit pulls it to 0, so
+    /// `world_from_object` is the pose the simulator files get.
+    #[serde(default)]
+    pub support_gap_m: Option<f64>,
     /// Initialization.
     pub init: InitRecord,
     /// Time spent.
