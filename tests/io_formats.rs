@@ -71,11 +71,13 @@ fn test_frame(w: u32, h: u32, k: usize, with_pose: bool) -> Frame {
                     label: 1,
                     category: "mug".into(),
                     score: 0.9,
+                    track_id: None,
                 },
                 Instance {
                     label: 2,
                     category: "bowl".into(),
                     score: 0.75,
+                    track_id: None,
                 },
             ],
         }),

@@ -152,6 +152,7 @@ fn decodes_python_fixture_exactly() {
                         label: x["label"].as_u64().unwrap() as u16,
                         category: x["category"].as_str().unwrap().into(),
                         score: x["score"].as_f64().unwrap() as f32,
+                        track_id: None,
                     })
                     .collect();
                 assert_eq!(masks.instances, want, "frame {i}");
@@ -289,11 +290,13 @@ fn synthetic_frame(index: usize, width: u32, height: u32, pose: bool) -> Frame {
                     label: 2,
                     category: "mug".into(),
                     score: 0.875,
+                    track_id: None,
                 },
                 Instance {
                     label: 300 + index as u16,
                     category: "laptop".into(),
                     score: 1.0,
+                    track_id: None,
                 },
             ],
         }),

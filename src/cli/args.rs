@@ -457,6 +457,11 @@ pub struct MapArgs {
     /// Iterations of the joint optimization (method §5.2 default 50).
     #[arg(long, default_value_t = sdfest::fit::optimize::FitSettings::default().iterations)]
     pub iterations: usize,
+    /// The recording's mask labels are instance ids: an object keeps its label in every frame, so views
+    /// are associated by label, however far apart (a `track_id` in `detections.jsonl` does the same per
+    /// detection).
+    #[arg(long)]
+    pub consistent_labels: bool,
     /// Weight of the free-space term (rendered surface where the camera saw through); 0 turns it off.
     #[arg(long, default_value_t = sdfest::fit::optimize::FitSettings::default().free_space_weight)]
     pub free_space_weight: f64,

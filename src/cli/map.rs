@@ -74,6 +74,7 @@ pub fn run_map(args: MapArgs) -> Result<()> {
         },
         tracker: sdfest::track::TrackerSettings {
             far_field: args.far_field,
+            labels_are_track_ids: args.consistent_labels,
             ..defaults.tracker
         },
         max_views: args.views,

@@ -6,7 +6,8 @@
 //! depth/NNNNNN.png   16-bit, 0 = invalid
 //! rgb/NNNNNN.png     8-bit RGB (optional)
 //! masks/NNNNNN.png   16-bit instance labels, 0 = background (optional)
-//! detections.jsonl   {"frame": N, "instances": [{"label": 1, "category": "mug", "score": 0.97}]}  (optional)
+//! detections.jsonl   {"frame": N, "instances": [{"label": 1, "category": "mug", "score": 0.97}]}  (optional;
+//!                    an instance may add "track_id": K, the object's id across frames)
 //! groundtruth.json   objects with category, world_from_object, scale, mesh file (optional)
 //! ```
 //!
@@ -258,6 +259,7 @@ impl FrameSource for FolderSource {
                             label,
                             category: String::new(),
                             score: 1.0,
+                            track_id: None,
                         })
                         .collect()
                 });
@@ -368,7 +370,16 @@ fn read_detections(path: &Path) -> Result<BTreeMap<u64, Vec<Instance>>, Sequence
         })?;
         let bad = |reason: String| SequenceError::bad_line(path, line.number, reason);
         let mut seen = std::collections::BTreeSet::new();
+        let mut seen_ids = std::collections::BTreeSet::new();
         for i in &d.instances {
+            if let Some(id) = i.track_id
+                && !seen_ids.insert(id)
+            {
+                return Err(bad(format!(
+                    "frame {}: track_id {id} given to two instances (one object is one instance per frame)",
+                    d.frame
+                )));
+            }
             if i.label == 0 {
                 return Err(bad(format!("label 0 is background ({})", i.category)));
             }

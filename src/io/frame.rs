@@ -15,6 +15,11 @@ pub struct Instance {
     pub category: String,
     /// Detector confidence in [0, 1]; 1 for ground-truth masks.
     pub score: f32,
+    /// Identity of the physical object across frames, when the recording has one (a tracker's id, or a
+    /// ground-truth instance id): detections with the same id are one track, whatever the baseline between
+    /// the views. `None`: the pipeline associates by geometry.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track_id: Option<u64>,
 }
 
 /// Instance segmentation of a frame: a label image and the category of each label.

@@ -22,6 +22,9 @@ pub struct Detection {
     pub score: f32,
     /// Mask pixels with valid depth.
     pub pixels: usize,
+    /// The recording's identity of the object across frames, if it has one (see
+    /// [`crate::io::Instance::track_id`]).
+    pub track_id: Option<u64>,
 }
 
 /// The detections of one frame.
@@ -141,6 +144,7 @@ pub fn from_masks(frame: &Frame) -> Option<FrameDetections> {
             category: (!i.category.is_empty()).then(|| i.category.clone()),
             score: i.score,
             pixels: counts.get(&i.label).copied().unwrap_or(0),
+            track_id: i.track_id,
         })
         .collect();
     Some(FrameDetections {
@@ -358,6 +362,7 @@ fn label_clusters(
             category: None,
             score: 1.0,
             pixels: 0,
+            track_id: None,
         });
     }
     let mut labels = LabelImage {

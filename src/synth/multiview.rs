@@ -23,15 +23,15 @@ pub fn protocol_camera() -> PinholeCamera {
     PinholeCamera::new(640, 480, 320.0, 320.0, 319.5, 239.5)
 }
 
-/// Renders `views` views of `mesh` (object frame = world frame, metres). `category` labels the masks.
-/// Returns `None` if a non-empty view could not be drawn (a degenerate mesh).
+/// Renders `views` views of `mesh` (object frame = world frame, metres) from uniform random directions at
+/// [`CAMERA_DISTANCE_M`], each optical axis through the origin. `category` labels the masks. Returns `None`
+/// if a non-empty view could not be drawn (a degenerate mesh).
 pub fn render_views(
     mesh: &TriangleMesh,
     category: &str,
     views: usize,
     rng: &mut impl Rng,
 ) -> Option<Vec<Frame>> {
-    let camera = protocol_camera();
     let mut scene = RayScene::new();
     scene.add(mesh, 1, [0.8, 0.8, 0.8]).ok()?;
     let mut frames = Vec::with_capacity(views);
@@ -42,44 +42,75 @@ pub fn render_views(
             // The optical axis (+z) points at the origin from CAMERA_DISTANCE_M away.
             let eye = Point3::from(-(q * Vector3::z()) * CAMERA_DISTANCE_M);
             let world_from_camera = Isometry3::from_parts(Translation3::from(eye.coords), q);
-            let hits = scene.render(&camera, &world_from_camera);
-            let depth = measure_depth(
-                &SensorModel::exact(),
-                &camera,
-                &world_from_camera,
-                &hits,
-                0,
-                k as u64,
-            );
-            if depth.valid_count() == 0 {
-                continue;
+            frame = render_view(&scene, category, k, &world_from_camera);
+            if frame.is_some() {
+                break;
             }
-            let labels = LabelImage {
-                width: camera.width,
-                height: camera.height,
-                data: depth.data.iter().map(|&d| u16::from(d > 0.0)).collect(),
-            };
-            frame = Some(Frame {
-                index: k,
-                timestamp: k as f64,
-                depth,
-                color: None,
-                camera,
-                world_from_camera: Some(world_from_camera),
-                masks: Some(InstanceMasks {
-                    labels,
-                    instances: vec![Instance {
-                        label: 1,
-                        category: category.to_string(),
-                        score: 1.0,
-                    }],
-                }),
-            });
-            break;
         }
         frames.push(frame?);
     }
     Some(frames)
+}
+
+/// Renders `mesh` (object frame = world frame, metres) with exact depth from each of the given camera
+/// poses (OpenCV optical, protocol camera), with the object's mask labelled 1 and `category`. Returns
+/// `None` if the mesh cannot be ray cast or a view does not see it.
+pub fn render_views_from(
+    mesh: &TriangleMesh,
+    category: &str,
+    world_from_cameras: &[Isometry3<f64>],
+) -> Option<Vec<Frame>> {
+    let mut scene = RayScene::new();
+    scene.add(mesh, 1, [0.8, 0.8, 0.8]).ok()?;
+    world_from_cameras
+        .iter()
+        .enumerate()
+        .map(|(k, pose)| render_view(&scene, category, k, pose))
+        .collect()
+}
+
+/// One exact view of the scene's single object; `None` when it is not seen.
+fn render_view(
+    scene: &RayScene,
+    category: &str,
+    k: usize,
+    world_from_camera: &Isometry3<f64>,
+) -> Option<Frame> {
+    let camera = protocol_camera();
+    let hits = scene.render(&camera, world_from_camera);
+    let depth = measure_depth(
+        &SensorModel::exact(),
+        &camera,
+        world_from_camera,
+        &hits,
+        0,
+        k as u64,
+    );
+    if depth.valid_count() == 0 {
+        return None;
+    }
+    let labels = LabelImage {
+        width: camera.width,
+        height: camera.height,
+        data: depth.data.iter().map(|&d| u16::from(d > 0.0)).collect(),
+    };
+    Some(Frame {
+        index: k,
+        timestamp: k as f64,
+        depth,
+        color: None,
+        camera,
+        world_from_camera: Some(*world_from_camera),
+        masks: Some(InstanceMasks {
+            labels,
+            instances: vec![Instance {
+                label: 1,
+                category: category.to_string(),
+                score: 1.0,
+                track_id: None,
+            }],
+        }),
+    })
 }
 
 /// Errors writing the protocol's sequences.

@@ -357,6 +357,7 @@ impl Scene {
                 label: o.id,
                 category: o.family.name().into(),
                 score: 1.0,
+                track_id: None,
             })
             .collect();
         Frame {

@@ -1,8 +1,11 @@
 //! Association of per-frame detections into object tracks across the whole sequence, using the camera
 //! poses: every detection is lifted to world points; candidate tracks are gated by category and 3D
 //! distance and scored by 3D point overlap and by the 2D IoU of the track's projection into the frame; each
-//! frame is assigned with the Hungarian algorithm including a "new track" option. At the end, tracks that
-//! overlap in 3D are merged and tracks seen in too few frames dropped.
+//! frame is assigned with the Hungarian algorithm including a "new track" option. A view from another side
+//! shares no surface points with the track: there the track's points projected into the frame must fall
+//! inside the detection's mask (the silhouette of an object contains the projection of all its surface).
+//! Detections that carry the recording's own track id skip all that and join the track of that id. At
+//! the end, tracks that overlap in 3D are merged and tracks seen in too few frames dropped.
 
 pub mod hungarian;
 
@@ -42,7 +45,20 @@ pub struct TrackerSettings {
     pub min_views: usize,
     /// Detections with fewer valid points are ignored.
     pub min_points: usize,
+    /// The recording's mask labels are instance ids, the same object keeping its label in every frame:
+    /// each label is used as the track id (for recordings that carry no `track_id`).
+    pub labels_are_track_ids: bool,
 }
+
+/// Below this 3D point overlap a detection sees the track from another side, and the projection test of
+/// [`WIDE_BASELINE_MIN_CONTAINMENT`] decides (fraction).
+pub const WIDE_BASELINE_MAX_OVERLAP: f64 = 0.05;
+/// Smallest fraction of the track's points (among those projecting into the image) that must fall inside
+/// the detection's mask for a view from another side to join the track.
+pub const WIDE_BASELINE_MIN_CONTAINMENT: f64 = 0.6;
+/// Score of a wide-baseline match per unit of containment (0.5 × at least 0.6 clears the default
+/// `min_score` of 0.25, while a match with surface overlap still scores higher).
+pub const WIDE_BASELINE_WEIGHT: f64 = 0.5;
 
 impl Default for TrackerSettings {
     fn default() -> Self {
@@ -59,6 +75,7 @@ impl Default for TrackerSettings {
             merge_radius: 0.03,
             min_views: 2,
             min_points: 30,
+            labels_are_track_ids: false,
         }
     }
 }
@@ -85,6 +102,8 @@ pub struct Track {
     pub views: Vec<TrackView>,
     /// World points (subsampled), metres.
     pub points: Vec<Point3<f64>>,
+    /// The recording's id of this object, when its detections carried one.
+    pub recorded_id: Option<u64>,
     categories: Vec<String>,
 }
 
@@ -98,6 +117,7 @@ impl Track {
 /// A detection lifted to the world.
 struct Lifted {
     label: u16,
+    track_id: Option<u64>,
     category: Option<String>,
     pixels: usize,
     points: Vec<Point3<f64>>,
@@ -182,6 +202,9 @@ fn lift(
                 .collect();
             Some(Lifted {
                 label: d.label,
+                track_id: d
+                    .track_id
+                    .or(s.labels_are_track_ids.then_some(u64::from(d.label))),
                 category: d.category.clone(),
                 pixels: mask.len(),
                 points: subsample(points, s.max_points_per_view),
@@ -244,6 +267,40 @@ fn projected_iou(
     inter as f64 / union.max(1) as f64
 }
 
+/// Fraction of a track's points that project inside `mask` (row-major pixel indices), among those that
+/// project into the image in front of the camera; 0 when none does.
+fn containment(
+    track: &Track,
+    frame: &Frame,
+    camera_from_world: &Isometry3<f64>,
+    mask: &[u32],
+) -> f64 {
+    let (w, h) = (frame.camera.width as i64, frame.camera.height as i64);
+    let mut inside_mask = vec![false; (w * h) as usize];
+    for &i in mask {
+        if let Some(m) = inside_mask.get_mut(i as usize) {
+            *m = true;
+        }
+    }
+    let (mut in_image, mut in_mask) = (0usize, 0usize);
+    for p in &track.points {
+        let pc = camera_from_world * p;
+        if let Some(uv) = frame.camera.project(&pc) {
+            let (u, v) = (uv.x.round() as i64, uv.y.round() as i64);
+            if u >= 0 && v >= 0 && u < w && v < h {
+                in_image += 1;
+                if inside_mask[(v * w + u) as usize] {
+                    in_mask += 1;
+                }
+            }
+        }
+    }
+    if in_image == 0 {
+        return 0.0;
+    }
+    in_mask as f64 / in_image as f64
+}
+
 fn compatible(a: &Option<String>, b: &Option<String>) -> bool {
     match (a, b) {
         (Some(x), Some(y)) => x == y,
@@ -296,26 +353,55 @@ impl Tracker {
             return;
         };
         let camera_from_world = world_from_camera.inverse();
-        let lifted = lift(frame, dets, &world_from_camera, settings);
+        let (with_id, lifted): (Vec<Lifted>, Vec<Lifted>) =
+            lift(frame, dets, &world_from_camera, settings)
+                .into_iter()
+                .partition(|d| d.track_id.is_some());
+        // The recording knows which object each of these is.
+        for d in with_id {
+            let view = TrackView {
+                frame: frame.index,
+                label: d.label,
+                pixels: d.pixels,
+            };
+            match tracks.iter_mut().find(|t| t.recorded_id == d.track_id) {
+                Some(t) => join(t, view, d, settings),
+                None => tracks.push(new_track(view, d)),
+            }
+        }
+        for t in tracks.iter_mut() {
+            t.category = majority(&t.categories);
+        }
         if lifted.is_empty() {
             return;
         }
+        // Tracks of the recording's ids take no detection without one.
+        let open: Vec<usize> = (0..tracks.len())
+            .filter(|&j| tracks[j].recorded_id.is_none())
+            .collect();
         let trees: Vec<ImmutableKdTree<f64, 3>> =
-            tracks.iter().map(|t| tree_of(&t.points)).collect();
-        let (n, m) = (lifted.len(), tracks.len());
+            open.iter().map(|&j| tree_of(&tracks[j].points)).collect();
+        let (n, m) = (lifted.len(), open.len());
         // Columns: the m tracks, then one "new track" column per detection.
         let cols = m + n;
         let mut costs = vec![1.0; n * cols];
         for (i, d) in lifted.iter().enumerate() {
             let c = centroid(&d.points);
-            for (j, t) in tracks.iter().enumerate() {
+            for (j, t) in open.iter().map(|&j| &tracks[j]).enumerate() {
                 let tc = t.centroid();
                 let gated = compatible(&d.category, &t.category)
                     && (c - tc).norm() <= settings.gate_distance + radius(&t.points, &tc);
                 if gated {
                     let o = overlap(&trees[j], &d.points, settings.overlap_radius);
                     let iou = projected_iou(t, frame, &camera_from_world, &d.mask);
-                    let score = settings.overlap_weight * o + (1.0 - settings.overlap_weight) * iou;
+                    let mut score =
+                        settings.overlap_weight * o + (1.0 - settings.overlap_weight) * iou;
+                    if o < WIDE_BASELINE_MAX_OVERLAP {
+                        let inside = containment(t, frame, &camera_from_world, &d.mask);
+                        if inside >= WIDE_BASELINE_MIN_CONTAINMENT {
+                            score = score.max(WIDE_BASELINE_WEIGHT * inside);
+                        }
+                    }
                     costs[i * cols + j] = 1.0 - score;
                 } else {
                     // Impossible pairs cost more than any new track.
@@ -339,20 +425,9 @@ impl Tracker {
                 pixels: d.pixels,
             };
             if j < m && costs[i * cols + j] < 1.0 - settings.min_score {
-                let t = &mut tracks[j];
-                t.views.push(view);
-                t.categories.extend(d.category);
-                let mut pts = std::mem::take(&mut t.points);
-                pts.extend(d.points);
-                t.points = subsample(pts, settings.max_points_per_track);
+                join(&mut tracks[open[j]], view, d, settings);
             } else {
-                tracks.push(Track {
-                    id: 0,
-                    category: d.category.clone(),
-                    views: vec![view],
-                    points: d.points,
-                    categories: d.category.into_iter().collect(),
-                });
+                tracks.push(new_track(view, d));
             }
         }
         for t in tracks.iter_mut() {
@@ -373,6 +448,27 @@ impl Tracker {
     }
 }
 
+/// Adds a detection to a track (points subsampled to the track's budget).
+fn join(t: &mut Track, view: TrackView, d: Lifted, settings: &TrackerSettings) {
+    t.views.push(view);
+    t.categories.extend(d.category);
+    let mut pts = std::mem::take(&mut t.points);
+    pts.extend(d.points);
+    t.points = subsample(pts, settings.max_points_per_track);
+}
+
+/// A track started by one detection.
+fn new_track(view: TrackView, d: Lifted) -> Track {
+    Track {
+        id: 0,
+        category: d.category.clone(),
+        views: vec![view],
+        points: d.points,
+        recorded_id: d.track_id,
+        categories: d.category.into_iter().collect(),
+    }
+}
+
 fn majority(categories: &[String]) -> Option<String> {
     let mut counts: std::collections::BTreeMap<&str, usize> = std::collections::BTreeMap::new();
     for c in categories {
@@ -389,7 +485,11 @@ fn merge_overlapping(mut tracks: Vec<Track>, s: &TrackerSettings) -> Vec<Track> 
         let mut merged = false;
         'outer: for a in 0..tracks.len() {
             for b in a + 1..tracks.len() {
-                if !compatible(&tracks[a].category, &tracks[b].category) {
+                if !compatible(&tracks[a].category, &tracks[b].category)
+                    || tracks[a].recorded_id.is_some()
+                    || tracks[b].recorded_id.is_some()
+                {
+                    // The recording's ids already say which detections are one object.
                     continue;
                 }
                 // Tracks may share frames: an object split into two detections in some frames (a bowl's rim

@@ -108,6 +108,7 @@ impl McapSource {
                     label,
                     category: best.class_id.clone(),
                     score: best.score as f32,
+                    track_id: None,
                 });
             }
         }
