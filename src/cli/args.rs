@@ -376,6 +376,10 @@ pub struct EvalArgs {
     pub pred: Option<PathBuf>,
     /// groundtruth.json, or the sequence folder holding it (without --protocol).
     pub gt: Option<PathBuf>,
+    /// The recording that was mapped, for the free-space figures (default: GT when it is a sequence
+    /// folder, else the scene file's source when it exists).
+    #[arg(long)]
+    pub recording: Option<PathBuf>,
     /// Run a protocol instead: multiview or sequence.
     #[arg(long, value_parser = ["multiview", "sequence"])]
     pub protocol: Option<String>,

@@ -200,7 +200,7 @@ fn scene_against_truth(
             .map(|d| d.to_path_buf())
             .unwrap_or_else(|| PathBuf::from("."))
     };
-    let evaluation = sdfest::eval::scene::evaluate_scene(
+    let mut evaluation = sdfest::eval::scene::evaluate_scene(
         &scene,
         &dir_of(&scene_path),
         &truth,
@@ -208,6 +208,28 @@ fn scene_against_truth(
         args.points,
         args.seed,
     );
+    // The free-space figures need the recording: named, the ground truth's sequence folder, or the
+    // scene's own source.
+    let recording = args.recording.clone().or_else(|| {
+        [gt.clone(), PathBuf::from(&scene.source)]
+            .into_iter()
+            .find(|p| p.is_dir() && sdfest::io::Sequence::open(p, &Default::default()).is_ok())
+    });
+    match &recording {
+        Some(path) => {
+            let sequence = sdfest::io::Sequence::open(path, &Default::default())?;
+            let (free_space, warnings) = sdfest::eval::free_space::free_space_violations(
+                &scene,
+                dir_of(&scene_path).as_path(),
+                &sequence,
+            )?;
+            evaluation.free_space = free_space;
+            evaluation.warnings.extend(warnings);
+        }
+        None => evaluation
+            .warnings
+            .push("no recording found (--recording): free-space figures skipped".into()),
+    }
     let out = args.out.unwrap_or_else(|| dir_of(&scene_path));
     let markdown = evaluation.to_markdown();
     write_metrics(&out, &evaluation, &markdown)?;

@@ -16,6 +16,7 @@
 
 pub mod aggregate;
 mod error;
+pub mod free_space;
 pub mod metrics;
 pub mod plots;
 pub mod pose;

@@ -398,17 +398,21 @@ pub fn sequences(
         // not an error of the protocol.
         let result = map_and_write(&mapper, &seq, &run, &folder.display().to_string());
         let (evaluation, error) = match result {
-            Ok(scene_file) => (
-                super::scene::evaluate_scene(
+            Ok(scene_file) => {
+                let mut evaluation = super::scene::evaluate_scene(
                     &scene_file,
                     &run,
                     &gt,
                     &folder,
                     protocol.points,
                     seed,
-                ),
-                None,
-            ),
+                );
+                let (free_space, warnings) =
+                    super::free_space::free_space_violations(&scene_file, run.as_path(), &seq)?;
+                evaluation.free_space = free_space;
+                evaluation.warnings.extend(warnings);
+                (evaluation, None)
+            }
             Err(e) => {
                 let empty = crate::export::SceneFile {
                     schema: crate::export::SCENE_SCHEMA.into(),
@@ -512,6 +516,21 @@ pub fn sequences_markdown(results: &[SequenceResult]) -> String {
         all.false_positives.len(),
         results.iter().filter(|r| r.error.is_some()).count()
     );
+    let free: Vec<&super::free_space::FreeSpaceRecord> = results
+        .iter()
+        .flat_map(|r| &r.evaluation.free_space)
+        .collect();
+    if !free.is_empty() {
+        let mut depths: Vec<f64> = free.iter().map(|r| r.violation_m * 1e3).collect();
+        s += &format!(
+            "fitted objects within {:.0} mm of observed free space: {} / {} (median depth inside free space {:.1} mm, worst {:.1} mm)\n",
+            super::free_space::FREE_SPACE_TOLERANCE_M * 1e3,
+            free.iter().filter(|r| r.within_tolerance()).count(),
+            free.len(),
+            median(depths.clone()),
+            depths.iter_mut().fold(0.0f64, |a, b| a.max(*b)),
+        );
+    }
     s
 }
 
@@ -521,5 +540,6 @@ fn empty_eval() -> super::scene::SceneEvaluation {
         missed: Vec::new(),
         false_positives: Vec::new(),
         warnings: Vec::new(),
+        free_space: Vec::new(),
     }
 }

@@ -84,6 +84,10 @@ pub struct SceneEvaluation {
     pub false_positives: Vec<Unmatched>,
     /// Warnings (meshes that could not be read).
     pub warnings: Vec<String>,
+    /// How deep each fitted object lies in the recording's free space, when the recording was given
+    /// ([`super::free_space`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub free_space: Vec<super::free_space::FreeSpaceRecord>,
 }
 
 impl SceneEvaluation {
@@ -252,6 +256,7 @@ pub fn evaluate_scene_with(
         missed,
         false_positives,
         warnings,
+        free_space: Vec::new(),
     }
 }
 
@@ -354,6 +359,10 @@ impl SceneEvaluation {
         s += "\n| criterion | correct |\n|---|---|\n";
         for (name, t) in NAMED_CRITERIA {
             s += &format!("| {name} | {:.3} |\n", self.correct_fraction(&t));
+        }
+        if !self.free_space.is_empty() {
+            s += "\n";
+            s += &super::free_space::free_space_markdown(&self.free_space);
         }
         s
     }
