@@ -1,6 +1,8 @@
 //! One full optimization iteration of method §5.2 (decode + latent VJP + render + depth and SDF losses +
 //! backward + Adam) for 1 and 10 views: 640×480, a mug-sized object (scale 0.07 m) at 0.5 m, with the mug
-//! VAE of this repository. `cargo bench --bench fit`
+//! VAE of this repository; and the same iteration with our free-space term (a background 0.3 m behind the
+//! object everywhere outside its mask) and the support terms (a plane just under it), measured in the same
+//! run. `cargo bench --bench fit`
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)] // benches stop at the line that failed; criterion generates `main`
 use std::path::Path;
 
@@ -50,6 +52,28 @@ fn views(decoder: &FastDecoder, n: usize, object: &Similarity) -> Vec<FitView> {
         .collect()
 }
 
+/// The views with a free-space depth: a background `BACKGROUND_BEHIND_M` behind the object wherever the
+/// object's depth is missing.
+fn with_free_space(views: &[FitView]) -> Vec<FitView> {
+    views
+        .iter()
+        .map(|v| {
+            let mut free = v.depth.clone();
+            for d in &mut free.data {
+                *d = if *d > 0.0 {
+                    0.0
+                } else {
+                    (0.5 + BACKGROUND_BEHIND_M) as f32
+                };
+            }
+            v.clone().with_free_space(free)
+        })
+        .collect()
+}
+
+/// Distance of the free-space background behind the object, metres.
+const BACKGROUND_BEHIND_M: f64 = 0.3;
+
 fn bench(c: &mut Criterion) {
     let decoder = decoder();
     let truth = Similarity::new(
@@ -77,6 +101,18 @@ fn bench(c: &mut Criterion) {
         group.bench_function(format!("{n}_views"), |b| {
             let mut optimizer =
                 Optimizer::new(&decoder, &views, &initial, &settings).expect("optimizer");
+            b.iter(|| optimizer.step().expect("step"))
+        });
+        let free_views = with_free_space(&views);
+        // World z is up here (the cameras orbit about it); the plane touches the mug's lowest point.
+        let table = sdfest::segment::Plane {
+            normal: Vector3::z(),
+            offset: -0.06,
+        };
+        group.bench_function(format!("{n}_views_free_space_support"), |b| {
+            let mut optimizer = Optimizer::new(&decoder, &free_views, &initial, &settings)
+                .expect("optimizer")
+                .with_support(table);
             b.iter(|| optimizer.step().expect("step"))
         });
     }

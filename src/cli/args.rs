@@ -312,6 +312,11 @@ pub struct SceneArgs {
     /// Exact depth (no noise model).
     #[arg(long)]
     pub exact_depth: bool,
+    /// Draw the evaluation shapes (other constructions, never trained on; object k of scene SEED is
+    /// shape (SEED·objects + k) / n of category (SEED·objects + k) mod n) instead of held-out shapes of
+    /// the training families.
+    #[arg(long)]
+    pub eval_shapes: bool,
     /// Image size "WIDTH,HEIGHT"; the focal length scales with the width (525 px at 640).
     #[arg(long, default_value = "640,480")]
     pub size: String,

@@ -75,6 +75,7 @@ fn scene(args: SceneArgs) -> Result<()> {
         unconstrained,
         mask_noise,
         exact_depth,
+        eval_shapes,
         size,
         orbit_radius,
         orbit_height,
@@ -117,6 +118,11 @@ fn scene(args: SceneArgs) -> Result<()> {
             Default::default()
         },
         mask_noise,
+        shapes: if eval_shapes {
+            sdfest::synth::scene::ShapeSource::Evaluation
+        } else {
+            sdfest::synth::scene::ShapeSource::Procedural
+        },
         ..Default::default()
     };
     let start = std::time::Instant::now();

@@ -102,6 +102,22 @@ pub struct SceneSpec {
     pub sensor: SensorModel,
     /// Whether masks get method §3.4-like boundary noise.
     pub mask_noise: bool,
+    /// Where the objects' shapes come from.
+    #[serde(default)]
+    pub shapes: ShapeSource,
+}
+
+/// Where a scene's shapes come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ShapeSource {
+    /// Held-out shapes of the training families (random indices).
+    #[default]
+    Procedural,
+    /// The evaluation shapes of [`super::eval_shapes`], never trained on. Object `k` of scene `seed` is
+    /// shape `(seed·objects + k) / n` of category `(seed·objects + k) mod n` of the `n` categories (in the
+    /// spec's order), so that consecutive seeds cover each category's shapes once.
+    Evaluation,
 }
 
 impl Default for SceneSpec {
@@ -120,6 +136,7 @@ impl Default for SceneSpec {
             camera: PinholeCamera::new(640, 480, 525.0, 525.0, 319.5, 239.5),
             sensor: SensorModel::default(),
             mask_noise: false,
+            shapes: ShapeSource::Procedural,
         }
     }
 }
@@ -200,9 +217,28 @@ fn draw_candidates(
 ) -> Result<Vec<Candidate>, SceneError> {
     let mut candidates = Vec::with_capacity(spec.objects);
     for k in 0..spec.objects {
-        let family = pool[k % pool.len()];
-        let shape_index = HELD_OUT_OFFSET + rng.random_range(0..10_000u64);
-        let mesh = procedural_shape(family, spec.shape_seed, shape_index);
+        let (family, shape_index, mesh) = match spec.shapes {
+            ShapeSource::Procedural => {
+                let family = pool[k % pool.len()];
+                let shape_index = HELD_OUT_OFFSET + rng.random_range(0..10_000u64);
+                (
+                    family,
+                    shape_index,
+                    procedural_shape(family, spec.shape_seed, shape_index),
+                )
+            }
+            ShapeSource::Evaluation => {
+                let global = spec.seed as usize * spec.objects + k;
+                let family = spec.categories[global % spec.categories.len()];
+                let index = global / spec.categories.len();
+                let mesh =
+                    super::eval_shapes::eval_shape(family, index).ok_or(SceneError::Parameter {
+                        name: "shape",
+                        reason: format!("evaluation shape {index} of {family} did not mesh"),
+                    })?;
+                (family, index as u64, mesh)
+            }
+        };
         let (lo, hi) = mesh.bounds().ok_or(SceneError::Parameter {
             name: "shape",
             reason: "empty mesh".into(),
