@@ -58,6 +58,7 @@ fn sequence_protocol_maps_and_scores_a_scene() {
             ..SceneSpec::default()
         },
         points: 1000,
+        keep: None,
     };
     let results = sequences(
         &protocol,
@@ -74,4 +75,15 @@ fn sequence_protocol_maps_and_scores_a_scene() {
     assert_eq!(e.matched.len() + e.missed.len(), 2);
     assert!(!e.matched.is_empty());
     assert!(table.contains("| all |"));
+    // Every fitted object gets its free-space figures from the recording.
+    assert_eq!(
+        e.free_space.len(),
+        e.matched.len() + e.false_positives.len()
+    );
+    assert!(
+        e.free_space
+            .iter()
+            .all(|r| r.pixels > 0 && r.violation_m >= 0.0)
+    );
+    assert!(table.contains("fitted objects within 10 mm of observed free space"));
 }

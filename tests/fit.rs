@@ -103,3 +103,85 @@ fn multi_view_fit_recovers_a_perturbed_pose() {
     assert!(result.losses.last().unwrap() < &result.losses[0]);
     assert!(result.state.latent.iter().any(|z| *z != 0.0));
 }
+
+/// The free-space hinge counts only rendered surface in front of an observed farther surface: not where
+/// the depth is unknown, not behind an occluder, not within the margin; and its gradient shrinks a fit that
+/// is too large.
+#[test]
+fn free_space_term_penalizes_surface_where_the_camera_saw_through() {
+    use sdfest::fit::{FREE_SPACE_MARGIN_M, free_space_loss};
+    use sdfest::io::DepthImage;
+    let decoder = mug_decoder();
+    let sdf = decoder.forward(&[0.0f32; 8]).unwrap();
+    let camera = PinholeCamera::new(160, 120, 131.25, 131.25, 79.5, 59.5);
+    let world_from_camera = look_at(Point3::new(0.5, 0.0, 0.2), Point3::origin());
+    let truth = Similarity::new(
+        Isometry3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_euler_angles(1.5, 0.0, 0.3),
+        ),
+        0.07,
+    );
+    let camera_from_object = |s: &Similarity| s.premultiply(&world_from_camera.inverse());
+    let observed = render_depth(&sdf, &camera, &camera_from_object(&truth), 0.005)
+        .unwrap()
+        .depth;
+    // Free space: a background 0.3 m behind the object wherever the object is not observed.
+    let background = |d: f32| if d > 0.0 { 0.0 } else { 0.85 };
+    let free = DepthImage {
+        data: observed.data.iter().map(|&d| background(d)).collect(),
+        ..observed.clone()
+    };
+    let too_large = Similarity::new(truth.isometry, truth.scale * 1.2);
+    let cfo = camera_from_object(&too_large);
+    let rendering = render_depth(&sdf, &camera, &cfo, 0.005).unwrap();
+    let n = observed.valid_count();
+    let loss = free_space_loss(&rendering, &free, n, FREE_SPACE_MARGIN_M).unwrap();
+    assert!(loss.violations > 20, "{} violations", loss.violations);
+    assert!(loss.loss > 0.0);
+    // Its gradient says: smaller.
+    let grads = rendering
+        .backward(&sdf, &camera, &cfo, &loss.grad_depth, &Default::default())
+        .unwrap();
+    assert!(grads.pose.scale > 0.0, "dL/ds = {}", grads.pose.scale);
+
+    // Unknown depth, an occluder in front, or a surface within the margin: nothing.
+    for fill in [0.0f32, 0.1] {
+        let other = DepthImage {
+            data: free
+                .data
+                .iter()
+                .map(|&d| if d > 0.0 { fill } else { 0.0 })
+                .collect(),
+            ..free.clone()
+        };
+        let l = free_space_loss(&rendering, &other, n, FREE_SPACE_MARGIN_M).unwrap();
+        assert_eq!(l.violations, 0, "fill {fill}");
+        assert!(l.grad_depth.iter().all(|g| *g == 0.0));
+    }
+    let near = DepthImage {
+        data: rendering
+            .depth
+            .data
+            .iter()
+            .map(|&d| {
+                if d > 0.0 {
+                    d + 0.5 * FREE_SPACE_MARGIN_M as f32
+                } else {
+                    0.0
+                }
+            })
+            .collect(),
+        ..free.clone()
+    };
+    let l = free_space_loss(&rendering, &near, n, FREE_SPACE_MARGIN_M).unwrap();
+    assert_eq!(l.violations, 0);
+    // The true pose has none at all.
+    let at_truth = render_depth(&sdf, &camera, &camera_from_object(&truth), 0.005).unwrap();
+    let l = free_space_loss(&at_truth, &free, n, FREE_SPACE_MARGIN_M).unwrap();
+    assert!(
+        l.violations * 20 < loss.violations,
+        "{} at the truth",
+        l.violations
+    );
+}

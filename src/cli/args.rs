@@ -403,6 +403,17 @@ pub struct EvalArgs {
     /// Categories of the sequence protocol's scenes, comma-separated (default: every category with a model).
     #[arg(long, value_delimiter = ',')]
     pub scene_categories: Vec<String>,
+    /// The sequence protocol's scenes draw the evaluation shapes (other constructions, never trained on)
+    /// instead of held-out shapes of the training families.
+    #[arg(long)]
+    pub eval_shapes: bool,
+    /// Keep the sequence protocol's scenes and run folders under DIR/<ablation>/scene-<seed>/ (default: a
+    /// temporary folder, removed).
+    #[arg(long)]
+    pub keep: Option<PathBuf>,
+    /// Image size "WIDTH,HEIGHT" of the sequence protocol (default 320,240; the field of view stays).
+    #[arg(long)]
+    pub size: Option<String>,
     /// Frames per sequence of the sequence protocol.
     #[arg(long, default_value_t = 20)]
     pub frames: usize,

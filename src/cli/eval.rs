@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 
 use super::args::*;
-use super::{emit, parse_family, progress_bar};
+use super::{emit, parse_family, parse_pair, progress_bar};
 
 pub fn parse_ablations(text: &str) -> Result<Vec<sdfest::eval::protocol::Ablation>> {
     use sdfest::eval::protocol::Ablation;
@@ -16,7 +16,7 @@ pub fn parse_ablations(text: &str) -> Result<Vec<sdfest::eval::protocol::Ablatio
         .map(|a| {
             serde_json::from_value(serde_json::Value::String(a.trim().to_string())).map_err(|_| {
                 anyhow::anyhow!(
-                    "unknown ablation '{a}': standard, best_view, depth_only, sdf_only, init_only, no_shape_opt, mean_shape, all"
+                    "unknown ablation '{a}': standard, best_view, depth_only, sdf_only, init_only, no_shape_opt, mean_shape, all (the paper's); no_free_space, no_support, no_upright, no_scene_terms (ours)"
                 )
             })
         })
@@ -125,13 +125,32 @@ fn sequence_protocol(
             args.models.display()
         );
     }
-    let proto = protocol::SequenceProtocol::new(
+    let mut proto = protocol::SequenceProtocol::new(
         args.seed,
         args.scenes,
         categories,
         args.frames,
         args.points,
     );
+    if args.eval_shapes {
+        proto.scene.shapes = sdfest::synth::scene::ShapeSource::Evaluation;
+    }
+    if let Some(size) = &args.size {
+        let (w, h) = parse_pair(size, "--size")?;
+        if w.fract() != 0.0 || h.fract() != 0.0 || w < 1.0 || h < 1.0 {
+            bail!("--size '{size}': whole pixels expected");
+        }
+        // The protocol camera's field of view at another resolution.
+        let f = protocol::SequenceProtocol::camera().fx * w / 320.0;
+        proto.scene.camera = sdfest::geometry::PinholeCamera::new(
+            w as u32,
+            h as u32,
+            f,
+            f,
+            w / 2.0 - 0.5,
+            h / 2.0 - 0.5,
+        );
+    }
     let bar = progress_bar(args.scenes * ablations.len() as u64, "scenes");
     let mut markdown = String::new();
     let mut all = Vec::new();
@@ -140,6 +159,15 @@ fn sequence_protocol(
             initializer: args.initializer.into(),
             ..sdfest::map::MapSettings::default()
         });
+        let proto = protocol::SequenceProtocol {
+            keep: args.keep.as_ref().map(|k| {
+                k.join(serde_json::to_value(a).map_or_else(
+                    |_| "ablation".to_string(),
+                    |v| v.as_str().unwrap_or("ablation").to_string(),
+                ))
+            }),
+            ..proto.clone()
+        };
         let results = protocol::sequences(&proto, &settings, registry, &|| bar.inc(1))?;
         if *a == protocol::Ablation::Standard {
             std::fs::create_dir_all(&out)?;

@@ -37,10 +37,18 @@ pub enum Ablation {
     /// Shape initialized at the mean (latent 0) instead of the network's latent, then optimized. The
     /// training-free initializer always starts from the mean shape, so with it this equals `Standard`.
     MeanShape,
+    /// Ours (method §5.6): without the free-space term.
+    NoFreeSpace,
+    /// Ours: without the support terms.
+    NoSupport,
+    /// Ours: without the upright prior for resting objects.
+    NoUpright,
+    /// Ours: without free space, support and upright prior, as the pipeline was before them.
+    NoSceneTerms,
 }
 
 impl Ablation {
-    /// Every ablation, in the paper's order.
+    /// Every ablation of the paper, in its order (ours are asked for by name).
     pub const ALL: [Ablation; 7] = [
         Ablation::Standard,
         Ablation::BestView,
@@ -55,6 +63,18 @@ impl Ablation {
     pub fn apply(self, mut s: MapSettings) -> MapSettings {
         match self {
             Ablation::Standard => {}
+            Ablation::NoFreeSpace => s.fit.free_space_weight = 0.0,
+            Ablation::NoSupport => {
+                s.fit.support_weight = 0.0;
+                s.fit.contact_weight = 0.0;
+            }
+            Ablation::NoUpright => s.upright = crate::map::UprightPrior::Off,
+            Ablation::NoSceneTerms => {
+                s.fit.free_space_weight = 0.0;
+                s.fit.support_weight = 0.0;
+                s.fit.contact_weight = 0.0;
+                s.upright = crate::map::UprightPrior::Off;
+            }
             Ablation::MeanShape => s.mean_shape = true,
             Ablation::BestView => s.init_view = InitView::Best,
             Ablation::DepthOnly => s.fit.sdf_weight = 0.0,
@@ -279,6 +299,9 @@ pub struct SequenceProtocol {
     pub scene: crate::synth::scene::SceneSpec,
     /// Points per mesh for the shape metrics.
     pub points: usize,
+    /// Keep each scene's sequence and run folder under this folder (`scene-<seed>/sequence`,
+    /// `scene-<seed>/map`) instead of a temporary one that is removed.
+    pub keep: Option<std::path::PathBuf>,
 }
 
 impl SequenceProtocol {
@@ -306,6 +329,7 @@ impl SequenceProtocol {
                 ..Default::default()
             },
             points,
+            keep: None,
         }
     }
 }
@@ -378,7 +402,9 @@ pub fn sequences(
     registry: &ModelRegistry,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<SequenceResult>, ProtocolError> {
-    let tmp = std::env::temp_dir().join(format!("sdfest-protocol-{}", std::process::id()));
+    let tmp = protocol.keep.clone().unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("sdfest-protocol-{}", std::process::id()))
+    });
     let mapper = Mapper::new(registry, settings.clone())?;
     let mut out = Vec::new();
     for &seed in &protocol.seeds {
@@ -432,7 +458,9 @@ pub fn sequences(
                 )
             }
         };
-        let _ = std::fs::remove_dir_all(&dir);
+        if protocol.keep.is_none() {
+            let _ = std::fs::remove_dir_all(&dir);
+        }
         out.push(SequenceResult {
             seed,
             evaluation,
@@ -440,9 +468,14 @@ pub fn sequences(
         });
         progress();
     }
-    let _ = std::fs::remove_dir_all(&tmp);
+    if protocol.keep.is_none() {
+        let _ = std::fs::remove_dir_all(&tmp);
+    }
     Ok(out)
 }
+
+/// A matched object's height counts as right within this, metres (the bar for upright objects).
+pub const HEIGHT_TOLERANCE_M: f64 = 0.01;
 
 /// The sequence table: per category and over all objects (instance-weighted), the fraction of
 /// ground-truth objects meeting each named criterion (misses count as wrong), median errors, and the
@@ -467,8 +500,16 @@ pub fn sequences_markdown(results: &[SequenceResult]) -> String {
                 .missed
                 .push(m.clone());
         }
+        for f in &e.free_space {
+            by_cat
+                .entry(f.category.clone())
+                .or_insert_with(empty_eval)
+                .free_space
+                .push(f.clone());
+        }
         all.matched.extend(e.matched.iter().cloned());
         all.missed.extend(e.missed.iter().cloned());
+        all.free_space.extend(e.free_space.iter().cloned());
         all.false_positives
             .extend(e.false_positives.iter().cloned());
     }
@@ -483,8 +524,8 @@ pub fn sequences_markdown(results: &[SequenceResult]) -> String {
     for (name, _) in super::scene::NAMED_CRITERIA {
         s += &format!(" {name} |");
     }
-    s += " median position error (mm) | median orientation error (°) | mean F@1cm |\n|---|---|---|";
-    s += &"---|".repeat(super::scene::NAMED_CRITERIA.len() + 3);
+    s += " median position error (mm) | median orientation error (°) | mean F@1cm | mean CD (mm) | height within 1 cm | free space within 1 cm |\n|---|---|---|";
+    s += &"---|".repeat(super::scene::NAMED_CRITERIA.len() + 6);
     s += "\n";
     let mut rows: Vec<(String, &super::scene::SceneEvaluation)> =
         by_cat.iter().map(|(c, e)| (c.clone(), e)).collect();
@@ -500,15 +541,39 @@ pub fn sequences_markdown(results: &[SequenceResult]) -> String {
             .iter()
             .filter_map(|m| m.shape.map(|x| x.fscore_1cm))
             .collect();
-        s += &format!(
-            " {:.1} | {:.1} | {} |\n",
-            median(e.matched.iter().map(|m| m.position_error_m * 1e3).collect()),
-            median(e.matched.iter().map(|m| m.orientation_error_deg).collect()),
-            if f.is_empty() {
+        let cd: Vec<f64> = e
+            .matched
+            .iter()
+            .filter_map(|m| m.shape.map(|x| x.chamfer_m * 1e3))
+            .collect();
+        let mean = |v: &[f64], digits: usize| {
+            if v.is_empty() {
                 "–".to_string()
             } else {
-                format!("{:.3}", f.iter().sum::<f64>() / f.len() as f64)
+                format!("{:.digits$}", v.iter().sum::<f64>() / v.len() as f64)
             }
+        };
+        let fraction = |ok: usize, n: usize| {
+            if n == 0 {
+                "–".to_string()
+            } else {
+                format!("{:.2}", ok as f64 / n as f64)
+            }
+        };
+        let heights = e
+            .matched
+            .iter()
+            .filter(|m| m.height_error_m.abs() <= HEIGHT_TOLERANCE_M)
+            .count();
+        let free = e.free_space.iter().filter(|r| r.within_tolerance()).count();
+        s += &format!(
+            " {:.1} | {:.1} | {} | {} | {} | {} |\n",
+            median(e.matched.iter().map(|m| m.position_error_m * 1e3).collect()),
+            median(e.matched.iter().map(|m| m.orientation_error_deg).collect()),
+            mean(&f, 3),
+            mean(&cd, 2),
+            fraction(heights, e.matched.len()),
+            fraction(free, e.free_space.len()),
         );
     }
     s += &format!(

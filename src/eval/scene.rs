@@ -43,6 +43,10 @@ pub struct MatchedPair {
     pub orientation_error_deg: f64,
     /// Ratio of predicted to true SDF scale.
     pub scale_ratio: f64,
+    /// Predicted minus true height, metres: the meshes' extents along their own y (up) axis, which is
+    /// the height above the table for an upright object.
+    #[serde(default)]
+    pub height_error_m: f64,
     /// Posed point metrics at 1 cm, if both meshes were available.
     pub shape: Option<ShapeMetrics>,
 }
@@ -238,6 +242,7 @@ pub fn evaluate_scene_with(
             position_error_m: errors.position_m,
             orientation_error_deg: errors.orientation_deg(),
             scale_ratio: p.scale_m / g.scale,
+            height_error_m: p.extents_m[1] - g.extents[1],
             shape,
         });
     }

@@ -291,20 +291,28 @@ fn evaluate(
     })
 }
 
+impl FitSettings {
+    /// The free-space margin when the free-space term is on (weight > 0), for [`residuals`].
+    pub fn free_space_term(&self) -> Option<f64> {
+        (self.free_space_weight > 0.0).then_some(self.free_space_margin)
+    }
+}
+
 /// The weighted value of the support terms.
 fn support_value(loss: &SupportLoss, settings: &FitSettings) -> f64 {
     settings.support_weight * loss.penetration_m
         + settings.contact_weight * loss.gap_m.map_or(0.0, f64::abs)
 }
 
-/// Residuals of every view for a decoded shape and pose (`free_space_margin`: see
-/// [`FitSettings::free_space_margin`]).
+/// Residuals of every view for a decoded shape and pose. `free_space_margin` (see
+/// [`FitSettings::free_space_margin`]) counts the free-space fraction of views that have a free-space
+/// depth; `None` (the term switched off) leaves it 0.
 pub fn residuals(
     sdf: &crate::shape::SdfGrid,
     views: &[FitView],
     world_from_object: &Similarity,
     threshold: f64,
-    free_space_margin: f64,
+    free_space_margin: Option<f64>,
 ) -> Result<Vec<ViewResidual>, FitError> {
     views
         .iter()
@@ -331,8 +339,8 @@ pub fn residuals(
                 iteration: 0,
                 cause,
             })?;
-            let free_space_fraction = match &view.free_space {
-                Some(free) => {
+            let free_space_fraction = match (&view.free_space, free_space_margin) {
+                (Some(free), Some(free_space_margin)) => {
                     let fl = free_space_loss(&rendering, free, 1, free_space_margin).map_err(
                         |cause| FitError::Loss {
                             iteration: 0,
@@ -341,7 +349,7 @@ pub fn residuals(
                     )?;
                     fl.violations as f64 / view.points.len().max(1) as f64
                 }
-                None => 0.0,
+                _ => 0.0,
             };
             Ok(ViewResidual {
                 depth_loss: dl.loss,
@@ -550,7 +558,7 @@ pub fn fit_object_on(
         views,
         &state.world_from_object,
         settings.threshold,
-        settings.free_space_margin,
+        settings.free_space_term(),
     )?;
     Ok(FitResult {
         state,

@@ -599,7 +599,7 @@ fn joint_fit(
         fit_views,
         &refined.state.world_from_object,
         settings.fit.threshold,
-        settings.fit.free_space_margin,
+        settings.fit.free_space_term(),
     )
     .map_err(TrackFitError::Residuals)?;
     Ok(JointFit {

@@ -115,8 +115,8 @@ pub enum ShapeSource {
     #[default]
     Procedural,
     /// The evaluation shapes of [`super::eval_shapes`], never trained on. Object `k` of scene `seed` is
-    /// shape `(seed·objects + k) / n` of category `(seed·objects + k) mod n` of the `n` categories (in the
-    /// spec's order), so that consecutive seeds cover each category's shapes once.
+    /// shape `(seed·objects + k) / n` of category `(seed·objects + k) mod n` of the spec's `n` categories
+    /// (in [`ShapeFamily::ALL`] order), so that consecutive seeds cover each category's shapes once.
     Evaluation,
 }
 
@@ -228,9 +228,14 @@ fn draw_candidates(
                 )
             }
             ShapeSource::Evaluation => {
+                // In a fixed order, so that a seed gives the same objects however the pool was listed.
+                let families: Vec<ShapeFamily> = ShapeFamily::ALL
+                    .into_iter()
+                    .filter(|f| spec.categories.contains(f))
+                    .collect();
                 let global = spec.seed as usize * spec.objects + k;
-                let family = spec.categories[global % spec.categories.len()];
-                let index = global / spec.categories.len();
+                let family = families[global % families.len()];
+                let index = global / families.len();
                 let mesh =
                     super::eval_shapes::eval_shape(family, index).ok_or(SceneError::Parameter {
                         name: "shape",
