@@ -40,15 +40,25 @@ fn mug_scene(dir: &Path, seed: u64) -> PathBuf {
     folder
 }
 
-/// Maps `folder`, writes the result beside it and checks every ground-truth object against the bars.
-fn map_and_check(folder: &Path, out: &Path, registry: &ModelRegistry, settings: &MapSettings) {
+/// Maps `folder`, writes the result beside it and checks every ground-truth object against the bars;
+/// returns the evaluation, with the free-space figures of the recording.
+fn map_and_check(
+    folder: &Path,
+    out: &Path,
+    registry: &ModelRegistry,
+    settings: &MapSettings,
+) -> sdfest::eval::scene::SceneEvaluation {
     let seq = Sequence::open(folder, &ReadOptions::default()).unwrap();
     let result = map_sequence(&seq, registry, settings, &NoProgress).unwrap();
     let out = out.to_path_buf();
     std::fs::create_dir_all(&out).unwrap();
     let (scene, _) = sdfest::export::write_map(&out, &result, Some(&seq), "test").unwrap();
     let gt = GroundTruth::read(&folder.join("groundtruth.json")).unwrap();
-    let eval = evaluate_scene(&scene, &out, &gt, folder, 2000, 0);
+    let mut eval = evaluate_scene(&scene, &out, &gt, folder, 2000, 0);
+    let (free_space, warnings) =
+        sdfest::eval::free_space::free_space_violations(&scene, out.as_path(), &seq).unwrap();
+    assert!(warnings.is_empty(), "{warnings:?}");
+    eval.free_space = free_space;
     eprintln!("{}", eval.to_markdown());
     assert!(eval.missed.is_empty(), "missed {:?}", eval.missed);
     assert!(
@@ -72,6 +82,7 @@ fn map_and_check(folder: &Path, out: &Path, registry: &ModelRegistry, settings: 
     }
     let back = sdfest::export::SceneFile::read(&out.join("scene.json")).unwrap();
     assert_eq!(back, scene);
+    eval
 }
 
 #[test]
@@ -105,16 +116,40 @@ fn maps_mugs_with_the_embedded_detector() {
 
 #[test]
 fn maps_the_shipped_sample() {
-    // Every object of sequences/tabletop with its category, within 2 cm and 10° (symmetry-aware), with the
-    // shipped models.
+    // Every object of sequences/tabletop with its category, within 1 cm and 5° (symmetry-aware) and 10 %
+    // of its scale, resting on the table (the support terms: the can used to come out 26 % too large and
+    // 14 mm low), and no fitted surface more than 1 cm inside the free space the recording saw.
     let folder = Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/tabletop");
     let tmp = tempfile::tempdir().unwrap();
-    map_and_check(
+    let eval = map_and_check(
         &folder,
         &tmp.path().join("map"),
         &models(),
         &MapSettings::default(),
     );
+    for m in &eval.matched {
+        assert!(
+            m.position_error_m <= 0.01
+                && m.orientation_error_deg <= 5.0
+                && (m.scale_ratio - 1.0).abs() <= 0.1,
+            "{} {}: {:.1} mm, {:.1}°, scale ratio {:.3}",
+            m.category,
+            m.gt_id,
+            m.position_error_m * 1e3,
+            m.orientation_error_deg,
+            m.scale_ratio
+        );
+    }
+    assert_eq!(eval.free_space.len(), 4);
+    for r in &eval.free_space {
+        assert!(r.within_tolerance(), "{r:?}");
+    }
+    let scene =
+        sdfest::export::SceneFile::read(&tmp.path().join("map").join("scene.json")).unwrap();
+    for o in &scene.objects {
+        let gap = o.support_gap_m.expect("every sample object rests on the table");
+        assert!(gap.abs() <= 0.01, "{} gap {gap} m", o.category);
+    }
 }
 
 #[test]
