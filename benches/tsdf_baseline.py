@@ -153,6 +153,13 @@ def sdfest_meshes(run):
     return out
 
 
+def scene_name(folder):
+    """The sequence's name: its folder, or the folder above a folder named `sequence` (protocol layout)."""
+    folder = os.path.normpath(folder)
+    base = os.path.basename(folder)
+    return os.path.basename(os.path.dirname(folder)) if base == "sequence" else base
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("sequences", nargs="+")
@@ -196,10 +203,10 @@ def main():
         for m in rows:
             x = r.get(m)
             if x is None:
-                print(f"| {os.path.basename(r['sequence'])} | {r['id']} | {r['category']} | {m} | – | – | – | – | – |")
+                print(f"| {scene_name(r['sequence'])} | {r['id']} | {r['category']} | {m} | – | – | – | – | – |")
                 continue
             print(
-                f"| {os.path.basename(r['sequence'])} | {r['id']} | {r['category']} | {m} | {x['chamfer_m'] * 1e3:.2f} | "
+                f"| {scene_name(r['sequence'])} | {r['id']} | {r['category']} | {m} | {x['chamfer_m'] * 1e3:.2f} | "
                 f"{x['precision_1cm']:.3f} | {x['recall_1cm']:.3f} | {x['fscore_1cm']:.3f} | {x['closed']} |"
             )
     print()

@@ -147,7 +147,9 @@ fn maps_the_shipped_sample() {
     let scene =
         sdfest::export::SceneFile::read(&tmp.path().join("map").join("scene.json")).unwrap();
     for o in &scene.objects {
-        let gap = o.support_gap_m.expect("every sample object rests on the table");
+        let gap = o
+            .support_gap_m
+            .expect("every sample object rests on the table");
         assert!(gap.abs() <= 0.01, "{} gap {gap} m", o.category);
     }
 }

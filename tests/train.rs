@@ -9,7 +9,7 @@ use sdfest::synth::dataset::generate_procedural;
 fn train_vae_runs_checkpoints_and_resumes() {
     let tmp = tempfile::tempdir().unwrap();
     let dataset = tmp.path().join("cans");
-    generate_procedural(ShapeFamily::Can, 16, 1, 3, 64, &dataset, &|_, _| {}).unwrap();
+    generate_procedural(ShapeFamily::Can, 16, 1, 3, 64, false, &dataset, &|_, _| {}).unwrap();
     let models = tmp.path().join("models");
     let run = |iterations: &str, resume: bool| {
         let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_sdfest"));
@@ -91,7 +91,7 @@ fn vae_quality_separates_the_right_category_from_a_wrong_one() {
             .unwrap();
     let quality = |family: ShapeFamily| {
         let dir = tmp.path().join(family.name());
-        generate_procedural(family, 0, 2, 0, 64, &dir, &|_, _| {}).unwrap();
+        generate_procedural(family, 0, 2, 0, 64, false, &dir, &|_, _| {}).unwrap();
         let ds = sdfest::synth::dataset::ShapeDataset::open(&dir).unwrap();
         sdfest::train::quality::vae_quality(&state, &ds, 0.055, 2).unwrap()
     };
@@ -112,7 +112,7 @@ fn vae_quality_separates_the_right_category_from_a_wrong_one() {
 fn training_is_deterministic_for_a_seed() {
     let tmp = tempfile::tempdir().unwrap();
     let dataset = tmp.path().join("cans");
-    generate_procedural(ShapeFamily::Can, 16, 1, 5, 64, &dataset, &|_, _| {}).unwrap();
+    generate_procedural(ShapeFamily::Can, 16, 1, 5, 64, false, &dataset, &|_, _| {}).unwrap();
     let run = |name: &str, seed: u64| {
         let config = sdfest::train::vae::VaeTrainConfig {
             dataset: dataset.clone(),

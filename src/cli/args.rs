@@ -274,6 +274,11 @@ pub struct ShapesArgs {
     /// SDF grid resolution.
     #[arg(long, default_value_t = 64)]
     pub resolution: usize,
+    /// Draw 35 % of the shapes from the category's broadened variety (thermoses, short and slim cans,
+    /// laptops opened 60–150°, compact cameras, cups without a handle); the rest are the classic shapes of
+    /// the same indices.
+    #[arg(long)]
+    pub broadened: bool,
     /// Output folder (must not exist).
     #[arg(long)]
     pub out: PathBuf,

@@ -24,6 +24,7 @@ fn shapes(args: ShapesArgs) -> Result<()> {
         held_out,
         seed,
         resolution,
+        broadened,
         out,
     } = args;
     let family = sdfest::synth::ShapeFamily::from_name(&category).with_context(|| {
@@ -44,6 +45,7 @@ fn shapes(args: ShapesArgs) -> Result<()> {
         held_out,
         seed,
         resolution,
+        broadened,
         &out,
         &|done, _| bar.set_position(done as u64),
     )?;

@@ -394,6 +394,7 @@ fn prepare_dataset(
             held_out,
             seed,
             64,
+            false,
             dataset,
             &|d, _| bar.set_position(d as u64),
         )?;

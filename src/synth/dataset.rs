@@ -8,7 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -116,14 +116,35 @@ pub fn procedural_shape(family: ShapeFamily, seed: u64, index: u64) -> TriangleM
     family.generate(&mut rng)
 }
 
-/// Generates `train` + `held_out` procedural shapes into `dir` (created; must not exist). `progress(done,
-/// total)` is called as shapes finish.
+/// Share of a broadened dataset's shapes drawn from the family's variants
+/// ([`ShapeFamily::generate_variant`]).
+pub const VARIANT_SHARE: f64 = 0.35;
+/// Salt of the seed that decides whether a broadened shape is a variant (its own stream, so the classic
+/// shapes of a broadened dataset are the classic dataset's shapes of the same indices).
+const VARIANT_SALT: u64 = 0x7A81_A175;
+
+/// Shape `index` of the broadened family: with probability [`VARIANT_SHARE`] a variant of the category's
+/// wider variety, else [`procedural_shape`] of the same index.
+pub fn broadened_shape(family: ShapeFamily, seed: u64, index: u64) -> TriangleMesh {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(shape_seed(seed ^ VARIANT_SALT, index));
+    if rng.random_bool(VARIANT_SHARE)
+        && let Some(mesh) = family.generate_variant(&mut rng)
+    {
+        return mesh;
+    }
+    procedural_shape(family, seed, index)
+}
+
+/// Generates `train` + `held_out` procedural shapes into `dir` (created; must not exist); `broadened`
+/// draws them from [`broadened_shape`]. `progress(done, total)` is called as shapes finish.
+#[allow(clippy::too_many_arguments)] // the dataset's definition, each named where it is passed
 pub fn generate_procedural(
     family: ShapeFamily,
     train: usize,
     held_out: usize,
     seed: u64,
     resolution: usize,
+    broadened: bool,
     dir: &Path,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Manifest, DatasetError> {
@@ -133,7 +154,14 @@ pub fn generate_procedural(
         .collect();
     let sources: Vec<Source> = indices
         .into_iter()
-        .map(|(i, split)| (i, split, None, Ok(procedural_shape(family, seed, i))))
+        .map(|(i, split)| {
+            let mesh = if broadened {
+                broadened_shape(family, seed, i)
+            } else {
+                procedural_shape(family, seed, i)
+            };
+            (i, split, None, Ok(mesh))
+        })
         .collect();
     write_dataset(
         family.name(),

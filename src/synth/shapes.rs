@@ -94,6 +94,136 @@ impl ShapeFamily {
     }
 }
 
+impl ShapeFamily {
+    /// One instance of the family's broadened variety (what real objects of the category also look like
+    /// and the classic family does not make): wide insulated bottles and thermoses, short food tins and
+    /// slim tall cans, laptops opened 60–150°, compact cameras, cups without a handle. Same canonical frame
+    /// as [`ShapeFamily::generate`]; `None` for bowls (the family already has feet and conical bowls).
+    pub fn generate_variant(&self, rng: &mut impl Rng) -> Option<TriangleMesh> {
+        let mut mesh = match self {
+            ShapeFamily::Bottle => thermos(rng),
+            ShapeFamily::Can => variant_can(rng),
+            ShapeFamily::Laptop => laptop_with_opening(rng, VARIANT_LAPTOP_OPENING_DEG),
+            ShapeFamily::Camera => compact_camera(rng),
+            ShapeFamily::Mug => cup_without_handle(rng),
+            ShapeFamily::Bowl => return None,
+        };
+        centre_on_bounds(&mut mesh);
+        mesh.compute_normals();
+        Some(mesh)
+    }
+}
+
+/// Lid openings of the laptop variant, degrees (the classic family: 95–135°).
+const VARIANT_LAPTOP_OPENING_DEG: (f64, f64) = (60.0, 150.0);
+
+/// A wide insulated bottle or thermos: straight body, a short rounded shoulder, a flat cap almost as wide.
+fn thermos(rng: &mut impl Rng) -> TriangleMesh {
+    let height = u(rng, 0.17, 0.3);
+    let r = u(rng, 0.035, 0.048);
+    let cap_h = u(rng, 0.03, 0.06);
+    let cap_r = r * u(rng, 0.8, 0.97);
+    let body_top = height - cap_h;
+    let fillet = r * u(rng, 0.1, 0.25);
+    let shoulder = u(rng, 0.004, 0.012);
+    let mut p = vec![Point2::new(0.0, 0.0), Point2::new(r - fillet, 0.0)];
+    p.extend(arc(
+        Point2::new(r - fillet, fillet),
+        fillet,
+        -FRAC_PI_2,
+        0.0,
+        6,
+    ));
+    p.push(Point2::new(r, body_top - shoulder));
+    p.extend(bezier2(
+        Point2::new(r, body_top - shoulder),
+        Point2::new(r, body_top),
+        Point2::new(cap_r, body_top),
+        CURVE_STEPS,
+    ));
+    p.push(Point2::new(cap_r, height - 0.004));
+    p.extend(arc(
+        Point2::new(cap_r - 0.004, height - 0.004),
+        0.004,
+        0.0,
+        FRAC_PI_2,
+        4,
+    ));
+    p.push(Point2::new(0.0, height));
+    revolve(&p, REVOLVE_SEGMENTS)
+}
+
+/// A short food tin (4–7 cm tall) or a slim tall can (15–20 cm, 25–31 mm radius), with rolled rims.
+fn variant_can(rng: &mut impl Rng) -> TriangleMesh {
+    let (height, radius) = if rng.random_bool(0.5) {
+        (u(rng, 0.04, 0.07), u(rng, 0.035, 0.05))
+    } else {
+        (u(rng, 0.15, 0.2), u(rng, 0.025, 0.031))
+    };
+    let rim = u(rng, 0.0015, 0.003);
+    let inset = u(rng, 0.002, 0.004);
+    let p = vec![
+        Point2::new(0.0, inset),
+        Point2::new(radius - rim, inset),
+        Point2::new(radius - rim, 0.0),
+        Point2::new(radius, 0.0),
+        Point2::new(radius, height),
+        Point2::new(radius - rim, height),
+        Point2::new(radius - rim, height - inset),
+        Point2::new(0.0, height - inset),
+    ];
+    revolve(&p, REVOLVE_SEGMENTS)
+}
+
+/// A compact camera: a thin rounded body and a short lens, no grip or viewfinder.
+fn compact_camera(rng: &mut impl Rng) -> TriangleMesh {
+    let w = u(rng, 0.09, 0.12);
+    let h = u(rng, 0.05, 0.068);
+    let d = u(rng, 0.018, 0.032);
+    let mut mesh = rounded_box(
+        Vector3::new(w / 2.0, h / 2.0, d / 2.0),
+        u(rng, 0.004, 0.01),
+        3,
+    );
+    let lens_r = h * u(rng, 0.25, 0.38);
+    let lens_len = u(rng, 0.004, 0.02);
+    let lens_x = w * u(rng, -0.2, 0.2);
+    let z0 = d / 2.0 - 0.002;
+    let profile = vec![
+        Point2::new(0.0, z0),
+        Point2::new(lens_r, z0),
+        Point2::new(lens_r, z0 + lens_len),
+        Point2::new(0.0, z0 + lens_len),
+    ];
+    let mut lens = revolve(&profile, REVOLVE_SEGMENTS);
+    let to_z = UnitQuaternion::from_rotation_matrix(&Rotation3::from_axis_angle(
+        &Vector3::x_axis(),
+        FRAC_PI_2,
+    ));
+    lens.transform_in_place(&Similarity::new(
+        nalgebra::Isometry3::from_parts(Translation3::new(lens_x, 0.0, 0.0), to_z),
+        1.0,
+    ));
+    mesh.append(&lens);
+    mesh
+}
+
+/// A cup or tumbler without a handle, flaring outward.
+fn cup_without_handle(rng: &mut impl Rng) -> TriangleMesh {
+    let height = u(rng, 0.06, 0.13);
+    let r_bottom = u(rng, 0.025, 0.042);
+    let v = Vessel {
+        r_bottom,
+        r_top: r_bottom * u(rng, 1.0, 1.35),
+        height,
+        wall: u(rng, 0.003, 0.006),
+        floor: u(rng, 0.004, 0.012),
+        fillet: u(rng, 0.002, 0.008),
+        belly: 0.0,
+    };
+    revolve(&v.profile(), REVOLVE_SEGMENTS)
+}
+
 impl std::fmt::Display for ShapeFamily {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.name())
@@ -362,11 +492,16 @@ fn can(rng: &mut impl Rng) -> TriangleMesh {
 }
 
 fn laptop(rng: &mut impl Rng) -> TriangleMesh {
+    laptop_with_opening(rng, (95.0, 135.0))
+}
+
+/// A laptop whose lid is opened within `opening_deg` (degrees from closed).
+fn laptop_with_opening(rng: &mut impl Rng, opening_deg: (f64, f64)) -> TriangleMesh {
     let width = u(rng, 0.27, 0.38);
     let depth = width * u(rng, 0.62, 0.72);
     let base_h = u(rng, 0.012, 0.024);
     let lid_h = u(rng, 0.005, 0.01);
-    let opening = u(rng, 95f64, 135.0).to_radians();
+    let opening = u(rng, opening_deg.0, opening_deg.1).to_radians();
     let bevel = u(rng, 0.002, 0.006);
     // Base: x ∈ [−w/2, w/2], y ∈ [0, base_h], z ∈ [−d/2, d/2].
     let mut mesh = rounded_box(
@@ -518,6 +653,31 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn variants_are_closed_and_of_plausible_size() {
+        let ranges = [
+            (ShapeFamily::Mug, 0.05, 0.15),
+            (ShapeFamily::Bottle, 0.16, 0.31),
+            (ShapeFamily::Can, 0.06, 0.21),
+            (ShapeFamily::Laptop, 0.26, 0.5),
+            (ShapeFamily::Camera, 0.08, 0.14),
+        ];
+        for (family, lo, hi) in ranges {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+            for _ in 0..20 {
+                let m = family.generate_variant(&mut rng).unwrap();
+                let s = longest_side(&m);
+                assert!(s > lo && s < hi, "{family}: longest side {s}");
+                assert!(m.volume() > 0.0, "{family}: volume {}", m.volume());
+            }
+        }
+        assert!(
+            ShapeFamily::Bowl
+                .generate_variant(&mut rand_chacha::ChaCha8Rng::seed_from_u64(1))
+                .is_none()
+        );
     }
 
     #[test]
