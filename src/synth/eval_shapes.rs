@@ -53,9 +53,12 @@ pub fn eval_shape(family: ShapeFamily, index: usize) -> Option<TriangleMesh> {
     mesh_sdf(&shape)
 }
 
+/// A signed distance function of a point in the object frame, metres.
+type DistanceFn = Box<dyn Fn(&Vector3<f64>) -> f64 + Send + Sync>;
+
 /// An analytic SDF (metres) with the half extent of a cube centred on `centre` that contains it.
 struct Shape {
-    sdf: Box<dyn Fn(&Vector3<f64>) -> f64 + Send + Sync>,
+    sdf: DistanceFn,
     centre: Vector3<f64>,
     half: f64,
 }
@@ -213,7 +216,7 @@ fn vessel(p: &Vector3<f64>, r0: f64, r1: f64, h: f64, wall: f64, floor: f64) -> 
 }
 
 fn mug(index: usize, rng: &mut impl Rng) -> Shape {
-    let handle = index % 3 != 0;
+    let handle = !index.is_multiple_of(3);
     let espresso = index % 4 == 3;
     let (h, r0) = if espresso {
         (u(rng, 0.05, 0.065), u(rng, 0.026, 0.032))
@@ -279,7 +282,7 @@ fn can(index: usize, rng: &mut impl Rng) -> Shape {
 
 fn bowl(index: usize, rng: &mut impl Rng) -> Shape {
     let radius = u(rng, 0.06, 0.11);
-    let foot = index % 2 == 0;
+    let foot = index.is_multiple_of(2);
     let foot_h = if foot { u(rng, 0.006, 0.012) } else { 0.0 };
     let wall = radius * u(rng, 0.07, 0.1);
     match index % 3 {
@@ -333,7 +336,7 @@ fn bowl(index: usize, rng: &mut impl Rng) -> Shape {
 fn laptop(index: usize, rng: &mut impl Rng) -> Shape {
     let width = u(rng, 0.28, 0.36);
     let depth = width * u(rng, 0.63, 0.72);
-    let base_h = if index % 2 == 0 {
+    let base_h = if index.is_multiple_of(2) {
         u(rng, 0.01, 0.015)
     } else {
         u(rng, 0.018, 0.028)
