@@ -85,6 +85,14 @@ fn valid_depth(d: f32) -> bool {
     d > 0.0 && d.is_finite()
 }
 
+/// The valid depth of `image` (metres) at a rendered hit's pixel, if the hit has a depth and the pixel a
+/// valid one.
+#[inline]
+fn depth_at_hit(image: &DepthImage, hit: &crate::render::Hit) -> Option<f64> {
+    let d = image.data.get(hit.pixel as usize).copied().unwrap_or(0.0);
+    (hit.depth > 0.0 && valid_depth(d)).then_some(d as f64)
+}
+
 /// The depth loss of method §5.2 and its gradient with respect to the rendered depths. `observed` is the view's
 /// depth (metres, 0 = invalid; mask and far-field filtering already applied) of the rendering's size.
 pub fn depth_loss(rendering: &Rendering, observed: &DepthImage) -> Result<DepthLoss, LossError> {
@@ -94,13 +102,8 @@ pub fn depth_loss(rendering: &Rendering, observed: &DepthImage) -> Result<DepthL
     let mut sum = 0.0;
     let mut overlap = 0usize;
     for (hit, g) in hits.iter().zip(grad_depth.iter_mut()) {
-        let d = observed
-            .data
-            .get(hit.pixel as usize)
-            .copied()
-            .unwrap_or(0.0);
-        if hit.depth > 0.0 && valid_depth(d) {
-            let diff = hit.depth - d as f64;
+        if let Some(d) = depth_at_hit(observed, hit) {
+            let diff = hit.depth - d;
             sum += diff.abs();
             overlap += 1;
             // d|x|/dx with 0 at x = 0, as torch does.
@@ -164,13 +167,8 @@ pub fn free_space_loss(
     let mut sum = 0.0;
     let mut violations = 0usize;
     for (hit, g) in hits.iter().zip(grad_depth.iter_mut()) {
-        let d = free_space
-            .data
-            .get(hit.pixel as usize)
-            .copied()
-            .unwrap_or(0.0);
-        if hit.depth > 0.0 && valid_depth(d) {
-            let excess = d as f64 - margin - hit.depth;
+        if let Some(d) = depth_at_hit(free_space, hit) {
+            let excess = d - margin - hit.depth;
             if excess > 0.0 {
                 sum += excess;
                 violations += 1;

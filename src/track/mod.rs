@@ -236,6 +236,21 @@ fn tree_of(points: &[Point3<f64>]) -> ImmutableKdTree<f64, 3> {
     ImmutableKdTree::new_from_slice(&coords)
 }
 
+/// The pixels (u, v, rounded; possibly outside the image) that the track's points in front of the camera
+/// project to.
+fn projected_pixels<'a>(
+    track: &'a Track,
+    frame: &'a Frame,
+    camera_from_world: &'a Isometry3<f64>,
+) -> impl Iterator<Item = (i64, i64)> + 'a {
+    track.points.iter().filter_map(move |p| {
+        frame
+            .camera
+            .project(&(camera_from_world * p))
+            .map(|uv| (uv.x.round() as i64, uv.y.round() as i64))
+    })
+}
+
 /// 2D IoU of a track's projection (points splatted 3×3) and a detection mask.
 fn projected_iou(
     track: &Track,
@@ -245,16 +260,12 @@ fn projected_iou(
 ) -> f64 {
     let (w, h) = (frame.camera.width as i64, frame.camera.height as i64);
     let mut hit = std::collections::HashSet::new();
-    for p in &track.points {
-        let pc = camera_from_world * p;
-        if let Some(uv) = frame.camera.project(&pc) {
-            let (u, v) = (uv.x.round() as i64, uv.y.round() as i64);
-            for dv in -1..=1 {
-                for du in -1..=1 {
-                    let (uu, vv) = (u + du, v + dv);
-                    if uu >= 0 && vv >= 0 && uu < w && vv < h {
-                        hit.insert((vv * w + uu) as u32);
-                    }
+    for (u, v) in projected_pixels(track, frame, camera_from_world) {
+        for dv in -1..=1 {
+            for du in -1..=1 {
+                let (uu, vv) = (u + du, v + dv);
+                if uu >= 0 && vv >= 0 && uu < w && vv < h {
+                    hit.insert((vv * w + uu) as u32);
                 }
             }
         }
@@ -283,15 +294,11 @@ fn containment(
         }
     }
     let (mut in_image, mut in_mask) = (0usize, 0usize);
-    for p in &track.points {
-        let pc = camera_from_world * p;
-        if let Some(uv) = frame.camera.project(&pc) {
-            let (u, v) = (uv.x.round() as i64, uv.y.round() as i64);
-            if u >= 0 && v >= 0 && u < w && v < h {
-                in_image += 1;
-                if inside_mask[(v * w + u) as usize] {
-                    in_mask += 1;
-                }
+    for (u, v) in projected_pixels(track, frame, camera_from_world) {
+        if u >= 0 && v >= 0 && u < w && v < h {
+            in_image += 1;
+            if inside_mask[(v * w + u) as usize] {
+                in_mask += 1;
             }
         }
     }
