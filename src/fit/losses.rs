@@ -287,6 +287,7 @@ pub fn accumulate_sdf_loss(
         sdf,
         points_camera,
         camera_from_object,
+        0.0,
         |metric| {
             let sign = if metric > 0.0 {
                 1.0
@@ -318,14 +319,16 @@ pub(crate) struct SdfSamples {
     pub pose: PoseGradient,
 }
 
-/// Samples the metric SDF `s · SDF(o)` at points given in a target frame (`o = Rᵀ(x − p)/s` through
-/// `target_from_object`), and for each sample inside the grid calls `per_sample(metric)`, which returns the
-/// sample's loss value and `dL/d(metric)`; the derivatives are scattered into `grad_sdf` and chained to the
-/// pose. Points outside the grid contribute nothing. Inputs must be validated by the caller.
+/// Samples the metric distance `s · (SDF(o) − level)` to the level set `level` (normalized units; 0 is the
+/// zero level) at points given in a target frame (`o = Rᵀ(x − p)/s` through `target_from_object`), and for
+/// each sample inside the grid calls `per_sample(metric)`, which returns the sample's loss value and
+/// `dL/d(metric)`; the derivatives are scattered into `grad_sdf` and chained to the pose. Points outside
+/// the grid contribute nothing. Inputs must be validated by the caller.
 pub(crate) fn accumulate_sdf_samples(
     sdf: &SdfGrid,
     points: &[Point3<f64>],
     target_from_object: &Similarity,
+    level: f64,
     per_sample: impl Fn(f64) -> (f64, f64) + Sync,
     grad_sdf: &mut [f32],
 ) -> SdfSamples {
@@ -362,6 +365,7 @@ pub(crate) fn accumulate_sdf_samples(
                     continue;
                 };
                 let (value, grad_c) = grid.value_and_gradient(&cell);
+                let value = value - level;
                 let (loss, g) = per_sample(value * scale);
                 part.sum += loss;
                 part.inside += 1;

@@ -94,6 +94,9 @@ pub struct FitSettings {
     pub support_weight: f64,
     /// Weight of the support contact term (the lowest point pulled onto the plane; 0 turns it off).
     pub contact_weight: f64,
+    /// The level set (normalized SDF units) that must rest on the support: that of the exported mesh
+    /// ([`crate::mesh::MESH_ISO_LEVEL`]), so that the simulator's object touches the table.
+    pub support_level: f64,
     /// Relative hit threshold of the renderer.
     pub threshold: f64,
     /// Whether the latent is optimized (else it stays at its initial value).
@@ -116,6 +119,7 @@ impl Default for FitSettings {
             free_space_margin: FREE_SPACE_MARGIN_M,
             support_weight: DEFAULT_SUPPORT_WEIGHT,
             contact_weight: DEFAULT_SUPPORT_WEIGHT * CONTACT_SHARE_OF_SUPPORT,
+            support_level: crate::mesh::MESH_ISO_LEVEL,
             threshold: 0.005,
             shape_optimization: true,
             render: RenderOptions::default(),
@@ -230,8 +234,8 @@ fn evaluate(
             sdf,
             world_from_object,
             plane,
-            settings.support_weight,
-            settings.contact_weight,
+            settings.support_level,
+            (settings.support_weight, settings.contact_weight),
             &mut grad_sdf,
         );
         loss += support_value(&sl, settings);

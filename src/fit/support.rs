@@ -2,10 +2,12 @@
 //! it, and its lowest point should touch it. The fit never sees an object's underside, so without this
 //! term a shape can grow into the table (the sample's can: centre 14 mm low, scale 1.26) or float above it.
 //!
-//! Both terms sample the metric SDF `s · SDF` on a square grid of points on the plane under the object's
-//! cube, and on layers below it: every sample with a negative value lies inside the object and below the
-//! table (penetration, a hinge), and the smallest value on the plane itself is the gap between the object's
-//! lowest point and the table (contact, pulled to 0).
+//! Both terms sample the metric distance `s · (SDF − level)` to the object's surface on a square grid of
+//! points on the plane under the object's cube, and on layers below it: every sample with a negative value
+//! lies inside the object and below the table (penetration, a hinge), and the smallest value on the plane
+//! itself is the gap between the object's lowest point and the table (contact, pulled to 0). The surface
+//! is the level set of the exported mesh (`level`, e.g. iso 0.02 of method §5.4), so that the mesh a
+//! simulator gets is the one that rests on the table.
 
 use nalgebra::{Point3, Vector3};
 
@@ -64,16 +66,16 @@ pub fn support_samples(plane: &Plane, world_from_object: &Similarity) -> Vec<Poi
     points
 }
 
-/// The support terms and their gradient: the hinge on samples inside the object is averaged over those
-/// samples (so its pull does not depend on how many cross the plane), the contact term acts on the sample
-/// with the smallest value on the plane. Adds `dL/dsdf` into `grad_sdf` (R³ values). The pose must be
-/// valid (the optimizer's is).
+/// The support terms and their gradient for the object's surface at `level` (normalized SDF units): the
+/// hinge on samples inside the object is averaged over those samples (so its pull does not depend on how
+/// many cross the plane), the contact term acts on the sample with the smallest value on the plane. Adds
+/// `dL/dsdf` into `grad_sdf` (R³ values). The pose must be valid (the optimizer's is).
 pub fn support_loss(
     sdf: &SdfGrid,
     world_from_object: &Similarity,
     plane: &Plane,
-    penetration_weight: f64,
-    contact_weight: f64,
+    level: f64,
+    (penetration_weight, contact_weight): (f64, f64),
     grad_sdf: &mut [f32],
 ) -> SupportLoss {
     let points = support_samples(plane, world_from_object);
@@ -85,7 +87,7 @@ pub fn support_loss(
         .iter()
         .map(|p| {
             sdf.sample_inside(&world_from_object.inverse_transform_point(p))
-                .map(|t| t.value * s)
+                .map(|t| (t.value - level) * s)
         })
         .collect();
     let penetrating = metric.iter().filter(|m| m.is_some_and(|m| m < 0.0)).count();
@@ -108,6 +110,7 @@ pub fn support_loss(
             sdf,
             &inside,
             world_from_object,
+            level,
             |m| {
                 if m < 0.0 { (-m, -coef) } else { (0.0, 0.0) }
             },
@@ -125,6 +128,7 @@ pub fn support_loss(
             sdf,
             &points[i..=i],
             world_from_object,
+            level,
             |_| (0.0, g),
             grad_sdf,
         );
@@ -169,7 +173,7 @@ mod tests {
         let sdf = sphere();
         // Sphere radius 0.05 m: centred 0.03 m above the table it sinks 2 cm; at 0.08 m it floats 3 cm.
         let mut grad = vec![0.0f32; sdf.values().len()];
-        let sunk = support_loss(&sdf, &pose(0.03), &table(), 1.0, 1.0, &mut grad);
+        let sunk = support_loss(&sdf, &pose(0.03), &table(), 0.0, (1.0, 1.0), &mut grad);
         assert!(sunk.penetration_m > 0.002, "{sunk:?}");
         let gap = sunk.gap_m.expect("samples inside");
         assert!((gap + 0.02).abs() < 0.004, "{gap}");
@@ -178,7 +182,7 @@ mod tests {
         assert!(grad.iter().any(|g| *g != 0.0));
 
         let mut grad = vec![0.0f32; sdf.values().len()];
-        let floating = support_loss(&sdf, &pose(0.08), &table(), 1.0, 1.0, &mut grad);
+        let floating = support_loss(&sdf, &pose(0.08), &table(), 0.0, (1.0, 1.0), &mut grad);
         assert_eq!(floating.penetration_m, 0.0);
         let gap = floating.gap_m.expect("samples inside");
         assert!((gap - 0.03).abs() < 0.004, "{gap}");
@@ -193,7 +197,7 @@ mod tests {
     fn far_above_the_plane_nothing_is_sampled() {
         let sdf = sphere();
         let mut grad = vec![0.0f32; sdf.values().len()];
-        let high = support_loss(&sdf, &pose(1.0), &table(), 1.0, 1.0, &mut grad);
+        let high = support_loss(&sdf, &pose(1.0), &table(), 0.0, (1.0, 1.0), &mut grad);
         assert_eq!(high.gap_m, None);
         assert_eq!(high.pose, PoseGradient::default());
         assert!(grad.iter().all(|g| *g == 0.0));

@@ -29,7 +29,7 @@ pub const SCALE_PRIOR_SIGMAS: f64 = 2.0;
 /// Distance that makes one unit of the normalized residual, metres (mean |SDF| of the observed points).
 pub const RESIDUAL_DISTANCE_M: f64 = 0.01;
 /// Iso level of the mesh, normalized SDF units (method §5.4).
-pub const MESH_ISO_LEVEL: f64 = 0.02;
+pub use crate::mesh::MESH_ISO_LEVEL;
 
 /// One observed view of a track, ready to fit.
 #[derive(Debug, Clone)]

@@ -5,4 +5,8 @@ mod triangle_mesh;
 
 pub use marching_cubes::{MeshError, PAD_VALUE, extract_surface};
 pub use triangle_mesh::TriangleMesh;
+
+/// Iso level of the meshes the pipeline exports, normalized SDF units (method §5.4: 0.02 for the
+/// REAL275/REDWOOD75 evaluation), slightly outside the zero level.
+pub const MESH_ISO_LEVEL: f64 = 0.02;
 pub mod io;
