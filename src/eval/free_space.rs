@@ -12,7 +12,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::scene::MeshSource;
+use super::mesh_source::MeshSource;
 use crate::export::SceneFile;
 use crate::io::{Sequence, SequenceError};
 use crate::synth::raycast::{RayScene, z_depth};

@@ -17,6 +17,7 @@
 pub mod aggregate;
 mod error;
 pub mod free_space;
+mod mesh_source;
 pub mod metrics;
 pub mod plots;
 pub mod pose;
