@@ -30,6 +30,24 @@ impl From<InitializerArg> for sdfest::map::Initializer {
     }
 }
 
+/// `--schedule`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ScheduleArg {
+    /// Hypotheses by successive halving on coarse views, the joint fit from coarse to full resolution.
+    CoarseToFine,
+    /// Every hypothesis and the whole joint fit at full resolution (the schedule before coarse-to-fine).
+    Reference,
+}
+
+impl From<ScheduleArg> for sdfest::map::FitSchedule {
+    fn from(a: ScheduleArg) -> Self {
+        match a {
+            ScheduleArg::CoarseToFine => Self::default(),
+            ScheduleArg::Reference => Self::Reference,
+        }
+    }
+}
+
 /// `--init-view`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum InitViewArg {
@@ -479,9 +497,13 @@ pub struct MapArgs {
     /// their side); symmetric objects are then also tried upside down.
     #[arg(long)]
     pub no_upright: bool,
-    /// Iterations of the joint optimization (method §5.2 default 50).
+    /// Iterations of the joint optimization (method §5.2 default 50; coarse-to-fine runs 0.6 × this on
+    /// coarse views, 0.5 × on middle ones and 0.5 × at full resolution).
     #[arg(long, default_value_t = sdfest::fit::optimize::FitSettings::default().iterations)]
     pub iterations: usize,
+    /// How the fit spends its iterations.
+    #[arg(long, value_enum, default_value_t = ScheduleArg::CoarseToFine)]
+    pub schedule: ScheduleArg,
     /// The recording's mask labels are instance ids: an object keeps its label in every frame, so views
     /// are associated by label, however far apart (a `track_id` in `detections.jsonl` does the same per
     /// detection).
@@ -494,6 +516,10 @@ pub struct MapArgs {
     /// it; the contact term gets a third of it); 0 turns them off.
     #[arg(long, default_value_t = sdfest::fit::optimize::FitSettings::default().support_weight)]
     pub support_weight: f64,
+    /// Weight of the upright term (objects under the upright prior keep their +y along the support's
+    /// normal during the fit); 0 turns it off.
+    #[arg(long, default_value_t = sdfest::fit::optimize::FitSettings::default().upright_weight)]
+    pub upright_weight: f64,
     /// Orientation hypotheses refined by a short fit per object (1 = the seed view's best cell only).
     #[arg(long, default_value_t = sdfest::map::MapSettings::default().hypotheses)]
     pub hypotheses: usize,

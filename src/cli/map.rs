@@ -89,12 +89,14 @@ pub fn run_map(args: MapArgs) -> Result<()> {
         },
         category: args.category,
         hypotheses: args.hypotheses,
+        schedule: args.schedule.into(),
         frame_stride: args.stride,
         fit: sdfest::fit::optimize::FitSettings {
             iterations: args.iterations,
             shape_optimization: !args.no_shape_optimization,
             free_space_weight: args.free_space_weight,
             support_weight: args.support_weight,
+            upright_weight: args.upright_weight,
             contact_weight: args.support_weight * sdfest::fit::optimize::CONTACT_SHARE_OF_SUPPORT,
             ..defaults.fit
         },

@@ -45,6 +45,9 @@ pub enum Ablation {
     NoUpright,
     /// Ours: without free space, support and upright prior, as the pipeline was before them.
     NoSceneTerms,
+    /// Ours: the reference schedule (every hypothesis and the joint fit at full resolution) instead of
+    /// coarse-to-fine, as the pipeline fitted before it.
+    ReferenceSchedule,
 }
 
 impl Ablation {
@@ -75,6 +78,7 @@ impl Ablation {
                 s.fit.contact_weight = 0.0;
                 s.upright = crate::map::UprightPrior::Off;
             }
+            Ablation::ReferenceSchedule => s.schedule = crate::map::FitSchedule::Reference,
             Ablation::MeanShape => s.mean_shape = true,
             Ablation::BestView => s.init_view = InitView::Best,
             Ablation::DepthOnly => s.fit.sdf_weight = 0.0,
@@ -83,6 +87,7 @@ impl Ablation {
                 s.fit.iterations = 0;
                 s.hypothesis_iterations = 0;
                 s.refine_iterations = 0;
+                s.schedule = crate::map::FitSchedule::Reference;
             }
             Ablation::NoShapeOpt => s.fit.shape_optimization = false,
         }

@@ -174,7 +174,11 @@ pub fn evaluate_scene_with(
         let errors = PoseErrors::new(
             &gt_pose,
             &pred_pose,
-            SymmetryAxis::for_category(&g.category).unwrap_or(SymmetryAxis::Asymmetric),
+            if g.symmetric_about_y {
+                SymmetryAxis::Y
+            } else {
+                SymmetryAxis::for_category(&g.category).unwrap_or(SymmetryAxis::Asymmetric)
+            },
             AxisAngle::Robust,
         );
         let shape = if points > 0 {

@@ -123,7 +123,6 @@ pub fn write_map(
     sequence: Option<&crate::io::Sequence>,
     source: &str,
 ) -> Result<(SceneFile, ExportReport), ExportError> {
-    use appearance::ObservedImage;
     let started = std::time::Instant::now();
     let mut report = ExportReport::default();
     for d in [OBJECTS_DIR, COLLISION_DIR, URDF_DIR] {
@@ -134,38 +133,40 @@ pub fn write_map(
     let mut sim_objects = Vec::new();
     let mut kept: Vec<&crate::map::MappedObject> = Vec::new();
     let mut skipped = Vec::new();
-    for o in &result.objects {
+    // The work per object that writes nothing (convex decomposition, mass, colors, overlay pictures) runs
+    // in parallel across objects; the files are then written in the objects' order.
+    let prepared: Vec<Prepared> = {
+        use rayon::prelude::*;
+        result
+            .objects
+            .par_iter()
+            .map(|o| prepare_object(o, &frames, result.fit_threshold))
+            .collect()
+    };
+    for (o, prepared) in result.objects.iter().zip(prepared) {
         let name = object_name(&o.category, o.track_id);
-        let pose = o.fit.state.world_from_object.isometry;
-        // The fit put resting objects on the support: the simulator gets the fitted pose.
-        let sim_pose = pose;
-        let Some(shape) = physics::collision_shape(&o.fit.mesh) else {
-            skipped.push(crate::records::scene::SkippedTrack {
-                track_id: o.track_id,
-                category: Some(o.category.clone()),
-                reason: "degenerate mesh: no convex hull".into(),
-            });
-            report
-                .warnings
-                .push(format!("{name}: degenerate mesh, skipped"));
-            continue;
+        let (shape, mass, colors, overlays) = match prepared {
+            Prepared::Skipped { reason, warning } => {
+                skipped.push(crate::records::scene::SkippedTrack {
+                    track_id: o.track_id,
+                    category: Some(o.category.clone()),
+                    reason: reason.into(),
+                });
+                report.warnings.push(format!("{name}: {warning}"));
+                continue;
+            }
+            Prepared::Object {
+                shape,
+                mass,
+                colors,
+                overlays,
+            } => (shape, mass, colors, overlays),
         };
         if let Some(note) = &shape.note {
             report.warnings.push(format!("{name}: {note}"));
         }
-        let density = o.density_kg_m3;
-        let mass = object_mass(&o.fit.mesh, &shape.pieces, density);
-        let Some(mass) = mass else {
-            skipped.push(crate::records::scene::SkippedTrack {
-                track_id: o.track_id,
-                category: Some(o.category.clone()),
-                reason: "degenerate mesh: no volume".into(),
-            });
-            report
-                .warnings
-                .push(format!("{name}: mesh without volume, skipped"));
-            continue;
-        };
+        // The fit put resting objects on the support: the simulator gets the fitted pose.
+        let sim_pose = o.fit.state.world_from_object.isometry;
         let visual_obj = format!("{OBJECTS_DIR}/{name}.obj");
         crate::mesh::io::write_obj(&dir.join(&visual_obj), &o.fit.mesh)?;
         let mut hull_objs = Vec::new();
@@ -174,22 +175,17 @@ pub fn write_map(
             crate::mesh::io::write_obj(&dir.join(&rel), piece)?;
             hull_objs.push(rel);
         }
-        let views: Vec<ObservedImage> = o
-            .observed
-            .iter()
-            .filter_map(|(i, mask)| {
-                let f = frames.get(i)?;
-                Some(ObservedImage {
-                    camera: f.camera,
-                    world_from_camera: f.world_from_camera?,
-                    depth: &f.depth,
-                    color: f.color.as_ref(),
-                    mask,
-                })
-            })
-            .collect();
-        let colors = appearance::vertex_colors(&o.fit.mesh, &pose, &views);
-        write_object_overlays(dir, o, &views, &name, result.fit_threshold, &mut report)?;
+        if !overlays.is_empty() {
+            mkdir(&dir.join(OVERLAYS_DIR))?;
+        }
+        for (frame, image) in &overlays {
+            write_picture(
+                dir,
+                format!("{OVERLAYS_DIR}/{name}_frame{frame:06}.png"),
+                image,
+                &mut report,
+            )?;
+        }
         glb_objects.push(glb_object(&name, sim_pose, o, colors, &shape, &mass));
         let com = mass.center_of_mass.coords;
         let sim = sidecars::SimObject {
@@ -286,39 +282,88 @@ fn object_mass(
     })
 }
 
-/// Up to [`OVERLAY_VIEWS`] pictures of an object's fit over its first, middle and last view.
-fn write_object_overlays(
-    dir: &Path,
+/// What an object's files are made of, computed without writing.
+enum Prepared {
+    /// The object cannot be exported: `reason` for `scene.json`, `warning` for the user.
+    Skipped {
+        reason: &'static str,
+        warning: &'static str,
+    },
+    /// Collision pieces, mass properties, vertex colors (with views) and overlay pictures by frame.
+    Object {
+        shape: physics::CollisionShape,
+        mass: physics::MassProperties,
+        colors: Option<Vec<[f32; 3]>>,
+        overlays: Vec<(usize, crate::io::ColorImage)>,
+    },
+}
+
+/// The convex decomposition, mass properties, vertex colors and up to [`OVERLAY_VIEWS`] overlay pictures
+/// (the fit over its first, middle and last view) of one object.
+fn prepare_object(
     o: &crate::map::MappedObject,
-    views: &[appearance::ObservedImage],
-    name: &str,
+    frames: &std::collections::BTreeMap<usize, crate::io::Frame>,
     threshold: f64,
-    report: &mut ExportReport,
-) -> Result<(), ExportError> {
-    if views.is_empty() {
-        return Ok(());
-    }
-    mkdir(&dir.join(OVERLAYS_DIR))?;
+) -> Prepared {
+    use appearance::ObservedImage;
+    let Some(shape) = physics::collision_shape(&o.fit.mesh) else {
+        return Prepared::Skipped {
+            reason: "degenerate mesh: no convex hull",
+            warning: "degenerate mesh, skipped",
+        };
+    };
+    let Some(mass) = object_mass(&o.fit.mesh, &shape.pieces, o.density_kg_m3) else {
+        return Prepared::Skipped {
+            reason: "degenerate mesh: no volume",
+            warning: "mesh without volume, skipped",
+        };
+    };
+    let views: Vec<(usize, ObservedImage)> = o
+        .observed
+        .iter()
+        .filter_map(|(i, mask)| {
+            let f = frames.get(i)?;
+            Some((
+                *i,
+                ObservedImage {
+                    camera: f.camera,
+                    world_from_camera: f.world_from_camera?,
+                    depth: &f.depth,
+                    color: f.color.as_ref(),
+                    mask,
+                },
+            ))
+        })
+        .collect();
+    let images: Vec<ObservedImage> = views.iter().map(|(_, v)| v.clone()).collect();
+    let colors = appearance::vertex_colors(
+        &o.fit.mesh,
+        &o.fit.state.world_from_object.isometry,
+        &images,
+    );
     let n = views.len();
-    let mut picks = vec![0, n / 2, n - 1];
+    let mut picks = if n == 0 {
+        Vec::new()
+    } else {
+        vec![0, n / 2, n - 1]
+    };
     picks.dedup();
-    for k in picks.into_iter().take(OVERLAY_VIEWS) {
-        let frame = o.observed[k].0;
-        if let Ok(image) = appearance::overlay(
-            &views[k],
-            &o.fit.sdf,
-            &o.fit.state.world_from_object,
-            threshold,
-        ) {
-            write_picture(
-                dir,
-                format!("{OVERLAYS_DIR}/{name}_frame{frame:06}.png"),
-                &image,
-                report,
-            )?;
-        }
+    let overlays = picks
+        .into_iter()
+        .take(OVERLAY_VIEWS)
+        .filter_map(|k| {
+            let (frame, view) = &views[k];
+            appearance::overlay(view, &o.fit.sdf, &o.fit.state.world_from_object, threshold)
+                .ok()
+                .map(|image| (*frame, image))
+        })
+        .collect();
+    Prepared::Object {
+        shape,
+        mass,
+        colors,
+        overlays,
     }
-    Ok(())
 }
 
 /// The `scene.glb` node of an object: visual mesh with vertex colors, convex pieces, mass properties

@@ -10,4 +10,6 @@ pub use losses::{
     LossError, SdfLoss, accumulate_sdf_loss, depth_loss, free_space_loss, inlier_count, sdf_loss,
 };
 pub mod optimize;
+pub mod pyramid;
 pub mod support;
+pub mod upright;

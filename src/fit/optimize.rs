@@ -62,6 +62,16 @@ impl FitView {
     }
 }
 
+/// What the scene says about an object beyond its views (world frame): the support plane it rests on
+/// (normal up), which it may not cross and should touch, and the up direction it stands along (unit).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SceneConstraints {
+    /// The plane the object rests on: the support terms.
+    pub support: Option<Plane>,
+    /// The object stands with its +y along this: the upright term.
+    pub up: Option<Vector3<f64>>,
+}
+
 /// Default weight of the support penetration hinge: that of the SDF loss, since both measure metres of
 /// surface where it should not be.
 pub const DEFAULT_SUPPORT_WEIGHT: f64 = 3.0;
@@ -94,6 +104,9 @@ pub struct FitSettings {
     pub support_weight: f64,
     /// Weight of the support contact term (the lowest point pulled onto the plane; 0 turns it off).
     pub contact_weight: f64,
+    /// Weight of the upright term (objects fitted upright only, [`Optimizer::with_upright`]; 0 turns it
+    /// off).
+    pub upright_weight: f64,
     /// The level set (normalized SDF units) that must rest on the support: that of the exported mesh
     /// ([`crate::mesh::MESH_ISO_LEVEL`]), so that the simulator's object touches the table.
     pub support_level: f64,
@@ -120,6 +133,7 @@ impl Default for FitSettings {
             support_weight: DEFAULT_SUPPORT_WEIGHT,
             contact_weight: DEFAULT_SUPPORT_WEIGHT * CONTACT_SHARE_OF_SUPPORT,
             support_level: crate::mesh::MESH_ISO_LEVEL,
+            upright_weight: super::upright::DEFAULT_UPRIGHT_WEIGHT,
             threshold: 0.005,
             shape_optimization: true,
             render: RenderOptions::default(),
@@ -372,6 +386,7 @@ pub struct Optimizer<'a> {
     decoder: &'a FastDecoder,
     views: &'a [FitView],
     support: Option<Plane>,
+    upright: Option<Vector3<f64>>,
     settings: FitSettings,
     position: Vector3<f64>,
     orientation: Vector4<f64>,
@@ -409,6 +424,7 @@ impl<'a> Optimizer<'a> {
             decoder,
             views,
             support: None,
+            upright: None,
             settings: *settings,
             position: initial.world_from_object.isometry.translation.vector,
             orientation: initial
@@ -437,6 +453,57 @@ impl<'a> Optimizer<'a> {
         self
     }
 
+    /// The same optimizer with the scene's constraints (support terms, upright term).
+    pub fn with_constraints(mut self, scene: &SceneConstraints) -> Self {
+        self.support = scene.support;
+        self.upright = scene.up;
+        self
+    }
+
+    /// The same optimizer with the upright term: the object's +y is held along `up` (world frame, unit),
+    /// with [`FitSettings::upright_weight`].
+    pub fn with_upright(mut self, up: Vector3<f64>) -> Self {
+        self.upright = Some(up);
+        self
+    }
+
+    /// Continues on other views of the same object (another resolution of them: [`super::pyramid`]),
+    /// keeping the variables and the Adam moments.
+    pub fn set_views(&mut self, views: &'a [FitView]) -> Result<(), FitError> {
+        if views.is_empty() {
+            return Err(FitError::NoViews);
+        }
+        self.views = views;
+        Ok(())
+    }
+
+    /// Iterations taken so far.
+    pub fn iterations(&self) -> usize {
+        self.iteration
+    }
+
+    /// Every current view's residuals at the current variables (one decode, one render per view).
+    pub fn residuals(&self) -> Result<Vec<ViewResidual>, FitError> {
+        let state = self.state();
+        let sdf = match &self.fixed_shape {
+            Some(sdf) => sdf.clone(),
+            None => self
+                .decoder
+                .forward(&state.latent)
+                .map_err(|cause| FitError::Decoder {
+                    iteration: self.iteration,
+                    cause,
+                })?,
+        };
+        residuals(
+            &sdf,
+            self.views,
+            &state.world_from_object,
+            self.settings.threshold,
+            self.settings.free_space_term(),
+        )
+    }
+
     /// The current variables.
     pub fn state(&self) -> FitState {
         FitState {
@@ -461,7 +528,7 @@ impl<'a> Optimizer<'a> {
                 (sdf, Some(tape))
             }
         };
-        let eval = evaluate(
+        let mut eval = evaluate(
             &sdf,
             self.views,
             self.support.as_ref(),
@@ -469,6 +536,12 @@ impl<'a> Optimizer<'a> {
             &self.settings,
             iteration,
         )?;
+        if let Some(up) = self.upright.filter(|_| self.settings.upright_weight > 0.0) {
+            let q = world_from_object.isometry.rotation.into_inner().coords;
+            let (loss, grad) = super::upright::upright_loss(&q, &up, self.settings.upright_weight);
+            eval.loss += loss;
+            eval.pose.orientation += grad;
+        }
         if !eval.loss.is_finite() {
             return Err(FitError::Diverged {
                 iteration,
@@ -532,21 +605,26 @@ pub fn fit_object(
     initial: &FitState,
     settings: &FitSettings,
 ) -> Result<FitResult, FitError> {
-    fit_object_on(decoder, views, None, initial, settings)
+    fit_object_on(
+        decoder,
+        views,
+        &SceneConstraints::default(),
+        initial,
+        settings,
+    )
 }
 
-/// [`fit_object`] for an object resting on `support` (world frame, normal up), with the support terms.
+/// [`fit_object`] with the scene's constraints: the support terms for an object resting on a plane, the
+/// upright term for one standing along an up direction.
 pub fn fit_object_on(
     decoder: &FastDecoder,
     views: &[FitView],
-    support: Option<&Plane>,
+    scene: &SceneConstraints,
     initial: &FitState,
     settings: &FitSettings,
 ) -> Result<FitResult, FitError> {
-    let mut optimizer = Optimizer::new(decoder, views, initial, settings)?;
-    if let Some(plane) = support {
-        optimizer = optimizer.with_support(*plane);
-    }
+    let optimizer = Optimizer::new(decoder, views, initial, settings)?.with_constraints(scene);
+    let mut optimizer = optimizer;
     let losses = (0..settings.iterations)
         .map(|_| optimizer.step())
         .collect::<Result<Vec<f64>, _>>()?;

@@ -7,6 +7,7 @@
 
 pub mod models;
 pub mod object;
+pub mod schedule;
 pub mod views;
 
 use std::collections::{BTreeMap, HashMap};
@@ -24,6 +25,7 @@ use crate::track::{Track, Tracker, TrackerSettings, clean_view_pixels};
 pub use models::{CategoryModel, ModelError};
 
 pub use object::{ObjectFit, ObservedView, TrackFitError, fit_track};
+pub use schedule::{CoarseToFine, FitSchedule};
 pub use views::{ViewCandidate, select_views};
 
 /// Frames read and detected in parallel per batch (then associated in order).
@@ -109,7 +111,7 @@ pub struct MapSettings {
     /// without rotational symmetry; above 1, rotationally symmetric categories are tried upright and
     /// upside down instead.
     pub headings: usize,
-    /// Iterations of each hypothesis's short fit.
+    /// Iterations of each hypothesis's short fit (reference schedule).
     pub hypothesis_iterations: usize,
     /// The joint optimization (method §5.2 defaults).
     pub fit: FitSettings,
@@ -117,6 +119,9 @@ pub struct MapSettings {
     pub min_inlier_fraction: f64,
     /// Iterations of the refinement without the dropped views.
     pub refine_iterations: usize,
+    /// How the fit spends its iterations: coarse-to-fine (default) or the reference schedule, whose
+    /// counts are `hypothesis_iterations`, `fit.iterations` and `refine_iterations`.
+    pub schedule: FitSchedule,
     /// Use every n-th frame.
     pub frame_stride: usize,
 }
@@ -139,6 +144,7 @@ impl Default for MapSettings {
             fit: FitSettings::default(),
             min_inlier_fraction: 0.3,
             refine_iterations: 20,
+            schedule: FitSchedule::default(),
             frame_stride: 1,
         }
     }

@@ -7,8 +7,11 @@ use std::time::Instant;
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
 use super::models::CategoryModel;
+use super::schedule::{FitSchedule, coarse_to_fine};
 use super::{InitView, Initializer, MapSettings};
-use crate::fit::optimize::{FitSettings, FitState, FitView, fit_object_on, residuals};
+use crate::fit::optimize::{
+    FitSettings, FitState, FitView, Optimizer, SceneConstraints, fit_object_on, residuals,
+};
 use crate::geometry::opengl::flip_vector;
 use crate::geometry::so3_grid::upright_prior;
 use crate::geometry::{Similarity, So3Grid};
@@ -212,6 +215,10 @@ pub fn fit_track(
     grid: &So3Grid,
     settings: &MapSettings,
 ) -> Result<ObjectFit, TrackFitError> {
+    let scene = SceneConstraints {
+        support: support.copied(),
+        up,
+    };
     let started = Instant::now();
     if views.is_empty() {
         return Err(TrackFitError::NoViews);
@@ -246,27 +253,40 @@ pub fn fit_track(
         seed,
         network.map(|_| &seed_latent),
         &world_points,
-        up.is_some(),
+        up.as_ref(),
     )?;
     let fit_views: Vec<FitView> = views.iter().map(|v| v.fit.clone()).collect();
     let n_hypotheses = hypotheses.len();
     let init_s = started.elapsed().as_secs_f64();
     let fit_started = Instant::now();
-    let start = best_hypothesis(
-        model,
-        &fit_views,
-        support,
-        &hypotheses,
-        seed_latent,
-        settings,
-    )?;
     let JointFit {
         state,
         sdf,
         losses,
         kept,
         residuals: all,
-    } = joint_fit(model, &fit_views, support, &start, settings)?;
+    } = match &settings.schedule {
+        FitSchedule::Reference => {
+            let start = best_hypothesis(
+                model,
+                &fit_views,
+                &scene,
+                &hypotheses,
+                seed_latent,
+                settings,
+            )?;
+            joint_fit(model, &fit_views, &scene, &start, settings)?
+        }
+        FitSchedule::CoarseToFine(schedule) => coarse_to_fine(
+            model,
+            &fit_views,
+            &scene,
+            &hypotheses,
+            seed_latent,
+            settings,
+            schedule,
+        )?,
+    };
     let records: Vec<ViewResidualRecord> = all
         .iter()
         .zip(views)
@@ -414,7 +434,8 @@ fn seed_view<'a>(
 /// than one hypothesis) every other view's best cell, ranked by the SDF of all views' points against the
 /// seed's shape (`network_latent` decoded, else the mean shape), the best `settings.hypotheses` kept and
 /// each also turned about its up axis (or flipped, for rotationally symmetric categories, unless the
-/// upright prior gave the up axis its sign: `signed_up`).
+/// upright prior gave the up axis its sign). Under the upright prior (`up`, world frame) a hypothesis
+/// tilted more than [`MAX_UPRIGHT_TILT_RAD`] is stood up first (see [`stood_up`]).
 #[allow(clippy::too_many_arguments)] // the steps of one fit, each named where it is passed
 fn orientation_hypotheses(
     model: &CategoryModel,
@@ -425,8 +446,9 @@ fn orientation_hypotheses(
     seed: &IndexedEstimate,
     network_latent: Option<&[f32; LATENT_SIZE]>,
     world_points: &[Point3<f64>],
-    signed_up: bool,
+    up: Option<&Vector3<f64>>,
 ) -> Result<Vec<Similarity>, TrackFitError> {
+    let signed_up = up.is_some();
     let to_world = |view: usize, est: &ViewEstimate, cell: usize| -> Similarity {
         let camera_from_object = Similarity::new(
             Isometry3::from_parts(
@@ -448,6 +470,14 @@ fn orientation_hypotheses(
                 .filter(|(i, _)| *i != seed.0)
                 .map(|(i, e)| to_world(*i, e, e.best_cell)),
         );
+    }
+    // The prior multiplies the grid's probabilities, but a view's data can outweigh it: a short wide tin
+    // matches a standard can lying on its side better than one standing. An object under the prior
+    // stands, so a tilted hypothesis is stood up (its heading kept) before the ranking.
+    if let Some(up) = up {
+        for h in &mut hypotheses {
+            *h = stood_up(h, up);
+        }
     }
     // Hypotheses are ranked against the seed's shape: the network's latent, or the mean shape.
     let seed_shape = match network_latent {
@@ -496,12 +526,36 @@ fn orientation_hypotheses(
         .collect())
 }
 
+/// Hypotheses under the upright prior whose object +y is tilted more than this from the support's
+/// normal are stood up before the fit, radians (30°: objects on a table stand within a few degrees, and
+/// the grid cells are about 15° apart).
+pub const MAX_UPRIGHT_TILT_RAD: f64 = std::f64::consts::PI / 6.0;
+
+/// `h` with its object +y turned onto `up` (world frame, unit) by the smallest rotation, when it is
+/// tilted more than [`MAX_UPRIGHT_TILT_RAD`] from it; position and scale kept.
+pub fn stood_up(h: &Similarity, up: &Vector3<f64>) -> Similarity {
+    let y = h.isometry.rotation * Vector3::y();
+    if y.angle(up) <= MAX_UPRIGHT_TILT_RAD {
+        return *h;
+    }
+    // Upside down exactly: a half-turn about the object's own x axis.
+    let turn = nalgebra::UnitQuaternion::rotation_between(&y, up).unwrap_or_else(|| {
+        nalgebra::UnitQuaternion::from_axis_angle(
+            &nalgebra::Unit::new_normalize(h.isometry.rotation * Vector3::x()),
+            std::f64::consts::PI,
+        )
+    });
+    let mut upright = *h;
+    upright.isometry.rotation = turn * h.isometry.rotation;
+    upright
+}
+
 /// The start of the joint fit: the only hypothesis, or the one whose short fit ends with the lowest
 /// normalized residual.
 fn best_hypothesis(
     model: &CategoryModel,
     fit_views: &[FitView],
-    support: Option<&Plane>,
+    scene: &SceneConstraints,
     hypotheses: &[Similarity],
     latent: [f32; LATENT_SIZE],
     settings: &MapSettings,
@@ -524,7 +578,7 @@ fn best_hypothesis(
     let mut best: Option<(f64, FitState)> = None;
     for h in hypotheses {
         // A hypothesis that diverges is just a bad hypothesis.
-        if let Ok(r) = fit_object_on(&model.decoder, fit_views, support, &initial(*h), &short) {
+        if let Ok(r) = fit_object_on(&model.decoder, fit_views, scene, &initial(*h), &short) {
             let loss = normalized_residual(
                 r.residuals
                     .iter()
@@ -539,17 +593,17 @@ fn best_hypothesis(
 }
 
 /// What the joint fit of one track ends with.
-struct JointFit {
+pub(super) struct JointFit {
     /// Final state.
-    state: FitState,
+    pub(super) state: FitState,
     /// Its decoded SDF.
-    sdf: SdfGrid,
+    pub(super) sdf: SdfGrid,
     /// Loss per iteration (of the refinement, when there was one).
-    losses: Vec<f64>,
+    pub(super) losses: Vec<f64>,
     /// Which views were kept.
-    kept: Vec<bool>,
+    pub(super) kept: Vec<bool>,
     /// Every view's residuals at the final state.
-    residuals: Vec<crate::fit::optimize::ViewResidual>,
+    pub(super) residuals: Vec<crate::fit::optimize::ViewResidual>,
 }
 
 /// The joint fit over all views from `start`; views that it does not explain (wrong association,
@@ -557,12 +611,27 @@ struct JointFit {
 fn joint_fit(
     model: &CategoryModel,
     fit_views: &[FitView],
-    support: Option<&Plane>,
+    scene: &SceneConstraints,
     start: &FitState,
     settings: &MapSettings,
 ) -> Result<JointFit, TrackFitError> {
-    let mut result = fit_object_on(&model.decoder, fit_views, support, start, &settings.fit)
+    let result = fit_object_on(&model.decoder, fit_views, scene, start, &settings.fit)
         .map_err(TrackFitError::Joint)?;
+    drop_and_refine(model, fit_views, scene, result, None, settings)
+}
+
+/// After a joint fit over all of `fit_views` (`result`, its residuals over the same views): the views it
+/// does not explain are dropped and the rest refined for `settings.refine_iterations` from its state, at
+/// full resolution, or with `middle_pixels` the first half on views subsampled to that many pixels.
+pub(super) fn drop_and_refine(
+    model: &CategoryModel,
+    fit_views: &[FitView],
+    scene: &SceneConstraints,
+    mut result: crate::fit::optimize::FitResult,
+    middle_pixels: Option<usize>,
+    settings: &MapSettings,
+) -> Result<JointFit, TrackFitError> {
+    let refine_iterations = settings.refine_iterations;
     let mut kept: Vec<bool> = result
         .residuals
         .iter()
@@ -571,8 +640,8 @@ fn joint_fit(
     if !kept.iter().any(|k| *k) {
         kept = vec![true; fit_views.len()];
     }
-    if !(kept.iter().any(|k| !k) && settings.refine_iterations > 0) {
-        // fit_object already rendered every view at its final state.
+    if !(kept.iter().any(|k| !k) && refine_iterations > 0) {
+        // The fit already rendered every view at its final state.
         return Ok(JointFit {
             sdf: model.decoder.forward(&result.state.latent)?,
             residuals: std::mem::take(&mut result.residuals),
@@ -587,12 +656,37 @@ fn joint_fit(
         .filter(|(_, k)| **k)
         .map(|(v, _)| v.clone())
         .collect();
-    let refine = FitSettings {
-        iterations: settings.refine_iterations,
-        ..settings.fit
+    let refined = match middle_pixels {
+        None => {
+            let refine = FitSettings {
+                iterations: refine_iterations,
+                ..settings.fit
+            };
+            fit_object_on(&model.decoder, &kept_views, scene, &result.state, &refine)
+                .map_err(TrackFitError::Refinement)?
+        }
+        Some(pixels) => {
+            let middle = super::schedule::level(&kept_views, pixels);
+            let mut optimizer =
+                Optimizer::new(&model.decoder, &middle, &result.state, &settings.fit)
+                    .map_err(TrackFitError::Refinement)?
+                    .with_constraints(scene);
+            let mut losses = Vec::with_capacity(refine_iterations);
+            for k in 0..refine_iterations {
+                if k == refine_iterations / 2 {
+                    optimizer
+                        .set_views(&kept_views)
+                        .map_err(TrackFitError::Refinement)?;
+                }
+                losses.push(optimizer.step().map_err(TrackFitError::Refinement)?);
+            }
+            crate::fit::optimize::FitResult {
+                state: optimizer.state(),
+                losses,
+                residuals: Vec::new(),
+            }
+        }
     };
-    let refined = fit_object_on(&model.decoder, &kept_views, support, &result.state, &refine)
-        .map_err(TrackFitError::Refinement)?;
     let sdf = model.decoder.forward(&refined.state.latent)?;
     let all = residuals(
         &sdf,
@@ -626,4 +720,43 @@ pub fn normalized_residual(views: impl Iterator<Item = (Option<f64>, f64, f64)>)
         return f64::INFINITY;
     }
     (outliers + sdf / RESIDUAL_DISTANCE_M) / n as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    fn pose(rotation: UnitQuaternion<f64>) -> Similarity {
+        Similarity::new(
+            Isometry3::from_parts(Translation3::new(0.1, -0.2, 0.05), rotation),
+            0.07,
+        )
+    }
+
+    #[test]
+    fn tilted_hypotheses_are_stood_up_with_their_heading() {
+        let up = Vector3::z();
+        // Canonical y up along the world z, heading 40° about z.
+        let standing = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.7)
+            * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2);
+        let heading = |s: &Similarity| s.isometry.rotation * Vector3::x();
+        // Lying on its side: 80° about its own x axis.
+        let lying = pose(standing * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 1.4));
+        let stood = stood_up(&lying, &up);
+        assert!((stood.isometry.rotation * Vector3::y() - up).norm() < 1e-9);
+        assert!(
+            (heading(&stood) - heading(&lying)).norm() < 1e-9,
+            "heading kept"
+        );
+        assert_eq!(stood.isometry.translation, lying.isometry.translation);
+        assert_eq!(stood.scale, lying.scale);
+        // Upside down: stood up as well.
+        let flipped = pose(standing * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 3.14159));
+        let stood = stood_up(&flipped, &up);
+        assert!((stood.isometry.rotation * Vector3::y() - up).norm() < 1e-6);
+        // A small tilt is the data's, not a wrong hypothesis: unchanged.
+        let tilted = pose(standing * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.2));
+        assert_eq!(stood_up(&tilted, &up), tilted);
+    }
 }

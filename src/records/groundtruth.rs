@@ -55,6 +55,11 @@ pub struct GroundTruthObject {
     pub shape_seed: u64,
     /// Procedural shape index.
     pub shape_index: u64,
+    /// The object is rotationally symmetric about its y axis although its category is not (a cup without
+    /// a handle: the NOCS protocol's "handle not visible" case), so its orientation error ignores the
+    /// rotation about y. Absent in older files: false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub symmetric_about_y: bool,
 }
 
 /// Ground truth of a synthetic sequence.

@@ -92,6 +92,10 @@ pub struct Manifest {
     pub resolution: usize,
     /// Base seed.
     pub seed: u64,
+    /// The procedural shapes are [`broadened_shape`]s (else [`procedural_shape`]s). Absent in older
+    /// manifests: false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub broadened: bool,
     /// Shapes.
     pub shapes: Vec<ShapeEntry>,
     /// Shapes that were rejected, with the reason.
@@ -135,6 +139,20 @@ pub fn broadened_shape(family: ShapeFamily, seed: u64, index: u64) -> TriangleMe
     procedural_shape(family, seed, index)
 }
 
+impl Manifest {
+    /// The mesh procedural shape `index` of this dataset was made from (metres, canonical frame):
+    /// [`broadened_shape`] or [`procedural_shape`] as the dataset was generated; `None` for datasets of
+    /// user meshes.
+    pub fn procedural_mesh(&self, index: u64) -> Option<TriangleMesh> {
+        let family = self.family?;
+        Some(if self.broadened {
+            broadened_shape(family, self.seed, index)
+        } else {
+            procedural_shape(family, self.seed, index)
+        })
+    }
+}
+
 /// Generates `train` + `held_out` procedural shapes into `dir` (created; must not exist); `broadened`
 /// draws them from [`broadened_shape`]. `progress(done, total)` is called as shapes finish.
 #[allow(clippy::too_many_arguments)] // the dataset's definition, each named where it is passed
@@ -166,7 +184,7 @@ pub fn generate_procedural(
     write_dataset(
         family.name(),
         Some(family),
-        seed,
+        (seed, broadened),
         resolution,
         sources,
         dir,
@@ -199,7 +217,15 @@ pub fn generate_from_meshes(
             (i as u64, split, Some(p.display().to_string()), mesh)
         })
         .collect();
-    write_dataset(category, None, 0, resolution, sources, dir, progress)
+    write_dataset(
+        category,
+        None,
+        (0, false),
+        resolution,
+        sources,
+        dir,
+        progress,
+    )
 }
 
 /// Mesh file extensions [`collect_mesh_files`] picks up (lower case).
@@ -254,7 +280,7 @@ type Source = (u64, Split, Option<String>, Result<TriangleMesh, String>);
 fn write_dataset(
     category: &str,
     family: Option<ShapeFamily>,
-    seed: u64,
+    (seed, broadened): (u64, bool),
     resolution: usize,
     sources: Vec<Source>,
     dir: &Path,
@@ -336,6 +362,7 @@ fn write_dataset(
         family,
         resolution,
         seed,
+        broadened,
         shapes,
         rejected,
     };
@@ -443,5 +470,52 @@ impl ShapeDataset {
     /// Loads the SDF of an entry.
     pub fn load(&self, entry: &ShapeEntry) -> Result<SdfGrid, DatasetError> {
         read_sdf(&self.root.join(&entry.file), self.manifest.resolution)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    fn manifest(broadened: bool) -> Manifest {
+        Manifest {
+            version: DATASET_VERSION,
+            category: "can".into(),
+            family: Some(ShapeFamily::Can),
+            resolution: 64,
+            seed: 0,
+            broadened,
+            shapes: Vec::new(),
+            rejected: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_broadened_dataset_names_the_meshes_it_was_made_from() {
+        let broad = manifest(true);
+        let classic = manifest(false);
+        let mut variants = 0;
+        for index in HELD_OUT_OFFSET..HELD_OUT_OFFSET + 20 {
+            let mesh = broad.procedural_mesh(index).unwrap();
+            assert_eq!(mesh, broadened_shape(ShapeFamily::Can, 0, index));
+            assert_eq!(
+                classic.procedural_mesh(index).unwrap(),
+                procedural_shape(ShapeFamily::Can, 0, index)
+            );
+            variants += usize::from(mesh != procedural_shape(ShapeFamily::Can, 0, index));
+        }
+        // About VARIANT_SHARE of the shapes are variants.
+        assert!((2..=14).contains(&variants), "{variants} variants of 20");
+        // The flag survives the file, and older files without it read as classic.
+        let json = serde_json::to_string(&broad).unwrap();
+        assert!(serde_json::from_str::<Manifest>(&json).unwrap().broadened);
+        let old = json.replace("\"broadened\":true,", "");
+        assert!(!serde_json::from_str::<Manifest>(&old).unwrap().broadened);
+        let user = Manifest {
+            family: None,
+            ..manifest(false)
+        };
+        assert!(user.procedural_mesh(0).is_none());
     }
 }

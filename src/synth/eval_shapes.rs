@@ -53,6 +53,17 @@ pub fn eval_shape(family: ShapeFamily, index: usize) -> Option<TriangleMesh> {
     mesh_sdf(&shape)
 }
 
+/// Whether evaluation shape `index` of `family` is rotationally symmetric about its y axis although its
+/// category is not: the cups without a handle, whose orientation about the axis nothing determines.
+pub fn eval_shape_symmetric_about_y(family: ShapeFamily, index: usize) -> bool {
+    family == ShapeFamily::Mug && !mug_has_handle(index % EVAL_SHAPES_PER_CATEGORY)
+}
+
+/// Every third evaluation mug is a cup without a handle.
+fn mug_has_handle(index: usize) -> bool {
+    !index.is_multiple_of(3)
+}
+
 /// A signed distance function of a point in the object frame, metres.
 type DistanceFn = Box<dyn Fn(&Vector3<f64>) -> f64 + Send + Sync>;
 
@@ -216,7 +227,7 @@ fn vessel(p: &Vector3<f64>, r0: f64, r1: f64, h: f64, wall: f64, floor: f64) -> 
 }
 
 fn mug(index: usize, rng: &mut impl Rng) -> Shape {
-    let handle = !index.is_multiple_of(3);
+    let handle = mug_has_handle(index);
     let espresso = index % 4 == 3;
     let (h, r0) = if espresso {
         (u(rng, 0.05, 0.065), u(rng, 0.026, 0.032))
@@ -471,6 +482,23 @@ mod tests {
                 assert!(c.coords.norm() < 1e-9, "{family} {i} not centred");
             }
         }
+    }
+
+    #[test]
+    fn cups_without_a_handle_are_the_symmetric_mugs() {
+        for index in 0..EVAL_SHAPES_PER_CATEGORY {
+            let mesh = eval_shape(ShapeFamily::Mug, index).expect("mug");
+            let (lo, hi) = mesh.bounds().expect("bounds");
+            let (x, z) = (hi.x - lo.x, hi.z - lo.z);
+            // A handle makes the mug wider along x than along z; a cup's two extents agree to a cell.
+            let round = (x - z).abs() < 0.004;
+            assert_eq!(
+                eval_shape_symmetric_about_y(ShapeFamily::Mug, index),
+                round,
+                "mug {index}: x {x:.3} m, z {z:.3} m"
+            );
+        }
+        assert!(!eval_shape_symmetric_about_y(ShapeFamily::Laptop, 0));
     }
 
     #[test]

@@ -251,6 +251,7 @@ fn write_sequence(
             mesh: "meshes/001.obj".into(),
             shape_seed: 0,
             shape_index: index,
+            symmetric_about_y: false,
         }],
         generator: serde_json::json!({"protocol": "method §8", "views": views, "seed": seed}),
     };

@@ -11,7 +11,7 @@ use serde::Serialize;
 use crate::eval::{DistanceScale, PointMetrics, sample_outer_surface, sample_surface};
 use crate::mesh::extract_surface;
 use crate::shape::{FastVae, StateDict};
-use crate::synth::dataset::{ShapeDataset, Split, procedural_shape};
+use crate::synth::dataset::{ShapeDataset, Split};
 use crate::synth::mesh_sdf::normalization;
 
 /// The stricter F-score threshold reported beside F@1cm, metres.
@@ -91,17 +91,19 @@ pub fn vae_quality(
     max_shapes: usize,
 ) -> Result<VaeQuality, String> {
     let vae = FastVae::from_state_dict(weights).map_err(|e| e.to_string())?;
-    let family = dataset
-        .manifest
-        .family
-        .ok_or("only procedural datasets carry ground-truth meshes")?;
+    if dataset.manifest.family.is_none() {
+        return Err("only procedural datasets carry ground-truth meshes".into());
+    }
     let mut shapes = Vec::new();
     let mut empty = 0;
     for entry in dataset.entries(Split::HeldOut).into_iter().take(max_shapes) {
         let target = dataset.load(entry).map_err(|e| e.to_string())?;
         let (mean, _) = vae.encode(&target).map_err(|e| e.to_string())?;
         let recon = vae.decoder().forward(&mean).map_err(|e| e.to_string())?;
-        let gt_mesh = procedural_shape(family, dataset.manifest.seed, entry.index);
+        let gt_mesh = dataset
+            .manifest
+            .procedural_mesh(entry.index)
+            .ok_or("only procedural datasets carry ground-truth meshes")?;
         let norm = normalization(&gt_mesh).map_err(|e| e.to_string())?;
         let mut gt = gt_mesh.clone();
         gt.map_vertices(|v| {

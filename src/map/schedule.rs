@@ -1,0 +1,211 @@
+//! How a track's fit spends its iterations. The reference schedule fits every orientation hypothesis for
+//! the same number of iterations at full resolution and then runs the joint fit at full resolution. The
+//! coarse-to-fine schedule (the default) spends pixels where they inform: hypotheses compete on coarse
+//! views by successive halving, the winner's optimizer (variables and Adam moments) carries on into the
+//! joint fit, which climbs from coarse views to full resolution for its last iterations.
+
+use rayon::prelude::*;
+
+use super::MapSettings;
+use super::models::CategoryModel;
+use super::object::{JointFit, TrackFitError, drop_and_refine, normalized_residual};
+use crate::fit::optimize::{FitResult, FitState, FitView, Optimizer, SceneConstraints};
+use crate::fit::pyramid::subsample_view;
+use crate::geometry::Similarity;
+use crate::shape::LATENT_SIZE;
+
+/// Observed pixels a view keeps at the coarse level (at least, unless it has fewer): enough for the
+/// silhouette and the depth of an object's visible side, a few hundred rays per view.
+pub const COARSE_PIXELS: usize = 400;
+/// Observed pixels a view keeps at the middle level.
+pub const MIDDLE_PIXELS: usize = 1600;
+/// The largest pixel stride of a coarse view.
+pub const MAX_STRIDE: usize = 8;
+
+/// The coarse-to-fine schedule's settings. Its iteration counts derive from those of [`MapSettings`]:
+/// the joint fit runs `fit.iterations` times each level's share (the shares may add up to more than 1:
+/// coarse iterations cost little), and the refinement `refine_iterations`, half at the middle level and
+/// half at full resolution.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CoarseToFine {
+    /// Observed pixels per view at the coarse level: each view gets the largest pixel stride (at most
+    /// [`MAX_STRIDE`]) that keeps at least this many.
+    pub coarse_pixels: usize,
+    /// Observed pixels per view at the middle level.
+    pub middle_pixels: usize,
+    /// Iterations per round of successive halving (coarse level): after each round the worse half of the
+    /// hypotheses by normalized residual is dropped, until one is left. 0: the first hypothesis only.
+    pub halving_iterations: usize,
+    /// Iterations of the joint fit on coarse, middle and full-resolution views, as multiples of
+    /// `fit.iterations`.
+    pub shares: [f64; 3],
+}
+
+impl Default for CoarseToFine {
+    fn default() -> Self {
+        Self {
+            coarse_pixels: COARSE_PIXELS,
+            middle_pixels: MIDDLE_PIXELS,
+            halving_iterations: 10,
+            shares: [0.6, 0.5, 0.5],
+        }
+    }
+}
+
+impl CoarseToFine {
+    /// The joint fit's coarse, middle and full-resolution iterations for `iterations` (`fit.iterations`).
+    pub fn split(&self, iterations: usize) -> [usize; 3] {
+        self.shares
+            .map(|share| (iterations as f64 * share.max(0.0)).round() as usize)
+    }
+}
+
+/// How a track's fit spends its iterations.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FitSchedule {
+    /// Every hypothesis `hypothesis_iterations` at full resolution, the best one's joint fit
+    /// `fit.iterations` at full resolution, then `refine_iterations` (the schedule before coarse-to-fine,
+    /// kept for comparison: `--schedule reference`).
+    Reference,
+    /// Successive halving on coarse views, then coarse → middle → full (the default).
+    CoarseToFine(CoarseToFine),
+}
+
+impl Default for FitSchedule {
+    fn default() -> Self {
+        Self::CoarseToFine(CoarseToFine::default())
+    }
+}
+
+/// The pixel stride that keeps at least `target` of a view's `pixels` observed pixels (1 when it has
+/// fewer), at most [`MAX_STRIDE`].
+pub fn stride_for(pixels: usize, target: usize) -> usize {
+    let ratio = pixels as f64 / target.max(1) as f64;
+    (ratio.sqrt().floor() as usize).clamp(1, MAX_STRIDE)
+}
+
+/// Each view at the stride that keeps `target` of its observed pixels.
+pub(super) fn level(views: &[FitView], target: usize) -> Vec<FitView> {
+    views
+        .iter()
+        .map(|v| subsample_view(v, stride_for(v.points.len(), target)))
+        .collect()
+}
+
+/// The fit of one track by the coarse-to-fine schedule: `hypotheses` (world poses, best first) compete by
+/// successive halving on coarse views, the winner's optimizer runs the joint fit from coarse to full
+/// resolution, then the views it does not explain are dropped and the rest refined.
+pub(super) fn coarse_to_fine(
+    model: &CategoryModel,
+    fit_views: &[FitView],
+    scene: &SceneConstraints,
+    hypotheses: &[Similarity],
+    latent: [f32; LATENT_SIZE],
+    settings: &MapSettings,
+    schedule: &CoarseToFine,
+) -> Result<JointFit, TrackFitError> {
+    let coarse = level(fit_views, schedule.coarse_pixels);
+    let middle = level(fit_views, schedule.middle_pixels);
+    let start = |pose: &Similarity| -> Result<Optimizer<'_>, TrackFitError> {
+        let initial = FitState {
+            world_from_object: *pose,
+            latent,
+        };
+        Ok(
+            Optimizer::new(&model.decoder, &coarse, &initial, &settings.fit)
+                .map_err(TrackFitError::Joint)?
+                .with_constraints(scene),
+        )
+    };
+    let mut alive = hypotheses
+        .iter()
+        .map(start)
+        .collect::<Result<Vec<_>, _>>()?;
+    while alive.len() > 1 && schedule.halving_iterations > 0 {
+        // A hypothesis that diverges is just a bad hypothesis.
+        let mut scored: Vec<(f64, Optimizer<'_>)> = alive
+            .into_par_iter()
+            .filter_map(|mut optimizer| {
+                for _ in 0..schedule.halving_iterations {
+                    optimizer.step().ok()?;
+                }
+                let residuals = optimizer.residuals().ok()?;
+                let loss = normalized_residual(
+                    residuals
+                        .iter()
+                        .map(|v| (v.inlier_fraction, v.free_space_fraction, v.sdf_loss)),
+                );
+                loss.is_finite().then_some((loss, optimizer))
+            })
+            .collect();
+        scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let keep = scored.len().div_ceil(2);
+        alive = scored.into_iter().take(keep).map(|(_, o)| o).collect();
+    }
+    let mut optimizer = alive
+        .into_iter()
+        .next()
+        .ok_or(TrackFitError::HypothesesDiverged)?;
+    let mut losses = Vec::new();
+    let levels: [&[FitView]; 3] = [&coarse, &middle, fit_views];
+    for (views, iterations) in levels
+        .into_iter()
+        .zip(schedule.split(settings.fit.iterations))
+    {
+        optimizer.set_views(views).map_err(TrackFitError::Joint)?;
+        for _ in 0..iterations {
+            losses.push(optimizer.step().map_err(TrackFitError::Joint)?);
+        }
+    }
+    let result = FitResult {
+        state: optimizer.state(),
+        residuals: optimizer.residuals().map_err(TrackFitError::Joint)?,
+        losses,
+    };
+    drop_and_refine(
+        model,
+        fit_views,
+        scene,
+        result,
+        Some(schedule.middle_pixels),
+        settings,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn iterations_split_over_the_levels() {
+        let schedule = CoarseToFine {
+            shares: [0.6, 0.5, 0.3],
+            ..CoarseToFine::default()
+        };
+        assert_eq!(schedule.split(50), [30, 25, 15]);
+        assert_eq!(schedule.split(0), [0, 0, 0]);
+        assert_eq!(schedule.split(30), [18, 15, 9]);
+        let full_only = CoarseToFine {
+            shares: [0.0, -1.0, 1.0],
+            ..schedule
+        };
+        assert_eq!(full_only.split(7), [0, 0, 7]);
+    }
+
+    #[test]
+    fn strides_keep_the_target_pixels() {
+        assert_eq!(stride_for(100, 400), 1);
+        assert_eq!(stride_for(400, 400), 1);
+        assert_eq!(stride_for(1600, 400), 2);
+        assert_eq!(stride_for(10_000, 400), 5);
+        assert_eq!(stride_for(10_000, 1600), 2);
+        assert_eq!(stride_for(1_000_000, 400), MAX_STRIDE);
+        for pixels in [1usize, 399, 401, 3000, 25_000] {
+            let s = stride_for(pixels, 400);
+            assert!(
+                pixels / (s * s) >= 400.min(pixels) || s == 1,
+                "{pixels} px, stride {s}"
+            );
+        }
+    }
+}
