@@ -752,7 +752,9 @@ mod tests {
         assert_eq!(stood.isometry.translation, lying.isometry.translation);
         assert_eq!(stood.scale, lying.scale);
         // Upside down: stood up as well.
-        let flipped = pose(standing * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 3.14159));
+        let flipped = pose(
+            standing * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+        );
         let stood = stood_up(&flipped, &up);
         assert!((stood.isometry.rotation * Vector3::y() - up).norm() < 1e-6);
         // A small tilt is the data's, not a wrong hypothesis: unchanged.
