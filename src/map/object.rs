@@ -579,11 +579,7 @@ fn best_hypothesis(
     for h in hypotheses {
         // A hypothesis that diverges is just a bad hypothesis.
         if let Ok(r) = fit_object_on(&model.decoder, fit_views, scene, &initial(*h), &short) {
-            let loss = normalized_residual(
-                r.residuals
-                    .iter()
-                    .map(|v| (v.inlier_fraction, v.free_space_fraction, v.sdf_loss)),
-            );
+            let loss = residual_of_views(&r.residuals);
             if loss.is_finite() && best.as_ref().is_none_or(|b| loss < b.0) {
                 best = Some((loss, r.state));
             }
@@ -703,6 +699,15 @@ pub(super) fn drop_and_refine(
         kept,
         residuals: all,
     })
+}
+
+/// [`normalized_residual`] of a fit's residuals over its views.
+pub(super) fn residual_of_views(residuals: &[crate::fit::optimize::ViewResidual]) -> f64 {
+    normalized_residual(
+        residuals
+            .iter()
+            .map(|v| (v.inlier_fraction, v.free_space_fraction, v.sdf_loss)),
+    )
 }
 
 /// Mean over views of (1 − inlier fraction) + free-space fraction, plus mean |SDF| /

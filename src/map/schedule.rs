@@ -8,7 +8,7 @@ use rayon::prelude::*;
 
 use super::MapSettings;
 use super::models::CategoryModel;
-use super::object::{JointFit, TrackFitError, drop_and_refine, normalized_residual};
+use super::object::{JointFit, TrackFitError, drop_and_refine, residual_of_views};
 use crate::fit::optimize::{FitResult, FitState, FitView, Optimizer, SceneConstraints};
 use crate::fit::pyramid::subsample_view;
 use crate::geometry::Similarity;
@@ -130,11 +130,7 @@ pub(super) fn coarse_to_fine(
                     optimizer.step().ok()?;
                 }
                 let residuals = optimizer.residuals().ok()?;
-                let loss = normalized_residual(
-                    residuals
-                        .iter()
-                        .map(|v| (v.inlier_fraction, v.free_space_fraction, v.sdf_loss)),
-                );
+                let loss = residual_of_views(&residuals);
                 loss.is_finite().then_some((loss, optimizer))
             })
             .collect();
