@@ -5,6 +5,7 @@
 //!
 //! [`map_sequence`] is the library entry point; the CLI adds progress bars and writes the outputs.
 
+pub mod fit_error;
 pub mod models;
 pub mod object;
 pub mod schedule;
@@ -24,7 +25,8 @@ use crate::segment::{DetectorSettings, FrameDetections, detect_on_support, from_
 use crate::track::{Track, Tracker, TrackerSettings, clean_view_pixels};
 pub use models::{CategoryModel, ModelError};
 
-pub use object::{ObjectFit, ObservedView, TrackFitError, fit_track};
+pub use fit_error::TrackFitError;
+pub use object::{ObjectFit, ObservedView, fit_track};
 pub use schedule::{CoarseToFine, FitSchedule};
 pub use views::{ViewCandidate, select_views};
 

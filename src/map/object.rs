@@ -1,17 +1,18 @@
-//! Fitting one track: initialization from its views (SO(3)-grid probabilities, best view), a few
-//! orientation hypotheses refined by short fits, the joint multi-view optimization of method §5.2, and a
-//! final refinement without the views whose residuals mark them as outliers.
+//! Fitting one track: initialization from its views (SO(3)-grid probabilities or the network, best view),
+//! the orientation hypotheses (stood up under the upright prior), the fit by the schedule of
+//! [`super::schedule`], then the mesh and the residuals.
 
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
+use super::fit_error::TrackFitError;
 use super::models::CategoryModel;
-use super::schedule::{FitSchedule, coarse_to_fine};
-use super::{InitView, Initializer, MapSettings};
-use crate::fit::optimize::{
-    FitSettings, FitState, FitView, Optimizer, SceneConstraints, fit_object_on, residuals,
+use super::schedule::{
+    FitSchedule, JointFit, best_hypothesis, coarse_to_fine, joint_fit, normalized_residual,
 };
+use super::{InitView, Initializer, MapSettings};
+use crate::fit::optimize::{FitState, FitView, SceneConstraints};
 use crate::geometry::opengl::flip_vector;
 use crate::geometry::so3_grid::upright_prior;
 use crate::geometry::{Similarity, So3Grid};
@@ -29,8 +30,7 @@ pub const UPRIGHT_KAPPA: f64 = crate::geometry::so3_grid::DEFAULT_UPRIGHT_KAPPA;
 pub const EXTENT_PERCENTILE: f64 = 0.02;
 /// The scale estimated from the points is kept within this many prior standard deviations of the mean.
 pub const SCALE_PRIOR_SIGMAS: f64 = 2.0;
-/// Distance that makes one unit of the normalized residual, metres (mean |SDF| of the observed points).
-pub const RESIDUAL_DISTANCE_M: f64 = 0.01;
+pub use super::schedule::RESIDUAL_DISTANCE_M;
 /// Iso level of the mesh, normalized SDF units (method §5.4).
 pub use crate::mesh::MESH_ISO_LEVEL;
 
@@ -150,53 +150,6 @@ fn multi_view_sdf_score(
         })
         .sum::<f64>()
         / world_points.len() as f64
-}
-
-/// Why a track was not fitted with a category model (the reason recorded for a skipped track).
-#[derive(Debug, thiserror::Error)]
-pub enum TrackFitError {
-    /// No selected view has depth on the object.
-    #[error("no view with depth")]
-    NoViews,
-    /// No selected view has points on the object.
-    #[error("no view with points")]
-    NoPoints,
-    /// `--initializer network` for a category without a network.
-    #[error("category '{0}' has no initialization network (use the grid search, or train one)")]
-    NoNetwork(String),
-    /// The upright prior could not be built.
-    #[error(transparent)]
-    Prior(#[from] crate::geometry::so3_grid::PriorError),
-    /// The initialization network failed on a view (`--initializer network`).
-    #[error(transparent)]
-    Network(#[from] crate::init::network_init::NetworkInitError),
-    /// The grid search failed on a view.
-    #[error(transparent)]
-    GridSearch(#[from] crate::init::grid_search::GridSearchError),
-    /// The decoder failed (a non-finite latent).
-    #[error(transparent)]
-    Decoder(#[from] crate::shape::FastDecoderError),
-    /// Every orientation hypothesis diverged in its short fit.
-    #[error("every orientation hypothesis diverged")]
-    HypothesesDiverged,
-    /// The joint optimization failed.
-    #[error("joint optimization failed: {0}")]
-    Joint(crate::fit::optimize::FitError),
-    /// The refinement without the dropped views failed.
-    #[error("refinement failed: {0}")]
-    Refinement(crate::fit::optimize::FitError),
-    /// Rendering the final state failed.
-    #[error(transparent)]
-    Residuals(crate::fit::optimize::FitError),
-    /// The loss or the score is not finite.
-    #[error("the optimization diverged (non-finite loss)")]
-    Diverged,
-    /// Marching cubes failed.
-    #[error(transparent)]
-    Mesh(#[from] crate::mesh::MeshError),
-    /// The fitted shape has no zero level inside the grid.
-    #[error("the fitted shape has no surface (empty mesh)")]
-    EmptyMesh,
 }
 
 /// One view's initialization: its index among the track's views and the estimate.
@@ -548,183 +501,6 @@ pub fn stood_up(h: &Similarity, up: &Vector3<f64>) -> Similarity {
     let mut upright = *h;
     upright.isometry.rotation = turn * h.isometry.rotation;
     upright
-}
-
-/// The start of the joint fit: the only hypothesis, or the one whose short fit ends with the lowest
-/// normalized residual.
-fn best_hypothesis(
-    model: &CategoryModel,
-    fit_views: &[FitView],
-    scene: &SceneConstraints,
-    hypotheses: &[Similarity],
-    latent: [f32; LATENT_SIZE],
-    settings: &MapSettings,
-) -> Result<FitState, TrackFitError> {
-    let initial = |pose: Similarity| FitState {
-        world_from_object: pose,
-        latent,
-    };
-    let first = hypotheses.first().ok_or(TrackFitError::NoPoints)?;
-    if hypotheses.len() == 1 || settings.hypothesis_iterations == 0 {
-        return Ok(initial(*first));
-    }
-    // Shape and pose, as in the final fit: measured on synthetic mug scenes, 15 pose-only iterations
-    // picked the wrong heading for 3 of 4 mugs, 30 iterations with the shape free for 1 of 4 (whose
-    // handle may be hidden in every view).
-    let short = FitSettings {
-        iterations: settings.hypothesis_iterations,
-        ..settings.fit
-    };
-    let mut best: Option<(f64, FitState)> = None;
-    for h in hypotheses {
-        // A hypothesis that diverges is just a bad hypothesis.
-        if let Ok(r) = fit_object_on(&model.decoder, fit_views, scene, &initial(*h), &short) {
-            let loss = residual_of_views(&r.residuals);
-            if loss.is_finite() && best.as_ref().is_none_or(|b| loss < b.0) {
-                best = Some((loss, r.state));
-            }
-        }
-    }
-    Ok(best.ok_or(TrackFitError::HypothesesDiverged)?.1)
-}
-
-/// What the joint fit of one track ends with.
-pub(super) struct JointFit {
-    /// Final state.
-    pub(super) state: FitState,
-    /// Its decoded SDF.
-    pub(super) sdf: SdfGrid,
-    /// Loss per iteration (of the refinement, when there was one).
-    pub(super) losses: Vec<f64>,
-    /// Which views were kept.
-    pub(super) kept: Vec<bool>,
-    /// Every view's residuals at the final state.
-    pub(super) residuals: Vec<crate::fit::optimize::ViewResidual>,
-}
-
-/// The joint fit over all views from `start`; views that it does not explain (wrong association,
-/// occlusion: inlier fraction below the setting) are then dropped and the rest refined.
-fn joint_fit(
-    model: &CategoryModel,
-    fit_views: &[FitView],
-    scene: &SceneConstraints,
-    start: &FitState,
-    settings: &MapSettings,
-) -> Result<JointFit, TrackFitError> {
-    let result = fit_object_on(&model.decoder, fit_views, scene, start, &settings.fit)
-        .map_err(TrackFitError::Joint)?;
-    drop_and_refine(model, fit_views, scene, result, None, settings)
-}
-
-/// After a joint fit over all of `fit_views` (`result`, its residuals over the same views): the views it
-/// does not explain are dropped and the rest refined for `settings.refine_iterations` from its state, at
-/// full resolution, or with `middle_pixels` the first half on views subsampled to that many pixels.
-pub(super) fn drop_and_refine(
-    model: &CategoryModel,
-    fit_views: &[FitView],
-    scene: &SceneConstraints,
-    mut result: crate::fit::optimize::FitResult,
-    middle_pixels: Option<usize>,
-    settings: &MapSettings,
-) -> Result<JointFit, TrackFitError> {
-    let refine_iterations = settings.refine_iterations;
-    let mut kept: Vec<bool> = result
-        .residuals
-        .iter()
-        .map(|r| r.inlier_fraction.unwrap_or(0.0) >= settings.min_inlier_fraction)
-        .collect();
-    if !kept.iter().any(|k| *k) {
-        kept = vec![true; fit_views.len()];
-    }
-    if !(kept.iter().any(|k| !k) && refine_iterations > 0) {
-        // The fit already rendered every view at its final state.
-        return Ok(JointFit {
-            sdf: model.decoder.forward(&result.state.latent)?,
-            residuals: std::mem::take(&mut result.residuals),
-            state: result.state,
-            losses: result.losses,
-            kept,
-        });
-    }
-    let kept_views: Vec<FitView> = fit_views
-        .iter()
-        .zip(&kept)
-        .filter(|(_, k)| **k)
-        .map(|(v, _)| v.clone())
-        .collect();
-    let refined = match middle_pixels {
-        None => {
-            let refine = FitSettings {
-                iterations: refine_iterations,
-                ..settings.fit
-            };
-            fit_object_on(&model.decoder, &kept_views, scene, &result.state, &refine)
-                .map_err(TrackFitError::Refinement)?
-        }
-        Some(pixels) => {
-            let middle = super::schedule::level(&kept_views, pixels);
-            let mut optimizer =
-                Optimizer::new(&model.decoder, &middle, &result.state, &settings.fit)
-                    .map_err(TrackFitError::Refinement)?
-                    .with_constraints(scene);
-            let mut losses = Vec::with_capacity(refine_iterations);
-            for k in 0..refine_iterations {
-                if k == refine_iterations / 2 {
-                    optimizer
-                        .set_views(&kept_views)
-                        .map_err(TrackFitError::Refinement)?;
-                }
-                losses.push(optimizer.step().map_err(TrackFitError::Refinement)?);
-            }
-            crate::fit::optimize::FitResult {
-                state: optimizer.state(),
-                losses,
-                residuals: Vec::new(),
-            }
-        }
-    };
-    let sdf = model.decoder.forward(&refined.state.latent)?;
-    let all = residuals(
-        &sdf,
-        fit_views,
-        &refined.state.world_from_object,
-        settings.fit.threshold,
-        settings.fit.free_space_term(),
-    )
-    .map_err(TrackFitError::Residuals)?;
-    Ok(JointFit {
-        state: refined.state,
-        sdf,
-        losses: refined.losses,
-        kept,
-        residuals: all,
-    })
-}
-
-/// [`normalized_residual`] of a fit's residuals over its views.
-pub(super) fn residual_of_views(residuals: &[crate::fit::optimize::ViewResidual]) -> f64 {
-    normalized_residual(
-        residuals
-            .iter()
-            .map(|v| (v.inlier_fraction, v.free_space_fraction, v.sdf_loss)),
-    )
-}
-
-/// Mean over views of (1 − inlier fraction) + free-space fraction, plus mean |SDF| /
-/// [`RESIDUAL_DISTANCE_M`], over views given as (inlier fraction, free-space fraction, SDF loss in metres);
-/// a view without observed pixels counts as no inliers. Surface rendered where the camera saw through
-/// counts like an observed pixel left unexplained.
-pub fn normalized_residual(views: impl Iterator<Item = (Option<f64>, f64, f64)>) -> f64 {
-    let (mut n, mut outliers, mut sdf) = (0usize, 0.0, 0.0);
-    for (inliers, free_space, sdf_loss) in views {
-        n += 1;
-        outliers += 1.0 - inliers.unwrap_or(0.0) + free_space;
-        sdf += sdf_loss;
-    }
-    if n == 0 {
-        return f64::INFINITY;
-    }
-    (outliers + sdf / RESIDUAL_DISTANCE_M) / n as f64
 }
 
 #[cfg(test)]

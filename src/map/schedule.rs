@@ -2,18 +2,25 @@
 //! the same number of iterations at full resolution and then runs the joint fit at full resolution. The
 //! coarse-to-fine schedule (the default) spends pixels where they inform: hypotheses compete on coarse
 //! views by successive halving, the winner's optimizer (variables and Adam moments) carries on into the
-//! joint fit, which climbs from coarse views to full resolution for its last iterations.
+//! joint fit, which climbs from coarse views to full resolution for its last iterations. Both end by
+//! dropping the views the fit does not explain and refining on the rest, and both compare hypotheses by the
+//! normalized residual defined here.
 
 use rayon::prelude::*;
 
 use super::MapSettings;
+use super::fit_error::TrackFitError;
 use super::models::CategoryModel;
-use super::object::{JointFit, TrackFitError, drop_and_refine, residual_of_views};
-use crate::fit::optimize::{FitResult, FitState, FitView, Optimizer, SceneConstraints};
+use crate::fit::optimize::{
+    FitResult, FitSettings, FitState, FitView, Optimizer, SceneConstraints, fit_object_on,
+    residuals,
+};
 use crate::fit::pyramid::subsample_view;
 use crate::geometry::Similarity;
-use crate::shape::LATENT_SIZE;
+use crate::shape::{LATENT_SIZE, SdfGrid};
 
+/// Distance that makes one unit of the normalized residual, metres (mean |SDF| of the observed points).
+pub const RESIDUAL_DISTANCE_M: f64 = 0.01;
 /// Observed pixels a view keeps at the coarse level (at least, unless it has fewer): enough for the
 /// silhouette and the depth of an object's visible side, a few hundred rays per view.
 pub const COARSE_PIXELS: usize = 400;
@@ -166,6 +173,183 @@ pub(super) fn coarse_to_fine(
         Some(schedule.middle_pixels),
         settings,
     )
+}
+
+/// The start of the joint fit: the only hypothesis, or the one whose short fit ends with the lowest
+/// normalized residual.
+pub(super) fn best_hypothesis(
+    model: &CategoryModel,
+    fit_views: &[FitView],
+    scene: &SceneConstraints,
+    hypotheses: &[Similarity],
+    latent: [f32; LATENT_SIZE],
+    settings: &MapSettings,
+) -> Result<FitState, TrackFitError> {
+    let initial = |pose: Similarity| FitState {
+        world_from_object: pose,
+        latent,
+    };
+    let first = hypotheses.first().ok_or(TrackFitError::NoPoints)?;
+    if hypotheses.len() == 1 || settings.hypothesis_iterations == 0 {
+        return Ok(initial(*first));
+    }
+    // Shape and pose, as in the final fit: measured on synthetic mug scenes, 15 pose-only iterations
+    // picked the wrong heading for 3 of 4 mugs, 30 iterations with the shape free for 1 of 4 (whose
+    // handle may be hidden in every view).
+    let short = FitSettings {
+        iterations: settings.hypothesis_iterations,
+        ..settings.fit
+    };
+    let mut best: Option<(f64, FitState)> = None;
+    for h in hypotheses {
+        // A hypothesis that diverges is just a bad hypothesis.
+        if let Ok(r) = fit_object_on(&model.decoder, fit_views, scene, &initial(*h), &short) {
+            let loss = residual_of_views(&r.residuals);
+            if loss.is_finite() && best.as_ref().is_none_or(|b| loss < b.0) {
+                best = Some((loss, r.state));
+            }
+        }
+    }
+    Ok(best.ok_or(TrackFitError::HypothesesDiverged)?.1)
+}
+
+/// What the joint fit of one track ends with.
+pub(super) struct JointFit {
+    /// Final state.
+    pub(super) state: FitState,
+    /// Its decoded SDF.
+    pub(super) sdf: SdfGrid,
+    /// Loss per iteration (of the refinement, when there was one).
+    pub(super) losses: Vec<f64>,
+    /// Which views were kept.
+    pub(super) kept: Vec<bool>,
+    /// Every view's residuals at the final state.
+    pub(super) residuals: Vec<crate::fit::optimize::ViewResidual>,
+}
+
+/// The joint fit over all views from `start`; views that it does not explain (wrong association,
+/// occlusion: inlier fraction below the setting) are then dropped and the rest refined.
+pub(super) fn joint_fit(
+    model: &CategoryModel,
+    fit_views: &[FitView],
+    scene: &SceneConstraints,
+    start: &FitState,
+    settings: &MapSettings,
+) -> Result<JointFit, TrackFitError> {
+    let result = fit_object_on(&model.decoder, fit_views, scene, start, &settings.fit)
+        .map_err(TrackFitError::Joint)?;
+    drop_and_refine(model, fit_views, scene, result, None, settings)
+}
+
+/// After a joint fit over all of `fit_views` (`result`, its residuals over the same views): the views it
+/// does not explain are dropped and the rest refined for `settings.refine_iterations` from its state, at
+/// full resolution, or with `middle_pixels` the first half on views subsampled to that many pixels.
+pub(super) fn drop_and_refine(
+    model: &CategoryModel,
+    fit_views: &[FitView],
+    scene: &SceneConstraints,
+    mut result: crate::fit::optimize::FitResult,
+    middle_pixels: Option<usize>,
+    settings: &MapSettings,
+) -> Result<JointFit, TrackFitError> {
+    let refine_iterations = settings.refine_iterations;
+    let mut kept: Vec<bool> = result
+        .residuals
+        .iter()
+        .map(|r| r.inlier_fraction.unwrap_or(0.0) >= settings.min_inlier_fraction)
+        .collect();
+    if !kept.iter().any(|k| *k) {
+        kept = vec![true; fit_views.len()];
+    }
+    if !(kept.iter().any(|k| !k) && refine_iterations > 0) {
+        // The fit already rendered every view at its final state.
+        return Ok(JointFit {
+            sdf: model.decoder.forward(&result.state.latent)?,
+            residuals: std::mem::take(&mut result.residuals),
+            state: result.state,
+            losses: result.losses,
+            kept,
+        });
+    }
+    let kept_views: Vec<FitView> = fit_views
+        .iter()
+        .zip(&kept)
+        .filter(|(_, k)| **k)
+        .map(|(v, _)| v.clone())
+        .collect();
+    let refined = match middle_pixels {
+        None => {
+            let refine = FitSettings {
+                iterations: refine_iterations,
+                ..settings.fit
+            };
+            fit_object_on(&model.decoder, &kept_views, scene, &result.state, &refine)
+                .map_err(TrackFitError::Refinement)?
+        }
+        Some(pixels) => {
+            let middle = level(&kept_views, pixels);
+            let mut optimizer =
+                Optimizer::new(&model.decoder, &middle, &result.state, &settings.fit)
+                    .map_err(TrackFitError::Refinement)?
+                    .with_constraints(scene);
+            let mut losses = Vec::with_capacity(refine_iterations);
+            for k in 0..refine_iterations {
+                if k == refine_iterations / 2 {
+                    optimizer
+                        .set_views(&kept_views)
+                        .map_err(TrackFitError::Refinement)?;
+                }
+                losses.push(optimizer.step().map_err(TrackFitError::Refinement)?);
+            }
+            crate::fit::optimize::FitResult {
+                state: optimizer.state(),
+                losses,
+                residuals: Vec::new(),
+            }
+        }
+    };
+    let sdf = model.decoder.forward(&refined.state.latent)?;
+    let all = residuals(
+        &sdf,
+        fit_views,
+        &refined.state.world_from_object,
+        settings.fit.threshold,
+        settings.fit.free_space_term(),
+    )
+    .map_err(TrackFitError::Residuals)?;
+    Ok(JointFit {
+        state: refined.state,
+        sdf,
+        losses: refined.losses,
+        kept,
+        residuals: all,
+    })
+}
+
+/// [`normalized_residual`] of a fit's residuals over its views.
+pub(super) fn residual_of_views(residuals: &[crate::fit::optimize::ViewResidual]) -> f64 {
+    normalized_residual(
+        residuals
+            .iter()
+            .map(|v| (v.inlier_fraction, v.free_space_fraction, v.sdf_loss)),
+    )
+}
+
+/// Mean over views of (1 − inlier fraction) + free-space fraction, plus mean |SDF| /
+/// [`RESIDUAL_DISTANCE_M`], over views given as (inlier fraction, free-space fraction, SDF loss in metres);
+/// a view without observed pixels counts as no inliers. Surface rendered where the camera saw through
+/// counts like an observed pixel left unexplained.
+pub fn normalized_residual(views: impl Iterator<Item = (Option<f64>, f64, f64)>) -> f64 {
+    let (mut n, mut outliers, mut sdf) = (0usize, 0.0, 0.0);
+    for (inliers, free_space, sdf_loss) in views {
+        n += 1;
+        outliers += 1.0 - inliers.unwrap_or(0.0) + free_space;
+        sdf += sdf_loss;
+    }
+    if n == 0 {
+        return f64::INFINITY;
+    }
+    (outliers + sdf / RESIDUAL_DISTANCE_M) / n as f64
 }
 
 #[cfg(test)]
