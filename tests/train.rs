@@ -102,9 +102,11 @@ fn vae_quality_separates_the_right_category_from_a_wrong_one() {
         mugs.mean_fscore_1cm > 0.9,
         "mug VAE on held-out mugs: {mugs:?}"
     );
+    // At 5 mm: the installed mug VAE also knows cups without a handle, plain cylinders that come within a
+    // centimetre of a bottle's body (F@1cm 0.80), but not within 5 mm of its shoulder and neck.
     assert!(
-        bottles.mean_fscore_1cm < mugs.mean_fscore_1cm - 0.2,
-        "a mug VAE must not fit bottles as well: {bottles:?}"
+        bottles.mean_fscore_5mm < mugs.mean_fscore_5mm - 0.3,
+        "a mug VAE must not fit bottles as well: mugs {mugs:?}, bottles {bottles:?}"
     );
 }
 

@@ -190,15 +190,21 @@ pub fn paper_category(name: &str) -> Option<CategoryConfig> {
     })
 }
 
-/// The newest VAE weights of a category folder: the shipped `vae.safetensors`, else the latest training
-/// checkpoint (`vae_training/checkpoint/weights.safetensors`, intermediate weights).
+/// The newest VAE weights of a category folder: the file its `category.toml` names (the weights
+/// mapping uses), else the shipped `vae.safetensors`, else the latest training checkpoint
+/// (`vae_training/checkpoint/weights.safetensors`, intermediate weights).
 pub fn latest_vae_weights(category_dir: &Path) -> Option<PathBuf> {
-    [
-        category_dir.join("vae.safetensors"),
-        category_dir.join("vae_training/checkpoint/weights.safetensors"),
-    ]
-    .into_iter()
-    .find(|p| p.is_file())
+    let configured = std::fs::read_to_string(category_dir.join(CATEGORY_FILE))
+        .ok()
+        .and_then(|text| toml::from_str::<CategoryConfig>(&text).ok())
+        .map(|config| category_dir.join(config.vae));
+    configured
+        .into_iter()
+        .chain([
+            category_dir.join("vae.safetensors"),
+            category_dir.join("vae_training/checkpoint/weights.safetensors"),
+        ])
+        .find(|p| p.is_file())
 }
 
 #[cfg(test)]
@@ -223,6 +229,28 @@ mod tests {
         assert!(
             e.to_string().contains("teapot") && e.to_string().contains("available are mug"),
             "{e}"
+        );
+        std::fs::remove_dir_all(&tmp).unwrap();
+    }
+
+    #[test]
+    fn the_newest_vae_weights_are_those_the_category_file_names() {
+        let tmp = std::env::temp_dir().join(format!("sdfest-registry-vae-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&tmp);
+        std::fs::create_dir_all(tmp.join("broad")).unwrap();
+        std::fs::write(tmp.join("vae.safetensors"), b"x").unwrap();
+        assert_eq!(latest_vae_weights(&tmp), Some(tmp.join("vae.safetensors")));
+        let mug = CategoryConfig {
+            vae: "broad/vae.safetensors".into(),
+            ..paper_category("mug").unwrap()
+        };
+        std::fs::write(tmp.join(CATEGORY_FILE), toml::to_string(&mug).unwrap()).unwrap();
+        // Named but absent: the shipped file still serves.
+        assert_eq!(latest_vae_weights(&tmp), Some(tmp.join("vae.safetensors")));
+        std::fs::write(tmp.join("broad/vae.safetensors"), b"x").unwrap();
+        assert_eq!(
+            latest_vae_weights(&tmp),
+            Some(tmp.join("broad/vae.safetensors"))
         );
         std::fs::remove_dir_all(&tmp).unwrap();
     }
