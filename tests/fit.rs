@@ -102,6 +102,23 @@ fn multi_view_fit_recovers_a_perturbed_pose() {
     let result = fit_object(&decoder, &views, &initial, &settings).unwrap();
     assert!(result.losses.last().unwrap() < &result.losses[0]);
     assert!(result.state.latent.iter().any(|z| *z != 0.0));
+    // The schedule's pose-only round: the latent stays while the pose moves, then moves again, with the
+    // same optimizer.
+    let mut optimizer =
+        sdfest::fit::optimize::Optimizer::new(&decoder, &views, &initial, &settings).unwrap();
+    optimizer.set_shape_optimization(false).unwrap();
+    for _ in 0..5 {
+        optimizer.step().unwrap();
+    }
+    let posed = optimizer.state();
+    assert_eq!(posed.latent, latent);
+    assert!(err(&posed.world_from_object) < err(&start));
+    optimizer.set_shape_optimization(true).unwrap();
+    for _ in 0..5 {
+        optimizer.step().unwrap();
+    }
+    assert!(optimizer.state().latent.iter().any(|z| *z != 0.0));
+    assert_eq!(optimizer.iterations(), 10);
 }
 
 /// The free-space hinge counts only rendered surface in front of an observed farther surface: not where

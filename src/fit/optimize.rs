@@ -477,6 +477,25 @@ impl<'a> Optimizer<'a> {
         Ok(())
     }
 
+    /// Switches the latent's optimization on or off, keeping the other variables and the Adam moments. Off
+    /// decodes the current latent once and fits the pose against that shape (no decode per iteration).
+    pub fn set_shape_optimization(&mut self, on: bool) -> Result<(), FitError> {
+        self.settings.shape_optimization = on;
+        self.fixed_shape = if on {
+            None
+        } else {
+            Some(
+                self.decoder
+                    .forward(&self.latent)
+                    .map_err(|cause| FitError::Decoder {
+                        iteration: self.iteration,
+                        cause,
+                    })?,
+            )
+        };
+        Ok(())
+    }
+
     /// Iterations taken so far.
     pub fn iterations(&self) -> usize {
         self.iteration

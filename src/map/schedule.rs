@@ -46,6 +46,9 @@ pub struct CoarseToFine {
     /// Iterations of the joint fit on coarse, middle and full-resolution views, as multiples of
     /// `fit.iterations`.
     pub shares: [f64; 3],
+    /// With more than two hypotheses, the first halving round fits their poses against the starting
+    /// shape only (one decode per hypothesis instead of one per iteration).
+    pub pose_only_first_round: bool,
 }
 
 impl Default for CoarseToFine {
@@ -55,6 +58,7 @@ impl Default for CoarseToFine {
             middle_pixels: MIDDLE_PIXELS,
             halving_iterations: 10,
             shares: [0.6, 0.5, 0.5],
+            pose_only_first_round: true,
         }
     }
 }
@@ -128,7 +132,27 @@ pub(super) fn coarse_to_fine(
         .iter()
         .map(start)
         .collect::<Result<Vec<_>, _>>()?;
+    let pose_only = schedule.pose_only_first_round
+        && settings.fit.shape_optimization
+        && alive.len() > 2
+        && schedule.halving_iterations > 0;
+    if pose_only {
+        for optimizer in &mut alive {
+            optimizer
+                .set_shape_optimization(false)
+                .map_err(TrackFitError::Joint)?;
+        }
+    }
+    let mut round = 0;
     while alive.len() > 1 && schedule.halving_iterations > 0 {
+        if pose_only && round == 1 {
+            for optimizer in &mut alive {
+                optimizer
+                    .set_shape_optimization(true)
+                    .map_err(TrackFitError::Joint)?;
+            }
+        }
+        round += 1;
         // A hypothesis that diverges is just a bad hypothesis.
         let mut scored: Vec<(f64, Optimizer<'_>)> = alive
             .into_par_iter()
@@ -149,6 +173,12 @@ pub(super) fn coarse_to_fine(
         .into_iter()
         .next()
         .ok_or(TrackFitError::HypothesesDiverged)?;
+    if pose_only && round == 1 {
+        // Two hypotheses or fewer after one round: the winner gets its shape back.
+        optimizer
+            .set_shape_optimization(true)
+            .map_err(TrackFitError::Joint)?;
+    }
     let mut losses = Vec::new();
     let levels: [&[FitView]; 3] = [&coarse, &middle, fit_views];
     for (views, iterations) in levels
