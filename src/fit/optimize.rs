@@ -104,7 +104,7 @@ pub struct FitSettings {
     pub support_weight: f64,
     /// Weight of the support contact term (the lowest point pulled onto the plane; 0 turns it off).
     pub contact_weight: f64,
-    /// Weight of the upright term (objects fitted upright only, [`Optimizer::with_upright`]; 0 turns it
+    /// Weight of the upright term (objects fitted upright only, [`Optimizer::with_constraints`]; 0 turns it
     /// off).
     pub upright_weight: f64,
     /// The level set (normalized SDF units) that must rest on the support: that of the exported mesh
@@ -460,13 +460,6 @@ impl<'a> Optimizer<'a> {
         self
     }
 
-    /// The same optimizer with the upright term: the object's +y is held along `up` (world frame, unit),
-    /// with [`FitSettings::upright_weight`].
-    pub fn with_upright(mut self, up: Vector3<f64>) -> Self {
-        self.upright = Some(up);
-        self
-    }
-
     /// Continues on other views of the same object (another resolution of them: [`super::pyramid`]),
     /// keeping the variables and the Adam moments.
     pub fn set_views(&mut self, views: &'a [FitView]) -> Result<(), FitError> {
@@ -504,18 +497,22 @@ impl<'a> Optimizer<'a> {
     /// Every current view's residuals at the current variables (one decode, one render per view).
     pub fn residuals(&self) -> Result<Vec<ViewResidual>, FitError> {
         let state = self.state();
+        let decoded;
         let sdf = match &self.fixed_shape {
-            Some(sdf) => sdf.clone(),
-            None => self
-                .decoder
-                .forward(&state.latent)
-                .map_err(|cause| FitError::Decoder {
-                    iteration: self.iteration,
-                    cause,
-                })?,
+            Some(sdf) => sdf,
+            None => {
+                decoded =
+                    self.decoder
+                        .forward(&state.latent)
+                        .map_err(|cause| FitError::Decoder {
+                            iteration: self.iteration,
+                            cause,
+                        })?;
+                &decoded
+            }
         };
         residuals(
-            &sdf,
+            sdf,
             self.views,
             &state.world_from_object,
             self.settings.threshold,
@@ -537,18 +534,21 @@ impl<'a> Optimizer<'a> {
         self.iteration += 1;
         let iteration = self.iteration;
         let world_from_object = similarity(&self.position, &self.orientation, self.scale);
+        // A fixed shape is borrowed, not copied: the pose-only iterations decode nothing.
+        let decoded;
         let (sdf, tape) = match &self.fixed_shape {
-            Some(sdf) => (sdf.clone(), None),
+            Some(sdf) => (sdf, None),
             None => {
                 let (sdf, tape) = self
                     .decoder
                     .forward_with_tape(&self.latent)
                     .map_err(|cause| FitError::Decoder { iteration, cause })?;
-                (sdf, Some(tape))
+                decoded = sdf;
+                (&decoded, Some(tape))
             }
         };
         let mut eval = evaluate(
-            &sdf,
+            sdf,
             self.views,
             self.support.as_ref(),
             &world_from_object,
