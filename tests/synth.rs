@@ -287,3 +287,37 @@ fn multiview_protocol_cameras_look_at_the_object_from_30_cm() {
         );
     }
 }
+
+#[test]
+fn distractors_are_rendered_but_never_masked_and_leave_the_objects_where_they_were() {
+    let plain = Scene::generate(&small_spec(11)).unwrap();
+    let clutter = Scene::generate(&SceneSpec {
+        distractors: 5,
+        table_size_m: (1.2, 0.9),
+        ..small_spec(11)
+    })
+    .unwrap_or_else(|e| panic!("{e}"));
+    let plain = Scene::generate(&SceneSpec {
+        table_size_m: (1.2, 0.9),
+        ..plain.spec.clone()
+    })
+    .unwrap();
+    assert_eq!(clutter.distractors.len(), 5);
+    for (a, b) in plain.objects.iter().zip(&clutter.objects) {
+        assert_eq!(a.world_from_object, b.world_from_object);
+    }
+    assert_eq!(plain.trajectory, clutter.trajectory);
+    let objects = clutter.objects.len() as u16;
+    let mut distractor_pixels = 0;
+    for k in 0..clutter.spec.frames {
+        let (frame, all) = clutter.render_frame_labelled(k);
+        let masks = frame.masks.unwrap();
+        assert!(masks.labels.data.iter().all(|&l| l <= objects));
+        assert!(masks.instances.iter().all(|i| i.label <= objects));
+        distractor_pixels += all.data.iter().filter(|&&l| l > objects).count();
+    }
+    assert!(distractor_pixels > 1000, "{distractor_pixels}");
+    let gt = clutter.ground_truth("meshes");
+    assert_eq!(gt.distractors.len(), 5);
+    assert!(gt.distractors.iter().all(|d| d.id > objects));
+}

@@ -332,6 +332,10 @@ pub struct SceneArgs {
     /// Add method §3.4-like boundary noise to the masks.
     #[arg(long)]
     pub mask_noise: bool,
+    /// Distractors to place among the objects (boxes, books, cylinders too large or small, panels,
+    /// legs, compositions): rendered, listed in groundtruth.json, absent from the masks.
+    #[arg(long, default_value_t = 0)]
+    pub distractors: usize,
     /// Exact depth (no noise model).
     #[arg(long)]
     pub exact_depth: bool,
@@ -532,6 +536,17 @@ pub struct MapArgs {
     /// Keep the latent at the mean shape (no shape optimization).
     #[arg(long)]
     pub no_shape_optimization: bool,
+    /// Instance masks from a COCO dataset or results JSON (Detectron2, MMDetection, Ultralytics) instead
+    /// of the recording's own; images are matched to frames by file name (docs/coco.md).
+    #[arg(long)]
+    pub coco: Option<PathBuf>,
+    /// TOML file of `"detector category" = "sdfest category"` lines for --coco (default: cup → mug, and
+    /// bowl, bottle, laptop, mug, can, camera as themselves).
+    #[arg(long, requires = "coco")]
+    pub category_map: Option<PathBuf>,
+    /// --coco detections scoring below this are ignored.
+    #[arg(long, requires = "coco", default_value_t = sdfest::io::coco::DEFAULT_MIN_SCORE)]
+    pub coco_min_score: f32,
     #[command(flatten)]
     pub input_args: InputArgs,
 }

@@ -65,7 +65,25 @@ pub fn run_map(args: MapArgs) -> Result<()> {
     let run_dir =
         sdfest::export::RunDir::create(&out, args.force, &[args.input.as_path(), &args.models])?;
     // The reader's errors name the file, topic or frame.
-    let sequence = sdfest::io::Sequence::open(&args.input, &options)?;
+    let sequence = match &args.coco {
+        None => sdfest::io::Sequence::open(&args.input, &options)?,
+        Some(coco) => {
+            if !(0.0..=1.0).contains(&args.coco_min_score) {
+                bail!(
+                    "--coco-min-score must lie in [0, 1], got {}",
+                    args.coco_min_score
+                );
+            }
+            let categories = match &args.category_map {
+                Some(path) => sdfest::io::coco::CategoryMap::read(path)?,
+                None => sdfest::io::coco::CategoryMap::default(),
+            };
+            let detections =
+                sdfest::io::coco::CocoDetections::read(coco, &categories, args.coco_min_score)?;
+            let source = detections.attach(sdfest::io::open_source(&args.input, &options)?)?;
+            sdfest::io::Sequence::from_source(source, options.missing_pose)?
+        }
+    };
     let defaults = MapSettings::default();
     let settings = MapSettings {
         detector: sdfest::segment::DetectorSettings {

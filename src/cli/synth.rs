@@ -76,6 +76,7 @@ fn scene(args: SceneArgs) -> Result<()> {
         table,
         unconstrained,
         mask_noise,
+        distractors,
         exact_depth,
         eval_shapes,
         size,
@@ -120,6 +121,7 @@ fn scene(args: SceneArgs) -> Result<()> {
             Default::default()
         },
         mask_noise,
+        distractors,
         shapes: if eval_shapes {
             sdfest::synth::scene::ShapeSource::Evaluation
         } else {

@@ -8,6 +8,7 @@ mod image;
 mod sequence;
 mod text;
 
+pub mod coco;
 pub mod folder;
 pub mod inspect;
 pub mod mcap;
@@ -41,5 +42,5 @@ pub use image::{
 };
 pub use sequence::{
     FrameMeta, FrameSource, McapTopics, MemorySource, MissingPose, ReadOptions, Sequence,
-    SequenceFormat, SequenceInfo,
+    SequenceFormat, SequenceInfo, open_source,
 };

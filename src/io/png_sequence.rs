@@ -61,6 +61,16 @@ impl FrameSource for PngSequence {
             },
         )
     }
+    fn image_files(&self, i: usize) -> Vec<PathBuf> {
+        self.frames
+            .get(i)
+            .map(|f| {
+                std::iter::once(f.depth.clone())
+                    .chain(f.color.clone())
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
     fn load(&self, i: usize) -> Result<Frame, SequenceError> {
         let f = self.frames.get(i).ok_or(SequenceError::OutOfRange {
             index: i,

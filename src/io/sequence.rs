@@ -116,6 +116,11 @@ pub trait FrameSource: Send + Sync {
     }
     /// Facts about frame `i` (raw index) known without decoding it.
     fn meta(&self, i: usize) -> FrameMeta;
+    /// The image files frame `i` (raw index) is decoded from (depth, color), for matching external
+    /// detections by file name; empty for recordings that are not image files (MCAP, memory).
+    fn image_files(&self, _i: usize) -> Vec<PathBuf> {
+        Vec::new()
+    }
     /// Decodes frame `i` (raw index). `world_from_camera` is `None` when the frame has no pose.
     fn load(&self, i: usize) -> Result<Frame, SequenceError>;
     /// Human-readable lines describing the recording's contents (topics, files, encodings).
@@ -305,7 +310,12 @@ impl FrameSource for MemorySource {
     }
 }
 
-fn open_source(path: &Path, options: &ReadOptions) -> Result<Box<dyn FrameSource>, SequenceError> {
+/// The reader of a recording, its format detected from the path as in [`Sequence::open`]; for wrapping it
+/// (e.g. with [`super::coco::CocoDetections::attach`]) before [`Sequence::from_source`].
+pub fn open_source(
+    path: &Path,
+    options: &ReadOptions,
+) -> Result<Box<dyn FrameSource>, SequenceError> {
     // The OS error itself, so that a symbolic-link loop or a permission problem is not reported as a
     // missing file.
     let meta = std::fs::metadata(path).map_err(|e| SequenceError::io("open", path, e))?;

@@ -73,8 +73,25 @@ pub struct GroundTruth {
     pub support_plane: Option<([f64; 3], f64)>,
     /// Objects.
     pub objects: Vec<GroundTruthObject>,
+    /// Things in the scene that are no object of a category (clutter scenes): a detection on one is a
+    /// false positive.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub distractors: Vec<GroundTruthDistractor>,
     /// The generator parameters (free-form, for reproduction).
     pub generator: serde_json::Value,
+}
+
+/// One distractor of a clutter scene.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GroundTruthDistractor {
+    /// Its label in the renderer (not in the recorded masks, which show only objects).
+    pub id: u16,
+    /// What it is (`box`, `book`, `large_cylinder`, …).
+    pub kind: String,
+    /// Pose of its mesh frame (y up, resting on y = 0) in the world, metres.
+    pub world_from_object: PoseRecord,
+    /// Axis-aligned extents of its mesh in its own frame, metres.
+    pub extents: [f64; 3],
 }
 
 impl GroundTruth {

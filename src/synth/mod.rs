@@ -6,6 +6,7 @@ pub mod shapes;
 
 pub use shapes::ShapeFamily;
 pub mod dataset;
+pub mod distractors;
 pub mod eval_shapes;
 pub mod mesh_sdf;
 pub mod multiview;

@@ -253,6 +253,7 @@ fn write_sequence(
             shape_index: index,
             symmetric_about_y: false,
         }],
+        distractors: Vec::new(),
         generator: serde_json::json!({"protocol": "method §8", "views": views, "seed": seed}),
     };
     let mesh_dir = writer.staging_dir().join("meshes");

@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use super::ShapeFamily;
 use super::dataset::{HELD_OUT_OFFSET, procedural_shape, shape_seed};
+use super::distractors::{DistractorKind, distractor_mesh};
 use super::mesh_sdf::NORMALIZED_EXTENT;
 use super::primitives::rounded_box;
 use super::raycast::RayScene;
@@ -23,7 +24,7 @@ use crate::io::mcap::{McapWriter, McapWriterOptions};
 use crate::io::{Frame, Instance, InstanceMasks, LabelImage, McapTopics, SequenceError};
 use crate::mesh::TriangleMesh;
 use crate::records::groundtruth::{
-    GROUNDTRUTH_VERSION, GroundTruth, GroundTruthObject, PoseRecord,
+    GROUNDTRUTH_VERSION, GroundTruth, GroundTruthDistractor, GroundTruthObject, PoseRecord,
 };
 
 /// Placement attempts per object before the scene is declared impossible.
@@ -105,6 +106,9 @@ pub struct SceneSpec {
     /// Where the objects' shapes come from.
     #[serde(default)]
     pub shapes: ShapeSource,
+    /// Distractors placed among the objects ([`super::distractors`]): rendered, absent from the masks.
+    #[serde(default)]
+    pub distractors: usize,
 }
 
 /// Where a scene's shapes come from.
@@ -137,6 +141,7 @@ impl Default for SceneSpec {
             sensor: SensorModel::default(),
             mask_noise: false,
             shapes: ShapeSource::Procedural,
+            distractors: 0,
         }
     }
 }
@@ -160,12 +165,27 @@ pub struct SceneObject {
     pub albedo: [f32; 3],
 }
 
+/// One placed distractor.
+#[derive(Debug, Clone)]
+pub struct SceneDistractor {
+    /// Renderer label, after the objects' (never in the recorded masks).
+    pub id: u16,
+    /// What it is.
+    pub kind: DistractorKind,
+    /// Mesh in its own frame (y up, resting on y = 0), metres.
+    pub mesh: TriangleMesh,
+    /// Pose in the world.
+    pub world_from_object: Isometry3<f64>,
+}
+
 /// A generated scene: objects, static background and the camera trajectory.
 pub struct Scene {
     /// The specification it was generated from.
     pub spec: SceneSpec,
     /// Objects.
     pub objects: Vec<SceneObject>,
+    /// Distractors (clutter scenes).
+    pub distractors: Vec<SceneDistractor>,
     /// Camera poses (world_from_camera, OpenCV optical).
     pub trajectory: Vec<Isometry3<f64>>,
     ray_scene: RayScene,
@@ -335,11 +355,20 @@ impl Scene {
                 albedo: cand.albedo,
             })
             .collect();
+        let distractors = place_distractors(spec, objects.len(), &mut placed)?;
         let mut ray_scene = RayScene::new();
         for o in &objects {
             let mut m = o.mesh.clone();
             m.transform_in_place(&Similarity::new(o.world_from_object, 1.0));
             ray_scene.add(&m, o.id, o.albedo)?;
+        }
+        let mut color_rng =
+            rand_chacha::ChaCha8Rng::seed_from_u64(shape_seed(spec.seed, DISTRACTOR_STREAM + 1));
+        for d in &distractors {
+            let mut m = d.mesh.clone();
+            m.transform_in_place(&Similarity::new(d.world_from_object, 1.0));
+            let albedo = [0; 3].map(|_| color_rng.random_range(0.1f32..0.9));
+            ray_scene.add(&m, d.id, albedo)?;
         }
         let mut table = rounded_box(
             Vector3::new(tw / 2.0, td / 2.0, TABLE_THICKNESS_M / 2.0),
@@ -355,13 +384,21 @@ impl Scene {
         Ok(Self {
             spec: spec.clone(),
             objects,
+            distractors,
             trajectory,
             ray_scene,
         })
     }
 
-    /// Renders frame `k` of the trajectory: measured depth, shaded color, instance masks.
+    /// Renders frame `k` of the trajectory: measured depth, shaded color, instance masks (objects only).
     pub fn render_frame(&self, k: usize) -> Frame {
+        self.render_frame_labelled(k).0
+    }
+
+    /// Renders frame `k` as [`Self::render_frame`] does, and also returns the exact label of every pixel
+    /// with the distractors' labels kept (objects `1..=objects`, distractors after them), for labelling
+    /// what a detector finds.
+    pub fn render_frame_labelled(&self, k: usize) -> (Frame, LabelImage) {
         let spec = &self.spec;
         let world_from_camera = self.trajectory[k];
         let hits = self.ray_scene.render(&spec.camera, &world_from_camera);
@@ -374,10 +411,20 @@ impl Scene {
             k as u64,
         );
         let color = shade(&spec.camera, &hits, &world_from_camera);
-        let exact = LabelImage {
+        let all = LabelImage {
             width: spec.camera.width,
             height: spec.camera.height,
             data: hits.iter().map(|h| h.map_or(0, |h| h.label)).collect(),
+        };
+        // The recorded masks show the objects only: distractors are background there.
+        let last_object = self.objects.len() as u16;
+        let exact = LabelImage {
+            data: all
+                .data
+                .iter()
+                .map(|&l| if l > last_object { 0 } else { l })
+                .collect(),
+            ..all.clone()
         };
         let labels = if spec.mask_noise {
             noisy_labels(&exact, spec.seed, k as u64)
@@ -401,7 +448,7 @@ impl Scene {
                 track_id: None,
             })
             .collect();
-        Frame {
+        let frame = Frame {
             index: k,
             timestamp: k as f64 / 30.0,
             depth,
@@ -409,7 +456,8 @@ impl Scene {
             camera: spec.camera,
             world_from_camera: Some(world_from_camera),
             masks: Some(InstanceMasks { labels, instances }),
-        }
+        };
+        (frame, all)
     }
 
     /// The ground truth of this scene; `mesh_dir` is the folder name the meshes are written to.
@@ -445,6 +493,20 @@ impl Scene {
             world_frame: "z up; table top is the plane z = 0 centred at the origin".into(),
             support_plane: Some(([0.0, 0.0, 1.0], 0.0)),
             objects,
+            distractors: self
+                .distractors
+                .iter()
+                .map(|d| {
+                    let (lo, hi) = d.mesh.bounds().unwrap_or_default();
+                    let e = hi - lo;
+                    GroundTruthDistractor {
+                        id: d.id,
+                        kind: d.kind.name().into(),
+                        world_from_object: PoseRecord::from_isometry(&d.world_from_object),
+                        extents: [e.x, e.y, e.z],
+                    }
+                })
+                .collect(),
             generator: serde_json::to_value(&self.spec).unwrap_or(serde_json::Value::Null),
         }
     }
@@ -553,6 +615,82 @@ fn write_ground_truth_named(
     crate::io::write_atomically(&path, |tmp| std::fs::write(tmp, &json))
 }
 
+/// Seed stream of the distractors, apart from the objects' so that a scene without distractors is the
+/// scene it was before they existed.
+const DISTRACTOR_STREAM: u64 = 0xD157_2AC7;
+
+/// Draws and places `spec.distractors` distractors beside the objects already `placed` (footprint centres
+/// and radii, extended with theirs), upright with a random heading, kinds cycling through a shuffled
+/// [`DistractorKind::ALL`].
+fn place_distractors(
+    spec: &SceneSpec,
+    objects: usize,
+    placed: &mut Vec<(Point3<f64>, f64)>,
+) -> Result<Vec<SceneDistractor>, SceneError> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(shape_seed(spec.seed, DISTRACTOR_STREAM));
+    let mut kinds = DistractorKind::ALL.to_vec();
+    for i in (1..kinds.len()).rev() {
+        kinds.swap(i, rng.random_range(0..=i));
+    }
+    let (tw, td) = spec.table_size_m;
+    let drawn: Vec<(DistractorKind, TriangleMesh, UnitQuaternion<f64>, f64)> = (0..spec
+        .distractors)
+        .map(|k| {
+            let kind = kinds[k % kinds.len()];
+            let mesh = distractor_mesh(kind, &mut rng);
+            let rotation =
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.random_range(0.0..TAU))
+                    * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), FRAC_PI_2);
+            let radius = mesh
+                .vertices
+                .iter()
+                .map(|v| {
+                    let r = rotation * v;
+                    r.x.hypot(r.y)
+                })
+                .fold(0.0, f64::max)
+                + PLACEMENT_MARGIN_M;
+            (kind, mesh, rotation, radius)
+        })
+        .collect();
+    // Largest first, as for the objects.
+    let mut order: Vec<usize> = (0..drawn.len()).collect();
+    order.sort_by(|&a, &b| drawn[b].3.total_cmp(&drawn[a].3));
+    let mut out = Vec::with_capacity(spec.distractors);
+    for k in order {
+        let (kind, mesh, rotation, radius) = drawn[k].clone();
+        let (hx, hy) = (tw / 2.0 - radius, td / 2.0 - radius);
+        let mut position = None;
+        if hx > 0.0 && hy > 0.0 {
+            for _ in 0..PLACEMENT_TRIES {
+                let c = Point3::new(rng.random_range(-hx..hx), rng.random_range(-hy..hy), 0.0);
+                if placed.iter().all(|(p, r)| (p - c).norm() > r + radius) {
+                    position = Some(c);
+                    break;
+                }
+            }
+        }
+        let Some(c) = position else {
+            return Err(SceneError::CannotPlace {
+                index: objects + k,
+                category: format!("distractor {}", kind.name()),
+                radius,
+                w: tw,
+                d: td,
+            });
+        };
+        placed.push((c, radius));
+        out.push(SceneDistractor {
+            id: (objects + k + 1) as u16,
+            kind,
+            mesh,
+            world_from_object: Isometry3::from_parts(Translation3::new(c.x, c.y, 0.0), rotation),
+        });
+    }
+    out.sort_by_key(|d| d.id);
+    Ok(out)
+}
+
 fn validate(spec: &SceneSpec) -> Result<(), SceneError> {
     let bad = |name, reason: &str| {
         Err(SceneError::Parameter {
@@ -568,6 +706,9 @@ fn validate(spec: &SceneSpec) -> Result<(), SceneError> {
     }
     if spec.frames == 0 {
         return bad("frames", "at least one frame");
+    }
+    if spec.distractors > 64 {
+        return bad("distractors", "at most 64 distractors");
     }
     let (w, d) = spec.table_size_m;
     if !(w > 0.05 && d > 0.05 && w.is_finite() && d.is_finite()) {
