@@ -53,6 +53,7 @@
 //! # }
 //! ```
 
+pub mod classify;
 pub mod eval;
 pub mod export;
 pub mod fit;

@@ -318,6 +318,7 @@ fn eval_rejects_absurd_scales_and_latents_of_the_wrong_size() {
         score: 1.0,
         normalized_residual: 0.1,
         category_residuals: Vec::new(),
+        class_probabilities: None,
         views_used: vec![0],
         residuals: Vec::new(),
         final_loss: 0.0,

@@ -706,3 +706,66 @@ fn sampled_surfaces_compare_as_expected() {
     assert_eq!(s.thresholds[0].fscore, 0.0);
     assert!(s.thresholds[1].fscore > 0.9);
 }
+
+#[test]
+fn detection_counts_ignore_the_category_and_count_it_apart() {
+    use sdfest::eval::scene::detection_counts;
+    let sample = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/tabletop");
+    let truth =
+        sdfest::records::groundtruth::GroundTruth::read(&sample.join("groundtruth.json")).unwrap();
+    let object = |i: usize, category: &str, dx: f64| {
+        let g = &truth.objects[i];
+        let mut pose = g.world_from_object;
+        pose.translation[0] += dx;
+        sdfest::export::SceneObject {
+            track_id: i,
+            category: category.into(),
+            world_from_object: pose,
+            scale_m: g.scale,
+            latent: vec![0.0; 8],
+            extents_m: g.extents,
+            mesh: None,
+            score: 1.0,
+            normalized_residual: 0.1,
+            category_residuals: Vec::new(),
+            class_probabilities: None,
+            views_used: vec![0],
+            residuals: Vec::new(),
+            final_loss: 0.0,
+            support_gap_m: None,
+            init: sdfest::records::scene::InitRecord {
+                method: "grid".into(),
+                seed_frame: 0,
+                peak_probability: 0.5,
+                hypotheses: 1,
+            },
+            timings: Default::default(),
+        }
+    };
+    // Object 0 found with its category, object 1 found as a mug, a prediction 1 m from anything.
+    let objects = vec![
+        object(0, &truth.objects[0].category, 0.01),
+        object(1, "mug", -0.02),
+        object(2, "laptop", 1.0),
+    ];
+    let scene = sdfest::export::SceneFile {
+        schema: sdfest::export::SCENE_SCHEMA.into(),
+        version: sdfest::export::SCENE_VERSION,
+        source: String::new(),
+        frames: 1,
+        up: None,
+        support_plane: None,
+        objects,
+        skipped: Vec::new(),
+        warnings: Vec::new(),
+        timings: Default::default(),
+    };
+    let d = detection_counts(&scene, &truth);
+    assert_eq!(
+        (d.predictions, d.objects, d.found, d.right_category),
+        (3, 4, 2, 1)
+    );
+    assert!((d.precision() - 2.0 / 3.0).abs() < 1e-12);
+    assert!((d.recall() - 0.5).abs() < 1e-12);
+    assert!((d.category_accuracy() - 0.5).abs() < 1e-12);
+}

@@ -59,6 +59,7 @@ fn sequence_protocol_maps_and_scores_a_scene() {
         },
         points: 1000,
         keep: None,
+        no_masks: false,
     };
     let results = sequences(
         &protocol,

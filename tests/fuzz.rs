@@ -486,6 +486,7 @@ fn scene_and_groundtruth_files() {
                 score: 0.9,
                 normalized_residual: 0.1,
                 category_residuals: vec![(o.category.clone(), 0.1)],
+                class_probabilities: None,
                 views_used: vec![0, 5, 10],
                 residuals: Vec::new(),
                 final_loss: 0.01,

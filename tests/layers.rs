@@ -13,7 +13,7 @@ const LAYERS: &[&[&str]] = &[
     &["io", "optim"],
     &["shape", "records"],
     &["mesh", "render", "segment"],
-    &["track", "init", "synth"],
+    &["track", "init", "synth", "classify"],
     &["fit"],
     &["map"],
     &["export"],

@@ -119,8 +119,35 @@ pub enum TrainCommand {
     /// Reconstruction quality of a VAE on held-out procedural shapes (encode → decode → marching cubes →
     /// chamfer and F@1cm at the category's nominal size).
     EvalVae(EvalVaeArgs),
+    /// Train (or resume) the objectness classifier (six categories or none) on the embedded detector's
+    /// clusters in synthetic clutter scenes; ends with the held-out confusion matrix.
+    Objectness(ObjectnessArgs),
     /// Train (or fine-tune, or resume) the SDF VAE of a category (method §1.3).
     Vae(VaeArgs),
+}
+
+/// Options of `sdfest train objectness`.
+#[derive(Args)]
+pub struct ObjectnessArgs {
+    /// Run folder (clusters, checkpoints, log, quality.json, objectness.safetensors); the map reads
+    /// MODELS/objectness/objectness.safetensors.
+    #[arg(long, default_value = "models/objectness")]
+    pub out: PathBuf,
+    /// Training clutter scenes (seeds SEED..SEED+N).
+    #[arg(long, default_value_t = 240)]
+    pub scenes: u64,
+    /// Held-out clutter scenes (seeds SEED+1000000..).
+    #[arg(long, default_value_t = 40)]
+    pub eval_scenes: u64,
+    /// Iterations to reach.
+    #[arg(long, default_value_t = 6000)]
+    pub iterations: u64,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Continue from the run folder's checkpoint.
+    #[arg(long)]
+    pub resume: bool,
 }
 
 /// Options every trainer takes.
@@ -434,6 +461,13 @@ pub struct EvalArgs {
     /// instead of held-out shapes of the training families.
     #[arg(long)]
     pub eval_shapes: bool,
+    /// Distractors per scene of the sequence protocol (clutter scenes, on a 1.4 × 1.0 m table).
+    #[arg(long, default_value_t = 0)]
+    pub distractors: usize,
+    /// Map the sequence protocol's scenes without their masks (embedded detector + objectness classifier)
+    /// and report detection precision, recall and category accuracy.
+    #[arg(long)]
+    pub no_masks: bool,
     /// Keep the sequence protocol's scenes and run folders under DIR/<ablation>/scene-<seed>/ (default: a
     /// temporary folder, removed).
     #[arg(long)]
@@ -536,6 +570,10 @@ pub struct MapArgs {
     /// Keep the latent at the mean shape (no shape optimization).
     #[arg(long)]
     pub no_shape_optimization: bool,
+    /// Do not judge tracks without a recorded category with the objectness classifier (fit every
+    /// category and keep the lowest residual, as before it existed).
+    #[arg(long)]
+    pub no_objectness: bool,
     /// Instance masks from a COCO dataset or results JSON (Detectron2, MMDetection, Ultralytics) instead
     /// of the recording's own; images are matched to frames by file name (docs/coco.md).
     #[arg(long)]

@@ -135,6 +135,11 @@ fn sequence_protocol(
     if args.eval_shapes {
         proto.scene.shapes = sdfest::synth::scene::ShapeSource::Evaluation;
     }
+    proto.no_masks = args.no_masks;
+    proto.scene.distractors = args.distractors;
+    if args.distractors > 0 {
+        proto.scene.table_size_m = sdfest::synth::scene::CLUTTER_TABLE_M;
+    }
     if let Some(size) = &args.size {
         let (w, h) = parse_pair(size, "--size")?;
         if w.fract() != 0.0 || h.fract() != 0.0 || w < 1.0 || h < 1.0 {

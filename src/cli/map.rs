@@ -109,6 +109,7 @@ pub fn run_map(args: MapArgs) -> Result<()> {
         hypotheses: args.hypotheses,
         schedule: args.schedule.into(),
         frame_stride: args.stride,
+        objectness: !args.no_objectness,
         fit: sdfest::fit::optimize::FitSettings {
             iterations: args.iterations,
             shape_optimization: !args.no_shape_optimization,

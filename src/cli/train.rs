@@ -15,6 +15,7 @@ pub fn run(command: TrainCommand) -> Result<()> {
         TrainCommand::Init(args) => init(args),
         TrainCommand::EvalInit(args) => eval_init(args),
         TrainCommand::EvalVae(args) => eval_vae(args),
+        TrainCommand::Objectness(args) => objectness(args),
     }
 }
 
@@ -432,5 +433,54 @@ fn held_out_figures(
     let path = out.join("quality.json");
     std::fs::write(&path, serde_json::to_string_pretty(&q)?)?;
     println!("  held-out figures -> {}", path.display());
+    Ok(())
+}
+
+/// `TrainCommand::Objectness`.
+fn objectness(args: ObjectnessArgs) -> Result<()> {
+    use sdfest::train::objectness::{ObjectnessPhase, ObjectnessTrainConfig, train_objectness};
+    let config = ObjectnessTrainConfig {
+        scenes: args.scenes,
+        eval_scenes: args.eval_scenes,
+        iterations: args.iterations,
+        seed: args.seed,
+        ..ObjectnessTrainConfig::new(args.out.clone())
+    };
+    let bars = [
+        progress_bar(args.scenes, "scenes"),
+        progress_bar(args.eval_scenes, "held out"),
+        progress_bar(args.iterations, "iterations"),
+    ];
+    let summary = train_objectness(&config, args.resume, &|phase, done, _| {
+        let bar = &bars[match phase {
+            ObjectnessPhase::TrainingScenes => 0,
+            ObjectnessPhase::HeldOutScenes => 1,
+            ObjectnessPhase::Training => 2,
+        }];
+        bar.set_position(done);
+    })?;
+    for b in &bars {
+        b.finish_and_clear();
+    }
+    let q = &summary.quality;
+    println!(
+        "trained the objectness classifier to iteration {} ({:.0} s): held-out accuracy {:.3}, object precision {:.3}, recall {:.3}",
+        summary.iteration, summary.seconds, q.accuracy, q.object_precision, q.object_recall
+    );
+    println!(
+        "training clusters per class: {:?} ({:?})",
+        q.training_counts, q.classes
+    );
+    println!("held-out confusion (rows true, columns predicted):");
+    for (name, row) in q.classes.iter().zip(&q.confusion) {
+        println!("  {name:>7} {row:?}");
+    }
+    println!(
+        "wrote {} and {}",
+        summary.weights.display(),
+        args.out
+            .join(sdfest::train::objectness::QUALITY_FILE)
+            .display()
+    );
     Ok(())
 }

@@ -307,6 +307,9 @@ pub struct SequenceProtocol {
     /// Keep each scene's sequence and run folder under this folder (`scene-<seed>/sequence`,
     /// `scene-<seed>/map`) instead of a temporary one that is removed.
     pub keep: Option<std::path::PathBuf>,
+    /// Map the scenes without their masks (the embedded detector and the objectness classifier decide
+    /// what is an object and of which category).
+    pub no_masks: bool,
 }
 
 impl SequenceProtocol {
@@ -335,6 +338,7 @@ impl SequenceProtocol {
             },
             points,
             keep: None,
+            no_masks: false,
         }
     }
 }
@@ -422,6 +426,20 @@ pub fn sequences(
         let scene = crate::synth::scene::Scene::generate(&spec)?;
         let folder = dir.join("sequence");
         scene.write(Some(&folder), None, &|_, _| {})?;
+        if protocol.no_masks {
+            // A recording without masks, as most real ones are.
+            for (path, is_dir) in [
+                (folder.join("masks"), true),
+                (folder.join("detections.jsonl"), false),
+            ] {
+                let removed = if is_dir {
+                    std::fs::remove_dir_all(&path)
+                } else {
+                    std::fs::remove_file(&path)
+                };
+                removed.map_err(|cause| crate::io::SequenceError::io("remove", &path, cause))?;
+            }
+        }
         let gt = crate::records::groundtruth::GroundTruth::read(&folder.join("groundtruth.json"))?;
         let seq = Sequence::open(&folder, &crate::io::ReadOptions::default())?;
         let run = dir.join("map");
@@ -586,6 +604,22 @@ pub fn sequences_markdown(results: &[SequenceResult]) -> String {
         all.false_positives.len(),
         results.iter().filter(|r| r.error.is_some()).count()
     );
+    let mut detection = super::scene::DetectionCounts::default();
+    for r in results {
+        detection.add(&r.evaluation.detection);
+    }
+    s += &format!(
+        "detection regardless of category: precision {:.2} ({} of {} predictions on an object), recall {:.2} ({} of {} objects), category accuracy {:.2} ({} of {})\n",
+        detection.precision(),
+        detection.found,
+        detection.predictions,
+        detection.recall(),
+        detection.found,
+        detection.objects,
+        detection.category_accuracy(),
+        detection.right_category,
+        detection.found,
+    );
     let free: Vec<&super::free_space::FreeSpaceRecord> = results
         .iter()
         .flat_map(|r| &r.evaluation.free_space)
@@ -611,5 +645,6 @@ fn empty_eval() -> super::scene::SceneEvaluation {
         false_positives: Vec::new(),
         warnings: Vec::new(),
         free_space: Vec::new(),
+        detection: Default::default(),
     }
 }

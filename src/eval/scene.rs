@@ -92,6 +92,80 @@ pub struct SceneEvaluation {
     /// ([`super::free_space`]).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub free_space: Vec<super::free_space::FreeSpaceRecord>,
+    /// Detection counts regardless of category (for scans without masks, where the pipeline decides what
+    /// is an object and of which category).
+    #[serde(default)]
+    pub detection: DetectionCounts,
+}
+
+/// What was detected, matching predictions to ground-truth objects by position alone (Hungarian, within
+/// [`MATCH_RADIUS_M`]), so that a found object of the wrong category counts as found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct DetectionCounts {
+    /// Predicted objects.
+    pub predictions: usize,
+    /// Ground-truth objects.
+    pub objects: usize,
+    /// Ground-truth objects with a prediction.
+    pub found: usize,
+    /// Of those, with the right category.
+    pub right_category: usize,
+}
+
+impl DetectionCounts {
+    /// Adds another scene's counts.
+    pub fn add(&mut self, o: &DetectionCounts) {
+        self.predictions += o.predictions;
+        self.objects += o.objects;
+        self.found += o.found;
+        self.right_category += o.right_category;
+    }
+
+    /// Found / predictions (1 when nothing was predicted).
+    pub fn precision(&self) -> f64 {
+        if self.predictions == 0 {
+            1.0
+        } else {
+            self.found as f64 / self.predictions as f64
+        }
+    }
+
+    /// Found / objects (1 when there were none).
+    pub fn recall(&self) -> f64 {
+        if self.objects == 0 {
+            1.0
+        } else {
+            self.found as f64 / self.objects as f64
+        }
+    }
+
+    /// Right category / found (1 when nothing was found).
+    pub fn category_accuracy(&self) -> f64 {
+        if self.found == 0 {
+            1.0
+        } else {
+            self.right_category as f64 / self.found as f64
+        }
+    }
+}
+
+/// The category-agnostic [`DetectionCounts`] of a scene.
+pub fn detection_counts(scene: &SceneFile, gt: &GroundTruth) -> DetectionCounts {
+    let matches = match_by(scene, gt, |_, _| true);
+    let found: Vec<(usize, usize)> = matches
+        .iter()
+        .enumerate()
+        .filter_map(|(i, j)| j.map(|j| (i, j)))
+        .collect();
+    DetectionCounts {
+        predictions: scene.objects.len(),
+        objects: gt.objects.len(),
+        found: found.len(),
+        right_category: found
+            .iter()
+            .filter(|&&(i, j)| gt.objects[i].category == scene.objects[j].category)
+            .count(),
+    }
 }
 
 impl SceneEvaluation {
@@ -244,12 +318,25 @@ pub fn evaluate_scene_with(
         false_positives,
         warnings,
         free_space: Vec::new(),
+        detection: detection_counts(scene, gt),
     }
 }
 
 /// The prediction matched with each ground-truth object: same category, within [`MATCH_RADIUS_M`], one
 /// to one, by the least total distance (Hungarian, with a "no match" column per object at the gate).
 fn match_objects(scene: &SceneFile, gt: &GroundTruth) -> Vec<Option<usize>> {
+    match_by(scene, gt, |p, g| p.category == g.category)
+}
+
+/// [`match_objects`] with `compatible(prediction, truth)` in place of the category test.
+fn match_by(
+    scene: &SceneFile,
+    gt: &GroundTruth,
+    compatible: impl Fn(
+        &crate::export::SceneObject,
+        &crate::records::groundtruth::GroundTruthObject,
+    ) -> bool,
+) -> Vec<Option<usize>> {
     let (n, m) = (gt.objects.len(), scene.objects.len());
     // Cost: distance for same-category pairs within the gate; the "no match" columns cost the gate.
     let cols = m + n;
@@ -260,7 +347,7 @@ fn match_objects(scene: &SceneFile, gt: &GroundTruth) -> Vec<Option<usize>> {
             let pp = p.world_from_object.translation;
             let d = ((gp[0] - pp[0]).powi(2) + (gp[1] - pp[1]).powi(2) + (gp[2] - pp[2]).powi(2))
                 .sqrt();
-            costs[i * cols + j] = if p.category == g.category && d <= MATCH_RADIUS_M {
+            costs[i * cols + j] = if compatible(p, g) && d <= MATCH_RADIUS_M {
                 d
             } else {
                 1e6

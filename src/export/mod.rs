@@ -151,6 +151,7 @@ pub fn write_map(
                     track_id: o.track_id,
                     category: Some(o.category.clone()),
                     reason: reason.into(),
+                    class_probabilities: o.class_probabilities.clone(),
                 });
                 report.warnings.push(format!("{name}: {warning}"));
                 continue;

@@ -55,6 +55,7 @@ fn scene_object(o: &crate::map::MappedObject) -> SceneObject {
         score: o.fit.score,
         normalized_residual: o.fit.normalized_residual,
         category_residuals: o.category_residuals.clone(),
+        class_probabilities: o.class_probabilities.clone(),
         views_used: o
             .fit
             .residuals

@@ -62,8 +62,26 @@ pub fn save_init_weights(
     )?)
 }
 
-/// Loads weights written by [`save_init_weights`].
+/// Loads weights written by [`save_init_weights`] of an initialization network: its logits must be the
+/// cells of the SO(3) grid of resolution 1.
 pub fn load_init_weights(path: &Path) -> Result<InitModel, InitWeightsError> {
+    let model = load_point_net_weights(path)?;
+    let cells = So3Grid::new(1).map(|g| g.len()).unwrap_or(0);
+    if model.net.config().cells != cells {
+        return Err(InitWeightsError::Invalid {
+            path: path.to_path_buf(),
+            reason: format!(
+                "{} orientation logits where the SO(3) grid of resolution 1 has {cells} cells",
+                model.net.config().cells
+            ),
+        });
+    }
+    Ok(model)
+}
+
+/// Loads weights written by [`save_init_weights`] with any number of logits (the objectness classifier
+/// has one per class).
+pub fn load_point_net_weights(path: &Path) -> Result<InitModel, InitWeightsError> {
     let (dict, meta) = load_state_dict_safetensors(path)?;
     let bad = |reason: String| InitWeightsError::Invalid {
         path: path.to_path_buf(),
@@ -90,13 +108,6 @@ pub fn load_init_weights(path: &Path) -> Result<InitModel, InitWeightsError> {
         .map_err(|e| bad(format!("`{META_POINTS}` metadata is not a count: {e}")))?;
     if points == 0 {
         return Err(bad(format!("`{META_POINTS}` metadata is 0")));
-    }
-    let cells = So3Grid::new(1).map(|g| g.len()).unwrap_or(0);
-    if config.cells != cells {
-        return Err(bad(format!(
-            "{} orientation logits where the SO(3) grid of resolution 1 has {cells} cells",
-            config.cells
-        )));
     }
     let net = FastInitNet::from_state_dict(&config, &dict).map_err(|e| bad(e.to_string()))?;
     Ok(InitModel { net, points })

@@ -17,6 +17,7 @@ use std::time::Instant;
 use nalgebra::{Isometry3, Vector3};
 use rayon::prelude::*;
 
+use crate::classify::{NONE_CLASS, Objectness};
 use crate::fit::optimize::{FitSettings, FitView};
 use crate::geometry::So3Grid;
 use crate::io::{DepthImage, Frame, LabelImage, Sequence, SequenceError};
@@ -126,6 +127,10 @@ pub struct MapSettings {
     pub schedule: FitSchedule,
     /// Use every n-th frame.
     pub frame_stride: usize,
+    /// Judge tracks without a recorded category with the objectness classifier
+    /// (`MODELS/objectness/objectness.safetensors`, when it exists): tracks it calls "none" are skipped,
+    /// the others are fitted with its likeliest categories only.
+    pub objectness: bool,
 }
 
 impl Default for MapSettings {
@@ -148,6 +153,7 @@ impl Default for MapSettings {
             refine_iterations: 20,
             schedule: FitSchedule::default(),
             frame_stride: 1,
+            objectness: true,
         }
     }
 }
@@ -284,6 +290,8 @@ pub struct MappedObject {
     pub fit: ObjectFit,
     /// Normalized residual of every category tried, when the category was chosen by fitting.
     pub category_residuals: Vec<(String, f64)>,
+    /// The objectness classifier's probability per class, when it judged the track.
+    pub class_probabilities: Option<BTreeMap<String, f64>>,
     /// Density of the category for the exported mass, kg/m³.
     pub density_kg_m3: f64,
     /// Distance from the fitted mesh's lowest point to the support plane (negative: below it), metres, for
@@ -349,6 +357,8 @@ pub fn map_sequence(
 pub struct Mapper {
     settings: MapSettings,
     models: BTreeMap<String, CategoryModel>,
+    /// The objectness classifier, when the models folder has one and the settings use it.
+    objectness: Option<std::sync::Mutex<Objectness>>,
     /// Categories of the registry whose models did not load (reported with every result).
     model_warnings: Vec<String>,
 }
@@ -385,10 +395,22 @@ impl Mapper {
                 registry.root().display()
             )));
         }
+        let path = registry
+            .root()
+            .join(crate::classify::OBJECTNESS_DIR)
+            .join(crate::classify::OBJECTNESS_WEIGHTS);
+        let objectness = if settings.objectness && path.is_file() {
+            Some(std::sync::Mutex::new(
+                Objectness::load(&path).map_err(|e| MapError::NoModels(e.to_string()))?,
+            ))
+        } else {
+            None
+        };
         Ok(Self {
             settings,
             models,
             model_warnings,
+            objectness,
         })
     }
 
@@ -412,6 +434,7 @@ impl Mapper {
         map_with_models(
             sequence,
             &self.models,
+            self.objectness.as_ref(),
             &self.model_warnings,
             &self.settings,
             progress,
@@ -422,6 +445,7 @@ impl Mapper {
 fn map_with_models(
     sequence: &Sequence,
     models: &BTreeMap<String, CategoryModel>,
+    objectness: Option<&std::sync::Mutex<Objectness>>,
     model_warnings: &[String],
     settings: &MapSettings,
     progress: &dyn MapProgress,
@@ -460,7 +484,7 @@ fn map_with_models(
         sequence,
         &tracks,
         &kept,
-        models,
+        (models, objectness),
         (up, support.as_ref()),
         settings,
         progress,
@@ -717,7 +741,10 @@ fn fit_tracks(
     sequence: &Sequence,
     tracks: &[Track],
     kept: &HashMap<usize, KeptFrame>,
-    models: &BTreeMap<String, CategoryModel>,
+    (models, objectness): (
+        &BTreeMap<String, CategoryModel>,
+        Option<&std::sync::Mutex<Objectness>>,
+    ),
     (up, support): (Option<Vector3<f64>>, Option<&crate::segment::Plane>),
     settings: &MapSettings,
     progress: &dyn MapProgress,
@@ -744,7 +771,7 @@ fn fit_tracks(
                 selection,
                 kept,
                 &depths,
-                models,
+                (models, objectness),
                 (up, support),
                 &grid,
                 settings,
@@ -762,6 +789,55 @@ fn fit_tracks(
         }
     }
     Ok((objects, skipped))
+}
+
+/// A track without a recorded category is an object when the objectness classifier gives "not none" at
+/// least this probability.
+pub const MIN_OBJECT_PROBABILITY: f64 = 0.5;
+/// Categories whose probability is at least this share of the likeliest one's are fitted (and the lowest
+/// residual among them wins)…
+pub const CANDIDATE_SHARE: f64 = 0.5;
+/// …at most this many.
+pub const MAX_CANDIDATES: usize = 2;
+
+/// Class probabilities of a track from its fit views (support frame of each view's camera).
+fn judge_objectness(
+    net: &std::sync::Mutex<Objectness>,
+    views: &[ObservedView],
+    plane: &crate::segment::Plane,
+    track: usize,
+) -> Result<[f64; 7], String> {
+    let sets: Vec<Vec<[f32; 3]>> = views
+        .iter()
+        .filter_map(|v| {
+            let up_camera = v.world_from_camera.rotation.inverse() * plane.normal;
+            crate::classify::support_frame(&v.fit.points, &up_camera)
+        })
+        .collect();
+    let mut net = net
+        .lock()
+        .map_err(|_| "classifier lock poisoned".to_string())?;
+    let per_view = net
+        .classify_views(&sets, track as u64)
+        .map_err(|e| e.to_string())?;
+    crate::classify::mean_probabilities(&per_view).ok_or_else(|| "no view with points".into())
+}
+
+/// The categories to fit, likeliest first: within [`CANDIDATE_SHARE`] of the best, at most
+/// [`MAX_CANDIDATES`], with a model.
+fn likely_categories<'a>(
+    probabilities: &[f64; 7],
+    models: &'a BTreeMap<String, CategoryModel>,
+) -> Vec<&'a CategoryModel> {
+    let mut order: Vec<usize> = (0..NONE_CLASS).collect();
+    order.sort_by(|&a, &b| probabilities[b].total_cmp(&probabilities[a]));
+    let best = probabilities[order[0]];
+    order
+        .into_iter()
+        .filter(|&c| probabilities[c] >= CANDIDATE_SHARE * best)
+        .filter_map(|c| models.get(crate::classify::CLASSES[c]))
+        .take(MAX_CANDIDATES)
+        .collect()
 }
 
 /// A category explains a detector cluster only if its fitted SDF cube side lies within this many prior
@@ -896,33 +972,72 @@ fn fit_one(
     selection: &[(usize, Vec<u16>)],
     kept: &HashMap<usize, KeptFrame>,
     depths: &HashMap<usize, (DepthImage, crate::geometry::PinholeCamera)>,
-    models: &BTreeMap<String, CategoryModel>,
+    (models, objectness): (
+        &BTreeMap<String, CategoryModel>,
+        Option<&std::sync::Mutex<Objectness>>,
+    ),
     (up, support): (Option<Vector3<f64>>, Option<&crate::segment::Plane>),
     grid: &So3Grid,
     settings: &MapSettings,
 ) -> Result<MappedObject, SkippedTrack> {
-    let skip = |reason: String| SkippedTrack {
+    let mut class_probabilities: Option<BTreeMap<String, f64>> = None;
+    let skip = |reason: String, probabilities: &Option<BTreeMap<String, f64>>| SkippedTrack {
         track_id: track.id,
         category: track.category.clone(),
         reason,
+        class_probabilities: probabilities.clone(),
     };
     let views = observed_views(selection, kept, depths, support, settings);
     if views.is_empty() {
-        return Err(skip(format!(
-            "no view with at least {MIN_VIEW_PIXELS} valid depth pixels"
-        )));
+        return Err(skip(
+            format!("no view with at least {MIN_VIEW_PIXELS} valid depth pixels"),
+            &None,
+        ));
     }
     let candidates: Vec<&CategoryModel> = match (&track.category, &settings.category) {
         (Some(c), _) | (None, Some(c)) => match models.get(c) {
             Some(m) => vec![m],
             None => {
-                return Err(skip(format!(
-                    "no model for category '{c}' (available: {})",
-                    models.keys().cloned().collect::<Vec<_>>().join(", ")
-                )));
+                return Err(skip(
+                    format!(
+                        "no model for category '{c}' (available: {})",
+                        models.keys().cloned().collect::<Vec<_>>().join(", ")
+                    ),
+                    &None,
+                ));
             }
         },
-        (None, None) => models.values().collect(),
+        (None, None) => match (objectness, support) {
+            (Some(net), Some(plane)) => {
+                let probabilities = judge_objectness(net, &views, plane, track.id)
+                    .map_err(|e| skip(format!("objectness classifier failed: {e}"), &None))?;
+                let named: BTreeMap<String, f64> = crate::classify::CLASSES
+                    .iter()
+                    .zip(probabilities)
+                    .map(|(c, p)| (c.to_string(), p))
+                    .collect();
+                class_probabilities = Some(named);
+                let object = 1.0 - probabilities[NONE_CLASS];
+                if object < MIN_OBJECT_PROBABILITY {
+                    return Err(skip(
+                        format!(
+                            "not an object: the objectness classifier gives it {:.2} (none {:.2}, at least {MIN_OBJECT_PROBABILITY} needed)",
+                            object, probabilities[NONE_CLASS]
+                        ),
+                        &class_probabilities,
+                    ));
+                }
+                let chosen = likely_categories(&probabilities, models);
+                if chosen.is_empty() {
+                    return Err(skip(
+                        "its likeliest categories have no model".into(),
+                        &class_probabilities,
+                    ));
+                }
+                chosen
+            }
+            _ => models.values().collect(),
+        },
     };
     // Detector clusters stand on the support plane by construction; recorded tracks when their points
     // come down to it.
@@ -962,7 +1077,7 @@ fn fit_one(
         }
     }
     let Some((category, density_kg_m3, fit)) = best else {
-        return Err(skip(reasons.join("; ")));
+        return Err(skip(reasons.join("; "), &class_probabilities));
     };
     let support_gap_m = resting.and_then(|plane| support_gap(&fit, plane));
     Ok(MappedObject {
@@ -970,6 +1085,7 @@ fn fit_one(
         category,
         fit,
         category_residuals: if tried.len() > 1 { tried } else { Vec::new() },
+        class_probabilities,
         density_kg_m3,
         support_gap_m,
         observed: views

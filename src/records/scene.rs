@@ -88,6 +88,10 @@ pub struct SceneObject {
     /// residual.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub category_residuals: Vec<(String, f64)>,
+    /// The objectness classifier's class probabilities (six categories and `none`, mean over the views),
+    /// for tracks it judged (those without a recorded category).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub class_probabilities: Option<std::collections::BTreeMap<String, f64>>,
     /// Frames of the views used in the final fit.
     pub views_used: Vec<usize>,
     /// Per-view residuals of all selected views (dropped ones included, marked).
@@ -114,6 +118,9 @@ pub struct SkippedTrack {
     pub category: Option<String>,
     /// Why it was left out.
     pub reason: String,
+    /// The objectness classifier's class probabilities, when it judged the track.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub class_probabilities: Option<std::collections::BTreeMap<String, f64>>,
 }
 
 /// Wall time per pipeline stage, seconds.

@@ -33,6 +33,8 @@ const PLACEMENT_TRIES: usize = 2000;
 const PLACEMENT_MARGIN_M: f64 = 0.015;
 /// An instance needs at least this many mask pixels in a frame to be listed in its detections.
 pub const MIN_INSTANCE_PIXELS: usize = 50;
+/// Table of clutter scenes (objects and distractors), metres.
+pub const CLUTTER_TABLE_M: (f64, f64) = (1.4, 1.0);
 /// Table slab thickness, metres.
 const TABLE_THICKNESS_M: f64 = 0.04;
 /// Floor below the table top, metres.

@@ -160,19 +160,25 @@ fn initial_weights(config: &InitTrainConfig) -> Result<FastInitNet, TrainError> 
             }
             Ok(model.net)
         }
-        None => {
-            // burn's default initializers (Kaiming-uniform Linear, as PyTorch), seeded.
-            let device = Device::flex();
-            device.seed(config.seed);
-            let net = InitNet::new(&config.network, &device).map_err(|e| TrainError::Setting {
-                name: "network",
-                reason: e.to_string(),
-            })?;
-            let dict = burn_state_dict(&net)?;
-            FastInitNet::from_state_dict(&config.network, &dict)
-                .map_err(|e| setup_err("initial weights")(e.to_string()))
-        }
+        None => random_init_net(&config.network, config.seed),
     }
+}
+
+/// A network of this architecture with burn's default initializers (Kaiming-uniform Linear, as
+/// PyTorch), seeded.
+pub(crate) fn random_init_net(
+    network: &InitNetConfig,
+    seed: u64,
+) -> Result<FastInitNet, TrainError> {
+    let device = Device::flex();
+    device.seed(seed);
+    let net = InitNet::new(network, &device).map_err(|e| TrainError::Setting {
+        name: "network",
+        reason: e.to_string(),
+    })?;
+    let dict = burn_state_dict(&net)?;
+    FastInitNet::from_state_dict(network, &dict)
+        .map_err(|e| setup_err("initial weights")(e.to_string()))
 }
 
 /// The burn module's weights as a PyTorch-layout state dict.

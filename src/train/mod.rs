@@ -1,9 +1,10 @@
 //! Training of the per-category models: the SDF VAE (method §1.3) and, on synthetic views rendered from it,
-//! the initialization network (method §3.4–3.5).
+//! the initialization network (method §3.4–3.5); and the objectness classifier on clutter scenes.
 
 pub mod init;
 pub mod init_views;
 pub mod install;
+pub mod objectness;
 pub mod quality;
 pub mod vae;
 

@@ -1,0 +1,76 @@
+//! The objectness classifier: clusters of clutter scenes are labelled from the renderer's exact labels,
+//! a short training run checkpoints, resumes to the same weights as an uninterrupted run and writes a
+//! loadable model with its held-out confusion matrix; the category-agnostic detection counts of the
+//! evaluation.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests and benches stop at the line that failed
+
+use sdfest::classify::{CLASSES, NONE_CLASS, OBJECTNESS_WEIGHTS, Objectness};
+use sdfest::train::objectness::{
+    ObjectnessTrainConfig, QUALITY_FILE, class_counts, scene_clusters, train_objectness,
+};
+
+fn tiny(out: std::path::PathBuf) -> ObjectnessTrainConfig {
+    ObjectnessTrainConfig {
+        scenes: 2,
+        eval_scenes: 1,
+        frames: 2,
+        iterations: 6,
+        batch_size: 4,
+        points: 64,
+        checkpoint_every: 3,
+        log_every: 3,
+        ..ObjectnessTrainConfig::new(out)
+    }
+}
+
+#[test]
+fn clutter_clusters_hold_objects_and_none() {
+    let config = tiny(std::env::temp_dir());
+    let clusters = scene_clusters(&config, 1).unwrap();
+    let counts = class_counts(&clusters);
+    assert!(counts[NONE_CLASS] > 0, "{counts:?}");
+    assert!(counts[..NONE_CLASS].iter().sum::<usize>() > 0, "{counts:?}");
+    // Support frame: centred on the centroid.
+    for c in &clusters {
+        let n = c.points.len() as f32;
+        let mean_y = c.points.iter().map(|p| p[1]).sum::<f32>() / n;
+        assert!(mean_y.abs() < 1e-3, "{mean_y}");
+    }
+}
+
+#[test]
+fn training_checkpoints_resumes_and_writes_a_loadable_model() {
+    let tmp = tempfile::tempdir().unwrap();
+    let whole = tiny(tmp.path().join("whole"));
+    let a = train_objectness(&whole, false, &|_, _, _| {}).unwrap();
+    assert_eq!(a.iteration, 6);
+    let mut net = Objectness::load(&whole.out.join(OBJECTNESS_WEIGHTS)).unwrap();
+    assert_eq!(net.points(), 64);
+    let quality: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(whole.out.join(QUALITY_FILE)).unwrap())
+            .unwrap();
+    assert_eq!(
+        quality["confusion"].as_array().unwrap().len(),
+        CLASSES.len()
+    );
+    // Stopped at 3, resumed to 6: the same weights as the run that went through.
+    let split = tiny(tmp.path().join("split"));
+    train_objectness(
+        &ObjectnessTrainConfig {
+            iterations: 3,
+            ..split.clone()
+        },
+        false,
+        &|_, _, _| {},
+    )
+    .unwrap();
+    train_objectness(&split, true, &|_, _, _| {}).unwrap();
+    let read = |p: &std::path::Path| std::fs::read(p.join(OBJECTNESS_WEIGHTS)).unwrap();
+    assert_eq!(read(&whole.out), read(&split.out));
+    let p = net
+        .classify_views(&[vec![[0.0, 0.0, 0.0], [0.01, 0.02, 0.0]], Vec::new()], 0)
+        .unwrap();
+    assert!(p[1].is_none());
+    let sum: f64 = p[0].unwrap().iter().sum();
+    assert!((sum - 1.0).abs() < 1e-9);
+}
