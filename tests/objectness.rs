@@ -65,12 +65,60 @@ fn training_checkpoints_resumes_and_writes_a_loadable_model() {
     )
     .unwrap();
     train_objectness(&split, true, &|_, _, _| {}).unwrap();
-    let read = |p: &std::path::Path| std::fs::read(p.join(OBJECTNESS_WEIGHTS)).unwrap();
-    assert_eq!(read(&whole.out), read(&split.out));
+    let read = |p: &std::path::Path, f: &str| std::fs::read(p.join(f)).unwrap();
+    assert!(
+        read(&whole.out, "clusters.bin") == read(&split.out, "clusters.bin"),
+        "the same scenes give the same clusters"
+    );
+    // The tensors, not the file bytes: the metadata's key order in the header varies.
+    let weights = |p: &std::path::Path| {
+        sdfest::init::model::load_point_net_weights(&p.join(OBJECTNESS_WEIGHTS))
+            .unwrap()
+            .net
+            .to_state_dict()
+            .entries
+            .into_iter()
+            .map(|e| (e.key, e.values))
+            .collect::<Vec<_>>()
+    };
+    assert!(
+        weights(&whole.out) == weights(&split.out),
+        "a resumed run ends with the weights of the run that went through"
+    );
     let p = net
         .classify_views(&[vec![[0.0, 0.0, 0.0], [0.01, 0.02, 0.0]], Vec::new()], 0)
         .unwrap();
     assert!(p[1].is_none());
     let sum: f64 = p[0].unwrap().iter().sum();
     assert!((sum - 1.0).abs() < 1e-9);
+}
+
+#[test]
+fn the_shipped_classifier_maps_no_furniture_in_the_living_room() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("lr");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_sdfest"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["map", "sequences/livingroom_5frames", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let scene: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).unwrap()).unwrap();
+    assert_eq!(scene["objects"].as_array().unwrap().len(), 0, "{scene}");
+    let skipped = scene["skipped"].as_array().unwrap();
+    assert!(!skipped.is_empty());
+    let judged_none = skipped
+        .iter()
+        .filter(|s| s["reason"].as_str().unwrap().starts_with("not an object"))
+        .count();
+    assert!(judged_none >= skipped.len() / 2, "{skipped:?}");
+    for s in skipped {
+        let p = s["class_probabilities"].as_object().unwrap();
+        assert_eq!(p.len(), CLASSES.len());
+        let sum: f64 = p.values().map(|v| v.as_f64().unwrap()).sum();
+        assert!((sum - 1.0).abs() < 1e-6);
+        assert!(s["centroid_m"].as_array().is_some());
+    }
 }

@@ -148,6 +148,9 @@ pub struct ObjectnessArgs {
     /// Continue from the run folder's checkpoint.
     #[arg(long)]
     pub resume: bool,
+    /// Share of each batch drawn from the "none" class (default: all seven classes equally often).
+    #[arg(long)]
+    pub none_share: Option<f64>,
 }
 
 /// Options every trainer takes.
@@ -461,7 +464,8 @@ pub struct EvalArgs {
     /// instead of held-out shapes of the training families.
     #[arg(long)]
     pub eval_shapes: bool,
-    /// Distractors per scene of the sequence protocol (clutter scenes, on a 1.4 × 1.0 m table).
+    /// Distractors per scene of the sequence protocol (clutter scenes: a 1.4 × 1.0 m table, the camera
+    /// orbiting at 1.1 m, 0.6 m above it).
     #[arg(long, default_value_t = 0)]
     pub distractors: usize,
     /// Map the sequence protocol's scenes without their masks (embedded detector + objectness classifier)
@@ -478,8 +482,9 @@ pub struct EvalArgs {
     /// Frames per sequence of the sequence protocol.
     #[arg(long, default_value_t = 20)]
     pub frames: usize,
-    /// Ablation (method §5.5): standard, best_view, depth_only, sdf_only, init_only, no_shape_opt,
-    /// mean_shape, or all.
+    /// Ablations, comma-separated (method §5.5): standard, best_view, depth_only, sdf_only, init_only,
+    /// no_shape_opt, mean_shape, or all; ours: no_free_space, no_support, no_upright, no_scene_terms,
+    /// reference_schedule, no_objectness.
     #[arg(long, default_value = "standard")]
     pub ablation: String,
     /// Per-view initializer of the protocols (see `map --initializer`).

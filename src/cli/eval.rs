@@ -16,7 +16,7 @@ pub fn parse_ablations(text: &str) -> Result<Vec<sdfest::eval::protocol::Ablatio
         .map(|a| {
             serde_json::from_value(serde_json::Value::String(a.trim().to_string())).map_err(|_| {
                 anyhow::anyhow!(
-                    "unknown ablation '{a}': standard, best_view, depth_only, sdf_only, init_only, no_shape_opt, mean_shape, all (the paper's); no_free_space, no_support, no_upright, no_scene_terms, reference_schedule (ours)"
+                    "unknown ablation '{a}': standard, best_view, depth_only, sdf_only, init_only, no_shape_opt, mean_shape, all (the paper's); no_free_space, no_support, no_upright, no_scene_terms, reference_schedule, no_objectness (ours)"
                 )
             })
         })
@@ -139,6 +139,8 @@ fn sequence_protocol(
     proto.scene.distractors = args.distractors;
     if args.distractors > 0 {
         proto.scene.table_size_m = sdfest::synth::scene::CLUTTER_TABLE_M;
+        proto.scene.orbit_radius_m = sdfest::synth::scene::CLUTTER_ORBIT_RADIUS_M;
+        proto.scene.orbit_height_m = sdfest::synth::scene::CLUTTER_ORBIT_HEIGHT_M;
     }
     if let Some(size) = &args.size {
         let (w, h) = parse_pair(size, "--size")?;

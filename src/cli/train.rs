@@ -444,6 +444,7 @@ fn objectness(args: ObjectnessArgs) -> Result<()> {
         eval_scenes: args.eval_scenes,
         iterations: args.iterations,
         seed: args.seed,
+        none_share: args.none_share,
         ..ObjectnessTrainConfig::new(args.out.clone())
     };
     let bars = [

@@ -48,6 +48,9 @@ pub enum Ablation {
     /// Ours: the reference schedule (every hypothesis and the joint fit at full resolution) instead of
     /// coarse-to-fine, as the pipeline fitted before it.
     ReferenceSchedule,
+    /// Ours: tracks without a recorded category fitted with every model and kept by the lowest
+    /// plausible residual, without the objectness classifier (as before it).
+    NoObjectness,
 }
 
 impl Ablation {
@@ -79,6 +82,7 @@ impl Ablation {
                 s.upright = crate::map::UprightPrior::Off;
             }
             Ablation::ReferenceSchedule => s.schedule = crate::map::FitSchedule::Reference,
+            Ablation::NoObjectness => s.objectness = false,
             Ablation::MeanShape => s.mean_shape = true,
             Ablation::BestView => s.init_view = InitView::Best,
             Ablation::DepthOnly => s.fit.sdf_weight = 0.0,

@@ -152,6 +152,15 @@ pub fn write_map(
                     category: Some(o.category.clone()),
                     reason: reason.into(),
                     class_probabilities: o.class_probabilities.clone(),
+                    centroid_m: Some(
+                        o.fit
+                            .state
+                            .world_from_object
+                            .isometry
+                            .translation
+                            .vector
+                            .into(),
+                    ),
                 });
                 report.warnings.push(format!("{name}: {warning}"));
                 continue;

@@ -986,6 +986,7 @@ fn fit_one(
         category: track.category.clone(),
         reason,
         class_probabilities: probabilities.clone(),
+        centroid_m: Some(track.centroid().coords.into()),
     };
     let views = observed_views(selection, kept, depths, support, settings);
     if views.is_empty() {

@@ -121,6 +121,9 @@ pub struct SkippedTrack {
     /// The objectness classifier's class probabilities, when it judged the track.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub class_probabilities: Option<std::collections::BTreeMap<String, f64>>,
+    /// Centroid of the track's points in the world frame, metres (where the thing that was left out is).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub centroid_m: Option<[f64; 3]>,
 }
 
 /// Wall time per pipeline stage, seconds.

@@ -35,6 +35,11 @@ const PLACEMENT_MARGIN_M: f64 = 0.015;
 pub const MIN_INSTANCE_PIXELS: usize = 50;
 /// Table of clutter scenes (objects and distractors), metres.
 pub const CLUTTER_TABLE_M: (f64, f64) = (1.4, 1.0);
+/// Camera orbit radius over a clutter table, metres: the default 0.75 m would put the camera over the
+/// edge of a 1.4 m table, with the near objects out of view.
+pub const CLUTTER_ORBIT_RADIUS_M: f64 = 1.1;
+/// Camera height over a clutter table, metres.
+pub const CLUTTER_ORBIT_HEIGHT_M: f64 = 0.6;
 /// Table slab thickness, metres.
 const TABLE_THICKNESS_M: f64 = 0.04;
 /// Floor below the table top, metres.
@@ -317,18 +322,7 @@ impl Scene {
         for &k in &order {
             let cand = &candidates[k];
             let radius = cand.radius;
-            let mut position = None;
-            let (hx, hy) = (tw / 2.0 - radius, td / 2.0 - radius);
-            if hx > 0.0 && hy > 0.0 {
-                for _ in 0..PLACEMENT_TRIES {
-                    let c = Point3::new(rng.random_range(-hx..hx), rng.random_range(-hy..hy), 0.0);
-                    if placed.iter().all(|(p, r)| (p - c).norm() > r + radius) {
-                        position = Some(c);
-                        break;
-                    }
-                }
-            }
-            let Some(c) = position else {
+            let Some(c) = free_spot(&mut rng, &placed, radius, spec.table_size_m) else {
                 return Err(SceneError::CannotPlace {
                     index: k,
                     category: cand.family.name().into(),
@@ -617,6 +611,23 @@ fn write_ground_truth_named(
     crate::io::write_atomically(&path, |tmp| std::fs::write(tmp, &json))
 }
 
+/// A footprint centre on the table (`table` sides, metres) for a footprint of `radius` that overlaps none
+/// of the `placed` ones, from up to [`PLACEMENT_TRIES`] uniform draws.
+fn free_spot(
+    rng: &mut impl Rng,
+    placed: &[(Point3<f64>, f64)],
+    radius: f64,
+    (tw, td): (f64, f64),
+) -> Option<Point3<f64>> {
+    let (hx, hy) = (tw / 2.0 - radius, td / 2.0 - radius);
+    if !(hx > 0.0 && hy > 0.0) {
+        return None;
+    }
+    (0..PLACEMENT_TRIES)
+        .map(|_| Point3::new(rng.random_range(-hx..hx), rng.random_range(-hy..hy), 0.0))
+        .find(|c| placed.iter().all(|(p, r)| (p - c).norm() > r + radius))
+}
+
 /// Seed stream of the distractors, apart from the objects' so that a scene without distractors is the
 /// scene it was before they existed.
 const DISTRACTOR_STREAM: u64 = 0xD157_2AC7;
@@ -661,18 +672,7 @@ fn place_distractors(
     let mut out = Vec::with_capacity(spec.distractors);
     for k in order {
         let (kind, mesh, rotation, radius) = drawn[k].clone();
-        let (hx, hy) = (tw / 2.0 - radius, td / 2.0 - radius);
-        let mut position = None;
-        if hx > 0.0 && hy > 0.0 {
-            for _ in 0..PLACEMENT_TRIES {
-                let c = Point3::new(rng.random_range(-hx..hx), rng.random_range(-hy..hy), 0.0);
-                if placed.iter().all(|(p, r)| (p - c).norm() > r + radius) {
-                    position = Some(c);
-                    break;
-                }
-            }
-        }
-        let Some(c) = position else {
+        let Some(c) = free_spot(&mut rng, placed, radius, spec.table_size_m) else {
             return Err(SceneError::CannotPlace {
                 index: objects + k,
                 category: format!("distractor {}", kind.name()),

@@ -316,26 +316,35 @@ fn write_checkpoint(
 }
 
 fn read_checkpoint(run: &Path) -> Result<(FastInitNet, Adam, CheckpointState), TrainError> {
-    let dir = run.join(CHECKPOINT_DIR);
+    read_net_checkpoint(
+        &run.join(CHECKPOINT_DIR),
+        load_init_weights,
+        |m: &CheckpointState| (m.adam_lr, m.adam_step),
+    )
+}
+
+/// A PointNet run's checkpoint folder (`state.json`, `weights.safetensors`, `adam.bin`): the network
+/// read by `load`, the optimizer at the learning rate and step `adam_of` reads from the state.
+pub(crate) fn read_net_checkpoint<M: serde::de::DeserializeOwned>(
+    dir: &Path,
+    load: impl Fn(&Path) -> Result<crate::init::model::InitModel, crate::init::model::InitWeightsError>,
+    adam_of: impl Fn(&M) -> (f64, u64),
+) -> Result<(FastInitNet, Adam, M), TrainError> {
     let meta_path = dir.join("state.json");
     let text = std::fs::read_to_string(&meta_path).map_err(io_err("read", &meta_path))?;
-    let meta: CheckpointState =
-        serde_json::from_str(&text).map_err(|e| TrainError::BadCheckpoint {
-            path: meta_path.clone(),
-            reason: e.to_string(),
-        })?;
-    let model = load_init_weights(&dir.join("weights.safetensors"))?;
+    let meta: M = serde_json::from_str(&text).map_err(|e| TrainError::BadCheckpoint {
+        path: meta_path.clone(),
+        reason: e.to_string(),
+    })?;
+    let model = load(&dir.join("weights.safetensors"))?;
     let adam_path = dir.join("adam.bin");
     let bytes = std::fs::read(&adam_path).map_err(io_err("read", &adam_path))?;
-    let adam = Adam::from_bytes(
-        meta.adam_lr,
-        meta.adam_step,
-        &model.net.param_sizes(),
-        &bytes,
-    )
-    .ok_or_else(|| TrainError::BadCheckpoint {
-        path: adam_path.clone(),
-        reason: "optimizer state does not match the model".into(),
+    let (lr, step) = adam_of(&meta);
+    let adam = Adam::from_bytes(lr, step, &model.net.param_sizes(), &bytes).ok_or_else(|| {
+        TrainError::BadCheckpoint {
+            path: adam_path.clone(),
+            reason: "optimizer state does not match the model".into(),
+        }
     })?;
     Ok((model.net, adam, meta))
 }

@@ -77,6 +77,10 @@ pub struct ObjectnessTrainConfig {
     pub log_every: u64,
     /// Architecture (its `cells` is the class count).
     pub network: InitNetConfig,
+    /// Share of each batch drawn from the "none" class (the rest uniformly over the categories); `None`
+    /// draws all seven classes uniformly.
+    #[serde(default)]
+    pub none_share: Option<f64>,
 }
 
 impl ObjectnessTrainConfig {
@@ -102,6 +106,7 @@ impl ObjectnessTrainConfig {
                 cells: CLASSES.len(),
                 ..InitNetConfig::default()
             },
+            none_share: None,
         }
     }
 }
@@ -494,27 +499,12 @@ pub fn train_objectness(
     }
     let checkpoint = config.out.join(CHECKPOINT_DIR);
     let (mut net, mut adam, start) = if resume && checkpoint.join("state.json").is_file() {
-        let meta_path = checkpoint.join("state.json");
-        let text = std::fs::read_to_string(&meta_path).map_err(io_err("read", &meta_path))?;
-        let meta: CheckpointState =
-            serde_json::from_str(&text).map_err(|e| TrainError::BadCheckpoint {
-                path: meta_path.clone(),
-                reason: e.to_string(),
-            })?;
-        let model = load_point_net_weights(&checkpoint.join("weights.safetensors"))?;
-        let adam_path = checkpoint.join("adam.bin");
-        let bytes = std::fs::read(&adam_path).map_err(io_err("read", &adam_path))?;
-        let adam = Adam::from_bytes(
-            meta.adam_lr,
-            meta.adam_step,
-            &model.net.param_sizes(),
-            &bytes,
-        )
-        .ok_or_else(|| TrainError::BadCheckpoint {
-            path: adam_path.clone(),
-            reason: "optimizer state does not match the model".into(),
-        })?;
-        (model.net, adam, meta.iteration)
+        let (net, adam, meta) = super::init::read_net_checkpoint(
+            &checkpoint,
+            load_point_net_weights,
+            |m: &CheckpointState| (m.adam_lr, m.adam_step),
+        )?;
+        (net, adam, meta.iteration)
     } else {
         let net = super::init::random_init_net(&config.network, config.seed)?;
         let adam = Adam::new(config.learning_rate, &net.param_sizes());
@@ -537,7 +527,22 @@ pub fn train_objectness(
         let mut points = Vec::with_capacity(config.batch_size * config.points * 3);
         let mut labels = Vec::with_capacity(config.batch_size);
         for _ in 0..config.batch_size {
-            let class = present[rng.random_range(0..present.len())];
+            let objects: Vec<usize> = present
+                .iter()
+                .copied()
+                .filter(|&c| c != NONE_CLASS)
+                .collect();
+            let class = match config.none_share {
+                Some(share)
+                    if !by_class[NONE_CLASS].is_empty()
+                        && !objects.is_empty()
+                        && rng.random_bool(share.clamp(0.0, 1.0)) =>
+                {
+                    NONE_CLASS
+                }
+                Some(_) if !objects.is_empty() => objects[rng.random_range(0..objects.len())],
+                _ => present[rng.random_range(0..present.len())],
+            };
             let members = &by_class[class];
             let cluster = &train[members[rng.random_range(0..members.len())]];
             let scale = 1.0 + rng.random_range(-SCALE_JITTER..SCALE_JITTER);
