@@ -321,3 +321,30 @@ fn distractors_are_rendered_but_never_masked_and_leave_the_objects_where_they_we
     assert_eq!(gt.distractors.len(), 5);
     assert!(gt.distractors.iter().all(|d| d.id > objects));
 }
+
+#[test]
+fn broadened_scenes_draw_some_variants_in_place_of_the_classic_shapes() {
+    use sdfest::synth::scene::ShapeSource;
+    let spec = SceneSpec {
+        objects: 12,
+        table_size_m: (2.0, 2.0),
+        ..small_spec(5)
+    };
+    let classic = Scene::generate(&spec).unwrap();
+    let broad = Scene::generate(&SceneSpec {
+        shapes: ShapeSource::Broadened,
+        ..spec
+    })
+    .unwrap();
+    let differ = classic
+        .objects
+        .iter()
+        .zip(&broad.objects)
+        .filter(|(a, b)| {
+            assert_eq!((a.family, a.shape_index), (b.family, b.shape_index));
+            a.mesh.vertices.len() != b.mesh.vertices.len() || a.mesh.vertices != b.mesh.vertices
+        })
+        .count();
+    // 35 % variants: of 12 objects, at least one and not all.
+    assert!(differ > 0 && differ < 12, "{differ} of 12 differ");
+}

@@ -151,6 +151,10 @@ pub struct ObjectnessArgs {
     /// Share of each batch drawn from the "none" class (default: all seven classes equally often).
     #[arg(long)]
     pub none_share: Option<f64>,
+    /// Draw the scenes' objects from the broadened families (35 % variants: thermoses, short and slim
+    /// cans, handle-less cups, compact cameras, laptops opened 60–150°).
+    #[arg(long)]
+    pub broadened: bool,
 }
 
 /// Options every trainer takes.

@@ -445,6 +445,11 @@ fn objectness(args: ObjectnessArgs) -> Result<()> {
         iterations: args.iterations,
         seed: args.seed,
         none_share: args.none_share,
+        shapes: if args.broadened {
+            sdfest::synth::scene::ShapeSource::Broadened
+        } else {
+            sdfest::synth::scene::ShapeSource::Procedural
+        },
         ..ObjectnessTrainConfig::new(args.out.clone())
     };
     let bars = [

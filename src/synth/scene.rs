@@ -129,6 +129,9 @@ pub enum ShapeSource {
     /// shape `(seed·objects + k) / n` of category `(seed·objects + k) mod n` of the spec's `n` categories
     /// (in [`ShapeFamily::ALL`] order), so that consecutive seeds cover each category's shapes once.
     Evaluation,
+    /// Held-out shapes of the broadened families ([`super::dataset::broadened_shape`]: 35 % variants such
+    /// as thermoses, short and slim cans, handle-less cups), random indices as [`ShapeSource::Procedural`].
+    Broadened,
 }
 
 impl Default for SceneSpec {
@@ -245,14 +248,15 @@ fn draw_candidates(
     let mut candidates = Vec::with_capacity(spec.objects);
     for k in 0..spec.objects {
         let (family, shape_index, mesh) = match spec.shapes {
-            ShapeSource::Procedural => {
+            ShapeSource::Procedural | ShapeSource::Broadened => {
                 let family = pool[k % pool.len()];
                 let shape_index = HELD_OUT_OFFSET + rng.random_range(0..10_000u64);
-                (
-                    family,
-                    shape_index,
-                    procedural_shape(family, spec.shape_seed, shape_index),
-                )
+                let mesh = if spec.shapes == ShapeSource::Broadened {
+                    super::dataset::broadened_shape(family, spec.shape_seed, shape_index)
+                } else {
+                    procedural_shape(family, spec.shape_seed, shape_index)
+                };
+                (family, shape_index, mesh)
             }
             ShapeSource::Evaluation => {
                 // In a fixed order, so that a seed gives the same objects however the pool was listed.

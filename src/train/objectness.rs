@@ -81,6 +81,10 @@ pub struct ObjectnessTrainConfig {
     /// draws all seven classes uniformly.
     #[serde(default)]
     pub none_share: Option<f64>,
+    /// Where the scenes' object shapes come from (the classic held-out shapes, or the broadened
+    /// families).
+    #[serde(default)]
+    pub shapes: crate::synth::scene::ShapeSource,
 }
 
 impl ObjectnessTrainConfig {
@@ -107,6 +111,7 @@ impl ObjectnessTrainConfig {
                 ..InitNetConfig::default()
             },
             none_share: None,
+            shapes: crate::synth::scene::ShapeSource::Procedural,
         }
     }
 }
@@ -145,6 +150,7 @@ pub fn scene_clusters(
         orbit_radius_m: rng.random_range(0.6..1.1),
         orbit_height_m: rng.random_range(0.3..0.7),
         camera: scene_camera(seed),
+        shapes: config.shapes,
         ..SceneSpec::default()
     };
     let scene = match Scene::generate(&spec) {
