@@ -122,8 +122,25 @@ pub enum TrainCommand {
     /// Train (or resume) the objectness classifier (six categories or none) on the embedded detector's
     /// clusters in synthetic clutter scenes; ends with the held-out confusion matrix.
     Objectness(ObjectnessArgs),
+    /// The confusion matrix of an objectness classifier on a cluster file of a training run (e.g. another
+    /// run's heldout_clusters.bin), to compare classifiers on the same clusters.
+    EvalObjectness(EvalObjectnessArgs),
     /// Train (or fine-tune, or resume) the SDF VAE of a category (method §1.3).
     Vae(VaeArgs),
+}
+
+/// Options of `sdfest train eval-objectness`.
+#[derive(Args)]
+pub struct EvalObjectnessArgs {
+    /// Classifier weights.
+    #[arg(long, default_value = "models/objectness/objectness.safetensors")]
+    pub weights: PathBuf,
+    /// Cluster file (`clusters.bin` or `heldout_clusters.bin` of a run folder).
+    #[arg(long)]
+    pub clusters: PathBuf,
+    /// Seed of the point subsets.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
 }
 
 /// Options of `sdfest train objectness`.

@@ -6,7 +6,7 @@ use anyhow::{Context, Result, bail};
 use indicatif::ProgressStyle;
 
 use super::args::*;
-use super::{parse_family, progress_bar};
+use super::{emit, parse_family, progress_bar};
 
 /// Runs one `sdfest train` command.
 pub fn run(command: TrainCommand) -> Result<()> {
@@ -16,6 +16,7 @@ pub fn run(command: TrainCommand) -> Result<()> {
         TrainCommand::EvalInit(args) => eval_init(args),
         TrainCommand::EvalVae(args) => eval_vae(args),
         TrainCommand::Objectness(args) => objectness(args),
+        TrainCommand::EvalObjectness(args) => eval_objectness(args),
     }
 }
 
@@ -469,24 +470,45 @@ fn objectness(args: ObjectnessArgs) -> Result<()> {
         b.finish_and_clear();
     }
     let q = &summary.quality;
-    println!(
-        "trained the objectness classifier to iteration {} ({:.0} s): held-out accuracy {:.3}, object precision {:.3}, recall {:.3}",
+    let mut text = format!(
+        "trained the objectness classifier to iteration {} ({:.0} s): held-out accuracy {:.3}, object precision {:.3}, recall {:.3}\n",
         summary.iteration, summary.seconds, q.accuracy, q.object_precision, q.object_recall
     );
-    println!(
-        "training clusters per class: {:?} ({:?})",
+    text += &format!(
+        "training clusters per class: {:?} ({:?})\nheld-out confusion (rows true, columns predicted):\n",
         q.training_counts, q.classes
     );
-    println!("held-out confusion (rows true, columns predicted):");
     for (name, row) in q.classes.iter().zip(&q.confusion) {
-        println!("  {name:>7} {row:?}");
+        text += &format!("  {name:>7} {row:?}\n");
     }
-    println!(
-        "wrote {} and {}",
+    text += &format!(
+        "wrote {} and {}\n",
         summary.weights.display(),
         args.out
             .join(sdfest::train::objectness::QUALITY_FILE)
             .display()
     );
-    Ok(())
+    emit(&text)
+}
+
+/// `TrainCommand::EvalObjectness`.
+fn eval_objectness(args: EvalObjectnessArgs) -> Result<()> {
+    use sdfest::train::objectness::{class_counts, confusion, read_clusters, summarize};
+    let mut net = sdfest::classify::Objectness::load(&args.weights)?;
+    let clusters = read_clusters(&args.clusters)?;
+    let matrix = confusion(&mut net, &clusters, args.seed)?;
+    let q = summarize(matrix, class_counts(&clusters), 0);
+    let mut text = format!(
+        "{} on {} clusters of {}: accuracy {:.3}, object precision {:.3}, recall {:.3}\nconfusion (rows true, columns predicted):\n",
+        args.weights.display(),
+        clusters.len(),
+        args.clusters.display(),
+        q.accuracy,
+        q.object_precision,
+        q.object_recall
+    );
+    for (name, row) in q.classes.iter().zip(&q.confusion) {
+        text += &format!("  {name:>7} {row:?}\n");
+    }
+    emit(&text)
 }

@@ -250,7 +250,8 @@ fn write_clusters(path: &Path, clusters: &[Cluster]) -> Result<(), TrainError> {
     std::fs::rename(&tmp, path).map_err(io_err("rename", path))
 }
 
-fn read_clusters(path: &Path) -> Result<Vec<Cluster>, TrainError> {
+/// Reads a cluster file written by a training run (`clusters.bin`, `heldout_clusters.bin`).
+pub fn read_clusters(path: &Path) -> Result<Vec<Cluster>, TrainError> {
     let bytes = std::fs::read(path).map_err(io_err("read", path))?;
     let bad = || TrainError::BadCheckpoint {
         path: path.to_path_buf(),
@@ -390,7 +391,9 @@ pub fn confusion(
     Ok(m)
 }
 
-fn summarize(
+/// The quality figures of a confusion matrix (rows true, columns predicted), with the training clusters
+/// per class and the iterations they came from.
+pub fn summarize(
     confusion: Vec<Vec<usize>>,
     training: [usize; 7],
     iterations: u64,
