@@ -136,12 +136,7 @@ fn sequence_protocol(
         proto.scene.shapes = sdfest::synth::scene::ShapeSource::Evaluation;
     }
     proto.no_masks = args.no_masks;
-    proto.scene.distractors = args.distractors;
-    if args.distractors > 0 {
-        proto.scene.table_size_m = sdfest::synth::scene::CLUTTER_TABLE_M;
-        proto.scene.orbit_radius_m = sdfest::synth::scene::CLUTTER_ORBIT_RADIUS_M;
-        proto.scene.orbit_height_m = sdfest::synth::scene::CLUTTER_ORBIT_HEIGHT_M;
-    }
+    let mut proto = proto.with_distractors(args.distractors);
     if let Some(size) = &args.size {
         let (w, h) = parse_pair(size, "--size")?;
         if w.fract() != 0.0 || h.fract() != 0.0 || w < 1.0 || h < 1.0 {

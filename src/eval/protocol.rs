@@ -323,6 +323,19 @@ impl SequenceProtocol {
         crate::geometry::PinholeCamera::new(320, 240, 262.5, 262.5, 159.5, 119.5)
     }
 
+    /// Clutter scenes: `distractors` per scene on the clutter table
+    /// ([`crate::synth::scene::CLUTTER_TABLE_M`]), the camera orbiting far enough to see all of it; no
+    /// change for 0.
+    pub fn with_distractors(mut self, distractors: usize) -> Self {
+        self.scene.distractors = distractors;
+        if distractors > 0 {
+            self.scene.table_size_m = crate::synth::scene::CLUTTER_TABLE_M;
+            self.scene.orbit_radius_m = crate::synth::scene::CLUTTER_ORBIT_RADIUS_M;
+            self.scene.orbit_height_m = crate::synth::scene::CLUTTER_ORBIT_HEIGHT_M;
+        }
+        self
+    }
+
     /// The protocol over `scenes` seeds from `first_seed`, with `categories` drawn into the scenes
     /// (`frames` per scene; [`SequenceProtocol::camera`]) and `points` per mesh for the shape metrics.
     pub fn new(

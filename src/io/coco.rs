@@ -595,6 +595,8 @@ impl CocoDetections {
         categories: &CategoryMap,
         min_score: f32,
     ) -> Result<Self, String> {
+        // Every listed image is known to have been looked at, even with no detection in it.
+        let mut images: BTreeMap<ImageKey, (String, Vec<CocoDetection>)> = BTreeMap::new();
         // image id → key, and category id → name.
         let (image_keys, names, list): (
             Option<HashMap<String, ImageKey>>,
@@ -610,22 +612,23 @@ impl CocoDetections {
                 list,
             ),
             Value::Object(_) => {
-                let images = field(json, "images", "the dataset")?
+                let listed = field(json, "images", "the dataset")?
                     .as_array()
                     .ok_or("'images' must be a list")?;
                 let mut keys = HashMap::new();
-                for (k, image) in images.iter().enumerate() {
+                for (k, image) in listed.iter().enumerate() {
                     let what = format!("images[{k}]");
                     let id = field(image, "id", &what)?;
                     let name = field(image, "file_name", &what)?
                         .as_str()
                         .ok_or_else(|| format!("{what}: 'file_name' must be a string"))?;
-                    if keys
-                        .insert(id.to_string(), ImageKey::Stem(file_stem(name)))
-                        .is_some()
-                    {
+                    let key = ImageKey::Stem(file_stem(name));
+                    if keys.insert(id.to_string(), key.clone()).is_some() {
                         return Err(format!("{what}: image id {id} appears twice"));
                     }
+                    images
+                        .entry(key)
+                        .or_insert_with(|| (name.to_string(), Vec::new()));
                 }
                 let mut names = HashMap::new();
                 for (k, c) in field(json, "categories", "the dataset")?
@@ -660,23 +663,6 @@ impl CocoDetections {
                 ));
             }
         };
-        let mut images: BTreeMap<ImageKey, (String, Vec<CocoDetection>)> = BTreeMap::new();
-        // Every listed image is known to have been looked at, even with no detection in it.
-        if let (Some(keys), Some(list)) =
-            (&image_keys, json.get("images").and_then(Value::as_array))
-        {
-            for image in list {
-                if let Some(key) = image.get("id").and_then(|id| keys.get(&id.to_string())) {
-                    let name = image
-                        .get("file_name")
-                        .and_then(Value::as_str)
-                        .unwrap_or_default();
-                    images
-                        .entry(key.clone())
-                        .or_insert_with(|| (name.to_string(), Vec::new()));
-                }
-            }
-        }
         let mut stats = CocoStats {
             detections: list.len(),
             ..CocoStats::default()

@@ -64,11 +64,7 @@ impl FrameSource for PngSequence {
     fn image_files(&self, i: usize) -> Vec<PathBuf> {
         self.frames
             .get(i)
-            .map(|f| {
-                std::iter::once(f.depth.clone())
-                    .chain(f.color.clone())
-                    .collect()
-            })
+            .map(|f| super::sequence::depth_and_color(&f.depth, f.color.as_deref()))
             .unwrap_or_default()
     }
     fn load(&self, i: usize) -> Result<Frame, SequenceError> {

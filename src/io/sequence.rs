@@ -132,6 +132,14 @@ pub trait FrameSource: Send + Sync {
     }
 }
 
+/// The image files of a frame decoded from a depth PNG and an optional color image, for
+/// [`FrameSource::image_files`].
+pub(crate) fn depth_and_color(depth: &Path, color: Option<&Path>) -> Vec<PathBuf> {
+    std::iter::once(depth.to_path_buf())
+        .chain(color.map(Path::to_path_buf))
+        .collect()
+}
+
 /// Summary of an opened sequence.
 #[derive(Debug, Clone)]
 pub struct SequenceInfo {

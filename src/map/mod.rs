@@ -271,6 +271,9 @@ pub enum MapError {
     /// No category model can be loaded.
     #[error("no usable category model: {0}")]
     NoModels(String),
+    /// The models folder has an objectness classifier that cannot be loaded.
+    #[error(transparent)]
+    Objectness(#[from] crate::classify::ObjectnessError),
     /// A requested category cannot be loaded.
     #[error(transparent)]
     Model(#[from] ModelError),
@@ -400,9 +403,7 @@ impl Mapper {
             .join(crate::classify::OBJECTNESS_DIR)
             .join(crate::classify::OBJECTNESS_WEIGHTS);
         let objectness = if settings.objectness && path.is_file() {
-            Some(std::sync::Mutex::new(
-                Objectness::load(&path).map_err(|e| MapError::NoModels(e.to_string()))?,
-            ))
+            Some(std::sync::Mutex::new(Objectness::load(&path)?))
         } else {
             None
         };

@@ -8,6 +8,7 @@
 //! Held out: the evaluation clusters come from scenes of other seeds ([`EVAL_SEED_OFFSET`]); the
 //! confusion matrix on them is written to `quality.json`.
 
+use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -176,28 +177,35 @@ pub fn scene_clusters(
         let Some(plane) = found.support_plane else {
             continue;
         };
-        for d in &found.detections {
-            let mut counts = vec![0usize; objects + 1];
-            let mut points = Vec::new();
-            for v in 0..frame.depth.height {
-                for u in 0..frame.depth.width {
-                    if found.labels.get(u, v) != d.label {
-                        continue;
-                    }
-                    let z = frame.depth.get(u, v);
-                    if z <= 0.0 {
-                        continue;
-                    }
-                    let l = exact.get(u, v) as usize;
-                    // Background and distractors count as "none" (slot 0).
-                    counts[if l <= objects { l } else { 0 }] += 1;
-                    points.push(
-                        frame
-                            .camera
-                            .backproject(f64::from(u), f64::from(v), f64::from(z)),
-                    );
+        // One pass over the image: each detection's points and the exact labels under them (slot 0:
+        // background and distractors, which count as "none").
+        let slot: HashMap<u16, usize> = found
+            .detections
+            .iter()
+            .enumerate()
+            .map(|(k, d)| (d.label, k))
+            .collect();
+        let mut counts = vec![vec![0usize; objects + 1]; found.detections.len()];
+        let mut clusters = vec![Vec::new(); found.detections.len()];
+        for v in 0..frame.depth.height {
+            for u in 0..frame.depth.width {
+                let (Some(&k), z) = (slot.get(&found.labels.get(u, v)), frame.depth.get(u, v))
+                else {
+                    continue;
+                };
+                if z <= 0.0 {
+                    continue;
                 }
+                let l = exact.get(u, v) as usize;
+                counts[k][if l <= objects { l } else { 0 }] += 1;
+                clusters[k].push(frame.camera.backproject(
+                    f64::from(u),
+                    f64::from(v),
+                    f64::from(z),
+                ));
             }
+        }
+        for (counts, mut points) in counts.into_iter().zip(clusters) {
             let total: usize = counts.iter().sum();
             if total == 0 {
                 continue;
@@ -506,6 +514,11 @@ pub fn train_objectness(
             ),
         });
     }
+    let objects: Vec<usize> = present
+        .iter()
+        .copied()
+        .filter(|&c| c != NONE_CLASS)
+        .collect();
     let checkpoint = config.out.join(CHECKPOINT_DIR);
     let (mut net, mut adam, start) = if resume && checkpoint.join("state.json").is_file() {
         let (net, adam, meta) = super::init::read_net_checkpoint(
@@ -536,11 +549,6 @@ pub fn train_objectness(
         let mut points = Vec::with_capacity(config.batch_size * config.points * 3);
         let mut labels = Vec::with_capacity(config.batch_size);
         for _ in 0..config.batch_size {
-            let objects: Vec<usize> = present
-                .iter()
-                .copied()
-                .filter(|&c| c != NONE_CLASS)
-                .collect();
             let class = match config.none_share {
                 Some(share)
                     if !by_class[NONE_CLASS].is_empty()
