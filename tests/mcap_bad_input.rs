@@ -221,7 +221,7 @@ fn unknown_schema_on_depth_topic() {
         ),
         (
             &t.depth,
-            "sensor_msgs/msg/CompressedImage",
+            "sensor_msgs/msg/PointCloud2",
             vec![0, 1, 0, 0],
             1000,
         ),
@@ -231,10 +231,32 @@ fn unknown_schema_on_depth_topic() {
         matches!(&err, SequenceError::Unsupported { topic, what: "schema", .. } if *topic == t.depth),
         "{err}"
     );
-    assert_names(
-        &err,
-        &c.path,
-        &[&t.depth, "sensor_msgs/msg/CompressedImage"],
+    assert_names(&err, &c.path, &[&t.depth, "sensor_msgs/msg/PointCloud2"]);
+}
+
+#[test]
+fn damaged_compressed_depth_is_named() {
+    // A CompressedImage on the depth topic is read (compressedDepth); one whose payload is cut off is a
+    // bad message naming the topic, not a panic.
+    let t = topics();
+    let c = case(&[
+        (
+            &t.camera_info,
+            schemas::CAMERA_INFO,
+            camera_info(1000, 16, 12),
+            1000,
+        ),
+        (
+            &t.depth,
+            "sensor_msgs/msg/CompressedImage",
+            vec![0, 1, 0, 0],
+            1000,
+        ),
+    ]);
+    let err = open(&c.path).unwrap_err();
+    assert!(
+        matches!(&err, SequenceError::BadMessage { topic, .. } if *topic == t.depth),
+        "{err}"
     );
 }
 

@@ -618,24 +618,37 @@ pub struct MapArgs {
 /// Options for reading a recording.
 #[derive(Args, Clone)]
 pub struct InputArgs {
-    /// MCAP depth image topic (sensor_msgs/msg/Image, 16UC1 mm or 32FC1 m).
+    /// ROS 2 depth topic (sensor_msgs/msg/Image 16UC1 mm or 32FC1 m, or CompressedImage; its
+    /// /compressedDepth and /compressed subtopics are tried when it is absent).
     #[arg(long, default_value_t = McapTopics::default().depth)]
     pub depth_topic: String,
-    /// MCAP color image topic.
+    /// ROS 2 color topic (Image or CompressedImage; /compressed is tried when it is absent).
     #[arg(long, default_value_t = McapTopics::default().color)]
     pub color_topic: String,
-    /// MCAP CameraInfo topic of the depth image.
+    /// ROS 2 CameraInfo topic of the depth image.
     #[arg(long, default_value_t = McapTopics::default().camera_info)]
     pub camera_info_topic: String,
-    /// MCAP instance label image topic (mono16/16UC1).
+    /// ROS 2 CameraInfo topic of the color image, used when color is another camera than depth (depth is
+    /// then registered to color).
+    #[arg(long, default_value_t = McapTopics::default().color_camera_info)]
+    pub color_camera_info_topic: String,
+    /// ROS 2 instance label image topic (mono16/16UC1 Image, or PNG CompressedImage).
     #[arg(long, default_value_t = McapTopics::default().masks)]
     pub mask_topic: String,
-    /// MCAP vision_msgs/msg/Detection2DArray topic with each label's category.
+    /// ROS 2 vision_msgs/msg/Detection2DArray topic with each label's category.
     #[arg(long, default_value_t = McapTopics::default().detections)]
     pub detections_topic: String,
-    /// Fixed frame of the /tf tree (default: its root).
+    /// Fixed frame of the transform tree (default: its root).
     #[arg(long)]
     pub fixed_frame: Option<String>,
+    /// Camera poses from this nav_msgs/msg/Odometry or geometry_msgs/msg/PoseStamped topic instead of
+    /// /tf (interpolated to the depth stamps; /tf_static links the body to the camera).
+    #[arg(long)]
+    pub pose_topic: Option<String>,
+    /// The frame whose pose --pose-topic gives (default: Odometry's child_frame_id, else the depth
+    /// camera's optical frame).
+    #[arg(long, requires = "pose_topic")]
+    pub pose_frame: Option<String>,
     /// Intrinsics for formats without them: "fx,fy,cx,cy,width,height" (pixels; pixel centres at integers).
     #[arg(long)]
     pub intrinsics: Option<String>,
@@ -668,9 +681,12 @@ impl InputArgs {
                 depth: self.depth_topic.clone(),
                 color: self.color_topic.clone(),
                 camera_info: self.camera_info_topic.clone(),
+                color_camera_info: self.color_camera_info_topic.clone(),
                 masks: self.mask_topic.clone(),
                 detections: self.detections_topic.clone(),
                 fixed_frame: self.fixed_frame.clone(),
+                pose: self.pose_topic.clone(),
+                pose_frame: self.pose_frame.clone(),
             },
             camera,
             depth_units_per_metre: self.depth_scale,

@@ -1,6 +1,7 @@
 //! Camera models, frame-named poses and the discretized SO(3) grid.
 
 pub mod camera;
+pub mod distortion;
 pub mod healpix;
 pub mod opengl;
 pub mod pose;

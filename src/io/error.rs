@@ -49,6 +49,14 @@ pub enum SequenceError {
         /// What the MCAP parser reported.
         reason: String,
     },
+    /// A rosbag2 bag (its `metadata.yaml` or a SQLite storage file) is damaged or not a bag.
+    #[error("{}: bad rosbag2 bag: {reason}", path.display())]
+    CorruptBag {
+        /// The bag folder or storage file.
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
     /// A message on a topic cannot be decoded.
     #[error("{}: topic {topic}, message at {log_time_ns} ns: {reason}", path.display())]
     BadMessage {

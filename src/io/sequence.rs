@@ -11,6 +11,8 @@ use super::{Frame, SequenceError};
 pub enum SequenceFormat {
     /// MCAP recording with ROS 2 CDR messages.
     Mcap,
+    /// A rosbag2 bag folder (MCAP or SQLite storage, possibly split) or a bare `.db3` file.
+    Rosbag2,
     /// The sdfest folder layout (`camera.json`, `poses.txt`, `depth/`, ...).
     Folder,
     /// A TUM RGB-D dataset as published (`rgb.txt`, `depth.txt`, `groundtruth.txt`).
@@ -27,6 +29,7 @@ impl std::fmt::Display for SequenceFormat {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
             SequenceFormat::Mcap => "MCAP (ROS 2 CDR)",
+            SequenceFormat::Rosbag2 => "rosbag2 (ROS 2 CDR)",
             SequenceFormat::Folder => "sdfest folder",
             SequenceFormat::Tum => "TUM RGB-D",
             SequenceFormat::Redwood => "Redwood .log trajectory",
@@ -53,16 +56,29 @@ pub enum MissingPose {
 pub struct McapTopics {
     /// `sensor_msgs/msg/Image` depth (`16UC1` millimetres or `32FC1` metres).
     pub depth: String,
-    /// `sensor_msgs/msg/Image` color, registered to the depth image (optional in the recording).
+    /// `sensor_msgs/msg/Image` or `CompressedImage` color (optional in the recording). Registered to
+    /// depth, or a camera of its own with a CameraInfo on [`McapTopics::color_camera_info`] (depth is then
+    /// registered to it).
     pub color: String,
     /// `sensor_msgs/msg/CameraInfo` of the depth image.
     pub camera_info: String,
-    /// `sensor_msgs/msg/Image` instance labels (`mono16`/`16UC1`, 0 = background), optional.
+    /// `sensor_msgs/msg/CameraInfo` of the color image, read only when color and depth are different
+    /// cameras (another optical frame or image size).
+    pub color_camera_info: String,
+    /// `sensor_msgs/msg/Image` or PNG `CompressedImage` instance labels (`mono16`/`16UC1`, 0 =
+    /// background), optional; in the color image when depth is registered to color.
     pub masks: String,
     /// `vision_msgs/msg/Detection2DArray` giving each label's category and score, optional.
     pub detections: String,
-    /// Fixed frame of the `/tf` tree; `None` picks the root of the tree.
+    /// Fixed frame of the transform tree; `None` picks the root of the tree.
     pub fixed_frame: Option<String>,
+    /// A `nav_msgs/msg/Odometry`, `geometry_msgs/msg/PoseStamped` or `PoseWithCovarianceStamped` topic
+    /// giving the camera trajectory instead of `/tf` (whose dynamic transforms are then not used;
+    /// `/tf_static` still links the body to the camera).
+    pub pose: Option<String>,
+    /// The frame whose pose the pose topic gives; `None` takes Odometry's `child_frame_id`, or for the
+    /// types without one the depth image's optical frame.
+    pub pose_frame: Option<String>,
 }
 
 impl Default for McapTopics {
@@ -71,9 +87,12 @@ impl Default for McapTopics {
             depth: "/camera/depth/image_rect_raw".into(),
             color: "/camera/color/image_raw".into(),
             camera_info: "/camera/depth/camera_info".into(),
+            color_camera_info: "/camera/color/camera_info".into(),
             masks: "/camera/instances/image".into(),
             detections: "/camera/instances/detections".into(),
             fixed_frame: None,
+            pose: None,
+            pose_frame: None,
         }
     }
 }
@@ -331,10 +350,20 @@ pub fn open_source(
         if super::mcap::is_mcap(path)? {
             return Ok(Box::new(super::mcap::McapSource::open(path, options)?));
         }
+        if super::mcap::is_sqlite(path)? {
+            return Ok(Box::new(super::mcap::McapSource::open_sqlite(
+                path, options,
+            )?));
+        }
         return Err(SequenceError::UnknownFormat {
             path: path.to_path_buf(),
-            reason: "a file must be an MCAP recording (magic bytes \\x89MCAP0\\r\\n)".into(),
+            reason: "a file must be an MCAP recording (magic bytes \\x89MCAP0\\r\\n) or a rosbag2 SQLite file \
+                     (.db3)"
+                .into(),
         });
+    }
+    if super::mcap::is_bag_folder(path) {
+        return Ok(Box::new(super::mcap::McapSource::open_bag(path, options)?));
     }
     if path.join("camera.json").is_file() && path.join("poses.txt").is_file() {
         return Ok(Box::new(super::folder::FolderSource::open(path)?));
@@ -354,7 +383,7 @@ pub fn open_source(
     }
     Err(SequenceError::UnknownFormat {
         path: path.to_path_buf(),
-        reason: "expected an .mcap file, or a folder with camera.json + poses.txt (sdfest), rgb.txt + depth.txt \
+        reason: "expected an .mcap or .db3 file, a rosbag2 bag folder (metadata.yaml), or a folder with camera.json + poses.txt (sdfest), rgb.txt + depth.txt \
                  (TUM RGB-D), rgbd.match + a .log trajectory (Redwood), or depth.png (single pair)"
             .into(),
     })

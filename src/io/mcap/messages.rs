@@ -219,6 +219,104 @@ impl CameraInfoMsg {
     }
 }
 
+/// `sensor_msgs/msg/CompressedImage`: an image in a compressed container (`format` names it: `jpeg`,
+/// `png`, image_transport's `"rgb8; jpeg compressed bgr8"`, or compressedDepth's `"16UC1; compressedDepth
+/// png"`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CompressedImageMsg<'a> {
+    /// Acquisition time and optical frame.
+    pub header: Header,
+    /// Container and pixel format.
+    pub format: String,
+    /// The compressed bytes.
+    pub data: Cow<'a, [u8]>,
+}
+
+impl<'a> CompressedImageMsg<'a> {
+    /// Decodes a CDR message, borrowing the data.
+    pub fn from_cdr(message: &'a [u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(message)?;
+        Ok(Self {
+            header: Header::decode(&mut r)?,
+            format: r.string()?,
+            data: Cow::Borrowed(r.byte_sequence()?),
+        })
+    }
+
+    /// Encodes as little-endian CDR.
+    pub fn to_cdr(&self) -> Result<Vec<u8>, CdrWriteError> {
+        let mut w = CdrWriter::new(false);
+        self.header.encode(&mut w)?;
+        w.string(&self.format)?;
+        w.byte_sequence(&self.data)?;
+        Ok(w.into_bytes())
+    }
+}
+
+/// A stamped pose from `nav_msgs/msg/Odometry`, `geometry_msgs/msg/PoseStamped` or
+/// `geometry_msgs/msg/PoseWithCovarianceStamped`: the pose of a body in `header.frame_id`
+/// (`parent_from_body`, metres, unit quaternion).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct StampedPoseMsg {
+    /// Time of the pose and the frame it is expressed in.
+    pub header: Header,
+    /// The body frame (Odometry's `child_frame_id`); `None` for the types that do not name it.
+    pub child_frame_id: Option<String>,
+    /// Position of the body origin, metres.
+    pub position: [f64; 3],
+    /// Orientation `[x, y, z, w]`.
+    pub orientation: [f64; 4],
+}
+
+/// Which message type a [`StampedPoseMsg`] is decoded from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PoseType {
+    /// `nav_msgs/msg/Odometry`.
+    Odometry,
+    /// `geometry_msgs/msg/PoseStamped`.
+    PoseStamped,
+    /// `geometry_msgs/msg/PoseWithCovarianceStamped`.
+    PoseWithCovarianceStamped,
+}
+
+impl StampedPoseMsg {
+    /// Decodes a CDR message of type `ty` (fields after the pose are not read).
+    pub fn from_cdr(message: &[u8], ty: PoseType) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(message)?;
+        let header = Header::decode(&mut r)?;
+        let child_frame_id = match ty {
+            PoseType::Odometry => Some(r.string()?),
+            _ => None,
+        };
+        Ok(Self {
+            header,
+            child_frame_id,
+            position: r.f64_array()?,
+            orientation: r.f64_array()?,
+        })
+    }
+
+    /// Encodes as little-endian CDR of type `ty` (covariances and twist zero), for tests and tools.
+    pub fn to_cdr(&self, ty: PoseType) -> Result<Vec<u8>, CdrWriteError> {
+        let mut w = CdrWriter::new(false);
+        self.header.encode(&mut w)?;
+        if ty == PoseType::Odometry {
+            w.string(self.child_frame_id.as_deref().unwrap_or(""))?;
+        }
+        w.f64_array(&self.position);
+        w.f64_array(&self.orientation);
+        let covariance = [0.0; 36];
+        if ty != PoseType::PoseStamped {
+            w.f64_array(&covariance);
+        }
+        if ty == PoseType::Odometry {
+            w.f64_array(&[0.0; 6]);
+            w.f64_array(&covariance);
+        }
+        Ok(w.into_bytes())
+    }
+}
+
 /// `geometry_msgs/msg/TransformStamped`: the pose of `child_frame_id` in `header.frame_id`, i.e. the
 /// transform `parent_from_child` (metres, unit quaternion).
 #[derive(Debug, Clone, PartialEq, Default)]

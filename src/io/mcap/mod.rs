@@ -1,5 +1,6 @@
-//! MCAP recordings with ROS 2 CDR messages: [`McapSource`] reads posed RGB-D frames, [`McapWriter`] writes
-//! them.
+//! ROS 2 recordings with CDR messages: MCAP files, rosbag2 bag folders (`metadata.yaml` with split MCAP or
+//! SQLite storage files) and bare `.db3` files. [`McapSource`] reads posed RGB-D frames from any of them,
+//! [`McapWriter`] writes MCAP.
 //!
 //! Messages (ROS 2 Humble definitions, schema encoding `ros2msg`, message encoding `cdr`):
 //! `sensor_msgs/msg/Image` depth (`16UC1` millimetres, 0 invalid; `32FC1` metres, NaN/inf/≤0 invalid),
@@ -8,17 +9,28 @@
 //! `/tf_static`; `vision_msgs/msg/Detection2DArray` (vision_msgs 4.x: `id` = label value,
 //! `results[0].hypothesis.class_id` = category, `score`). Topic names come from [`crate::io::McapTopics`].
 //!
+//! Color and depth may also be `sensor_msgs/msg/CompressedImage` (image_transport's `compressed` JPEG/PNG
+//! and `compressedDepth` PNG/RVL, see `compressed`); a CameraInfo with lens distortion is undistorted;
+//! depth on another optical frame than color is registered to the color camera; poses may come from an
+//! Odometry or PoseStamped topic instead of `/tf`.
+//!
 //! Layers: [`cdr`] (encoding), [`messages`] + [`schemas`] (typed messages and their definitions),
-//! `images` (pixel formats), `tf` (transform tree), `container` (MCAP records), `index` (per-frame
-//! index), `reader` and `writer`.
+//! `images` and `compressed` (pixel formats), `tf` (transform tree), `container` (MCAP records),
+//! `sqlite` (rosbag2's SQLite storage), `bag` (`metadata.yaml`), `store` (messages of one or several
+//! storage files), `index` (per-frame index), `register` (depth to color), `reader` and `writer`.
 
+pub mod bag;
 pub mod cdr;
+pub mod compressed;
 mod container;
 mod images;
 mod index;
 pub mod messages;
 mod reader;
+mod register;
 pub mod schemas;
+mod sqlite;
+mod store;
 mod tf;
 mod writer;
 
@@ -26,9 +38,11 @@ use std::path::Path;
 
 use super::SequenceError;
 
+pub use bag::is_bag_folder;
 pub use images::{DEPTH_16UC1_UNITS_PER_METRE, DepthEncoding};
 pub use index::{COLOR_MATCH_TOLERANCE_NS, TF_STATIC_TOPIC, TF_TOPIC};
 pub use reader::McapSource;
+pub use sqlite::is_sqlite;
 pub use tf::EXTRAPOLATION_TOLERANCE_NS;
 pub use writer::{DEFAULT_CHUNK_BYTES, DEFAULT_FIXED_FRAME, McapWriter, McapWriterOptions};
 

@@ -1,17 +1,21 @@
-//! [`McapSource`]: frames of a ROS 2 MCAP recording, indexed once and decoded on demand.
+//! [`McapSource`]: frames of a ROS 2 recording (MCAP file, rosbag2 bag folder or `.db3` file), indexed
+//! once and decoded on demand.
 
 use std::path::{Path, PathBuf};
 
-use super::container::{self, MessageLocation};
-use super::images::{decode_color, decode_depth, decode_labels};
+use super::compressed;
+use super::images::{self, ImageError};
 use super::index::{self, FrameEntry, FrameIndex, MsgRef};
-use super::messages::{Detection2DArrayMsg, ImageMsg};
+use super::messages::{CompressedImageMsg, Detection2DArrayMsg, ImageMsg};
+use super::register::register_depth;
+use super::store::{Store, StoredAt};
 use crate::io::{
-    Frame, FrameMeta, FrameSource, Instance, InstanceMasks, McapTopics, ReadOptions, SequenceError,
-    SequenceFormat,
+    ColorImage, DepthImage, Frame, FrameMeta, FrameSource, Instance, InstanceMasks, LabelImage,
+    McapTopics, ReadOptions, SequenceError, SequenceFormat,
 };
 
-/// Reader of ROS 2 MCAP recordings (CDR messages).
+/// Reader of ROS 2 recordings (CDR messages): an MCAP file, a rosbag2 bag folder with MCAP or SQLite
+/// storage, or a bare rosbag2 `.db3` file.
 ///
 /// One frame per `sensor_msgs/msg/Image` on the depth topic, in stamp order, with the color image of the
 /// nearest stamp (within [`index::COLOR_MATCH_TOLERANCE_NS`]), the latest `CameraInfo` at or before the
@@ -36,7 +40,23 @@ impl McapSource {
     /// a message that does not decode, [`SequenceError::Missing`] without depth images or CameraInfo, and
     /// [`SequenceError::BadFrame`] when a frame's images or calibration disagree in size.
     pub fn open(path: &Path, options: &ReadOptions) -> Result<Self, SequenceError> {
-        let index = index::build(path, &options.topics)?;
+        Self::from_store(path, Store::mcap_file(path), options)
+    }
+
+    /// Opens a rosbag2 bag folder (its `metadata.yaml` and storage files, split files read as one
+    /// recording). Errors as [`McapSource::open`], and [`SequenceError::CorruptBag`] for bad metadata or a
+    /// damaged SQLite file.
+    pub fn open_bag(folder: &Path, options: &ReadOptions) -> Result<Self, SequenceError> {
+        Self::from_store(folder, Store::bag_folder(folder)?, options)
+    }
+
+    /// Opens a rosbag2 SQLite file (`.db3`) without its folder.
+    pub fn open_sqlite(path: &Path, options: &ReadOptions) -> Result<Self, SequenceError> {
+        Self::from_store(path, Store::sqlite_file(path), options)
+    }
+
+    fn from_store(path: &Path, store: Store, options: &ReadOptions) -> Result<Self, SequenceError> {
+        let index = index::build(path, store, &options.topics)?;
         Ok(Self {
             path: path.to_path_buf(),
             topics: options.topics.clone(),
@@ -66,13 +86,23 @@ impl McapSource {
         }
     }
 
-    fn image<'a>(
+    /// Decodes an image message (raw or compressed) with `raw` or `packed`.
+    fn decode<T>(
         &self,
-        topic: &str,
         msg: &MsgRef,
-        data: &'a [u8],
-    ) -> Result<ImageMsg<'a>, SequenceError> {
-        ImageMsg::from_cdr(data).map_err(|e| self.bad_message(topic, msg, e))
+        data: &[u8],
+        raw: fn(&ImageMsg<'_>) -> Result<T, ImageError>,
+        packed: fn(&CompressedImageMsg<'_>) -> Result<T, ImageError>,
+    ) -> Result<T, SequenceError> {
+        let topic = &*msg.topic;
+        if msg.compressed {
+            let m =
+                CompressedImageMsg::from_cdr(data).map_err(|e| self.bad_message(topic, msg, e))?;
+            packed(&m).map_err(|e| self.bad_message(topic, msg, e))
+        } else {
+            let m = ImageMsg::from_cdr(data).map_err(|e| self.bad_message(topic, msg, e))?;
+            raw(&m).map_err(|e| self.bad_message(topic, msg, e))
+        }
     }
 
     fn instances(&self, msg: &MsgRef, data: &[u8]) -> Result<Vec<Instance>, SequenceError> {
@@ -125,26 +155,64 @@ impl McapSource {
         .into_iter()
         .flatten()
         .collect();
-        let locations: Vec<MessageLocation> = refs.iter().map(|r| r.location).collect();
-        let mut payloads =
-            container::load_messages(&self.path, &self.index.chunks, &locations)?.into_iter();
+        let locations: Vec<StoredAt> = refs.iter().map(|r| r.location).collect();
+        let mut payloads = self.index.store.load(&locations)?.into_iter();
         let mut next = || {
             payloads
                 .next()
                 .ok_or_else(|| self.bad_frame(i, "message missing".into()))
         };
+        let rect = &entry.rectification;
+        let size = (entry.camera.width, entry.camera.height);
+        let wrong_size = |what: &str, (w, h): (u32, u32), expected: (u32, u32)| {
+            self.bad_frame(
+                i,
+                format!(
+                    "{what} is {w}x{h} but its camera info says {}x{}",
+                    expected.0, expected.1
+                ),
+            )
+        };
 
         let depth_data = next()?;
-        let depth_msg = self.image(&self.topics.depth, &entry.depth, &depth_data)?;
-        let depth = decode_depth(&depth_msg)
-            .map_err(|e| self.bad_message(&self.topics.depth, &entry.depth, e))?;
-        let size = (depth.width, depth.height);
+        let mut depth: DepthImage = self.decode(
+            &entry.depth,
+            &depth_data,
+            images::decode_depth,
+            compressed::decode_depth,
+        )?;
+        if let Some(table) = &rect.depth {
+            depth.data = table.apply(&depth.data, 0.0).ok_or_else(|| {
+                wrong_size(
+                    "depth",
+                    (depth.width, depth.height),
+                    (table.camera.width, table.camera.height),
+                )
+            })?;
+        }
+        if let Some(reg) = &rect.registration {
+            let expected = (reg.depth_camera.width, reg.depth_camera.height);
+            if (depth.width, depth.height) != expected {
+                return Err(wrong_size("depth", (depth.width, depth.height), expected));
+            }
+            depth = register_depth(&depth, reg, &entry.camera);
+        }
+        if (depth.width, depth.height) != size {
+            return Err(wrong_size("depth", (depth.width, depth.height), size));
+        }
+        // Color and masks are in the frame's camera: the color camera when depth was registered to it,
+        // else the depth camera.
+        let image_table = if rect.registration.is_some() {
+            rect.color.as_ref()
+        } else {
+            rect.depth.as_ref()
+        };
 
         let color = match &entry.color {
             Some(r) => {
                 let data = next()?;
-                let c = decode_color(&self.image(&self.topics.color, r, &data)?)
-                    .map_err(|e| self.bad_message(&self.topics.color, r, e))?;
+                let mut c: ColorImage =
+                    self.decode(r, &data, images::decode_color, compressed::decode_color)?;
                 if (c.width, c.height) != size {
                     return Err(self.bad_frame(
                         i,
@@ -154,6 +222,11 @@ impl McapSource {
                         ),
                     ));
                 }
+                if let Some(table) = image_table {
+                    c.data = table
+                        .apply_interleaved(&c.data, 3, 0)
+                        .ok_or_else(|| wrong_size("color", (c.width, c.height), size))?;
+                }
                 Some(c)
             }
             None => None,
@@ -161,8 +234,8 @@ impl McapSource {
         let labels = match &entry.masks {
             Some(r) => {
                 let data = next()?;
-                let l = decode_labels(&self.image(&self.topics.masks, r, &data)?)
-                    .map_err(|e| self.bad_message(&self.topics.masks, r, e))?;
+                let mut l: LabelImage =
+                    self.decode(r, &data, images::decode_labels, compressed::decode_labels)?;
                 if (l.width, l.height) != size {
                     return Err(self.bad_frame(
                         i,
@@ -171,6 +244,11 @@ impl McapSource {
                             l.width, l.height, size.0, size.1
                         ),
                     ));
+                }
+                if let Some(table) = image_table {
+                    l.data = table
+                        .apply(&l.data, 0)
+                        .ok_or_else(|| wrong_size("mask", (l.width, l.height), size))?;
                 }
                 Some(l)
             }
@@ -194,7 +272,10 @@ impl McapSource {
 
 impl FrameSource for McapSource {
     fn format(&self) -> SequenceFormat {
-        SequenceFormat::Mcap
+        match (self.index.store.bag(), self.index.store.storage()) {
+            (None, super::bag::Storage::Mcap) => SequenceFormat::Mcap,
+            _ => SequenceFormat::Rosbag2,
+        }
     }
 
     fn path(&self) -> &Path {
@@ -228,5 +309,9 @@ impl FrameSource for McapSource {
 
     fn describe(&self) -> Vec<String> {
         self.index.description.clone()
+    }
+
+    fn warnings(&self) -> Vec<String> {
+        self.index.warnings.clone()
     }
 }

@@ -14,6 +14,14 @@ pub const MESSAGE_ENCODING: &str = "cdr";
 pub const IMAGE: &str = "sensor_msgs/msg/Image";
 /// Type name of camera calibrations.
 pub const CAMERA_INFO: &str = "sensor_msgs/msg/CameraInfo";
+/// Type name of compressed images (image_transport's `compressed` and `compressedDepth`).
+pub const COMPRESSED_IMAGE: &str = "sensor_msgs/msg/CompressedImage";
+/// Type name of odometry (a pose topic).
+pub const ODOMETRY: &str = "nav_msgs/msg/Odometry";
+/// Type name of stamped poses (a pose topic).
+pub const POSE_STAMPED: &str = "geometry_msgs/msg/PoseStamped";
+/// Type name of stamped poses with covariance (a pose topic).
+pub const POSE_WITH_COVARIANCE_STAMPED: &str = "geometry_msgs/msg/PoseWithCovarianceStamped";
 /// Type name of transform batches.
 pub const TF_MESSAGE: &str = "tf2_msgs/msg/TFMessage";
 /// Type name of 2D detections.

@@ -1,0 +1,357 @@
+//! rosbag2 bags against fixtures written by real ROS 2 writers from PyPI (`rosbags` for SQLite,
+//! `mcap` + `mcap-ros2-support` for a split MCAP bag with lz4 chunks), by
+//! tests/fixtures/rosbag/make_rosbag_fixtures.py: compressed color, compressedDepth (16UC1 PNG, 32FC1 PNG
+//! and RVL), CameraInfo with plumb_bob distortion, /tf or an Odometry topic, masks + detections.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests stop at the line that failed
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Isometry3;
+use sdfest::geometry::isometry_from_xyzw;
+use sdfest::io::{
+    ColorImage, DepthImage, Frame, LabelImage, McapTopics, MissingPose, ReadOptions, Sequence,
+    SequenceError, SequenceFormat,
+};
+use serde_json::Value;
+
+fn dir() -> PathBuf {
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/rosbag"
+    ))
+}
+
+fn expected() -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir().join("expected/expected.json")).unwrap())
+        .unwrap()
+}
+
+fn options(topics: McapTopics) -> ReadOptions {
+    ReadOptions {
+        missing_pose: MissingPose::Keep,
+        topics,
+        ..Default::default()
+    }
+}
+
+fn floats(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+/// The optical frame's pose the script recorded: `world_from_link(frame) * link_from_optical`.
+fn expected_pose(bag: &str, frame: usize) -> Isometry3<f64> {
+    let e = expected();
+    let link = &e[bag]["world_from_link"][frame];
+    let (t, q) = (floats(&link[0]), floats(&link[1]));
+    let world_from_link = isometry_from_xyzw([t[0], t[1], t[2]], [q[0], q[1], q[2], q[3]]).unwrap();
+    let t = floats(&e[bag]["link_from_optical_xyz"]);
+    let q = floats(&e["link_from_optical_xyzw"]);
+    world_from_link * isometry_from_xyzw([t[0], t[1], t[2]], [q[0], q[1], q[2], q[3]]).unwrap()
+}
+
+fn assert_pose(frame: &Frame, expected: &Isometry3<f64>, tol: f64) {
+    let pose = frame.world_from_camera.expect("frame has a pose");
+    let dt = (pose.translation.vector - expected.translation.vector).norm();
+    let dr = pose.rotation.angle_to(&expected.rotation);
+    assert!(
+        dt < tol && dr < tol,
+        "frame {}: pose off by {dt} m, {dr} rad",
+        frame.index
+    );
+}
+
+fn depth_mm(name: &str) -> DepthImage {
+    DepthImage::read_png(&dir().join("expected").join(name), 1000.0).unwrap()
+}
+
+fn depth_m(frame: usize) -> Vec<f32> {
+    let bytes = std::fs::read(dir().join(format!("expected/depth_m_{frame}.f32"))).unwrap();
+    bytes
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect()
+}
+
+fn labels(name: &str) -> LabelImage {
+    LabelImage::read_png(&dir().join("expected").join(name)).unwrap()
+}
+
+fn color(name: &str) -> ColorImage {
+    ColorImage::read(&dir().join("expected").join(name)).unwrap()
+}
+
+/// The share of pixels equal in both images.
+fn agreement<T: PartialEq>(a: &[T], b: &[T]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).filter(|(x, y)| x == y).count() as f64 / a.len() as f64
+}
+
+/// 32FC1 through compressedDepth's inverse-depth quantization: within one quantization step, `d² / a`.
+fn assert_quantized_depth(decoded: &DepthImage, original: &[f32]) {
+    let a = expected()["quant_a"].as_f64().unwrap();
+    for (i, (&got, &want)) in decoded.data.iter().zip(original).enumerate() {
+        if want.is_nan() {
+            assert_eq!(got, 0.0, "pixel {i}: invalid depth must decode to 0");
+            continue;
+        }
+        let step = (want as f64).powi(2) / a;
+        assert!(
+            ((got - want) as f64).abs() <= 1.01 * step + 1e-6,
+            "pixel {i}: {got} m against {want} m (step {step})"
+        );
+    }
+}
+
+#[test]
+fn sqlite_bag_written_by_rosbags() {
+    let seq = Sequence::open(dir().join("sqlite_bag"), &options(McapTopics::default())).unwrap();
+    assert_eq!(seq.info().format, SequenceFormat::Rosbag2);
+    assert_eq!(seq.len(), 3);
+    let description = seq.source().describe().join("\n");
+    for needle in [
+        "rosbag2 bag folder (SQLite storage",
+        "sqlite_bag.db3: SQLite",
+        "/camera/depth/image_rect_raw/compressedDepth: sensor_msgs/msg/CompressedImage, 3 messages, 16UC1; compressedDepth png 32x24 [depth]",
+        "/camera/color/image_raw/compressed: sensor_msgs/msg/CompressedImage, 3 messages, rgb8; jpeg compressed bgr8 32x24 [color]",
+    ] {
+        assert!(
+            description.contains(needle),
+            "no '{needle}' in:\n{description}"
+        );
+    }
+    assert!(seq.warnings().is_empty(), "{:?}", seq.warnings());
+    for k in 0..3 {
+        let frame = seq.frame(k).unwrap();
+        // 16UC1 PNG: exact.
+        assert_eq!(
+            frame.depth.data,
+            depth_mm(&format!("depth_mm_{k}.png")).data
+        );
+        // JPEG at quality 95: close.
+        let c = frame.color.as_ref().unwrap();
+        let want = color(&format!("color_{k}.png"));
+        let errors: Vec<i32> = c
+            .data
+            .iter()
+            .zip(&want.data)
+            .map(|(&a, &b)| (a as i32 - b as i32).abs())
+            .collect();
+        let mean = errors.iter().sum::<i32>() as f64 / errors.len() as f64;
+        assert!(mean < 4.0, "frame {k}: JPEG mean error {mean}");
+        let masks = frame.masks.as_ref().unwrap();
+        assert_eq!(masks.labels.data, labels(&format!("labels_{k}.png")).data);
+        let cats: Vec<(u16, &str)> = masks
+            .instances
+            .iter()
+            .map(|i| (i.label, i.category.as_str()))
+            .collect();
+        assert_eq!(cats, vec![(1, "mug"), (2, "bottle")]);
+        assert_pose(&frame, &expected_pose("sqlite_bag", k), 1e-9);
+    }
+    // The 32FC1 topic of the same bag.
+    let topics = McapTopics {
+        depth: "/camera/depth32/image".into(),
+        ..McapTopics::default()
+    };
+    let seq = Sequence::open(dir().join("sqlite_bag"), &options(topics)).unwrap();
+    for k in 0..3 {
+        assert_quantized_depth(&seq.frame(k).unwrap().depth, &depth_m(k));
+    }
+}
+
+#[test]
+fn bare_db3_file_opens() {
+    let seq = Sequence::open(
+        dir().join("sqlite_bag/sqlite_bag.db3"),
+        &options(McapTopics::default()),
+    )
+    .unwrap();
+    assert_eq!(seq.len(), 3);
+    assert!(seq.source().describe()[0].contains("rosbag2 SQLite file"));
+}
+
+fn mcap_topics() -> McapTopics {
+    McapTopics {
+        pose: Some("/odom".into()),
+        ..McapTopics::default()
+    }
+}
+
+#[test]
+fn split_mcap_bag_with_lz4_distortion_and_odometry() {
+    let seq = Sequence::open(dir().join("mcap_split_bag"), &options(mcap_topics())).unwrap();
+    assert_eq!(seq.len(), 3);
+    let description = seq.source().describe().join("\n");
+    for needle in [
+        "rosbag2 bag folder (MCAP storage",
+        "mcap_split_bag_0.mcap: MCAP",
+        "mcap_split_bag_1.mcap: MCAP",
+        "lens distortion: removed",
+        "/odom: nav_msgs/msg/Odometry, 6 messages [camera poses]",
+    ] {
+        assert!(
+            description.contains(needle),
+            "no '{needle}' in:\n{description}"
+        );
+    }
+    for k in 0..3 {
+        let frame = seq.frame(k).unwrap();
+        // Undistorted by nearest neighbour: against OpenCV's remap of the originals, pixel for pixel but
+        // for rounding at the few pixels whose source lies half-way between two.
+        let depth = depth_mm(&format!("undistorted_depth_mm_{k}.png"));
+        let share = agreement(&frame.depth.data, &depth.data);
+        assert!(
+            share > 0.97,
+            "frame {k}: depth agrees with OpenCV on {share}"
+        );
+        // The lens is strong enough that skipping the undistortion would fail the check above.
+        let distorted = depth_mm(&format!("depth_mm_{k}.png"));
+        let unchanged = agreement(&frame.depth.data, &distorted.data);
+        assert!(
+            unchanged < 0.8,
+            "frame {k}: {unchanged} of the depth is unchanged"
+        );
+        let l = &frame.masks.as_ref().unwrap().labels;
+        let share = agreement(
+            &l.data,
+            &labels(&format!("undistorted_labels_{k}.png")).data,
+        );
+        assert!(
+            share > 0.97,
+            "frame {k}: labels agree with OpenCV on {share}"
+        );
+        let c = frame.color.as_ref().unwrap();
+        let share = agreement(&c.data, &color(&format!("undistorted_color_{k}.png")).data);
+        assert!(
+            share > 0.97,
+            "frame {k}: color agrees with OpenCV on {share}"
+        );
+        // Odometry 20 ms before and 30 ms after each frame, on a constant-velocity, constant-yaw-rate
+        // path: interpolation is exact.
+        assert_pose(&frame, &expected_pose("mcap_split_bag", k), 1e-9);
+    }
+}
+
+#[test]
+fn split_mcap_bag_rvl_32fc1_matches_its_16uc1_topic() {
+    // The bag's 32FC1 topic is RVL-coded inverse depth of the same images as its 16UC1 topic; both go
+    // through the same undistortion, so they agree pixel for pixel within a quantization step.
+    let topics = McapTopics {
+        depth: "/camera/depth32/image".into(),
+        ..mcap_topics()
+    };
+    let seq = Sequence::open(dir().join("mcap_split_bag"), &options(topics)).unwrap();
+    let mm = Sequence::open(dir().join("mcap_split_bag"), &options(mcap_topics())).unwrap();
+    for k in 0..3 {
+        let f32_frame = seq.frame(k).unwrap();
+        let mm_frame = mm.frame(k).unwrap();
+        let original: Vec<f32> = mm_frame
+            .depth
+            .data
+            .iter()
+            .map(|&d| if d > 0.0 { d } else { f32::NAN })
+            .collect();
+        assert_quantized_depth(&f32_frame.depth, &original);
+    }
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        std::fs::copy(entry.path(), to.join(entry.file_name())).unwrap();
+    }
+}
+
+fn open_err(path: &Path, topics: McapTopics) -> SequenceError {
+    Sequence::open(path, &options(topics)).unwrap_err()
+}
+
+#[test]
+fn damaged_bags_name_the_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A storage file listed but missing.
+    let bag = tmp.path().join("missing");
+    copy_dir(&dir().join("mcap_split_bag"), &bag);
+    std::fs::remove_file(bag.join("mcap_split_bag_1.mcap")).unwrap();
+    let e = open_err(&bag, mcap_topics()).to_string();
+    assert!(
+        e.contains("metadata.yaml")
+            && e.contains("mcap_split_bag_1.mcap")
+            && e.contains("does not exist"),
+        "{e}"
+    );
+    // A split file cut off: the error names that file.
+    let bag = tmp.path().join("cut");
+    copy_dir(&dir().join("mcap_split_bag"), &bag);
+    let second = bag.join("mcap_split_bag_1.mcap");
+    let bytes = std::fs::read(&second).unwrap();
+    std::fs::write(&second, &bytes[..bytes.len() / 2]).unwrap();
+    let e = open_err(&bag, mcap_topics()).to_string();
+    assert!(
+        e.contains("mcap_split_bag_1.mcap") && e.contains("truncated"),
+        "{e}"
+    );
+    // A SQLite file cut off or overwritten: an error naming it, never a panic.
+    let bag = tmp.path().join("sqlite");
+    copy_dir(&dir().join("sqlite_bag"), &bag);
+    let db = bag.join("sqlite_bag.db3");
+    let bytes = std::fs::read(&db).unwrap();
+    for cut in [16, 100, 4096, bytes.len() / 2] {
+        std::fs::write(&db, &bytes[..cut]).unwrap();
+        let e = open_err(&bag, McapTopics::default()).to_string();
+        assert!(e.contains("sqlite_bag.db3"), "cut at {cut}: {e}");
+    }
+    // Any other cut either reads (SQLite ignores a partial last page) or is an error naming the file.
+    for cut in (0..bytes.len()).step_by(997) {
+        std::fs::write(&db, &bytes[..cut]).unwrap();
+        let read = Sequence::open(&bag, &options(McapTopics::default()))
+            .and_then(|seq| seq.frames().collect::<Result<Vec<_>, _>>());
+        if let Err(e) = read {
+            assert!(
+                e.to_string().contains("sqlite_bag.db3"),
+                "cut at {cut}: {e}"
+            );
+        }
+    }
+    let mut garbage = bytes.clone();
+    for (i, b) in garbage.iter_mut().enumerate().skip(100) {
+        *b = (i * 7919 % 251) as u8;
+    }
+    std::fs::write(&db, &garbage).unwrap();
+    let e = open_err(&bag, McapTopics::default()).to_string();
+    assert!(e.contains("sqlite_bag.db3"), "{e}");
+    // A pose topic that is not in the bag.
+    let topics = McapTopics {
+        pose: Some("/slam/pose".into()),
+        ..McapTopics::default()
+    };
+    let e = open_err(&dir().join("sqlite_bag"), topics).to_string();
+    assert!(e.contains("/slam/pose"), "{e}");
+}
+
+#[test]
+fn a_bag_with_fewer_messages_than_its_metadata_warns() {
+    // The second split file dropped from metadata.yaml: the first still opens, and the counts the
+    // metadata promises are reported as not found.
+    let tmp = tempfile::tempdir().unwrap();
+    let bag = tmp.path().join("bag");
+    copy_dir(&dir().join("mcap_split_bag"), &bag);
+    let meta = std::fs::read_to_string(bag.join("metadata.yaml")).unwrap();
+    std::fs::write(
+        bag.join("metadata.yaml"),
+        meta.replace("    - mcap_split_bag_1.mcap\n", ""),
+    )
+    .unwrap();
+    let seq = Sequence::open(&bag, &options(mcap_topics())).unwrap();
+    assert_eq!(seq.len(), 2);
+    let warnings = seq.warnings().join("\n");
+    assert!(
+        warnings.contains("metadata.yaml lists 3 messages on /camera/depth/image_rect_raw/compressedDepth but the storage files hold 2"),
+        "{warnings}"
+    );
+}
