@@ -12,6 +12,8 @@ use sdfest::io::{
     ColorImage, DepthImage, Frame, LabelImage, McapTopics, MissingPose, ReadOptions, Sequence,
     SequenceError, SequenceFormat,
 };
+use sdfest::map::{MapSettings, NoProgress, map_sequence};
+use sdfest::shape::registry::ModelRegistry;
 use serde_json::Value;
 
 fn dir() -> PathBuf {
@@ -354,4 +356,50 @@ fn a_bag_with_fewer_messages_than_its_metadata_warns() {
         warnings.contains("metadata.yaml lists 3 messages on /camera/depth/image_rect_raw/compressedDepth but the storage files hold 2"),
         "{warnings}"
     );
+}
+
+#[test]
+fn the_shipped_sample_as_a_bag_maps_like_the_folder() {
+    // sequences/tabletop_bag is sequences/tabletop converted by sequences/make_tabletop_bag.py (split
+    // MCAP, lz4, image_transport topics, /tf + /tf_static): the same frames, so the same objects.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let folder = Sequence::open(root.join("sequences/tabletop"), &ReadOptions::default()).unwrap();
+    let bag = Sequence::open(root.join("sequences/tabletop_bag"), &ReadOptions::default()).unwrap();
+    assert_eq!(folder.len(), bag.len());
+    for k in 0..folder.len() {
+        let (a, b) = (folder.frame(k).unwrap(), bag.frame(k).unwrap());
+        assert_eq!(a.depth.data, b.depth.data, "frame {k}: depth");
+        assert_eq!(a.color, b.color, "frame {k}: color");
+        assert_eq!(a.camera, b.camera, "frame {k}: camera");
+        let (ma, mb) = (a.masks.as_ref().unwrap(), b.masks.as_ref().unwrap());
+        assert_eq!(ma.labels.data, mb.labels.data, "frame {k}: labels");
+        assert_pose(&b, &a.world_from_camera.unwrap(), 1e-9);
+    }
+    let models = ModelRegistry::new(root.join("models"));
+    let settings = MapSettings::default();
+    let from_folder = map_sequence(&folder, &models, &settings, &NoProgress).unwrap();
+    let from_bag = map_sequence(&bag, &models, &settings, &NoProgress).unwrap();
+    assert_eq!(from_folder.objects.len(), 4);
+    assert_eq!(from_folder.objects.len(), from_bag.objects.len());
+    for (a, b) in from_folder.objects.iter().zip(&from_bag.objects) {
+        assert_eq!(a.category, b.category);
+        let (pa, pb) = (
+            &a.fit.state.world_from_object,
+            &b.fit.state.world_from_object,
+        );
+        let dt = (pa.isometry.translation.vector - pb.isometry.translation.vector).norm();
+        let dr = pa
+            .isometry
+            .rotation
+            .angle_to(&pb.isometry.rotation)
+            .to_degrees();
+        assert!(
+            dt <= 1e-3 && dr <= 0.5,
+            "{}: {:.3} mm, {:.3}° apart",
+            a.category,
+            dt * 1e3,
+            dr
+        );
+        assert!((pa.scale / pb.scale - 1.0).abs() < 1e-3, "{}", a.category);
+    }
 }
