@@ -403,3 +403,64 @@ fn the_shipped_sample_as_a_bag_maps_like_the_folder() {
         assert!((pa.scale / pb.scale - 1.0).abs() < 1e-3, "{}", a.category);
     }
 }
+
+#[test]
+fn depth_on_another_camera_is_registered_to_color() {
+    // Depth 32x24 and color 40x30 are two cameras 2.5 cm apart looking at a plate before a wall; the
+    // reader moves depth into the color camera, which becomes the frame's camera.
+    let seq = Sequence::open(
+        dir().join("registered_bag"),
+        &options(McapTopics::default()),
+    )
+    .unwrap();
+    let description = seq.source().describe().join("\n");
+    assert!(
+        description.contains("depth registered to the color camera (40x30"),
+        "{description}"
+    );
+    let frame = seq.frame(0).unwrap();
+    let e = expected();
+    let k = floats(&e["registered_bag"]["color_k"]);
+    assert_eq!(
+        (
+            frame.camera.width,
+            frame.camera.height,
+            frame.camera.fx,
+            frame.camera.cx
+        ),
+        (40, 30, k[0], k[2])
+    );
+    assert_pose(&frame, &expected_pose("registered_bag", 0), 1e-9);
+    let want = depth_mm("registered_depth_mm.png");
+    let valid: Vec<(f32, f32)> = frame
+        .depth
+        .data
+        .iter()
+        .zip(&want.data)
+        .filter(|(got, _)| **got > 0.0)
+        .map(|(g, w)| (*g, *w))
+        .collect();
+    let coverage = valid.len() as f64 / want.data.len() as f64;
+    // The depth camera sees less than the wider color view, and the wall beside the plate's edge is
+    // hidden from it: those color pixels stay without depth.
+    assert!(
+        coverage > 0.6,
+        "only {coverage} of the color pixels got depth"
+    );
+    let exact =
+        valid.iter().filter(|(g, w)| (g - w).abs() < 1e-4).count() as f64 / valid.len() as f64;
+    assert!(
+        exact > 0.97,
+        "{exact} of the registered pixels match the scene"
+    );
+    // Masks come with color: the plate's pixels, where registered depth is the plate's.
+    let labels = &frame.masks.as_ref().unwrap().labels;
+    let plate: Vec<f32> = labels
+        .data
+        .iter()
+        .zip(&frame.depth.data)
+        .filter(|(l, d)| **l == 1 && **d > 0.0)
+        .map(|(_, d)| *d)
+        .collect();
+    assert!(!plate.is_empty() && plate.iter().all(|d| (d - 0.9).abs() < 1e-4));
+}
