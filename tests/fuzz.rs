@@ -1,4 +1,5 @@
-//! Seeded mutation fuzzing of every input parser (#14): MCAP, the sdfest folder, TUM RGB-D, Redwood, the
+//! Seeded mutation fuzzing of every input parser (#14, #18): MCAP, rosbag2 bags (SQLite and split MCAP), the
+//! sdfest folder, TUM RGB-D, Redwood, the
 //! mesh formats (OBJ, STL, PLY, glTF, GLB), `scene.json` and `groundtruth.json`.
 //!
 //! Each parser gets [`INPUTS`] damaged inputs per run (byte flips, truncations, deleted, repeated and
@@ -215,7 +216,9 @@ fn fuzz_file_in(
     let mut tally = Tally::default();
     for k in 0..inputs() {
         let (target, original) = &originals[rng.random_range(0..originals.len())];
-        let text = !target.ends_with(".png") && !target.ends_with(".mcap");
+        let text = ![".png", ".mcap", ".db3"]
+            .iter()
+            .any(|e| target.ends_with(e));
         let (damaged, how) = mutate(original, text, &mut rng);
         std::fs::write(copy.join(target), &damaged).unwrap();
         let path = copy.clone();
@@ -321,6 +324,46 @@ fn mcap_recordings() {
             read_recording(&p.join("rec.mcap"))
         });
     }
+}
+
+/// Reads a rosbag2 bag folder with its Odometry topic as the pose source, decoding every frame.
+fn read_bag_with_odometry(path: &Path) -> Result<usize, String> {
+    let options = ReadOptions {
+        topics: sdfest::io::McapTopics {
+            pose: Some("/odom".into()),
+            ..Default::default()
+        },
+        ..ReadOptions::default()
+    };
+    let seq = Sequence::open(path, &options).map_err(|e| e.to_string())?;
+    let _ = seq.source().describe();
+    Ok(seq.frames().filter(Result::is_ok).count())
+}
+
+#[test]
+fn rosbag_folders() {
+    // SQLite storage has no checksums: damage reaches the CDR, JPEG, PNG and compressedDepth decoders.
+    // The MCAP bag is read with CRCs (as written), so most of its damage stops at a checksum; its
+    // metadata.yaml and split layout are what that run exercises.
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/rosbag");
+    fuzz_file_in(
+        "rosbag2 SQLite",
+        &fixtures.join("sqlite_bag"),
+        &["metadata.yaml", "sqlite_bag.db3"],
+        21,
+        read_recording,
+    );
+    fuzz_file_in(
+        "rosbag2 split MCAP",
+        &fixtures.join("mcap_split_bag"),
+        &[
+            "metadata.yaml",
+            "mcap_split_bag_0.mcap",
+            "mcap_split_bag_1.mcap",
+        ],
+        22,
+        read_bag_with_odometry,
+    );
 }
 
 #[test]

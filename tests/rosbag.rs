@@ -206,6 +206,7 @@ fn split_mcap_bag_with_lz4_distortion_and_odometry() {
         // for rounding at the few pixels whose source lies half-way between two.
         let depth = depth_mm(&format!("undistorted_depth_mm_{k}.png"));
         let share = agreement(&frame.depth.data, &depth.data);
+        eprintln!("frame {k}: depth agrees with OpenCV on {share:.4} of the pixels");
         assert!(
             share > 0.97,
             "frame {k}: depth agrees with OpenCV on {share}"
@@ -449,6 +450,9 @@ fn depth_on_another_camera_is_registered_to_color() {
     );
     let exact =
         valid.iter().filter(|(g, w)| (g - w).abs() < 1e-4).count() as f64 / valid.len() as f64;
+    eprintln!(
+        "registration: {coverage:.3} of the color pixels got depth, {exact:.4} of them exact"
+    );
     assert!(
         exact > 0.97,
         "{exact} of the registered pixels match the scene"
