@@ -593,3 +593,36 @@ fn random_damage_never_panics() {
         );
     }
 }
+
+#[test]
+fn unsupported_lens_distortion_is_an_error_not_ignored() {
+    // A distortion model this reader cannot undistort, with non-zero coefficients, must not be read as a
+    // pinhole: the error names the camera info topic and the model.
+    let t = topics();
+    let mut info = CameraInfoMsg::from_cdr(&camera_info(1000, 16, 12)).unwrap();
+    info.distortion_model = "kannala_brandt".into();
+    info.d = vec![0.1, 0.02, 0.0, 0.0];
+    let c = case(&[
+        (
+            &t.camera_info,
+            schemas::CAMERA_INFO,
+            info.to_cdr().unwrap(),
+            1000,
+        ),
+        (&t.depth, schemas::IMAGE, depth16(1000, 16, 12), 1000),
+    ]);
+    let err = open(&c.path).unwrap_err();
+    assert_names(&err, &c.path, &[&t.camera_info, "kannala_brandt"]);
+    // The same model with all coefficients zero is a pinhole.
+    info.d = vec![0.0; 4];
+    let c = case(&[
+        (
+            &t.camera_info,
+            schemas::CAMERA_INFO,
+            info.to_cdr().unwrap(),
+            1000,
+        ),
+        (&t.depth, schemas::IMAGE, depth16(1000, 16, 12), 1000),
+    ]);
+    assert!(open(&c.path).is_ok());
+}
