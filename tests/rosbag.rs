@@ -468,3 +468,34 @@ fn depth_on_another_camera_is_registered_to_color() {
         .collect();
     assert!(!plate.is_empty() && plate.iter().all(|d| (d - 0.9).abs() < 1e-4));
 }
+
+#[test]
+fn a_damaged_message_is_named_by_file_topic_and_number() {
+    // The second color message of the SQLite bag overwritten with a CDR header and nothing else.
+    let tmp = tempfile::tempdir().unwrap();
+    let bag = tmp.path().join("bag");
+    copy_dir(&dir().join("sqlite_bag"), &bag);
+    let db = rusqlite::Connection::open(bag.join("sqlite_bag.db3")).unwrap();
+    let changed = db
+        .execute(
+            "UPDATE messages SET data = x'00010000' WHERE id = (SELECT m.id FROM messages m JOIN topics t \
+             ON m.topic_id = t.id WHERE t.name = '/camera/color/image_raw/compressed' ORDER BY m.id \
+             LIMIT 1 OFFSET 1)",
+            [],
+        )
+        .unwrap();
+    assert_eq!(changed, 1);
+    drop(db);
+    let e = open_err(&bag, McapTopics::default());
+    assert!(
+        matches!(&e, SequenceError::BadMessage { index: 1, .. }),
+        "{e}"
+    );
+    let text = e.to_string();
+    assert!(
+        text.contains("sqlite_bag.db3")
+            && text.contains("/camera/color/image_raw/compressed")
+            && text.contains("message #1"),
+        "{text}"
+    );
+}

@@ -58,12 +58,15 @@ pub enum SequenceError {
         reason: String,
     },
     /// A message on a topic cannot be decoded.
-    #[error("{}: topic {topic}, message at {log_time_ns} ns: {reason}", path.display())]
+    #[error("{}: topic {topic}, message #{index} at {log_time_ns} ns: {reason}", path.display())]
     BadMessage {
-        /// The recording.
+        /// The recording, or the storage file of a bag that holds the message.
         path: PathBuf,
         /// The topic of the message.
         topic: String,
+        /// The message's number on its topic (0-based, in storage order; across the files of a split
+        /// bag).
+        index: u64,
         /// The message log time, nanoseconds.
         log_time_ns: u64,
         /// What was wrong.

@@ -135,6 +135,8 @@ pub struct MsgRef {
     pub compressed: bool,
     /// The topic it was read from (the configured name or an image transport subtopic).
     pub topic: Arc<str>,
+    /// Its number on that topic (0-based, storage order).
+    pub index: u64,
 }
 
 /// How a frame's depth is brought into the frame's camera: undistorted, then (when depth and color are
@@ -236,7 +238,8 @@ struct Collected {
     detections: Vec<(i64, MsgRef)>,
     cameras: Vec<CameraEntry>,
     color_cameras: Vec<CameraEntry>,
-    poses: Vec<(i64, StampedPoseMsg, u64)>,
+    /// Pose-topic messages: stamp, message, log time and number on the topic.
+    poses: Vec<(i64, StampedPoseMsg, u64, u64)>,
     tf: TfBuffer,
     tf_dynamic: Vec<(String, String, i64, Isometry3<f64>)>,
 }
@@ -357,10 +360,12 @@ impl Collected {
                 role,
                 formats: BTreeSet::new(),
             });
+        let index = stats.messages;
         stats.messages += 1;
         let bad = |reason: String| SequenceError::BadMessage {
             path: path.to_path_buf(),
             topic: channel.topic.clone(),
+            index,
             log_time_ns: m.log_time,
             reason,
         };
@@ -370,6 +375,7 @@ impl Collected {
             log_time: m.log_time,
             compressed,
             topic: Arc::from(channel.topic.as_str()),
+            index,
         };
         let image_role = match role {
             Role::Depth => Some(ImageRole::Depth),
@@ -433,7 +439,7 @@ impl Collected {
                 let pose = StampedPoseMsg::from_cdr(m.data, pose_type(channel))
                     .map_err(|e| bad(e.to_string()))?;
                 self.poses
-                    .push((pose.header.stamp.nanos(), pose, m.log_time));
+                    .push((pose.header.stamp.nanos(), pose, m.log_time, index));
             }
             Role::Tf | Role::TfStatic => {
                 let tf = TfMessage::from_cdr(m.data).map_err(|e| bad(e.to_string()))?;
@@ -552,6 +558,13 @@ impl Tables {
     }
 }
 
+/// The storage file that holds `msg`, or `path` for a one-file recording.
+fn index_file(store: &Store, msg: &MsgRef, path: &Path) -> std::path::PathBuf {
+    store
+        .file_of(&msg.location)
+        .map_or_else(|| path.to_path_buf(), Path::to_path_buf)
+}
+
 /// Scans the recording in `store` (named `path` in messages) and builds its frame index.
 pub fn build(
     path: &Path,
@@ -604,8 +617,9 @@ pub fn build(
             .filter(|d| d.stamp_ns == pair[0].stamp_ns)
             .count();
         return Err(SequenceError::BadMessage {
-            path: path.to_path_buf(),
+            path: index_file(&store, &pair[1].msg, path),
             topic: depth_topic.to_string(),
+            index: pair[1].msg.index,
             log_time_ns: pair[1].msg.log_time,
             reason: format!(
                 "{same} depth images share the header stamp {} ns: frames need distinct, increasing stamps \
@@ -629,7 +643,7 @@ pub fn build(
                     ),
                 });
             }
-            for (stamp, pose, log_time) in &c.poses {
+            for (stamp, pose, log_time, index) in &c.poses {
                 let body = topics
                     .pose_frame
                     .clone()
@@ -639,6 +653,7 @@ pub fn build(
                     .ok_or_else(|| SequenceError::BadMessage {
                         path: path.to_path_buf(),
                         topic: pose_topic.clone(),
+                        index: *index,
                         log_time_ns: *log_time,
                         reason: "pose has a non-finite position or a zero orientation".into(),
                     })?;
@@ -646,6 +661,7 @@ pub fn build(
                     return Err(SequenceError::BadMessage {
                         path: path.to_path_buf(),
                         topic: pose_topic.clone(),
+                        index: *index,
                         log_time_ns: *log_time,
                         reason: format!(
                             "the pose of frame '{body}' is given in the frame '{}' itself",

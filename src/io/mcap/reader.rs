@@ -71,8 +71,13 @@ impl McapSource {
         reason: impl std::fmt::Display,
     ) -> SequenceError {
         SequenceError::BadMessage {
-            path: self.path.clone(),
+            path: self
+                .index
+                .store
+                .file_of(&msg.location)
+                .map_or_else(|| self.path.clone(), Path::to_path_buf),
             topic: topic.to_owned(),
+            index: msg.index,
             log_time_ns: msg.log_time,
             reason: reason.to_string(),
         }

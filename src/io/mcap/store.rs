@@ -152,6 +152,13 @@ impl Store {
         self.bag.as_ref()
     }
 
+    /// The storage file that holds the message at `at`, for a bag folder (whose own path names no
+    /// file); `None` for a one-file recording.
+    pub fn file_of(&self, at: &StoredAt) -> Option<&Path> {
+        self.bag.as_ref()?;
+        self.files.get(at.file()).map(PathBuf::as_path)
+    }
+
     /// The storage plugin.
     pub fn storage(&self) -> Storage {
         self.storage
