@@ -70,8 +70,10 @@ fn depth_mm(name: &str) -> DepthImage {
     DepthImage::read_png(&dir().join("expected").join(name), 1000.0).unwrap()
 }
 
-fn depth_m(frame: usize) -> Vec<f32> {
-    let bytes = std::fs::read(dir().join(format!("expected/depth_m_{frame}.f32"))).unwrap();
+/// The 32FC1 original of a frame (metres, NaN invalid) as OpenCV undistorts it.
+fn undistorted_depth_m(frame: usize) -> Vec<f32> {
+    let bytes =
+        std::fs::read(dir().join(format!("expected/undistorted_depth_m_{frame}.f32"))).unwrap();
     bytes
         .chunks_exact(4)
         .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
@@ -92,20 +94,24 @@ fn agreement<T: PartialEq>(a: &[T], b: &[T]) -> f64 {
     a.iter().zip(b).filter(|(x, y)| x == y).count() as f64 / a.len() as f64
 }
 
-/// 32FC1 through compressedDepth's inverse-depth quantization: within one quantization step, `d² / a`.
-fn assert_quantized_depth(decoded: &DepthImage, original: &[f32]) {
+/// The share of pixels of 32FC1 depth decoded from compressedDepth's inverse-depth quantization that
+/// are within one quantization step (`d² / a`) of `original`, where NaN (and OpenCV's 0 outside the
+/// image) must decode to 0.
+fn quantized_agreement(decoded: &DepthImage, original: &[f32]) -> f64 {
     let a = expected()["quant_a"].as_f64().unwrap();
-    for (i, (&got, &want)) in decoded.data.iter().zip(original).enumerate() {
-        if want.is_nan() {
-            assert_eq!(got, 0.0, "pixel {i}: invalid depth must decode to 0");
-            continue;
-        }
-        let step = (want as f64).powi(2) / a;
-        assert!(
-            ((got - want) as f64).abs() <= 1.01 * step + 1e-6,
-            "pixel {i}: {got} m against {want} m (step {step})"
-        );
-    }
+    let good = decoded
+        .data
+        .iter()
+        .zip(original)
+        .filter(|&(&got, &want)| {
+            if want.is_nan() || want == 0.0 {
+                return got == 0.0;
+            }
+            let step = (want as f64).powi(2) / a;
+            ((got - want) as f64).abs() <= 1.01 * step + 1e-6
+        })
+        .count();
+    good as f64 / original.len() as f64
 }
 
 #[test]
@@ -128,14 +134,20 @@ fn sqlite_bag_written_by_rosbags() {
     assert!(seq.warnings().is_empty(), "{:?}", seq.warnings());
     for k in 0..3 {
         let frame = seq.frame(k).unwrap();
-        // 16UC1 PNG: exact.
-        assert_eq!(
-            frame.depth.data,
-            depth_mm(&format!("depth_mm_{k}.png")).data
+        // 16UC1 PNG is lossless: after undistortion it is OpenCV's undistortion of the original, but for
+        // pixels whose source lies half-way between two.
+        let share = agreement(
+            &frame.depth.data,
+            &depth_mm(&format!("undistorted_depth_mm_{k}.png")).data,
+        );
+        eprintln!("sqlite frame {k}: depth agrees with OpenCV on {share:.4} of the pixels");
+        assert!(
+            share > 0.97,
+            "frame {k}: depth agrees with OpenCV on {share}"
         );
         // JPEG at quality 95: close.
         let c = frame.color.as_ref().unwrap();
-        let want = color(&format!("color_{k}.png"));
+        let want = color(&format!("undistorted_color_{k}.png"));
         let errors: Vec<i32> = c
             .data
             .iter()
@@ -143,9 +155,17 @@ fn sqlite_bag_written_by_rosbags() {
             .map(|(&a, &b)| (a as i32 - b as i32).abs())
             .collect();
         let mean = errors.iter().sum::<i32>() as f64 / errors.len() as f64;
+        eprintln!("sqlite frame {k}: JPEG color mean error {mean:.2}");
         assert!(mean < 4.0, "frame {k}: JPEG mean error {mean}");
         let masks = frame.masks.as_ref().unwrap();
-        assert_eq!(masks.labels.data, labels(&format!("labels_{k}.png")).data);
+        let share = agreement(
+            &masks.labels.data,
+            &labels(&format!("undistorted_labels_{k}.png")).data,
+        );
+        assert!(
+            share > 0.97,
+            "frame {k}: labels agree with OpenCV on {share}"
+        );
         let cats: Vec<(u16, &str)> = masks
             .instances
             .iter()
@@ -154,14 +174,17 @@ fn sqlite_bag_written_by_rosbags() {
         assert_eq!(cats, vec![(1, "mug"), (2, "bottle")]);
         assert_pose(&frame, &expected_pose("sqlite_bag", k), 1e-9);
     }
-    // The 32FC1 topic of the same bag.
+    // The 32FC1 topic of the same bag (PNG of quantized inverse depth), undistorted: OpenCV's
+    // undistortion of the float original within a quantization step.
     let topics = McapTopics {
         depth: "/camera/depth32/image".into(),
         ..McapTopics::default()
     };
-    let seq = Sequence::open(dir().join("sqlite_bag"), &options(topics)).unwrap();
+    let seq32 = Sequence::open(dir().join("sqlite_bag"), &options(topics)).unwrap();
     for k in 0..3 {
-        assert_quantized_depth(&seq.frame(k).unwrap().depth, &depth_m(k));
+        let share = quantized_agreement(&seq32.frame(k).unwrap().depth, &undistorted_depth_m(k));
+        eprintln!("sqlite frame {k}: 32FC1 within a quantization step on {share:.4} of the pixels");
+        assert!(share > 0.97, "frame {k}: 32FC1 depth agrees on {share}");
     }
 }
 
@@ -240,25 +263,20 @@ fn split_mcap_bag_with_lz4_distortion_and_odometry() {
 }
 
 #[test]
-fn split_mcap_bag_rvl_32fc1_matches_its_16uc1_topic() {
-    // The bag's 32FC1 topic is RVL-coded inverse depth of the same images as its 16UC1 topic; both go
-    // through the same undistortion, so they agree pixel for pixel within a quantization step.
+fn split_mcap_bag_rvl_32fc1() {
+    // The bag's 32FC1 topic is RVL-coded quantized inverse depth; undistorted, it is OpenCV's
+    // undistortion of the float original within a quantization step.
     let topics = McapTopics {
         depth: "/camera/depth32/image".into(),
         ..mcap_topics()
     };
     let seq = Sequence::open(dir().join("mcap_split_bag"), &options(topics)).unwrap();
-    let mm = Sequence::open(dir().join("mcap_split_bag"), &options(mcap_topics())).unwrap();
     for k in 0..3 {
-        let f32_frame = seq.frame(k).unwrap();
-        let mm_frame = mm.frame(k).unwrap();
-        let original: Vec<f32> = mm_frame
-            .depth
-            .data
-            .iter()
-            .map(|&d| if d > 0.0 { d } else { f32::NAN })
-            .collect();
-        assert_quantized_depth(&f32_frame.depth, &original);
+        let share = quantized_agreement(&seq.frame(k).unwrap().depth, &undistorted_depth_m(k));
+        eprintln!(
+            "mcap frame {k}: RVL 32FC1 within a quantization step on {share:.4} of the pixels"
+        );
+        assert!(share > 0.97, "frame {k}: RVL 32FC1 depth agrees on {share}");
     }
 }
 
