@@ -53,6 +53,7 @@
 //! # }
 //! ```
 
+pub mod batch;
 pub mod classify;
 pub mod eval;
 pub mod export;

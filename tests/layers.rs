@@ -18,7 +18,7 @@ const LAYERS: &[&[&str]] = &[
     &["fit"],
     &["map"],
     &["export"],
-    &["eval"],
+    &["eval", "batch"],
     &["train"],
 ];
 

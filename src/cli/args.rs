@@ -529,12 +529,23 @@ pub struct EvalArgs {
 /// Options of `sdfest map`.
 #[derive(Args)]
 pub struct MapArgs {
-    /// An .mcap file or a sequence folder (sdfest, TUM RGB-D, Redwood .log, single RGB-D pair).
-    pub input: PathBuf,
-    /// Output folder (default: outputs/<input name>).
+    /// An .mcap or .db3 file, a rosbag2 bag folder or a sequence folder (sdfest, TUM RGB-D, Redwood .log,
+    /// single RGB-D pair).
+    #[arg(required_unless_present = "manifest", conflicts_with = "manifest")]
+    pub input: Option<PathBuf>,
+    /// Map every recording listed in this file (one per line: PATH, or PATH<TAB>NAME for the run folder's
+    /// name; relative to the file's folder; # comments), each into OUT/NAME, and write OUT/batch.json and
+    /// OUT/batch.md. A recording whose run folder is complete for the same input and settings is skipped.
+    #[arg(long)]
+    pub manifest: Option<PathBuf>,
+    /// With --manifest: map only shard I of N (the entries whose position modulo N is I), for job arrays.
+    #[arg(long, requires = "manifest")]
+    pub shard: Option<String>,
+    /// Output folder (default: outputs/<input name>; with --manifest the batch's folder, default
+    /// outputs/<manifest name>).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Replace the output folder if it exists.
+    /// Replace the output folder if it exists (with --manifest: map again even what is complete).
     #[arg(long)]
     pub force: bool,
     /// Models folder.
