@@ -37,6 +37,42 @@ fn exports_a_scene_for_viewers_and_simulators() {
     assert_eq!(scene.objects.len(), 2, "{:?}", report.warnings);
     assert!(scene.support_plane.is_some());
 
+    // scene.mcap: protobuf messages on the Foxglove topics (decoded by the official classes in CI,
+    // tests/clients/check_foxglove.py), one scene update, and per used frame one message on each
+    // per-frame topic.
+    let bytes = std::fs::read(out.join("scene.mcap")).unwrap();
+    let mut per_topic: std::collections::BTreeMap<String, (String, usize)> = Default::default();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let schema = m.channel.schema.as_ref().unwrap();
+        assert_eq!(
+            (
+                schema.encoding.as_str(),
+                m.channel.message_encoding.as_str()
+            ),
+            ("protobuf", "protobuf")
+        );
+        let e = per_topic
+            .entry(m.channel.topic.clone())
+            .or_insert((schema.name.clone(), 0));
+        e.1 += 1;
+    }
+    assert_eq!(
+        per_topic["/sdfest/objects"],
+        ("foxglove.SceneUpdate".into(), 1)
+    );
+    let frames = per_topic["/tf"].1;
+    assert!(frames >= 1);
+    for (topic, schema) in [
+        ("/tf", "foxglove.FrameTransforms"),
+        ("/sdfest/points", "foxglove.PointCloud"),
+        ("/sdfest/color", "foxglove.CompressedImage"),
+        ("/sdfest/calibration", "foxglove.CameraCalibration"),
+    ] {
+        assert_eq!(per_topic[topic], (schema.to_string(), frames), "{topic}");
+    }
+    assert!(report.files.iter().any(|f| f == "scene.mcap"));
+
     let glb = std::fs::read(out.join("scene.glb")).unwrap();
     let gltf = gltf::Gltf::from_slice(&glb).expect("a valid GLB");
     let names: Vec<String> = gltf

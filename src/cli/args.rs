@@ -548,6 +548,9 @@ pub struct MapArgs {
     /// Replace the output folder if it exists (with --manifest: map again even what is complete).
     #[arg(long)]
     pub force: bool,
+    /// Do not write scene.mcap (the map, camera path, point clouds and images for Foxglove).
+    #[arg(long)]
+    pub no_mcap: bool,
     /// Models folder.
     #[arg(long, default_value = "models")]
     pub models: PathBuf,

@@ -165,11 +165,14 @@ fn map_one(
     bar.tick();
     // The summary is printed from the scene file as written (objects whose mesh could not be exported are
     // listed as skipped there, and its warnings hold the pipeline's and the export's).
-    let (scene, report) = sdfest::export::write_map(
+    let (scene, report) = sdfest::export::write_map_with(
         run_dir.path(),
         &result,
         Some(&sequence),
         &input.display().to_string(),
+        &sdfest::export::ExportOptions {
+            foxglove: !args.no_mcap,
+        },
     )?;
     bar.finish_and_clear();
     let seconds = started.elapsed().as_secs_f64();
@@ -396,7 +399,7 @@ fn summary(
         t.detect_s, t.track_s, t.init_s, t.fit_s, t.export_s, total_s
     );
     text += &format!(
-        "wrote {} ({} files: scene.json, scene.glb, scene.xml, scene.urdf, objects/, collision/, urdf/, overlays/)\n",
+        "wrote {} ({} files: scene.json, scene.glb, scene.mcap, scene.xml, scene.urdf, objects/, collision/, urdf/, overlays/)\n",
         dest.display(),
         files
     );

@@ -417,7 +417,9 @@ fn map_and_write(
         path: run.to_path_buf(),
         cause,
     })?;
-    Ok(crate::export::write_map(run, &result, None, source)?.0)
+    // No scene.mcap: without the recording it would hold the objects only.
+    let options = crate::export::ExportOptions { foxglove: false };
+    Ok(crate::export::write_map_with(run, &result, None, source, &options)?.0)
 }
 
 /// Generates each scene in a temporary folder, maps it with `settings`, and compares with its ground

@@ -2,8 +2,10 @@
 //! scene files for viewers and simulators.
 
 pub mod appearance;
+pub mod foxglove;
 pub mod glb;
 pub mod physics;
+mod protobuf;
 pub mod run_dir;
 pub mod scene_file;
 pub mod sidecars;
@@ -123,6 +125,30 @@ pub fn write_map(
     sequence: Option<&crate::io::Sequence>,
     source: &str,
 ) -> Result<(SceneFile, ExportReport), ExportError> {
+    write_map_with(dir, result, sequence, source, &ExportOptions::default())
+}
+
+/// What [`write_map_with`] writes besides `scene.json`, `scene.glb` and the sidecars.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ExportOptions {
+    /// Write `scene.mcap` for Foxglove ([`foxglove`]).
+    pub foxglove: bool,
+}
+
+impl Default for ExportOptions {
+    fn default() -> Self {
+        Self { foxglove: true }
+    }
+}
+
+/// [`write_map`] with options.
+pub fn write_map_with(
+    dir: &Path,
+    result: &MapResult,
+    sequence: Option<&crate::io::Sequence>,
+    source: &str,
+    options: &ExportOptions,
+) -> Result<(SceneFile, ExportReport), ExportError> {
     let started = std::time::Instant::now();
     let mut report = ExportReport::default();
     for d in [OBJECTS_DIR, COLLISION_DIR, URDF_DIR] {
@@ -132,6 +158,8 @@ pub fn write_map(
     let mut glb_objects = Vec::new();
     let mut sim_objects = Vec::new();
     let mut kept: Vec<&crate::map::MappedObject> = Vec::new();
+    // Name and overlay pictures of each kept object, for scene.mcap.
+    let mut shown: Vec<(String, Vec<(usize, crate::io::ColorImage)>)> = Vec::new();
     let mut skipped = Vec::new();
     // The work per object that writes nothing (convex decomposition, mass, colors, overlay pictures) runs
     // in parallel across objects; the files are then written in the objects' order.
@@ -197,6 +225,7 @@ pub fn write_map(
             )?;
         }
         glb_objects.push(glb_object(&name, sim_pose, o, colors, &shape, &mass));
+        shown.push((name.clone(), overlays));
         let com = mass.center_of_mass.coords;
         let sim = sidecars::SimObject {
             name: name.clone(),
@@ -215,6 +244,24 @@ pub fn write_map(
     }
     write_scene_overlay(dir, &frames, &kept, result.fit_threshold, &mut report)?;
     write_scene_files(dir, result, &kept, glb_objects, &sim_objects, &mut report)?;
+    if options.foxglove {
+        let objects: Vec<foxglove::SceneObject<'_>> = kept
+            .iter()
+            .zip(&shown)
+            .map(|(o, (name, overlays))| foxglove::SceneObject {
+                name,
+                category: &o.category,
+                track_id: o.track_id,
+                score: o.fit.score,
+                scale_m: o.fit.state.world_from_object.scale,
+                world_from_object: o.fit.state.world_from_object.isometry,
+                mesh: &o.fit.mesh,
+                overlays,
+            })
+            .collect();
+        foxglove::write_scene_mcap(&dir.join(foxglove::SCENE_MCAP), &objects, &frames)?;
+        report.files.push(foxglove::SCENE_MCAP.into());
+    }
     let mut scene = scene_file::scene_file(result, source);
     scene
         .objects

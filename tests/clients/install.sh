@@ -46,7 +46,7 @@ t2=$(date +%s)
 
 "$venv/bin/python" - <<'PY'
 import importlib.metadata as md
-for name in ("numpy", "trimesh", "pybullet", "mujoco", "mujoco-core"):
+for name in ("numpy", "trimesh", "pybullet", "mujoco", "mujoco-core", "mcap", "foxglove-schemas-protobuf"):
     try:
         print(f"  {name}=={md.version(name)}")
     except md.PackageNotFoundError:

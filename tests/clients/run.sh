@@ -2,8 +2,8 @@
 # Runs the real-client checks on an export folder; installs nothing (see install.sh).
 #   tests/clients/run.sh OUT
 # Uses the venv at $SDFEST_CLIENTS_VENV and the npm prefix at $SDFEST_CLIENTS_NODE (defaults under
-# ${SDFEST_CLIENTS_HOME:-$HOME/.cache/sdfest-clients}). Runs all four checks even when one fails, then
-# prints a summary line; exit status 0 only when all four pass.
+# ${SDFEST_CLIENTS_HOME:-$HOME/.cache/sdfest-clients}). Runs all five checks even when one fails, then
+# prints a summary line; exit status 0 only when all five pass.
 set -uo pipefail
 if [ $# -ne 1 ]; then
   echo "usage: $0 OUT" >&2
@@ -42,6 +42,7 @@ check gltf-validator node "$here/validate_gltf.mjs" "$out"
 check trimesh "$py" "$here/check_trimesh.py" "$out"
 check pybullet "$py" "$here/drop_pybullet.py" "$out"
 check mujoco "$py" "$here/drop_mujoco.py" "$out"
+check foxglove "$py" "$here/check_foxglove.py" "$out"
 if [ "$failed" -gt 0 ]; then
   echo "failed: ${failed_names[*]}"
 fi
