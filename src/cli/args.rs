@@ -605,7 +605,7 @@ pub struct MapArgs {
     #[arg(long, default_value_t = 1)]
     pub stride: usize,
     /// Depth beyond this is ignored by the detector, the association and the fit, metres (method §5.2: 2).
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = sdfest::map::DEFAULT_FAR_FIELD_M)]
     pub far_field: f64,
     /// Keep the latent at the mean shape (no shape optimization).
     #[arg(long)]

@@ -73,14 +73,9 @@ fn settings(args: &MapArgs) -> Result<sdfest::map::MapSettings> {
             args.coco_min_score
         );
     }
-    let defaults = MapSettings::default();
+    let defaults = MapSettings::command_line().with_far_field(args.far_field);
     Ok(MapSettings {
-        detector: sdfest::segment::DetectorSettings {
-            far_field: args.far_field,
-            ..defaults.detector
-        },
         tracker: sdfest::track::TrackerSettings {
-            far_field: args.far_field,
             labels_are_track_ids: args.consistent_labels,
             ..defaults.tracker
         },

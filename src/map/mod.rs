@@ -158,7 +158,25 @@ impl Default for MapSettings {
     }
 }
 
+/// Depth beyond which `sdfest map` ignores what it sees by default (method §5.2: 2 m), metres.
+pub const DEFAULT_FAR_FIELD_M: f64 = 2.0;
+
 impl MapSettings {
+    /// The settings of `sdfest map` without options: these defaults with the detector's and the
+    /// association's far field at [`DEFAULT_FAR_FIELD_M`] (the detector alone defaults to a wider 4 m for
+    /// callers that segment whole rooms).
+    pub fn command_line() -> Self {
+        Self::default().with_far_field(DEFAULT_FAR_FIELD_M)
+    }
+
+    /// These settings with depth beyond `far_field_m` (metres) ignored by the detector and the
+    /// association.
+    pub fn with_far_field(mut self, far_field_m: f64) -> Self {
+        self.detector.far_field = far_field_m;
+        self.tracker.far_field = far_field_m;
+        self
+    }
+
     /// Checks every setting that the pipeline divides by, indexes with or iterates over, naming the field:
     /// counts that must be at least 1, and distances, learning rates, weights and fractions that must be
     /// finite and in range. [`map_sequence`] calls it first.
