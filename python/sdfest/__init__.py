@@ -349,10 +349,20 @@ def fit(
     return scene.objects[0]
 
 
-def evaluate(scene_dir: PathLike, groundtruth: PathLike, *, points: int = 2000, seed: int = 0) -> dict:
-    """Compares a run folder's scene.json with a groundtruth.json as `sdfest eval` does: per-object pose and
-    shape errors, the paper's correctness criteria. Returns the `metrics.json` record as a dict."""
-    return json.loads(_sdfest.evaluate(os.fspath(scene_dir), os.fspath(groundtruth), points=points, seed=seed))
+def evaluate(
+    scene: Union[Scene, PathLike], groundtruth: PathLike, *, points: int = 2000, seed: int = 0
+) -> dict:
+    """Compares a map (a `Scene`, or a run folder with its scene.json) with a groundtruth.json as `sdfest
+    eval` does: per-object pose and shape errors, the paper's correctness criteria. Returns the
+    `metrics.json` record as a dict. A `Scene` is written to a temporary run folder first (its meshes are
+    what the shape metrics sample)."""
+    if isinstance(scene, Scene):
+        import tempfile
+
+        with tempfile.TemporaryDirectory(prefix="sdfest-eval-") as tmp:
+            run = scene.write(Path(tmp) / "run", mcap=False)
+            return evaluate(run, groundtruth, points=points, seed=seed)
+    return json.loads(_sdfest.evaluate(os.fspath(scene), os.fspath(groundtruth), points=points, seed=seed))
 
 
 from . import metrics  # noqa: E402  (uses _sdfest, imported above)

@@ -105,6 +105,11 @@ def test_writes_and_evaluates_the_run_folder(sample_scene, tmp_path):
         assert (out / name).is_file(), name
     evaluation = sdfest.evaluate(out, SAMPLE / "groundtruth.json")
     assert len(evaluation["matched"]) == 4
+    # A Scene directly: the same evaluation.
+    direct = sdfest.evaluate(sample_scene, SAMPLE / "groundtruth.json")
+    assert [m["position_error_m"] for m in direct["matched"]] == [
+        m["position_error_m"] for m in evaluation["matched"]
+    ]
     for m in evaluation["matched"]:
         assert m["position_error_m"] < 0.01 and m["orientation_error_deg"] < 5.0, m
     with pytest.raises(sdfest.SdfestError, match="force"):
@@ -192,3 +197,28 @@ def test_the_example_runs():
         text=True,
     )
     assert "can fitted at" in done.stdout
+
+
+def test_fitting_releases_the_interpreter():
+    # Another Python thread keeps running while the Rust side fits: the GIL is released.
+    import threading
+
+    depths, masks, poses, intrinsics = sample_views(2, [0, 10])
+    state = {"count": 0, "stop": False}
+
+    def spin():
+        while not state["stop"]:
+            state["count"] += 1
+
+    worker = threading.Thread(target=spin)
+    worker.start()
+    try:
+        before = state["count"]
+        sdfest.fit(depths, masks, poses, intrinsics, "can", models=MODELS)
+        during = state["count"] - before
+    finally:
+        state["stop"] = True
+        worker.join()
+    # Measured: about 11 million steps during the ~1 s fit. With the GIL held only the wrapper's few
+    # milliseconds of Python would let the other thread run.
+    assert during > 1_000_000, f"the other thread ran {during} steps during the fit"
