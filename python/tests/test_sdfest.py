@@ -23,16 +23,8 @@ MODELS = REPO / "models"
 VECTORS = REPO / "tests" / "fixtures" / "reference"
 
 
-def quaternion_matrix(t, q):
-    x, y, z, w = q
-    m = np.eye(4)
-    m[:3, :3] = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ]
-    m[:3, 3] = t
-    return m
+# The Python side's pose conversion, checked against the Rust reader's matrices below.
+quaternion_matrix = sdfest.pose_matrix
 
 
 @pytest.fixture(scope="module")

@@ -5,6 +5,7 @@
 mod error;
 mod frame;
 mod image;
+mod open;
 mod sequence;
 mod text;
 
@@ -40,7 +41,8 @@ pub use image::{
     ColorImage, DepthImage, LabelImage, backproject_depth, backproject_depth_pixels,
     write_atomically,
 };
+pub use open::open_source;
 pub use sequence::{
     FrameMeta, FrameSource, McapTopics, MemorySource, MissingPose, ReadOptions, Sequence,
-    SequenceFormat, SequenceInfo, open_source,
+    SequenceFormat, SequenceInfo,
 };

@@ -12,7 +12,7 @@
 //! - work is split over x slabs with rayon; the inner loops are compiled for AVX-512/AVX2+FMA and picked
 //!   at run time (the kernels are shared with [`FastVae`](super::FastVae), in `kernels.rs`).
 //!
-//! [`FastDecoder::backward_with_weights`] also returns the gradients of every decoder weight, for the
+//! `FastDecoder::backward_with_weights` also returns the gradients of every decoder weight, for the
 //! fast VAE training step.
 //!
 //! Volumes are stored `(x, channel, y, z)` with a padded z row stride, so that an x slab is contiguous

@@ -1,7 +1,7 @@
 //! The SDFEst shape VAE (method §1.1–1.2) as burn modules: [`SdfEncoder`], [`SdfDecoder`], [`SdfVae`].
 //!
 //! Tensor layout follows PyTorch: SDF volumes are `(B, 1, R, R, R)` with axes `(x, y, z)` (the
-//! [`SdfGrid`](crate::shape::SdfGrid) C order), latents are `(B, N)`. Burn 0.22 tensors carry no backend
+//! [`SdfGrid`] C order), latents are `(B, N)`. Burn 0.22 tensors carry no backend
 //! type: the [`Device`] a tensor lives on picks the backend at run time (`Device::flex()` on the CPU,
 //! `Device::flex().autodiff()` for training), so this code runs unchanged on a GPU device once burn's
 //! feature for it is enabled.

@@ -3,7 +3,7 @@
 //! `1·MSE(latent) + 1000·MSE(position) + 1000·MSE(scale) + 5·CE(orientation)`, every point set of a batch
 //! subsampled without replacement to `min(smallest set, max_points)`. Checkpoints, a JSON-lines log and
 //! `--resume`; deterministic for a seed (each view draws from its own seeded RNG). The weights are written
-//! in PyTorch layout with PyTorch keys ([`save_state_dict_safetensors`]) and the architecture in the file's
+//! in PyTorch layout with PyTorch keys (`save_state_dict_safetensors`) and the architecture in the file's
 //! metadata, so a file describes itself.
 
 use std::io::Write;

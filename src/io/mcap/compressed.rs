@@ -9,7 +9,7 @@
 //!   inverse depth `q`, decoded as `depth = a / (q − b)` metres, `q = 0` invalid (what
 //!   compressed_depth_image_transport does).
 //!
-//! Every decoder checks sizes before allocating and returns an [`ImageError`] for damaged data.
+//! Every decoder checks sizes before allocating and returns an error for damaged data.
 
 use std::io::Cursor;
 
