@@ -66,12 +66,15 @@ pub struct Manifest {
     pub entries: Vec<ManifestEntry>,
 }
 
-/// Whether `name` can be a run folder's name: no path separators, not `.`/`..`, not hidden.
-fn valid_name(name: &str) -> bool {
+/// Whether `name` can be a run folder's name: no path separators, not `.`/`..`, not hidden. A name given
+/// after the tab may also hold no whitespace and no `#`: that would be a comment, which the manifest has
+/// only as whole lines.
+fn valid_name(name: &str, given: bool) -> bool {
     !name.is_empty()
         && !name.starts_with('.')
         && !name.contains(['/', '\\'])
         && !name.chars().any(char::is_control)
+        && !(given && (name.contains('#') || name.chars().any(char::is_whitespace)))
 }
 
 impl Manifest {
@@ -106,6 +109,7 @@ impl Manifest {
             } else {
                 base.join(input_path)
             };
+            let given = name.is_some();
             let name = match name {
                 Some(n) => n.to_owned(),
                 None => input_path
@@ -113,10 +117,13 @@ impl Manifest {
                     .map(|s| s.to_string_lossy().into_owned())
                     .unwrap_or_default(),
             };
-            if !valid_name(&name) {
+            if !valid_name(&name, given) {
                 return Err(bad(
                     line,
-                    format!("run folder name '{name}' must be a plain, visible file name"),
+                    format!(
+                        "run folder name '{name}' must be a plain, visible file name without spaces or '#' \
+                         (comments are whole lines starting with '#')"
+                    ),
                 ));
             }
             if let Some(other) = entries.iter().find(|e| e.name == name) {

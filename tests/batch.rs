@@ -174,17 +174,18 @@ fn the_slurm_array_script_runs_one_shard_per_task() {
     let manifest = two_scan_manifest(tmp.path());
     let out = tmp.path().join("maps");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/batch/slurm_map_array.sh");
-    // Task 1 of an array 0-1 (SLURM_ARRAY_TASK_COUNT unset, as older Slurm versions leave it).
+    // The second task of a stepped array (`--array=0-2:2`: task IDs 0 and 2) is shard 1 of 2.
     let o = std::process::Command::new("bash")
         .arg(&script)
         .arg(&manifest)
         .arg(&out)
         .args(["--stride", "10"])
         .env("SDFEST", env!("CARGO_BIN_EXE_sdfest"))
-        .env("SLURM_ARRAY_TASK_ID", "1")
+        .env("SLURM_ARRAY_TASK_ID", "2")
         .env("SLURM_ARRAY_TASK_MIN", "0")
-        .env("SLURM_ARRAY_TASK_MAX", "1")
-        .env_remove("SLURM_ARRAY_TASK_COUNT")
+        .env("SLURM_ARRAY_TASK_MAX", "2")
+        .env("SLURM_ARRAY_TASK_STEP", "2")
+        .env("SLURM_ARRAY_TASK_COUNT", "2")
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

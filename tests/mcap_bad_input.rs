@@ -613,6 +613,24 @@ fn unsupported_lens_distortion_is_an_error_not_ignored() {
     ]);
     let err = open(&c.path).unwrap_err();
     assert_names(&err, &c.path, &[&t.camera_info, "kannala_brandt"]);
+    // On the color CameraInfo, which only registration would use, the same lens is no error while depth
+    // and color are one camera.
+    let c = case(&[
+        (
+            &t.camera_info,
+            schemas::CAMERA_INFO,
+            camera_info(1000, 16, 12),
+            1000,
+        ),
+        (
+            &t.color_camera_info,
+            schemas::CAMERA_INFO,
+            info.to_cdr().unwrap(),
+            1000,
+        ),
+        (&t.depth, schemas::IMAGE, depth16(1000, 16, 12), 1000),
+    ]);
+    assert!(open(&c.path).is_ok());
     // The same model with all coefficients zero is a pinhole.
     info.d = vec![0.0; 4];
     let c = case(&[

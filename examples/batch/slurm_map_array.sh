@@ -16,7 +16,11 @@ set -euo pipefail
 manifest="${1:?usage: slurm_map_array.sh MANIFEST OUT}"
 out="${2:?usage: slurm_map_array.sh MANIFEST OUT}"
 : "${SLURM_ARRAY_TASK_ID:?run this with sbatch --array}"
-# The array's size: SLURM_ARRAY_TASK_COUNT where the Slurm version sets it, else max - min + 1.
-count="${SLURM_ARRAY_TASK_COUNT:-$(( SLURM_ARRAY_TASK_MAX - SLURM_ARRAY_TASK_MIN + 1 ))}"
-index=$(( SLURM_ARRAY_TASK_ID - ${SLURM_ARRAY_TASK_MIN:-0} ))
+# Shard index and count from the array's range and step (--array=MIN-MAX[:STEP]), so that a stepped array
+# still covers every shard: task IDs MIN, MIN+STEP, ..., MAX are shards 0, 1, ..., N-1.
+min="${SLURM_ARRAY_TASK_MIN:-0}"
+step="${SLURM_ARRAY_TASK_STEP:-1}"
+: "${SLURM_ARRAY_TASK_MAX:?SLURM_ARRAY_TASK_MAX is not set}"
+count=$(( (SLURM_ARRAY_TASK_MAX - min) / step + 1 ))
+index=$(( (SLURM_ARRAY_TASK_ID - min) / step ))
 exec "${SDFEST:-sdfest}" map --manifest "$manifest" --out "$out" --shard "$index/$count" "${@:3}"

@@ -130,9 +130,11 @@ def read_sequence(
     depth_topic: Optional[str] = None,
     color_topic: Optional[str] = None,
     camera_info_topic: Optional[str] = None,
+    color_camera_info_topic: Optional[str] = None,
     mask_topic: Optional[str] = None,
     detections_topic: Optional[str] = None,
     pose_topic: Optional[str] = None,
+    pose_frame: Optional[str] = None,
     fixed_frame: Optional[str] = None,
 ) -> Sequence:
     """Opens a recording: an .mcap or .db3 file, a rosbag2 bag folder, an sdfest folder, a TUM RGB-D or
@@ -145,9 +147,11 @@ def read_sequence(
             depth_topic=depth_topic,
             color_topic=color_topic,
             camera_info_topic=camera_info_topic,
+            color_camera_info_topic=color_camera_info_topic,
             mask_topic=mask_topic,
             detections_topic=detections_topic,
             pose_topic=pose_topic,
+            pose_frame=pose_frame,
             fixed_frame=fixed_frame,
         )
     )
@@ -287,15 +291,27 @@ class Mapper:
             far_field=far_field,
         )
 
-    def map(self, recording: Union[PathLike, Sequence, SequenceType[dict]], *, progress: bool = False) -> Scene:
-        """Maps a recording: a path, a `Sequence`, or a list of frames as dicts with `depth` (H, W) metres,
-        `world_from_camera` (4, 4), `intrinsics` (fx, fy, cx, cy), and optional `color` (H, W, 3), `labels`
-        (H, W) with `instances` [(label, category, score)], `timestamp`. The interpreter is released while
-        it runs; `progress` prints the stages on standard error."""
+    def map(
+        self,
+        recording: Union[PathLike, Sequence, SequenceType[dict]],
+        *,
+        progress: bool = False,
+        **reading: Any,
+    ) -> Scene:
+        """Maps a recording: a path (opened as `sdfest map` opens it, with `reading` the options of
+        `read_sequence`, e.g. `depth_topic`), a `Sequence`, or a list of frames as dicts with `depth` (H, W)
+        metres, `world_from_camera` (4, 4), `intrinsics` (fx, fy, cx, cy), and optional `color` (H, W, 3),
+        `labels` (H, W) with `instances` [(label, category, score)], `timestamp`. The interpreter is
+        released while it runs; `progress` prints the stages on standard error."""
+        if isinstance(recording, (str, os.PathLike)):
+            # As the command line: frames without a pose are kept, and the pipeline skips them (a single
+            # unposed frame defines the world).
+            reading.setdefault("missing_pose", "keep")
+            recording = read_sequence(recording, **reading)
+        elif reading:
+            raise SdfestError(f"reading options {sorted(reading)} apply to a path, not to {type(recording).__name__}")
         if isinstance(recording, Sequence):
             return Scene(self._inner.map_sequence(recording._inner, progress=progress))
-        if isinstance(recording, (str, os.PathLike)):
-            return Scene(self._inner.map_path(os.fspath(recording), progress=progress))
         frames = [_frame_input(**f) for f in recording]
         return Scene(self._inner.map_frames(frames, progress=progress))
 

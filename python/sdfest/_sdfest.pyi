@@ -52,7 +52,6 @@ class Mapper:
         far_field: float = 2.0,
     ) -> None: ...
     def map_sequence(self, sequence: Sequence, progress: bool = False) -> Scene: ...
-    def map_path(self, path: str, progress: bool = False) -> Scene: ...
     def map_frames(self, frames: list[dict], progress: bool = False) -> Scene: ...
 
 def read_sequence(
@@ -61,9 +60,11 @@ def read_sequence(
     depth_topic: Optional[str] = None,
     color_topic: Optional[str] = None,
     camera_info_topic: Optional[str] = None,
+    color_camera_info_topic: Optional[str] = None,
     mask_topic: Optional[str] = None,
     detections_topic: Optional[str] = None,
     pose_topic: Optional[str] = None,
+    pose_frame: Optional[str] = None,
     fixed_frame: Optional[str] = None,
 ) -> Sequence: ...
 def fit(

@@ -169,8 +169,8 @@ impl Sequence {
         self.inner.len()
     }
 
-    /// Decodes frame `i` (0-based; negative counts from the end).
-    fn frame(&self, i: isize) -> PyResult<Frame> {
+    /// Decodes frame `i` (0-based; negative counts from the end), with the interpreter released.
+    fn frame(&self, py: Python<'_>, i: isize) -> PyResult<Frame> {
         let n = self.inner.len() as isize;
         let k = if i < 0 { i + n } else { i };
         if k < 0 || k >= n {
@@ -178,8 +178,7 @@ impl Sequence {
                 "frame {i} out of range: the sequence has {n} frames"
             )));
         }
-        self.inner
-            .frame(k as usize)
+        py.detach(|| self.inner.frame(k as usize))
             .map(|inner| Frame { inner })
             .map_err(err)
     }
@@ -210,18 +209,21 @@ impl Sequence {
 /// Opens a recording as `sdfest map` does (format detected from the path).
 #[pyfunction]
 #[pyo3(signature = (path, missing_pose = "skip", depth_topic = None, color_topic = None,
-    camera_info_topic = None, mask_topic = None, detections_topic = None, pose_topic = None,
-    fixed_frame = None))]
+    camera_info_topic = None, color_camera_info_topic = None, mask_topic = None,
+    detections_topic = None, pose_topic = None, pose_frame = None, fixed_frame = None))]
 #[allow(clippy::too_many_arguments)]
 fn read_sequence(
+    py: Python<'_>,
     path: PathBuf,
     missing_pose: &str,
     depth_topic: Option<String>,
     color_topic: Option<String>,
     camera_info_topic: Option<String>,
+    color_camera_info_topic: Option<String>,
     mask_topic: Option<String>,
     detections_topic: Option<String>,
     pose_topic: Option<String>,
+    pose_frame: Option<String>,
     fixed_frame: Option<String>,
 ) -> PyResult<Sequence> {
     let missing_pose = match missing_pose {
@@ -241,15 +243,17 @@ fn read_sequence(
             depth: depth_topic.unwrap_or(d.depth),
             color: color_topic.unwrap_or(d.color),
             camera_info: camera_info_topic.unwrap_or(d.camera_info),
+            color_camera_info: color_camera_info_topic.unwrap_or(d.color_camera_info),
             masks: mask_topic.unwrap_or(d.masks),
             detections: detections_topic.unwrap_or(d.detections),
             pose: pose_topic,
+            pose_frame,
             fixed_frame,
-            ..d
         },
         ..ReadOptions::default()
     };
-    RustSequence::open(&path, &options)
+    // Opening indexes the whole recording: the interpreter is released meanwhile.
+    py.detach(|| RustSequence::open(&path, &options))
         .map(|inner| Sequence {
             inner: Arc::new(inner),
         })
@@ -275,6 +279,8 @@ struct Scene {
     result: MapResult,
     sequence: Arc<RustSequence>,
     source: String,
+    /// The models folder, which `write` refuses to write into (as `sdfest map` does).
+    models: PathBuf,
 }
 
 #[pymethods]
@@ -311,8 +317,10 @@ impl Scene {
     #[pyo3(signature = (out, force = false, mcap = true))]
     fn write(&self, py: Python<'_>, out: PathBuf, force: bool, mcap: bool) -> PyResult<String> {
         py.detach(|| -> Result<String, String> {
-            let run =
-                sdfest::export::RunDir::create(&out, force, &[]).map_err(|e| e.to_string())?;
+            // Never into, over or around the recording or the models (the checks of `sdfest map`).
+            let input = self.sequence.info().path.clone();
+            let run = sdfest::export::RunDir::create(&out, force, &[input.as_path(), &self.models])
+                .map_err(|e| e.to_string())?;
             sdfest::export::write_map_with(
                 run.path(),
                 &self.result,
@@ -365,6 +373,7 @@ fn settings_from(
 #[pyclass(module = "sdfest._sdfest", frozen)]
 struct Mapper {
     inner: Mutex<RustMapper>,
+    models: PathBuf,
 }
 
 #[pymethods]
@@ -392,28 +401,26 @@ impl Mapper {
             objectness,
             MapSettings::command_line().with_far_field(far_field),
         )?;
-        let registry = ModelRegistry::new(models);
+        let registry = ModelRegistry::new(&models);
         let mapper = py
             .detach(|| RustMapper::new(&registry, settings))
             .map_err(err)?;
         Ok(Self {
             inner: Mutex::new(mapper),
+            models,
         })
     }
 
     /// Maps an opened sequence.
     #[pyo3(signature = (sequence, progress = false))]
     fn map_sequence(&self, py: Python<'_>, sequence: &Sequence, progress: bool) -> PyResult<Scene> {
-        map_with(py, &self.inner, sequence.inner.clone(), progress)
-    }
-
-    /// Maps the recording at `path`.
-    #[pyo3(signature = (path, progress = false))]
-    fn map_path(&self, py: Python<'_>, path: PathBuf, progress: bool) -> PyResult<Scene> {
-        let seq = py
-            .detach(|| RustSequence::open(&path, &ReadOptions::default()))
-            .map_err(err)?;
-        map_with(py, &self.inner, Arc::new(seq), progress)
+        map_with(
+            py,
+            &self.inner,
+            &self.models,
+            sequence.inner.clone(),
+            progress,
+        )
     }
 
     /// Maps frames given as arrays (see `frames_source`).
@@ -425,13 +432,14 @@ impl Mapper {
         progress: bool,
     ) -> PyResult<Scene> {
         let seq = sequence_of(frames)?;
-        map_with(py, &self.inner, Arc::new(seq), progress)
+        map_with(py, &self.inner, &self.models, Arc::new(seq), progress)
     }
 }
 
 fn map_with(
     py: Python<'_>,
     mapper: &Mutex<RustMapper>,
+    models: &std::path::Path,
     seq: Arc<RustSequence>,
     progress: bool,
 ) -> PyResult<Scene> {
@@ -453,6 +461,7 @@ fn map_with(
         result,
         sequence: seq,
         source,
+        models: models.to_path_buf(),
     })
 }
 
@@ -586,11 +595,11 @@ fn fit(
         false,
         sdfest::eval::protocol::multiview_settings(),
     )?;
-    let registry = ModelRegistry::new(models);
+    let registry = ModelRegistry::new(&models);
     let mapper = py
         .detach(|| RustMapper::new(&registry, settings))
         .map_err(err)?;
-    map_with(py, &Mutex::new(mapper), Arc::new(seq), false)
+    map_with(py, &Mutex::new(mapper), &models, Arc::new(seq), false)
 }
 
 fn points_of(a: &PyReadonlyArray2<'_, f64>, what: &str) -> PyResult<Vec<Point3<f64>>> {
@@ -618,6 +627,11 @@ fn point_metrics(
 ) -> PyResult<String> {
     let gt = points_of(&gt, "gt")?;
     let rec = points_of(&rec, "rec")?;
+    if let Some(t) = thresholds.iter().find(|t| !(t.is_finite() && **t > 0.0)) {
+        return Err(err(format!(
+            "thresholds must be positive distances, got {t}"
+        )));
+    }
     let scale = if normalize {
         sdfest::eval::DistanceScale::GtDiameter
     } else {
@@ -627,21 +641,22 @@ fn point_metrics(
         .detach(|| sdfest::eval::PointMetrics::compute(&gt, &rec, &thresholds, scale))
         .map_err(err)?;
     let at = |t: &sdfest::eval::ThresholdMetrics| {
-        format!(
-            "{{\"threshold\": {}, \"precision\": {}, \"recall\": {}, \"fscore\": {}}}",
-            t.threshold, t.precision, t.recall, t.fscore
-        )
+        serde_json::json!({
+            "threshold": t.threshold,
+            "precision": t.precision,
+            "recall": t.recall,
+            "fscore": t.fscore,
+        })
     };
-    Ok(format!(
-        "{{\"mean_accuracy\": {}, \"mean_completeness\": {}, \"symmetric_chamfer\": {}, \"gt_diameter\": {}, \
-         \"at_1cm\": {}, \"thresholds\": [{}]}}",
-        m.mean_accuracy,
-        m.mean_completeness,
-        m.symmetric_chamfer,
-        m.gt_diameter.map_or("null".into(), |d| d.to_string()),
-        at(&m.at_1cm),
-        m.thresholds.iter().map(at).collect::<Vec<_>>().join(", ")
-    ))
+    Ok(serde_json::json!({
+        "mean_accuracy": m.mean_accuracy,
+        "mean_completeness": m.mean_completeness,
+        "symmetric_chamfer": m.symmetric_chamfer,
+        "gt_diameter": m.gt_diameter,
+        "at_1cm": at(&m.at_1cm),
+        "thresholds": m.thresholds.iter().map(at).collect::<Vec<_>>(),
+    })
+    .to_string())
 }
 
 /// Position error (metres) and orientation error (degrees) of `pred` against `gt` (4×4 poses), the

@@ -106,6 +106,10 @@ def test_writes_and_evaluates_the_run_folder(sample_scene, tmp_path):
         assert m["position_error_m"] < 0.01 and m["orientation_error_deg"] < 5.0, m
     with pytest.raises(sdfest.SdfestError, match="force"):
         sample_scene.write(tmp_path / "run")
+    # Never into the recording or the models, as `sdfest map` refuses.
+    with pytest.raises(sdfest.SdfestError):
+        sample_scene.write(SAMPLE / "run")
+    assert not (SAMPLE / "run").exists()
 
 
 def sample_views(label, frames):
@@ -123,6 +127,7 @@ def test_fits_one_object_from_numpy_arrays():
     # The can (label 2) from three views of the sample, as a multi-view evaluation script would pass them.
     depths, masks, poses, intrinsics = sample_views(2, [0, 10, 20])
     can = sdfest.fit(depths, masks, poses, intrinsics, "can", models=MODELS)
+    assert can.vertices.shape[1] == 3
     gt = json.loads((SAMPLE / "groundtruth.json").read_text())
     gt_can = next(o for o in gt["objects"] if o["category"] == "can")
     t = np.asarray(gt_can["world_from_object"]["translation"])
@@ -170,6 +175,8 @@ def test_bad_input_raises_with_the_rust_message(tmp_path):
         sdfest.metrics.pose_errors(np.eye(4), np.diag([2.0, 1.0, 1.0, 1.0]))
     with pytest.raises(sdfest.SdfestError, match=r"\(N, 3\)"):
         sdfest.metrics.point_metrics(np.zeros((4, 2)), np.zeros((4, 3)))
+    with pytest.raises(sdfest.SdfestError, match="positive"):
+        sdfest.metrics.point_metrics(np.zeros((4, 3)), np.zeros((4, 3)), thresholds=[float("inf")])
     depths, masks, poses, intrinsics = sample_views(2, [0, 10])
     with pytest.raises(sdfest.SdfestError, match="as many masks"):
         sdfest.fit(depths, masks[:1], poses, intrinsics, "can", models=MODELS)

@@ -217,7 +217,8 @@ fn outcome(
 }
 
 /// The digest of what a run folder depends on: the tool's version, the settings, the options that read
-/// the recording, and the files of the recording and of the models (names, sizes, modification times).
+/// the recording and what is written (`--no-mcap`), and the files of the recording, of `--coco` and of
+/// the models (names relative to each, sizes, modification times).
 fn digest_of(args: &MapArgs, settings: &sdfest::map::MapSettings, input: &Path) -> Result<String> {
     let mut d = Digest::default();
     d.add(env!("CARGO_PKG_VERSION").as_bytes());
@@ -225,12 +226,16 @@ fn digest_of(args: &MapArgs, settings: &sdfest::map::MapSettings, input: &Path) 
     d.add(format!("{:?}", args.input_args.read_options()?).as_bytes());
     d.add(
         format!(
-            "{:?} {:?} {}",
-            args.coco, args.category_map, args.coco_min_score
+            "coco {} map {} min score {} mcap {}",
+            args.coco.is_some(),
+            args.category_map.is_some(),
+            args.coco_min_score,
+            !args.no_mcap
         )
         .as_bytes(),
     );
-    d.add(input.to_string_lossy().as_bytes());
+    // Not the path's spelling (a manifest read as /shared/scans.txt or as scans.txt names the same
+    // recordings): the files under it.
     d.add_tree(input)?;
     for extra in [args.coco.as_deref(), args.category_map.as_deref()]
         .into_iter()

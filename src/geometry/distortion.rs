@@ -47,6 +47,12 @@ impl Distortion {
         if let Some(c) = d.iter().find(|c| !c.is_finite()) {
             return Err(format!("distortion coefficient {c} is not finite"));
         }
+        // Trailing zeros say nothing (drivers pad `d` to 8 or 14 entries): the model is read without them.
+        let used = d
+            .iter()
+            .rposition(|c| c.abs() >= NEGLIGIBLE_COEFFICIENT)
+            .map_or(0, |i| i + 1);
+        let d = &d[..used];
         let at = |i: usize| d.get(i).copied().unwrap_or(0.0);
         match model {
             "plumb_bob" if d.len() <= 5 => Ok(Distortion::PlumbBob {
@@ -204,6 +210,14 @@ mod tests {
         let e = Distortion::from_camera_info("kannala_brandt", &[0.1, 0.0]).unwrap_err();
         assert!(e.contains("kannala_brandt"), "{e}");
         assert!(Distortion::from_camera_info("plumb_bob", &[f64::NAN, 0.0]).is_err());
+        // A 14-entry rational model whose tilt and thin-prism terms are zero is the 8-entry one.
+        let mut d = vec![0.1, -0.02, 0.001, 0.0, 0.003, 0.05, 0.0, 0.01];
+        let eight = Distortion::from_camera_info("rational_polynomial", &d).unwrap();
+        d.extend([0.0; 6]);
+        assert_eq!(
+            Distortion::from_camera_info("rational_polynomial", &d).unwrap(),
+            eight
+        );
     }
 
     #[test]

@@ -220,7 +220,11 @@ struct CameraEntry {
     width: u32,
     height: u32,
     camera: PinholeCamera,
-    distortion: Distortion,
+    /// The lens model, or why it cannot be undistorted (an error only where the calibration is used:
+    /// a color calibration is read for registration alone).
+    distortion: Result<Distortion, String>,
+    /// The CameraInfo's topic, for errors.
+    topic: Arc<str>,
 }
 
 /// Images of one role, by topic rank (see [`Role::of`]).
@@ -316,17 +320,17 @@ fn is_compressed(channel: &ChannelDef) -> bool {
         .is_some_and(|s| schemas::names_type(&s.name, schemas::COMPRESSED_IMAGE))
 }
 
-fn camera_entry(info: &CameraInfoMsg, log_time: u64) -> Result<CameraEntry, String> {
+fn camera_entry(info: &CameraInfoMsg, log_time: u64, topic: &str) -> CameraEntry {
     let k = info.k;
-    let distortion = Distortion::from_camera_info(&info.distortion_model, &info.d)?;
-    Ok(CameraEntry {
+    CameraEntry {
         stamp_ns: info.header.stamp.nanos(),
         log_time,
         width: info.width,
         height: info.height,
         camera: PinholeCamera::new(info.width, info.height, k[0], k[4], k[2], k[5]),
-        distortion,
-    })
+        distortion: Distortion::from_camera_info(&info.distortion_model, &info.d),
+        topic: Arc::from(topic),
+    }
 }
 
 impl Collected {
@@ -423,7 +427,7 @@ impl Collected {
         match role {
             Role::CameraInfo | Role::ColorCameraInfo => {
                 let info = CameraInfoMsg::from_cdr(m.data).map_err(|e| bad(e.to_string()))?;
-                let entry = camera_entry(&info, m.log_time).map_err(bad)?;
+                let entry = camera_entry(&info, m.log_time, &channel.topic);
                 if role == Role::CameraInfo {
                     self.cameras.push(entry);
                 } else {
@@ -531,30 +535,41 @@ fn best_ranked(ranked: &mut Ranked) -> Vec<ImageEntry> {
 }
 
 /// The entry of `entries` (sorted by stamp) latest at or before `stamp`, else the first one.
-fn latest_at(entries: &[CameraEntry], stamp: i64) -> Option<(usize, &CameraEntry)> {
+fn latest_at(entries: &[CameraEntry], stamp: i64) -> Option<&CameraEntry> {
     let k = entries
         .partition_point(|e| e.stamp_ns <= stamp)
         .saturating_sub(1);
-    entries.get(k).map(|e| (k, e))
+    entries.get(k)
 }
 
 fn same_frame(a: &str, b: &str) -> bool {
     a.trim_start_matches('/') == b.trim_start_matches('/')
 }
 
-/// Undistortion tables, built once per calibration message.
+/// Undistortion tables, built once per distinct calibration: drivers publish a CameraInfo with every
+/// image, and a table per message would hold 8 bytes per pixel for every frame.
 #[derive(Default)]
-struct Tables(BTreeMap<(bool, usize), Option<Arc<Undistortion>>>);
+struct Tables(BTreeMap<String, Option<Arc<Undistortion>>>);
 
 impl Tables {
-    fn get(&mut self, color: bool, k: usize, entry: &CameraEntry) -> Option<Arc<Undistortion>> {
-        self.0
-            .entry((color, k))
+    /// The table of `entry`'s calibration, or why its lens cannot be undistorted.
+    fn get(&mut self, entry: &CameraEntry) -> Result<Option<Arc<Undistortion>>, String> {
+        let distortion = entry.distortion.clone().map_err(|e| {
+            format!(
+                "camera info on '{}' (log time {} ns): {e}",
+                entry.topic, entry.log_time
+            )
+        })?;
+        // Debug of f64 round-trips, so equal keys are equal calibrations.
+        let key = format!("{:?} {:?}", entry.camera, distortion);
+        Ok(self
+            .0
+            .entry(key)
             .or_insert_with(|| {
-                (!entry.distortion.is_none())
-                    .then(|| Arc::new(Undistortion::new(&entry.camera, &entry.distortion)))
+                (!distortion.is_none())
+                    .then(|| Arc::new(Undistortion::new(&entry.camera, &distortion)))
             })
-            .clone()
+            .clone())
     }
 }
 
@@ -713,7 +728,7 @@ pub fn build(
         let stamp = d.stamp_ns;
         let size = (d.width, d.height);
         let at = format!("t = {:.6} s", seconds(stamp));
-        let (k, cam) =
+        let cam =
             latest_at(&c.cameras, stamp).ok_or_else(|| bad_frame(i, "no camera info".into()))?;
         if (cam.width, cam.height) != size {
             return Err(bad_frame(
@@ -734,7 +749,7 @@ pub fn build(
             ));
         }
         let mut rectification = Rectification {
-            depth: tables.get(false, k, cam),
+            depth: tables.get(cam).map_err(|e| bad_frame(i, e))?,
             ..Rectification::default()
         };
         let mut camera = cam.camera;
@@ -746,7 +761,7 @@ pub fn build(
                 && !same_frame(&col.frame_id, &d.frame_id);
             let other_size = (col.width, col.height) != size;
             match latest_at(&c.color_cameras, stamp) {
-                Some((kc, cc)) if other_frame || other_size => {
+                Some(cc) if other_frame || other_size => {
                     if (cc.width, cc.height) != (col.width, col.height) {
                         return Err(bad_frame(
                             i,
@@ -786,7 +801,7 @@ pub fn build(
                     } else {
                         Isometry3::identity()
                     };
-                    rectification.color = tables.get(true, kc, cc);
+                    rectification.color = tables.get(cc).map_err(|e| bad_frame(i, e))?;
                     rectification.registration = Some(Registration {
                         depth_camera: cam.camera,
                         color_from_depth,

@@ -73,7 +73,10 @@ fn channels(db: &Connection, path: &Path) -> Result<BTreeMap<i64, ChannelDef>, S
         for row in rows {
             let (ty, encoding, text) =
                 row.map_err(|e| corrupt(path, format!("message_definitions: {e}")))?;
-            definitions.insert(ty, (encoding, text.into_bytes()));
+            // rosbag2 writes `unknown` (and no text) where it had no definition: as if there were none.
+            if encoding != "unknown" {
+                definitions.insert(ty, (encoding, text.into_bytes()));
+            }
         }
     }
     let mut stmt = db
