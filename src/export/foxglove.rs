@@ -295,6 +295,31 @@ fn encode_image(image: &ColorImage, format: image::ImageFormat) -> Option<Vec<u8
     Some(out.into_inner())
 }
 
+/// The encoded messages of one frame.
+struct FrameMessages {
+    ns: u64,
+    transforms: Vec<u8>,
+    calibration: Vec<u8>,
+    points: Vec<u8>,
+    color: Option<Vec<u8>>,
+}
+
+fn frame_messages(frame: &Frame) -> FrameMessages {
+    let ns = nanos(frame.timestamp);
+    let world_from_camera = frame.world_from_camera.unwrap_or_else(Isometry3::identity);
+    FrameMessages {
+        ns,
+        transforms: frame_transforms(&world_from_camera, ns),
+        calibration: calibration(frame, ns),
+        points: point_cloud(frame, ns),
+        color: frame
+            .color
+            .as_ref()
+            .and_then(|c| encode_image(c, image::ImageFormat::Jpeg))
+            .map(|jpeg| compressed_image(&jpeg, "jpeg", ns)),
+    }
+}
+
 /// Writes `scene.mcap` at `path`: the objects, and for each frame of `frames` (those the objects used)
 /// its camera pose, point cloud, color image and calibration, and the objects' overlay pictures.
 pub fn write_scene_mcap(
@@ -356,56 +381,69 @@ pub fn write_scene_mcap(
         first_ns,
         &scene_update(objects, first_ns),
     )?;
-    for frame in frames.values() {
-        let ns = nanos(frame.timestamp);
-        let world_from_camera = frame.world_from_camera.unwrap_or_else(Isometry3::identity);
+    // The per-frame messages are encoded in parallel (JPEG and point clouds are most of the cost), then
+    // written in time order.
+    let per_frame: Vec<FrameMessages> = {
+        use rayon::prelude::*;
+        let list: Vec<&Frame> = frames.values().collect();
+        list.par_iter().map(|f| frame_messages(f)).collect()
+    };
+    for m in &per_frame {
         write(
             TF_TOPIC,
             "foxglove.FrameTransforms",
             FRAME_TRANSFORMS_FDS,
-            ns,
-            &frame_transforms(&world_from_camera, ns),
+            m.ns,
+            &m.transforms,
         )?;
         write(
             CALIBRATION_TOPIC,
             "foxglove.CameraCalibration",
             CAMERA_CALIBRATION_FDS,
-            ns,
-            &calibration(frame, ns),
+            m.ns,
+            &m.calibration,
         )?;
         write(
             POINTS_TOPIC,
             "foxglove.PointCloud",
             POINT_CLOUD_FDS,
-            ns,
-            &point_cloud(frame, ns),
+            m.ns,
+            &m.points,
         )?;
-        if let Some(jpeg) = frame
-            .color
-            .as_ref()
-            .and_then(|c| encode_image(c, image::ImageFormat::Jpeg))
-        {
+        if let Some(color) = &m.color {
             write(
                 COLOR_TOPIC,
                 "foxglove.CompressedImage",
                 COMPRESSED_IMAGE_FDS,
-                ns,
-                &compressed_image(&jpeg, "jpeg", ns),
+                m.ns,
+                color,
             )?;
         }
     }
-    for o in objects {
-        for (index, image) in o.overlays {
-            let ns = frames.get(index).map_or(first_ns, |f| nanos(f.timestamp));
-            if let Some(png) = encode_image(image, image::ImageFormat::Png) {
-                write(
-                    &format!("{OVERLAY_TOPIC_PREFIX}{}", o.name),
-                    "foxglove.CompressedImage",
-                    COMPRESSED_IMAGE_FDS,
-                    ns,
-                    &compressed_image(&png, "png", ns),
-                )?;
-            }
+    let overlays: Vec<(String, u64, Option<Vec<u8>>)> = {
+        use rayon::prelude::*;
+        let list: Vec<(&str, &usize, &ColorImage)> = objects
+            .iter()
+            .flat_map(|o| o.overlays.iter().map(move |(i, img)| (o.name, i, img)))
+            .collect();
+        list.par_iter()
+            .map(|(name, index, image)| {
+                let ns = frames.get(index).map_or(first_ns, |f| nanos(f.timestamp));
+                let png = encode_image(image, image::ImageFormat::Png)
+                    .map(|png| compressed_image(&png, "png", ns));
+                (format!("{OVERLAY_TOPIC_PREFIX}{name}"), ns, png)
+            })
+            .collect()
+    };
+    for (topic, ns, message) in &overlays {
+        if let Some(message) = message {
+            write(
+                topic,
+                "foxglove.CompressedImage",
+                COMPRESSED_IMAGE_FDS,
+                *ns,
+                message,
+            )?;
         }
     }
     writer.finish().map_err(|e| other(&e))?;
