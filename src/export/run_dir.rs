@@ -150,7 +150,11 @@ impl RunDir {
         }
         std::fs::create_dir_all(&parent).map_err(io_err("create", &parent))?;
         remove_dead_partials(&parent, &name);
-        let staging = parent.join(format!(".{name}.partial-{}", std::process::id()));
+        let staging = parent.join(format!(
+            ".{name}.partial-{}-{}",
+            host_name(),
+            std::process::id()
+        ));
         if staging.exists() {
             std::fs::remove_dir_all(&staging).map_err(io_err("remove", &staging))?;
         }
@@ -344,21 +348,48 @@ fn recover_aside(
     Ok(())
 }
 
-/// Removes staging folders of runs that were killed (their process is gone). Linux only: elsewhere there is
-/// no cheap liveness check, and a leftover hidden folder is harmless.
+/// This machine's name as a staging folder may carry it: letters, digits, `.` and `_` (others become
+/// `_`); `host` where it cannot be read.
+fn host_name() -> String {
+    let name = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default();
+    let name: String = name
+        .trim()
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '.' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if name.is_empty() { "host".into() } else { name }
+}
+
+/// Removes staging folders of runs that were killed (their process is gone). Only this machine's: a staging
+/// folder carries the host name and the process id, and on a shared file system another machine's live
+/// run must not be taken for a dead one. Linux only: elsewhere there is no cheap liveness check, and a
+/// leftover hidden folder is harmless.
 fn remove_dead_partials(parent: &Path, name: &str) {
     let proc = Path::new("/proc/self");
     if !proc.exists() {
         return;
     }
     let prefix = format!(".{name}.partial-");
+    let host = host_name();
     let Ok(entries) = std::fs::read_dir(parent) else {
         return;
     };
     for entry in entries.filter_map(Result::ok) {
         let file_name = entry.file_name().to_string_lossy().into_owned();
-        let Some(pid) = file_name.strip_prefix(&prefix) else {
+        let Some(rest) = file_name.strip_prefix(&prefix) else {
             continue;
+        };
+        // `HOST-PID`, or a bare `PID` from before the host was recorded (taken as this machine's).
+        let pid = match rest.rsplit_once('-') {
+            Some((h, pid)) if h == host => pid,
+            Some(_) => continue,
+            None => rest,
         };
         if pid.parse::<u32>().is_err() || Path::new("/proc").join(pid).exists() {
             continue;
@@ -373,6 +404,24 @@ fn remove_dead_partials(parent: &Path, name: &str) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_this_machines_dead_staging_folders_are_removed() {
+        let tmp = tempfile::tempdir().unwrap();
+        // A process id that cannot be alive (above the kernel's pid_max limit).
+        let dead = 4_999_999u32;
+        let mine = tmp
+            .path()
+            .join(format!(".run.partial-{}-{dead}", host_name()));
+        let other = tmp.path().join(format!(".run.partial-elsewhere-{dead}"));
+        for d in [&mine, &other] {
+            std::fs::create_dir_all(d).unwrap();
+            std::fs::write(d.join(RUN_MARKER), marker_text()).unwrap();
+        }
+        remove_dead_partials(tmp.path(), "run");
+        assert!(!mine.exists(), "this machine's dead staging folder is removed");
+        assert!(other.exists(), "another machine's is left alone");
+    }
 
     #[test]
     fn resolve_joins_spellings_of_one_place() {
