@@ -419,7 +419,10 @@ mod tests {
             std::fs::write(d.join(RUN_MARKER), marker_text()).unwrap();
         }
         remove_dead_partials(tmp.path(), "run");
-        assert!(!mine.exists(), "this machine's dead staging folder is removed");
+        assert!(
+            !mine.exists(),
+            "this machine's dead staging folder is removed"
+        );
         assert!(other.exists(), "another machine's is left alone");
     }
 
