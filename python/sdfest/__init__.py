@@ -44,8 +44,10 @@ __version__ = _sdfest.__version__
 PathLike = Union[str, "os.PathLike[str]"]
 
 
-def _default_models() -> str:
-    """The models folder: $SDFEST_MODELS, else ./models."""
+def _models_folder(models: Optional[PathLike]) -> str:
+    """The models folder: `models`, else $SDFEST_MODELS, else ./models."""
+    if models is not None:
+        return os.fspath(models)
     return os.environ.get("SDFEST_MODELS", "models")
 
 
@@ -282,7 +284,7 @@ class Mapper:
         far_field: float = 2.0,
     ) -> None:
         self._inner = _sdfest.Mapper(
-            os.fspath(models) if models is not None else _default_models(),
+            _models_folder(models),
             category=category,
             views=views,
             iterations=iterations,
@@ -354,7 +356,7 @@ def fit(
         _sdfest.fit(
             frames,
             category,
-            os.fspath(models) if models is not None else _default_models(),
+            _models_folder(models),
             initializer=init,
             iterations=iterations,
         )

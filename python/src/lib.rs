@@ -9,7 +9,7 @@
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
-use nalgebra::{Isometry3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Matrix4, Point3};
 use numpy::{
     PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods,
 };
@@ -52,23 +52,11 @@ fn isometry_of(a: &PyReadonlyArray2<'_, f64>, what: &str) -> PyResult<Isometry3<
     }
     let v = a.as_array();
     let m = Matrix4::from_fn(|r, c| v[[r, c]]);
-    if m.iter().any(|x| !x.is_finite()) {
-        return Err(err(format!("{what} has non-finite entries")));
-    }
-    let r = m.fixed_view::<3, 3>(0, 0).into_owned();
-    if (r.transpose() * r - nalgebra::Matrix3::identity()).norm() > 1e-4 || r.determinant() < 0.0 {
-        return Err(err(format!(
-            "{what} is not a rigid transform (its rotation part is not orthonormal)"
-        )));
-    }
     if (m.fixed_view::<1, 4>(3, 0) - nalgebra::RowVector4::new(0.0, 0.0, 0.0, 1.0)).norm() > 1e-9 {
         return Err(err(format!("{what}: the bottom row must be 0 0 0 1")));
     }
-    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
-    Ok(Isometry3::from_parts(
-        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
-        rotation,
-    ))
+    sdfest::geometry::pose::isometry_from_matrix(&m)
+        .map_err(|e| err(format!("{what} is not a rigid transform: {e}")))
 }
 
 /// One decoded frame of a sequence.

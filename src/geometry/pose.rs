@@ -3,7 +3,10 @@
 //! Naming: a transform `a_from_b` maps coordinates in frame `b` to frame `a` (`p_a = a_from_b * p_b`).
 //! Quaternions are [`UnitQuaternion`] in code and `[x, y, z, w]` in files (glTF, TUM and ROS order).
 
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix4, Point3, Quaternion, Rotation3, Translation3, UnitQuaternion,
+    Vector3,
+};
 
 /// How far from 1 the norm of a quaternion read from a file may be. Files round unit quaternions to a few
 /// digits, which this accepts (and normalizes); a norm of 0, 2 or 1e-6 is a wrong column or a corrupt file.
@@ -93,6 +96,31 @@ impl Similarity {
             scale: self.scale,
         }
     }
+}
+
+/// Largest deviation of a rotation block from orthonormality (‖RᵀR − I‖∞) that [`isometry_from_matrix`]
+/// accepts (matrices written with 6 to 8 significant digits).
+pub const ROTATION_TOLERANCE: f64 = 1e-4;
+
+/// A rigid transform from a homogeneous 4×4 matrix (the bottom row is not read); fails unless every entry is
+/// finite and the rotation block is a proper rotation.
+pub fn isometry_from_matrix(m: &Matrix4<f64>) -> Result<Isometry3<f64>, String> {
+    if m.iter().any(|v| !v.is_finite()) {
+        return Err("the matrix has a non-finite entry".into());
+    }
+    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
+    let err = (r.transpose() * r - Matrix3::identity()).abs().max();
+    if err > ROTATION_TOLERANCE || r.determinant() <= 0.0 {
+        return Err(format!(
+            "rotation block is not a rotation (‖RᵀR − I‖ = {err:.2e}, det = {:.4})",
+            r.determinant()
+        ));
+    }
+    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    Ok(Isometry3::from_parts(
+        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
+        rotation,
+    ))
 }
 
 #[cfg(test)]

@@ -55,15 +55,21 @@ impl DepthImage {
     pub fn read_png(path: &Path, units_per_metre: f64) -> Result<Self, SequenceError> {
         let img = image::open(path)
             .map_err(|e| SequenceError::bad_file(path, format!("cannot decode image: {e}")))?;
+        Self::from_decoded(img, units_per_metre).map_err(|e| SequenceError::bad_file(path, e))
+    }
+
+    /// A decoded 16-bit single-channel image of `units_per_metre` depth units per metre (0 = invalid);
+    /// other pixel types are an error.
+    pub(crate) fn from_decoded(
+        img: image::DynamicImage,
+        units_per_metre: f64,
+    ) -> Result<Self, String> {
         let img = match img {
             image::DynamicImage::ImageLuma16(g) => g,
             other => {
-                return Err(SequenceError::bad_file(
-                    path,
-                    format!(
-                        "depth must be a 16-bit single-channel PNG, found {:?}",
-                        other.color()
-                    ),
+                return Err(format!(
+                    "depth must be a 16-bit single-channel PNG, found {:?}",
+                    other.color()
                 ));
             }
         };
@@ -129,13 +135,18 @@ impl ColorImage {
     pub fn read(path: &Path) -> Result<Self, SequenceError> {
         let img = image::open(path)
             .map_err(|e| SequenceError::bad_file(path, format!("cannot decode image: {e}")))?;
+        Ok(Self::from_decoded(&img))
+    }
+
+    /// A decoded image of any pixel type as RGB8 (alpha dropped, gray replicated).
+    pub(crate) fn from_decoded(img: &image::DynamicImage) -> Self {
         let rgb = img.to_rgb8();
         let (width, height) = rgb.dimensions();
-        Ok(Self {
+        Self {
             width,
             height,
             data: rgb.into_raw(),
-        })
+        }
     }
 
     /// Writes an 8-bit RGB PNG.
@@ -172,16 +183,18 @@ impl LabelImage {
     pub fn read_png(path: &Path) -> Result<Self, SequenceError> {
         let img = image::open(path)
             .map_err(|e| SequenceError::bad_file(path, format!("cannot decode image: {e}")))?;
+        Self::from_decoded(img).map_err(|e| SequenceError::bad_file(path, e))
+    }
+
+    /// A decoded 16- or 8-bit single-channel image of labels; other pixel types are an error.
+    pub(crate) fn from_decoded(img: image::DynamicImage) -> Result<Self, String> {
         let labels = match img {
             image::DynamicImage::ImageLuma16(g) => g,
             image::DynamicImage::ImageLuma8(_) => img.to_luma16_raw_labels(),
             other => {
-                return Err(SequenceError::bad_file(
-                    path,
-                    format!(
-                        "mask must be a single-channel PNG of labels, found {:?}",
-                        other.color()
-                    ),
+                return Err(format!(
+                    "mask must be a single-channel PNG of labels, found {:?}",
+                    other.color()
                 ));
             }
         };

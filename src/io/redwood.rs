@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Matrix4};
 use serde::Deserialize;
 
 use super::png_sequence::{PngFrame, PngSequence};
@@ -15,8 +15,6 @@ use crate::geometry::PinholeCamera;
 
 /// Depth units per metre of Redwood depth PNGs (millimetres).
 pub const REDWOOD_DEPTH_SCALE: f64 = 1000.0;
-/// Largest deviation of a trajectory rotation block from orthonormality (‖RᵀR − I‖∞).
-const ROTATION_TOLERANCE: f64 = 1e-4;
 /// Name of the trajectory preferred when a folder holds several `.log` files.
 const PREFERRED_TRAJECTORY: &str = "trajectory.log";
 
@@ -172,11 +170,10 @@ pub fn read_log(path: &Path) -> Result<Vec<(usize, Isometry3<f64>)>, SequenceErr
             }
         }
         let bottom = [m[(3, 0)], m[(3, 1)], m[(3, 2)], m[(3, 3)]];
-        if bottom
-            .iter()
-            .zip([0.0, 0.0, 0.0, 1.0])
-            .any(|(v, want)| (v - want).abs().is_nan() || (v - want).abs() > ROTATION_TOLERANCE)
-        {
+        if bottom.iter().zip([0.0, 0.0, 0.0, 1.0]).any(|(v, want)| {
+            (v - want).abs().is_nan()
+                || (v - want).abs() > crate::geometry::pose::ROTATION_TOLERANCE
+        }) {
             return Err(SequenceError::bad_line(
                 path,
                 block[4].number,
@@ -194,29 +191,9 @@ pub fn read_log(path: &Path) -> Result<Vec<(usize, Isometry3<f64>)>, SequenceErr
         }
         out.push((
             id,
-            isometry_from_matrix(&m)
+            crate::geometry::pose::isometry_from_matrix(&m)
                 .map_err(|reason| SequenceError::bad_line(path, block[1].number, reason))?,
         ));
     }
     Ok(out)
-}
-
-/// A rigid transform from a homogeneous 4×4 matrix; fails unless the rotation block is orthonormal.
-fn isometry_from_matrix(m: &Matrix4<f64>) -> Result<Isometry3<f64>, String> {
-    if m.iter().any(|v| !v.is_finite()) {
-        return Err("the matrix has a non-finite entry".into());
-    }
-    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
-    let err = (r.transpose() * r - Matrix3::identity()).abs().max();
-    if err > ROTATION_TOLERANCE || r.determinant() <= 0.0 {
-        return Err(format!(
-            "rotation block is not a rotation (‖RᵀR − I‖ = {err:.2e}, det = {:.4})",
-            r.determinant()
-        ));
-    }
-    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
-    Ok(Isometry3::from_parts(
-        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
-        rotation,
-    ))
 }

@@ -283,7 +283,11 @@ pub fn decode_depth(msg: &CompressedImageMsg<'_>) -> Result<DepthImage, ImageErr
     match depth_coding(&msg.format)? {
         DepthCoding::Plain => {
             probe(msg, ImageRole::Depth)?;
-            Ok(from_mm(png_u16(data)?))
+            DepthImage::from_decoded(
+                decode_image(data, Container::Png)?,
+                DEPTH_16UC1_UNITS_PER_METRE,
+            )
+            .map_err(layout)
         }
         DepthCoding::Millimetres(codec) => {
             let (_, bytes) = split_depth_header(data)?;
@@ -320,39 +324,16 @@ pub fn decode_depth(msg: &CompressedImageMsg<'_>) -> Result<DepthImage, ImageErr
 pub fn decode_color(msg: &CompressedImageMsg<'_>) -> Result<ColorImage, ImageError> {
     probe(msg, ImageRole::Color)?;
     let data = &msg.data[..];
-    let rgb = decode_image(data, container(data, &msg.format)?)?.to_rgb8();
-    let (width, height) = rgb.dimensions();
-    Ok(ColorImage {
-        width,
-        height,
-        data: rgb.into_raw(),
-    })
+    Ok(ColorImage::from_decoded(&decode_image(
+        data,
+        container(data, &msg.format)?,
+    )?))
 }
 
 /// Decodes a PNG instance label image (16- or 8-bit gray, 0 = background).
 pub fn decode_labels(msg: &CompressedImageMsg<'_>) -> Result<LabelImage, ImageError> {
     probe(msg, ImageRole::Labels)?;
-    let (width, height, data) = match decode_image(&msg.data, Container::Png)? {
-        image::DynamicImage::ImageLuma16(g) => {
-            let (w, h) = g.dimensions();
-            (w, h, g.into_raw())
-        }
-        image::DynamicImage::ImageLuma8(g) => {
-            let (w, h) = g.dimensions();
-            (w, h, g.into_raw().into_iter().map(u16::from).collect())
-        }
-        other => {
-            return Err(layout(format!(
-                "label PNG of {:?} pixels where one gray channel is needed",
-                other.color()
-            )));
-        }
-    };
-    Ok(LabelImage {
-        width,
-        height,
-        data,
-    })
+    LabelImage::from_decoded(decode_image(&msg.data, Container::Png)?).map_err(layout)
 }
 
 #[cfg(test)]

@@ -234,8 +234,9 @@ type Ranked = BTreeMap<usize, Vec<ImageEntry>>;
 #[derive(Default)]
 struct Collected {
     topics: BTreeMap<String, TopicStats>,
-    /// Channels checked, by (file, channel id), with the role and rank they were given.
-    checked_channels: BTreeMap<(usize, u16), (Role, usize)>,
+    /// Channels checked, by (file, channel id), with the role and rank they were given and their topic
+    /// (shared by every message reference of the channel).
+    checked_channels: BTreeMap<(usize, u16), (Role, usize, Arc<str>)>,
     depth: Ranked,
     color: Ranked,
     masks: Ranked,
@@ -338,8 +339,8 @@ impl Collected {
         let channel = m.channel;
         let path = m.file;
         let key = (m.file_index, channel.id);
-        let (role, rank) = match self.checked_channels.get(&key) {
-            Some(known) => *known,
+        let (role, rank, topic) = match self.checked_channels.get(&key) {
+            Some(known) => known.clone(),
             None => {
                 let (role, rank) = Role::of(&channel.topic, topics);
                 let role = match check_channel(path, channel, role) {
@@ -347,8 +348,9 @@ impl Collected {
                     Err(_) if rank > 0 => Role::Other,
                     Err(e) => return Err(e),
                 };
-                self.checked_channels.insert(key, (role, rank));
-                (role, rank)
+                let known = (role, rank, Arc::<str>::from(channel.topic.as_str()));
+                self.checked_channels.insert(key, known.clone());
+                known
             }
         };
         let stats = self
@@ -378,7 +380,7 @@ impl Collected {
             location: m.location,
             log_time: m.log_time,
             compressed,
-            topic: Arc::from(channel.topic.as_str()),
+            topic,
             index,
         };
         let image_role = match role {

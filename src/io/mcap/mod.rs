@@ -42,17 +42,26 @@ pub use bag::is_bag_folder;
 pub use images::{DEPTH_16UC1_UNITS_PER_METRE, DepthEncoding};
 pub use index::{COLOR_MATCH_TOLERANCE_NS, TF_STATIC_TOPIC, TF_TOPIC};
 pub use reader::McapSource;
-pub use sqlite::is_sqlite;
 pub use tf::EXTRAPOLATION_TOLERANCE_NS;
 pub use writer::{DEFAULT_CHUNK_BYTES, DEFAULT_FIXED_FRAME, McapWriter, McapWriterOptions};
 
 /// Whether the file starts with the MCAP magic bytes.
 pub fn is_mcap(path: &Path) -> Result<bool, SequenceError> {
+    starts_with(path, container::MAGIC)
+}
+
+/// Whether the file starts with the SQLite magic bytes (a rosbag2 `.db3`).
+pub fn is_sqlite(path: &Path) -> Result<bool, SequenceError> {
+    starts_with(path, sqlite::SQLITE_MAGIC)
+}
+
+/// Whether the file's first bytes are `magic` (a shorter file is not).
+fn starts_with(path: &Path, magic: &[u8]) -> Result<bool, SequenceError> {
     use std::io::Read;
-    let mut f = std::fs::File::open(path).map_err(|e| SequenceError::io("open", path, e))?;
-    let mut buf = [0u8; 8];
-    match f.read_exact(&mut buf) {
-        Ok(()) => Ok(&buf == container::MAGIC),
-        Err(_) => Ok(false),
-    }
+    let f = std::fs::File::open(path).map_err(|e| SequenceError::io("open", path, e))?;
+    let mut buf = Vec::with_capacity(magic.len());
+    f.take(magic.len() as u64)
+        .read_to_end(&mut buf)
+        .map_err(|e| SequenceError::io("read", path, e))?;
+    Ok(buf == magic)
 }

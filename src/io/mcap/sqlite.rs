@@ -189,14 +189,3 @@ pub fn load_rows(path: &Path, rows: &[i64]) -> Result<Vec<Vec<u8>>, SequenceErro
         })
         .collect()
 }
-
-/// Whether the file starts with the SQLite magic bytes.
-pub fn is_sqlite(path: &Path) -> Result<bool, SequenceError> {
-    use std::io::Read;
-    let mut f = std::fs::File::open(path).map_err(|e| SequenceError::io("open", path, e))?;
-    let mut buf = [0u8; 16];
-    match f.read_exact(&mut buf) {
-        Ok(()) => Ok(&buf == SQLITE_MAGIC),
-        Err(_) => Ok(false),
-    }
-}
