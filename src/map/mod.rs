@@ -862,13 +862,30 @@ fn likely_categories<'a>(
 /// A category explains a detector cluster only if its fitted SDF cube side lies within this many prior
 /// standard deviations of the category's mean.
 pub const SIZE_GATE_SIGMAS: f64 = 4.0;
-/// ... and its normalized residual is below this (synthetic objects fit at 0.1–0.3).
+/// ... and its normalized residual is below this, when the residual alone tells objects from clutter
+/// (`--no-objectness`: synthetic objects fit at 0.1–0.3 before the free-space term, 0.2–0.55 with it).
 pub const MAX_DETECTOR_RESIDUAL: f64 = 0.6;
+/// ... or below this, when the objectness classifier called the track an object first. A detector cluster
+/// covers less of its object than a recorded mask (the rim of the support band, a lid cut from its
+/// base in some views), so a right fit explains less of the view; the classifier has already rejected the
+/// clutter that the tighter gate is for. Chosen on the development clutter scenes (seeds 2000–2009): there
+/// every cluster whose fit fell between 0.6 and 1.0 was a real object of the fitted category.
+pub const MAX_CLASSIFIED_RESIDUAL: f64 = 1.0;
 
-fn plausible(fit: &ObjectFit, config: &crate::shape::registry::CategoryConfig) -> bool {
+/// The lowest point of an object fitted to a detector cluster lies at most this far above the support, metres.
+/// Far more than a right fit's gap (the support term holds the shipped sample's objects within 1 mm; a poor
+/// fit of a can floats 3–5 cm), far less than the seat of a chair over the floor (0.36 m in the living-room
+/// sample).
+pub const MAX_DETECTOR_FLOAT_M: f64 = 0.1;
+
+fn plausible(
+    fit: &ObjectFit,
+    config: &crate::shape::registry::CategoryConfig,
+    max_residual: f64,
+) -> bool {
     let side = 2.0 * fit.state.world_from_object.scale;
     (side - config.extent_mean_m).abs() <= SIZE_GATE_SIGMAS * config.extent_std_m
-        && fit.normalized_residual <= MAX_DETECTOR_RESIDUAL
+        && fit.normalized_residual <= max_residual
 }
 
 /// Whether the views' observed points (world frame) come down to the support plane: the 2nd percentile
@@ -1071,10 +1088,15 @@ fn fit_one(
     let mut tried = Vec::new();
     let mut reasons = Vec::new();
     let chosen_by_fit = candidates.len() > 1 || track.category.is_none();
+    let max_residual = if class_probabilities.is_some() {
+        MAX_CLASSIFIED_RESIDUAL
+    } else {
+        MAX_DETECTOR_RESIDUAL
+    };
     for model in candidates {
         match fit_track(model, &views, up, resting, grid, settings) {
             // A detector cluster is only an object of a category that explains it at a plausible size.
-            Ok(fit) if chosen_by_fit && !plausible(&fit, &model.config) => {
+            Ok(fit) if chosen_by_fit && !plausible(&fit, &model.config, max_residual) => {
                 reasons.push(format!(
                     "{}: implausible fit (size {:.3} m vs prior {:.3} ± {:.3} m, normalized residual {:.2})",
                     model.config.name,
@@ -1082,6 +1104,22 @@ fn fit_one(
                     model.config.extent_mean_m,
                     model.config.extent_std_m,
                     fit.normalized_residual
+                ));
+            }
+            // A detector cluster stands on the support, so must its object: a fit that floats above it
+            // explains only the top of something taller (a chair's seat over the floor).
+            Ok(fit)
+                if track.category.is_none()
+                    && resting
+                        .and_then(|plane| support_gap(&fit, plane))
+                        .is_some_and(|gap| gap > MAX_DETECTOR_FLOAT_M) =>
+            {
+                reasons.push(format!(
+                    "{}: the fit floats {:.3} m above the support it stands on (at most {MAX_DETECTOR_FLOAT_M} m)",
+                    model.config.name,
+                    resting
+                        .and_then(|plane| support_gap(&fit, plane))
+                        .unwrap_or_default(),
                 ));
             }
             Ok(fit) => {

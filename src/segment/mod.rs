@@ -175,48 +175,162 @@ fn objects_on(
     let margin2 = settings.support_margin * settings.support_margin;
     let mut above = Vec::new();
     let mut index = Vec::new();
+    let mut supported = Vec::new();
     for (i, p) in points.iter().enumerate() {
         let height = plane.distance(p);
         if height < settings.min_height || height > settings.max_height {
             continue;
         }
-        if walls
-            .iter()
-            .any(|w| w.distance(p).abs() < settings.ransac.inlier_distance)
-        {
-            continue;
-        }
         let foot = p - plane.normal * height;
-        if support_tree
-            .nearest_one::<SquaredEuclidean>(&[foot.x, foot.y, foot.z])
-            .distance
-            > margin2
-        {
-            continue;
-        }
         above.push(*p);
         index.push(i);
+        supported.push(
+            support_tree
+                .nearest_one::<SquaredEuclidean>(&[foot.x, foot.y, foot.z])
+                .distance
+                <= margin2,
+        );
     }
+    let on_wall = wall_points(&above, walls, settings);
+    let keep: Vec<usize> = (0..above.len()).filter(|&k| !on_wall[k]).collect();
+    let above: Vec<Point3<f64>> = keep.iter().map(|&k| above[k]).collect();
+    let index: Vec<usize> = keep.iter().map(|&k| index[k]).collect();
+    let supported: Vec<bool> = keep.iter().map(|&k| supported[k]).collect();
+    let below: Vec<[f64; 3]> = points
+        .iter()
+        .filter(|p| {
+            let h = plane.distance(p);
+            h < -settings.ransac.inlier_distance && h > -PASS_THROUGH_DEPTH_M
+        })
+        .map(|p| [p.x, p.y, p.z])
+        .collect();
+    let below_tree: Option<ImmutableKdTree<f64, 3>> =
+        (!below.is_empty()).then(|| ImmutableKdTree::new_from_slice(&below));
     cluster::euclidean_clusters(&above, settings.cluster_radius, settings.min_cluster_points)
         .into_iter()
         .filter(|members| {
-            let (lo, hi) = members.iter().fold(
-                (
-                    Vector3::repeat(f64::INFINITY),
-                    Vector3::repeat(f64::NEG_INFINITY),
-                ),
-                |(lo, hi), &i| (lo.inf(&above[i].coords), hi.sup(&above[i].coords)),
-            );
+            let extent = extent_of(members.iter().map(|&i| &above[i]));
             // Objects stand on the support: a cluster floating above it (a chair's arm over the floor, a
             // window frame) is not one.
             let base = members
                 .iter()
                 .map(|&i| plane.distance(&above[i]))
                 .fold(f64::INFINITY, f64::min);
-            (hi - lo).norm() <= settings.max_extent && base <= settings.max_base_height
+            extent <= settings.max_extent
+                && base <= settings.max_base_height
+                && stands_on_support(members, &above, &supported, plane, base)
+                && !passes_through(members, &above, below_tree.as_ref(), plane, base)
         })
         .map(|members| members.into_iter().map(|i| index[i]).collect())
         .collect()
+}
+
+/// Points within this height of a cluster's lowest point are its base, metres.
+const BASE_BAND_M: f64 = 0.02;
+/// Smallest fraction of a cluster's base points whose foot lies on the visible support.
+const MIN_SUPPORTED_BASE: f64 = 0.5;
+
+/// Whether a cluster stands on the visible support: most of its base points (within [`BASE_BAND_M`] of
+/// its lowest point `base`) have a support inlier near their foot. Only the base is asked, not every point:
+/// a laptop's lid leans back over table that the laptop itself hides, and the lid belongs to the laptop
+/// all the same; a chair's back rising beyond the table's edge has no support under its lowest points.
+fn stands_on_support(
+    members: &[usize],
+    points: &[Point3<f64>],
+    supported: &[bool],
+    plane: &Plane,
+    base: f64,
+) -> bool {
+    let (on, all) = members
+        .iter()
+        .filter(|&&i| plane.distance(&points[i]) <= base + BASE_BAND_M)
+        .fold((0usize, 0usize), |(on, all), &i| {
+            (on + usize::from(supported[i]), all + 1)
+        });
+    all > 0 && on as f64 >= MIN_SUPPORTED_BASE * all as f64
+}
+
+/// Points this far below the support plane still count for [`passes_through`], metres.
+const PASS_THROUGH_DEPTH_M: f64 = 0.3;
+/// A base point with a point below the plane within this distance continues below it, metres (more than
+/// the gap between the support band's top and bottom).
+const PASS_THROUGH_RADIUS_M: f64 = 0.04;
+/// Largest fraction of a cluster's base points that may continue below the plane.
+const MAX_PASS_THROUGH: f64 = 0.5;
+
+/// Whether a cluster passes through the support plane instead of standing on it: most of its base points
+/// have observed surface just below the plane next to them (`below`: the points under the plane). A chair's
+/// back rising past the level of the desk behind it is cut by the plane there and continues below; an
+/// object on the table ends at the table, which hides what is under it.
+fn passes_through(
+    members: &[usize],
+    points: &[Point3<f64>],
+    below: Option<&ImmutableKdTree<f64, 3>>,
+    plane: &Plane,
+    base: f64,
+) -> bool {
+    let Some(below) = below else {
+        return false;
+    };
+    let r2 = PASS_THROUGH_RADIUS_M * PASS_THROUGH_RADIUS_M;
+    let (through, all) = members
+        .iter()
+        .filter(|&&i| plane.distance(&points[i]) <= base + BASE_BAND_M)
+        .fold((0usize, 0usize), |(through, all), &i| {
+            let p = &points[i];
+            let near = below
+                .nearest_one::<SquaredEuclidean>(&[p.x, p.y, p.z])
+                .distance
+                <= r2;
+            (through + usize::from(near), all + 1)
+        });
+    all > 0 && through as f64 > MAX_PASS_THROUGH * all as f64
+}
+
+/// Size of a point set, metres: its diameter (largest distance between two points), estimated by two
+/// farthest-point sweeps, which does not depend on how the object is turned (an axis-aligned box of a
+/// turned laptop is up to √3 times larger than the laptop); 0 for none.
+fn extent_of<'a>(points: impl Iterator<Item = &'a Point3<f64>> + Clone) -> f64 {
+    let Some(first) = points.clone().next() else {
+        return 0.0;
+    };
+    let farthest = |from: &Point3<f64>| {
+        points
+            .clone()
+            .max_by(|a, b| {
+                (*a - from)
+                    .norm_squared()
+                    .total_cmp(&(*b - from).norm_squared())
+            })
+            .copied()
+            .unwrap_or(*from)
+    };
+    let a = farthest(first);
+    let b = farthest(&a);
+    (b - a).norm()
+}
+
+/// Which of `points` lie on a wall: on one of the steep planes `walls`, in a connected planar piece larger
+/// than any object (`max_extent`). A smaller steep piece is part of an object — a laptop's lid, the side of
+/// a box — and RANSAC finds it as a plane all the same, so a plane alone does not make a wall. (Asking the
+/// piece to reach down to the support as well cost laptops whose lid's lower edge is hidden in some views,
+/// and removed none of the real samples' false objects.)
+fn wall_points(points: &[Point3<f64>], walls: &[Plane], settings: &DetectorSettings) -> Vec<bool> {
+    let mut on_wall = vec![false; points.len()];
+    for wall in walls {
+        let members: Vec<usize> = (0..points.len())
+            .filter(|&i| wall.distance(&points[i]).abs() < settings.ransac.inlier_distance)
+            .collect();
+        let planar: Vec<Point3<f64>> = members.iter().map(|&i| points[i]).collect();
+        for piece in cluster::euclidean_clusters(&planar, settings.cluster_radius, 1) {
+            if extent_of(piece.iter().map(|&k| &planar[k])) > settings.max_extent {
+                for k in piece {
+                    on_wall[members[k]] = true;
+                }
+            }
+        }
+    }
+    on_wall
 }
 
 /// The embedded detector: support plane + Euclidean clusters of the points standing on it.

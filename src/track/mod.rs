@@ -502,9 +502,9 @@ fn merge_overlapping(mut tracks: Vec<Track>, s: &TrackerSettings) -> Vec<Track> 
                 // Tracks may share frames: an object split into two detections in some frames (a bowl's rim
                 // seen as two arcs) still overlaps the track of the whole object in 3D.
                 let (small, large) = if tracks[a].points.len() <= tracks[b].points.len() {
-                    (b, a)
-                } else {
                     (a, b)
+                } else {
+                    (b, a)
                 };
                 let o = overlap(
                     &tree_of(&tracks[large].points),
