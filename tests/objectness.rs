@@ -122,3 +122,29 @@ fn the_shipped_classifier_maps_no_furniture_in_the_living_room() {
         assert!(s["centroid_m"].as_array().is_some());
     }
 }
+
+#[test]
+fn the_tum_desk_frame_maps_at_most_one_false_object() {
+    // The frame's one object of our categories is a dark bottle; everything else on and around the desk
+    // (chairs, a globe, a dice, books, a bag) is clutter. Issue #17's bar: at most one false
+    // positive.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("tum");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_sdfest"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "map",
+            "sequences/tum_desk_frame",
+            "--far-field",
+            "3",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let scene: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).unwrap()).unwrap();
+    let objects = scene["objects"].as_array().unwrap();
+    assert!(objects.len() <= 1, "{objects:?}");
+}

@@ -500,3 +500,150 @@ fn label_clusters(
     }
     (labels, detections)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Grid spacing of the synthetic point sets, metres (about the detector's strided spacing at 1 m).
+    const STEP: f64 = 0.008;
+
+    /// Points of the rectangle `origin + i·STEP·a + j·STEP·b` (unit `a`, `b`), `na × nb` of them.
+    fn patch(
+        origin: Point3<f64>,
+        a: Vector3<f64>,
+        b: Vector3<f64>,
+        na: usize,
+        nb: usize,
+    ) -> Vec<Point3<f64>> {
+        (0..na)
+            .flat_map(|i| {
+                (0..nb).map(move |j| origin + a * (i as f64 * STEP) + b * (j as f64 * STEP))
+            })
+            .collect()
+    }
+
+    /// A 1.2 × 1.0 m table at y = 0 (normal +y), its points on the plane.
+    fn table() -> Vec<Point3<f64>> {
+        patch(
+            Point3::new(-0.6, 0.0, -0.5),
+            Vector3::x(),
+            Vector3::z(),
+            150,
+            125,
+        )
+    }
+
+    fn support() -> Plane {
+        Plane {
+            normal: Vector3::y(),
+            offset: 0.0,
+        }
+    }
+
+    /// A plane through `point` with unit normal `normal`.
+    fn plane_at(point: Point3<f64>, normal: Vector3<f64>) -> Plane {
+        let normal = normal.normalize();
+        Plane {
+            normal,
+            offset: normal.dot(&point.coords),
+        }
+    }
+
+    #[test]
+    fn a_laptop_lid_found_as_a_plane_stays_with_its_laptop() {
+        let mut points = table();
+        // Base: a 0.32 × 0.22 m keyboard 1.5 cm above the table.
+        let base = patch(
+            Point3::new(0.0, 0.015, 0.0),
+            Vector3::x(),
+            Vector3::z(),
+            40,
+            28,
+        );
+        // Lid: from the hinge at the base's back edge, 0.22 m long, leaning back 15°.
+        let up = Vector3::new(0.0, 15f64.to_radians().cos(), -15f64.to_radians().sin());
+        let lid = patch(Point3::new(0.0, 0.02, 0.0), Vector3::x(), up, 40, 28);
+        let lid_plane = plane_at(Point3::new(0.0, 0.02, 0.0), Vector3::x().cross(&up));
+        let n_object = base.len() + lid.len();
+        points.extend(base);
+        points.extend(lid);
+        let clusters = objects_on(
+            &support(),
+            &points,
+            &[lid_plane],
+            &DetectorSettings::default(),
+        );
+        assert_eq!(clusters.len(), 1, "one laptop");
+        assert!(
+            clusters[0].len() as f64 > 0.95 * n_object as f64,
+            "lid and base in one cluster: {} of {n_object} points",
+            clusters[0].len()
+        );
+    }
+
+    #[test]
+    fn a_wall_larger_than_any_object_is_not_one() {
+        let mut points = table();
+        // A 1.2 m wide wall at the table's back edge, 0.4 m high, and a box standing in front of it.
+        points.extend(patch(
+            Point3::new(-0.6, 0.0, -0.5),
+            Vector3::x(),
+            Vector3::y(),
+            150,
+            50,
+        ));
+        let box_side = patch(
+            Point3::new(0.0, 0.0, 0.0),
+            Vector3::x(),
+            Vector3::y(),
+            12,
+            12,
+        );
+        points.extend(box_side.iter().copied());
+        let wall = plane_at(Point3::new(0.0, 0.0, -0.5), Vector3::z());
+        let clusters = objects_on(&support(), &points, &[wall], &DetectorSettings::default());
+        assert_eq!(clusters.len(), 1, "only the box");
+        let box_points = clusters[0]
+            .iter()
+            .filter(|&&i| points[i].z.abs() < 1e-9)
+            .count();
+        assert_eq!(box_points, clusters[0].len());
+    }
+
+    #[test]
+    fn a_board_passing_through_the_plane_is_not_on_it() {
+        let mut points = table();
+        // A board in front of the table's edge, from 0.3 m below the table's level to 0.2 m above it (a
+        // chair's back seen past the desk), with its foot next to the table's edge.
+        points.extend(patch(
+            Point3::new(0.0, -0.3, 0.53),
+            Vector3::x(),
+            Vector3::y(),
+            30,
+            62,
+        ));
+        // A can-sized box on the table.
+        points.extend(patch(
+            Point3::new(-0.3, 0.0, 0.0),
+            Vector3::x(),
+            Vector3::y(),
+            10,
+            15,
+        ));
+        let clusters = objects_on(&support(), &points, &[], &DetectorSettings::default());
+        assert_eq!(clusters.len(), 1, "only the box on the table");
+        assert!(clusters[0].iter().all(|&i| points[i].x < -0.2));
+    }
+
+    #[test]
+    fn the_size_of_a_turned_cluster_is_its_diameter() {
+        // A 0.4 m segment turned 45° about two axes: its bounding box's diagonal is larger.
+        let d = Vector3::new(1.0, 1.0, 1.0).normalize();
+        let points: Vec<Point3<f64>> = (0..=40)
+            .map(|i| Point3::from(d * (i as f64 * 0.01)))
+            .collect();
+        assert!((extent_of(points.iter()) - 0.4).abs() < 1e-9);
+        assert_eq!(extent_of([].iter()), 0.0);
+    }
+}

@@ -530,3 +530,49 @@ fn merge_overlapping(mut tracks: Vec<Track>, s: &TrackerSettings) -> Vec<Track> 
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn track(points: Vec<Point3<f64>>, frame: usize) -> Track {
+        Track {
+            id: 0,
+            category: None,
+            views: vec![TrackView {
+                frame,
+                label: 1,
+                pixels: points.len(),
+            }],
+            points,
+            recorded_id: None,
+            categories: Vec::new(),
+        }
+    }
+
+    fn grid(x0: f64, nx: usize, nz: usize) -> Vec<Point3<f64>> {
+        (0..nx)
+            .flat_map(|i| {
+                (0..nz).map(move |j| Point3::new(x0 + i as f64 * 0.01, 0.0, j as f64 * 0.01))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_part_seen_alone_merges_into_the_track_of_the_whole() {
+        // The whole object (0.4 × 0.2 m) and, from other frames, only its left quarter: every point of the
+        // part lies on the whole, a quarter of the whole lies on the part.
+        let whole = track(grid(0.0, 40, 20), 0);
+        let part = track(grid(0.0, 10, 20), 1);
+        let merged = merge_overlapping(vec![part, whole], &TrackerSettings::default());
+        assert_eq!(merged.len(), 1);
+        assert_eq!(merged[0].views.len(), 2);
+        // Two objects side by side, 10 cm apart, stay two.
+        let left = track(grid(0.0, 10, 20), 0);
+        let right = track(grid(0.2, 10, 20), 1);
+        assert_eq!(
+            merge_overlapping(vec![left, right], &TrackerSettings::default()).len(),
+            2
+        );
+    }
+}
