@@ -93,19 +93,25 @@ fn training_checkpoints_resumes_and_writes_a_loadable_model() {
     assert!((sum - 1.0).abs() < 1e-9);
 }
 
-#[test]
-fn the_shipped_classifier_maps_no_furniture_in_the_living_room() {
+/// `sdfest map` of a shipped sample with extra arguments; its scene.json.
+fn map_sample(sample: &str, extra: &[&str]) -> serde_json::Value {
     let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("lr");
+    let out = tmp.path().join("run");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_sdfest"))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args(["map", "sequences/livingroom_5frames", "--out"])
+        .args(["map", sample])
+        .args(extra)
+        .arg("--out")
         .arg(&out)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let scene: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).unwrap()).unwrap();
+    serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn the_shipped_classifier_maps_no_furniture_in_the_living_room() {
+    let scene = map_sample("sequences/livingroom_5frames", &[]);
     assert_eq!(scene["objects"].as_array().unwrap().len(), 0, "{scene}");
     let skipped = scene["skipped"].as_array().unwrap();
     assert!(!skipped.is_empty());
@@ -128,23 +134,7 @@ fn the_tum_desk_frame_maps_at_most_one_false_object() {
     // The frame's one object of our categories is a dark bottle; everything else on and around the desk
     // (chairs, a globe, a dice, books, a bag) is clutter. Issue #17's bar: at most one false
     // positive.
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("tum");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_sdfest"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args([
-            "map",
-            "sequences/tum_desk_frame",
-            "--far-field",
-            "3",
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let scene: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).unwrap()).unwrap();
+    let scene = map_sample("sequences/tum_desk_frame", &["--far-field", "3"]);
     let objects = scene["objects"].as_array().unwrap();
     assert!(objects.len() <= 1, "{objects:?}");
 }
