@@ -130,16 +130,28 @@ pub fn convex_hull(mesh: &TriangleMesh) -> Option<TriangleMesh> {
 /// Convex decomposition of `mesh` (object frame, metres) with VHACD; the convex hull when VHACD fails or
 /// yields nothing usable.
 pub fn collision_shape(mesh: &TriangleMesh) -> Option<CollisionShape> {
-    let points: Vec<parry3d::math::Vector> = mesh.vertices.iter().map(to_parry).collect();
-    let params = parry3d::transformation::vhacd::VHACDParameters {
+    collision_shape_with(mesh, &vhacd_parameters())
+}
+
+/// The VHACD parameters of [`collision_shape`].
+pub fn vhacd_parameters() -> parry3d::transformation::vhacd::VHACDParameters {
+    parry3d::transformation::vhacd::VHACDParameters {
         resolution: VHACD_RESOLUTION,
         concavity: VHACD_CONCAVITY,
         max_convex_hulls: MAX_CONVEX_PIECES,
         ..Default::default()
-    };
+    }
+}
+
+/// [`collision_shape`] with other VHACD parameters (for measuring their cost and fidelity).
+pub fn collision_shape_with(
+    mesh: &TriangleMesh,
+    params: &parry3d::transformation::vhacd::VHACDParameters,
+) -> Option<CollisionShape> {
+    let points: Vec<parry3d::math::Vector> = mesh.vertices.iter().map(to_parry).collect();
     // VHACD asserts on some degenerate inputs: a panic there is a failure to fall back from.
     let decomposed = std::panic::catch_unwind(|| {
-        parry3d::transformation::vhacd::VHACD::decompose(&params, &points, &mesh.triangles, false)
+        parry3d::transformation::vhacd::VHACD::decompose(params, &points, &mesh.triangles, false)
             .compute_convex_hulls(params.convex_hull_downsampling)
     });
     let (pieces, note) = match decomposed {
