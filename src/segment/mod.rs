@@ -81,7 +81,8 @@ pub struct DetectorSettings {
     pub min_height: f64,
     /// Points higher than this above the plane are background (walls, people).
     pub max_height: f64,
-    /// A point must stand over the plane: a plane inlier within this distance of its foot.
+    /// A point stands over the visible support when a plane inlier lies within this distance of its foot;
+    /// a cluster's base must mostly stand so (its higher points may lean over support it hides).
     pub support_margin: f64,
     /// Neighbour distance of Euclidean clustering.
     pub cluster_radius: f64,
