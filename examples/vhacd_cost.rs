@@ -1,7 +1,8 @@
 //! Cost and fidelity of the export's convex decomposition for other VHACD parameters, on meshes of a run
 //! folder: `cargo run --release --example vhacd_cost -- RUN_DIR/objects`. Prints, per setting, the time per
 //! mesh, how much the hulls' summed volume exceeds the mesh's, and the 99th percentile of how far the mesh's
-//! vertices lie outside every hull (what the simulator's shape leaves out), millimetres.
+//! vertices lie outside every hull (what the simulator's shape leaves out; the largest face-plane distance,
+//! a lower bound of the distance), millimetres. A mesh where VHACD fell back to the convex hull is marked.
 use sdfest::export::physics::{collision_shape_with, mass_properties, vhacd_parameters};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -48,7 +49,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut line = format!("{label:>20}:");
         for (path, mesh) in &meshes {
             let t = std::time::Instant::now();
-            let shape = collision_shape_with(mesh, &params).ok_or("no shape")?;
+            let Some(shape) = collision_shape_with(mesh, &params) else {
+                line += "  (no collision shape)";
+                continue;
+            };
             let s = t.elapsed().as_secs_f64();
             let hulls: f64 = shape
                 .pieces
@@ -70,17 +74,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 })
                 .collect();
             outside.sort_by(f64::total_cmp);
-            let p99 = outside[(outside.len() - 1) * 99 / 100].max(0.0) * 1e3;
+            let p99 = outside
+                .get(outside.len().saturating_sub(1) * 99 / 100)
+                .map_or(0.0, |d| d.max(0.0) * 1e3);
             let name = path
                 .file_stem()
                 .map(|n| n.to_string_lossy().to_string())
                 .unwrap_or_default();
             line += &format!(
-                "  {name} {:.3} s {:+.0} % out {:.1} mm ({} pieces)",
+                "  {name} {:.3} s {:+.0} % out {:.1} mm ({} pieces, {})",
                 s,
                 100.0 * (hulls / volume - 1.0),
                 p99,
-                shape.pieces.len()
+                shape.pieces.len(),
+                shape.method
             );
         }
         println!("{line}");

@@ -130,10 +130,10 @@ fn the_shipped_classifier_maps_no_furniture_in_the_living_room() {
 }
 
 #[test]
-fn the_tum_desk_frame_maps_at_most_one_false_object() {
+fn the_tum_desk_frame_maps_at_most_one_object() {
     // The frame's one object of our categories is a dark bottle; everything else on and around the desk
-    // (chairs, a globe, a dice, books, a bag) is clutter. Issue #17's bar: at most one false
-    // positive.
+    // (chairs, a globe, a dice, books, a bag) is clutter. Issue #17's bar is at most one false positive;
+    // the bottle is not found now, so this asks at most one object of any kind.
     let scene = map_sample("sequences/tum_desk_frame", &["--far-field", "3"]);
     let objects = scene["objects"].as_array().unwrap();
     assert!(objects.len() <= 1, "{objects:?}");

@@ -862,10 +862,11 @@ fn likely_categories<'a>(
 /// A category explains a detector cluster only if its fitted SDF cube side lies within this many prior
 /// standard deviations of the category's mean.
 pub const SIZE_GATE_SIGMAS: f64 = 4.0;
-/// ... and its normalized residual is below this, when the residual alone tells objects from clutter
-/// (`--no-objectness`: synthetic objects fit at 0.1–0.3 before the free-space term, 0.2–0.55 with it).
+/// ... and its normalized residual is at most this, when the residual alone tells objects from clutter
+/// (`--no-objectness`, or no classifier or support plane: synthetic objects fit at 0.1–0.3 before the
+/// free-space term, 0.2–0.55 with it).
 pub const MAX_DETECTOR_RESIDUAL: f64 = 0.6;
-/// ... or below this, when the objectness classifier called the track an object first. A detector cluster
+/// ... or at most this, when the objectness classifier called the track an object first. A detector cluster
 /// covers less of its object than a recorded mask (the rim of the support band, a lid cut from its
 /// base in some views), so a right fit explains less of the view; the classifier has already rejected the
 /// clutter that the tighter gate is for. Chosen on the development clutter scenes (seeds 2000–2009): there
@@ -1108,18 +1109,15 @@ fn fit_one(
             }
             // A detector cluster stands on the support, so must its object: a fit that floats above it
             // explains only the top of something taller (a chair's seat over the floor).
+            // (A track without a category is taken for a detector cluster, as `resting` above does.)
             Ok(fit)
-                if track.category.is_none()
-                    && resting
-                        .and_then(|plane| support_gap(&fit, plane))
-                        .is_some_and(|gap| gap > MAX_DETECTOR_FLOAT_M) =>
+                if let Some(gap) = resting
+                    .and_then(|plane| support_gap(&fit, plane))
+                    .filter(|gap| track.category.is_none() && *gap > MAX_DETECTOR_FLOAT_M) =>
             {
                 reasons.push(format!(
-                    "{}: the fit floats {:.3} m above the support it stands on (at most {MAX_DETECTOR_FLOAT_M} m)",
+                    "{}: the fit floats {gap:.3} m above the support it stands on (at most {MAX_DETECTOR_FLOAT_M} m)",
                     model.config.name,
-                    resting
-                        .and_then(|plane| support_gap(&fit, plane))
-                        .unwrap_or_default(),
                 ));
             }
             Ok(fit) => {

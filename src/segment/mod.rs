@@ -1,6 +1,7 @@
 //! Per-frame detections: from the recording's instance masks when it has them, else from the embedded
 //! default detector — a support plane fitted by RANSAC to the back-projected depth and Euclidean clusters of
-//! the points standing on it (kd-tree), each cluster a detection without a category.
+//! the points above it (kd-tree) that stand on it by their base and do not continue below it, each cluster
+//! a detection without a category.
 
 pub mod cluster;
 pub mod plane;
@@ -88,7 +89,8 @@ pub struct DetectorSettings {
     pub cluster_radius: f64,
     /// Smallest cluster (strided points).
     pub min_cluster_points: usize,
-    /// Largest cluster extent (bounding-box diagonal); larger clusters are not objects.
+    /// Largest cluster extent (its estimated diameter); larger clusters are not objects, and steep planar
+    /// pieces larger than this are walls.
     pub max_extent: f64,
     /// A cluster's lowest point must lie within this height of the support plane (it stands on it), m.
     pub max_base_height: f64,
@@ -156,8 +158,9 @@ pub fn from_masks(frame: &Frame) -> Option<FrameDetections> {
     })
 }
 
-/// Clusters (indices into `points`) of the points standing on `plane` (normal toward the camera) that are
-/// object-sized.
+/// Clusters (indices into `points`) of the points in the height band above `plane` (normal toward the
+/// camera), off the walls, that are object-sized, stand on the plane by their base and do not pass through
+/// it.
 fn objects_on(
     plane: &Plane,
     points: &[Point3<f64>],
@@ -201,7 +204,7 @@ fn objects_on(
         .iter()
         .filter(|p| {
             let h = plane.distance(p);
-            h < -settings.ransac.inlier_distance && h > -PASS_THROUGH_DEPTH_M
+            h < -settings.ransac.inlier_distance && h > -PASS_THROUGH_RADIUS_M
         })
         .map(|p| [p.x, p.y, p.z])
         .collect();
@@ -231,10 +234,13 @@ const BASE_BAND_M: f64 = 0.02;
 /// Smallest fraction of a cluster's base points whose foot lies on the visible support.
 const MIN_SUPPORTED_BASE: f64 = 0.5;
 
-/// Whether a cluster stands on the visible support: most of its base points (within [`BASE_BAND_M`] of
-/// its lowest point `base`) have a support inlier near their foot. Only the base is asked, not every point:
-/// a laptop's lid leans back over table that the laptop itself hides, and the lid belongs to the laptop
-/// all the same; a chair's back rising beyond the table's edge has no support under its lowest points.
+/// Whether a cluster stands on the support: most of its base points (within [`BASE_BAND_M`] of its lowest
+/// point `base`) have a support inlier near their foot. Only the base is asked, not every point: a
+/// laptop's lid leans back over table that the laptop itself hides, and the lid belongs to the laptop all
+/// the same. The inliers (within the RANSAC distance of the plane) include the lowest few millimetres of
+/// the objects themselves, so a base that comes down to the plane's level passes wherever it is; what this
+/// refuses is a base a few centimetres up with no support under it. A structure that crosses the plane's
+/// level beside the support is [`passes_through`]'s to refuse.
 fn stands_on_support(
     members: &[usize],
     points: &[Point3<f64>],
@@ -251,10 +257,9 @@ fn stands_on_support(
     all > 0 && on as f64 >= MIN_SUPPORTED_BASE * all as f64
 }
 
-/// Points this far below the support plane still count for [`passes_through`], metres.
-const PASS_THROUGH_DEPTH_M: f64 = 0.3;
-/// A base point with a point below the plane within this distance continues below it, metres (more than
-/// the gap between the support band's top and bottom).
+/// A base point with a point below the plane (deeper than the RANSAC distance) within this distance
+/// continues below it, metres (more than the gap between the support band's top and bottom). Base points
+/// are at least `min_height` up, so only points down to this depth can be that near.
 const PASS_THROUGH_RADIUS_M: f64 = 0.04;
 /// Largest fraction of a cluster's base points that may continue below the plane.
 const MAX_PASS_THROUGH: f64 = 0.5;
@@ -288,9 +293,10 @@ fn passes_through(
     all > 0 && through as f64 > MAX_PASS_THROUGH * all as f64
 }
 
-/// Size of a point set, metres: its diameter (largest distance between two points), estimated by two
-/// farthest-point sweeps, which does not depend on how the object is turned (an axis-aligned box of a
-/// turned laptop is up to √3 times larger than the laptop); 0 for none.
+/// Size of a point set, metres: its diameter (largest distance between two points), estimated from below
+/// by two farthest-point sweeps (exact for boxes and segments, at least half the diameter always). Unlike
+/// an axis-aligned box's diagonal it does not grow when the object is turned (by up to √3 for a laptop);
+/// 0 for none.
 fn extent_of<'a>(points: impl Iterator<Item = &'a Point3<f64>> + Clone) -> f64 {
     let Some(first) = points.clone().next() else {
         return 0.0;
@@ -313,9 +319,9 @@ fn extent_of<'a>(points: impl Iterator<Item = &'a Point3<f64>> + Clone) -> f64 {
 
 /// Which of `points` lie on a wall: on one of the steep planes `walls`, in a connected planar piece larger
 /// than any object (`max_extent`). A smaller steep piece is part of an object — a laptop's lid, the side of
-/// a box — and RANSAC finds it as a plane all the same, so a plane alone does not make a wall. (Asking the
-/// piece to reach down to the support as well cost laptops whose lid's lower edge is hidden in some views,
-/// and removed none of the real samples' false objects.)
+/// a box — and RANSAC finds it as a plane all the same, so a plane alone does not make a wall. Pieces are
+/// joined over [`WALL_PIECE_RADIUS_M`], wider than the clusters' radius, so that a far or oblique wall,
+/// whose strided points lie farther apart, stays one piece.
 fn wall_points(points: &[Point3<f64>], walls: &[Plane], settings: &DetectorSettings) -> Vec<bool> {
     let mut on_wall = vec![false; points.len()];
     for wall in walls {
@@ -323,7 +329,8 @@ fn wall_points(points: &[Point3<f64>], walls: &[Plane], settings: &DetectorSetti
             .filter(|&i| wall.distance(&points[i]).abs() < settings.ransac.inlier_distance)
             .collect();
         let planar: Vec<Point3<f64>> = members.iter().map(|&i| points[i]).collect();
-        for piece in cluster::euclidean_clusters(&planar, settings.cluster_radius, 1) {
+        let radius = settings.cluster_radius.max(WALL_PIECE_RADIUS_M);
+        for piece in cluster::euclidean_clusters(&planar, radius, 1) {
             if extent_of(piece.iter().map(|&k| &planar[k])) > settings.max_extent {
                 for k in piece {
                     on_wall[members[k]] = true;
@@ -333,6 +340,10 @@ fn wall_points(points: &[Point3<f64>], walls: &[Plane], settings: &DetectorSetti
     }
     on_wall
 }
+
+/// Neighbour distance that joins the points of a steep plane into pieces, metres: the strided points of a
+/// wall lie this far apart only beyond 6 m at 320×240 (13 m at 640×480) straight on.
+const WALL_PIECE_RADIUS_M: f64 = 0.05;
 
 /// The embedded detector: support plane + Euclidean clusters of the points standing on it.
 pub fn detect_on_support(
@@ -414,8 +425,8 @@ fn dominant_planes(points: &[Point3<f64>], settings: &DetectorSettings) -> (Vec<
 }
 
 /// The support: the acceptable plane (within the tilt limit of the up hint) with the most object points
-/// standing on it, with those points' clusters; points on the other, steep planes (walls, panels behind
-/// the objects) are not objects.
+/// standing on it, with those points' clusters; points on large pieces of the other, steep planes (walls,
+/// panels behind the objects) are not objects.
 fn choose_support(
     planes: &[Plane],
     points: &[Point3<f64>],

@@ -36,7 +36,8 @@ pub struct TrackerSettings {
     pub min_score: f64,
     /// Weight of the 3D overlap in the score (the 2D IoU gets the rest).
     pub overlap_weight: f64,
-    /// Tracks whose points overlap by more than this fraction (of the smaller one) are merged.
+    /// Tracks are merged when more than this fraction of one track's points lie on the other (the part of
+    /// an object on its whole).
     pub merge_overlap: f64,
     /// Point distance that counts as overlap when merging tracks (looser than for association: the two
     /// tracks may have seen different sides of the object).
@@ -500,15 +501,18 @@ fn merge_overlapping(mut tracks: Vec<Track>, s: &TrackerSettings) -> Vec<Track> 
                     continue;
                 }
                 // Tracks may share frames: an object split into two detections in some frames (a bowl's rim
-                // seen as two arcs) still overlaps the track of the whole object in 3D.
-                let (small, large) = if tracks[a].points.len() <= tracks[b].points.len() {
+                // seen as two arcs) still overlaps the track of the whole object in 3D. The part's points lie
+                // on the whole; the part is taken to be the track with fewer points. (Measuring both
+                // directions, for tracks that are both at the point budget, merged a camera with clutter on
+                // the development clutter scenes.)
+                let (part, whole) = if tracks[a].points.len() <= tracks[b].points.len() {
                     (a, b)
                 } else {
                     (b, a)
                 };
                 let o = overlap(
-                    &tree_of(&tracks[large].points),
-                    &tracks[small].points,
+                    &tree_of(&tracks[whole].points),
+                    &tracks[part].points,
                     s.merge_radius,
                 );
                 if o > s.merge_overlap {
