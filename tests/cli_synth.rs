@@ -94,3 +94,49 @@ fn multiview_protocol_writes_sequences_with_ground_truth() {
     assert_eq!(gt.objects[0].category, "mug");
     assert!(out.join("1000000_1v/meshes/001.obj").is_file());
 }
+
+#[test]
+fn scenes_draw_broadened_shapes_on_request() {
+    // The same scene seed with the classic and the broadened families: the same layout, other meshes, and
+    // the ground truth says which. Both flags together are refused.
+    let tmp = tempfile::tempdir().unwrap();
+    let mesh_bytes = |flag: Option<&str>, name: &str| {
+        let out = tmp.path().join(name);
+        let mut c = sdfest();
+        c.args([
+            "synth", "scene", "--seed", "11", "--frames", "2", "--size", "64,48",
+        ]);
+        c.args(flag).arg("--out").arg(&out);
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let gt: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("groundtruth.json")).unwrap())
+                .unwrap();
+        let mut files: Vec<Vec<u8>> = gt["objects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|o| std::fs::read(out.join(o["mesh"].as_str().unwrap())).unwrap())
+            .collect();
+        files.sort();
+        (files, gt["generator"].to_string())
+    };
+    let (classic, classic_gen) = mesh_bytes(None, "classic");
+    let (broadened, broadened_gen) = mesh_bytes(Some("--broadened-shapes"), "broadened");
+    assert_eq!(classic.len(), broadened.len());
+    assert_ne!(classic, broadened);
+    assert!(broadened_gen.contains("broadened"), "{broadened_gen}");
+    assert!(!classic_gen.contains("broadened"), "{classic_gen}");
+    let o = sdfest()
+        .args([
+            "synth",
+            "scene",
+            "--eval-shapes",
+            "--broadened-shapes",
+            "--out",
+        ])
+        .arg(tmp.path().join("both"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+}

@@ -393,8 +393,12 @@ pub struct SceneArgs {
     /// Draw the evaluation shapes (other constructions, never trained on; object k of scene SEED is
     /// shape (SEED·objects + k) / n of category (SEED·objects + k) mod n) instead of held-out shapes of
     /// the training families.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "broadened_shapes")]
     pub eval_shapes: bool,
+    /// Draw held-out shapes of the broadened families (thermoses, short and slim cans, cups without a
+    /// handle, footed bowls, ...: what `train vae --broadened` learns) instead of the classic families.
+    #[arg(long)]
+    pub broadened_shapes: bool,
     /// Image size "WIDTH,HEIGHT"; the focal length scales with the width (525 px at 640).
     #[arg(long, default_value = "640,480")]
     pub size: String,
@@ -483,8 +487,13 @@ pub struct EvalArgs {
     pub scene_categories: Vec<String>,
     /// The sequence protocol's scenes draw the evaluation shapes (other constructions, never trained on)
     /// instead of held-out shapes of the training families.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "broadened_shapes")]
     pub eval_shapes: bool,
+    /// The sequence protocol's scenes draw held-out shapes of the broadened families (the variety the
+    /// broadened VAEs learn): a development set for choices about shapes outside the classic families,
+    /// so that the evaluation shapes stay unseen.
+    #[arg(long)]
+    pub broadened_shapes: bool,
     /// Distractors per scene of the sequence protocol (clutter scenes: a 1.4 × 1.0 m table, the camera
     /// orbiting at 1.1 m, 0.6 m above it).
     #[arg(long, default_value_t = 0)]

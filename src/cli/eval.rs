@@ -134,6 +134,8 @@ fn sequence_protocol(
     );
     if args.eval_shapes {
         proto.scene.shapes = sdfest::synth::scene::ShapeSource::Evaluation;
+    } else if args.broadened_shapes {
+        proto.scene.shapes = sdfest::synth::scene::ShapeSource::Broadened;
     }
     proto.no_masks = args.no_masks;
     let mut proto = proto.with_distractors(args.distractors);

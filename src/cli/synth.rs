@@ -79,6 +79,7 @@ fn scene(args: SceneArgs) -> Result<()> {
         distractors,
         exact_depth,
         eval_shapes,
+        broadened_shapes,
         size,
         orbit_radius,
         orbit_height,
@@ -124,6 +125,8 @@ fn scene(args: SceneArgs) -> Result<()> {
         distractors,
         shapes: if eval_shapes {
             sdfest::synth::scene::ShapeSource::Evaluation
+        } else if broadened_shapes {
+            sdfest::synth::scene::ShapeSource::Broadened
         } else {
             sdfest::synth::scene::ShapeSource::Procedural
         },
