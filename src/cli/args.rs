@@ -396,7 +396,8 @@ pub struct SceneArgs {
     #[arg(long, conflicts_with = "broadened_shapes")]
     pub eval_shapes: bool,
     /// Draw held-out shapes of the broadened families (thermoses, short and slim cans, cups without a
-    /// handle, footed bowls, ...: what `train vae --broadened` learns) instead of the classic families.
+    /// handle, laptops opened 60–150°, compact cameras: what `train vae --broadened` learns) instead of
+    /// the classic families.
     #[arg(long)]
     pub broadened_shapes: bool,
     /// Image size "WIDTH,HEIGHT"; the focal length scales with the width (525 px at 640).

@@ -130,13 +130,23 @@ const VARIANT_SALT: u64 = 0x7A81_A175;
 /// Shape `index` of the broadened family: with probability [`VARIANT_SHARE`] a variant of the category's
 /// wider variety, else [`procedural_shape`] of the same index.
 pub fn broadened_shape(family: ShapeFamily, seed: u64, index: u64) -> TriangleMesh {
+    broadened_variant(family, seed, index).unwrap_or_else(|| procedural_shape(family, seed, index))
+}
+
+/// The variant that [`broadened_shape`] gives for `index`, or `None` where it gives the classic shape.
+pub fn broadened_variant(family: ShapeFamily, seed: u64, index: u64) -> Option<TriangleMesh> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(shape_seed(seed ^ VARIANT_SALT, index));
-    if rng.random_bool(VARIANT_SHARE)
-        && let Some(mesh) = family.generate_variant(&mut rng)
-    {
-        return mesh;
+    if rng.random_bool(VARIANT_SHARE) {
+        family.generate_variant(&mut rng)
+    } else {
+        None
     }
-    procedural_shape(family, seed, index)
+}
+
+/// Whether [`broadened_shape`] `index` is symmetric about its y axis where the classic shape is not: the
+/// mug family's variant is a cup without a handle (scored about its axis, like the evaluation set's).
+pub fn broadened_symmetric_about_y(family: ShapeFamily, seed: u64, index: u64) -> bool {
+    family == ShapeFamily::Mug && broadened_variant(family, seed, index).is_some()
 }
 
 impl Manifest {
@@ -477,6 +487,25 @@ impl ShapeDataset {
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
+
+    #[test]
+    fn broadened_mugs_without_a_handle_are_symmetric() {
+        // A broadened mug is the classic one or a handle-less cup; only the cup is scored about its axis.
+        let (mut cups, mut mugs) = (0, 0);
+        for index in HELD_OUT_OFFSET..HELD_OUT_OFFSET + 12 {
+            let classic = procedural_shape(ShapeFamily::Mug, 0, index);
+            let broadened = broadened_shape(ShapeFamily::Mug, 0, index);
+            let is_cup = broadened_symmetric_about_y(ShapeFamily::Mug, 0, index);
+            assert_eq!(
+                is_cup,
+                broadened.vertices != classic.vertices,
+                "shape {index}"
+            );
+            if is_cup { cups += 1 } else { mugs += 1 }
+        }
+        assert!(cups > 0 && mugs > 0, "{cups} cups, {mugs} mugs");
+        assert!(!(0..12).any(|i| broadened_symmetric_about_y(ShapeFamily::Can, 0, i)));
+    }
 
     fn manifest(broadened: bool) -> Manifest {
         Manifest {

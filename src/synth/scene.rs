@@ -480,11 +480,20 @@ impl Scene {
                     mesh: format!("{mesh_dir}/{:03}_{}.obj", o.id, o.family.name()),
                     shape_seed: self.spec.shape_seed,
                     shape_index: o.shape_index,
-                    symmetric_about_y: self.spec.shapes == ShapeSource::Evaluation
-                        && super::eval_shapes::eval_shape_symmetric_about_y(
+                    symmetric_about_y: match self.spec.shapes {
+                        ShapeSource::Evaluation => {
+                            super::eval_shapes::eval_shape_symmetric_about_y(
+                                o.family,
+                                o.shape_index as usize,
+                            )
+                        }
+                        ShapeSource::Broadened => super::dataset::broadened_symmetric_about_y(
                             o.family,
-                            o.shape_index as usize,
+                            self.spec.shape_seed,
+                            o.shape_index,
                         ),
+                        ShapeSource::Procedural => false,
+                    },
                 }
             })
             .collect();
