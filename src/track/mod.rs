@@ -503,8 +503,8 @@ fn merge_overlapping(mut tracks: Vec<Track>, s: &TrackerSettings) -> Vec<Track> 
                 // Tracks may share frames: an object split into two detections in some frames (a bowl's rim
                 // seen as two arcs) still overlaps the track of the whole object in 3D. The part's points lie
                 // on the whole; the part is taken to be the track with fewer points. (Measuring both
-                // directions, for tracks that are both at the point budget, merged a camera with clutter on
-                // the development clutter scenes.)
+                // directions, for tracks that are both at the point budget, cost a camera on the
+                // development clutter scenes: its track's fit became implausible.)
                 let (part, whole) = if tracks[a].points.len() <= tracks[b].points.len() {
                     (a, b)
                 } else {
