@@ -319,3 +319,34 @@ fn chain_rule_to_world_matches_finite_differences() {
             .loss
     });
 }
+
+#[test]
+fn points_outside_the_cube_pull_the_scale_up_when_asked() {
+    // An object at the origin of the camera frame, 0.1 m half-side, and observed points beyond its cube
+    // along +x (a fit that came out too small): ignored they give nothing; pulling, they give a loss and
+    // a scale gradient that grows the object, and nothing reaches the shape.
+    use sdfest::fit::losses::{OutsidePoints, accumulate_sdf_loss_with};
+    let sdf = spec_sdf();
+    let pose = Similarity::new(Isometry3::translation(0.0, 0.0, 1.0), 0.1);
+    let points: Vec<Point3<f64>> = (0..20)
+        .map(|i| Point3::new(0.12 + 0.002 * i as f64, 0.0, 1.0))
+        .collect();
+    let mut grad = vec![0.0f32; sdf.values().len()];
+    let ignored =
+        accumulate_sdf_loss_with(&sdf, &points, &pose, 1.0, OutsidePoints::Ignored, &mut grad)
+            .unwrap();
+    assert_eq!((ignored.loss, ignored.inside), (0.0, 0));
+    let pulled = accumulate_sdf_loss_with(
+        &sdf,
+        &points,
+        &pose,
+        1.0,
+        OutsidePoints::PullPose,
+        &mut grad,
+    )
+    .unwrap();
+    assert!(pulled.loss > 0.0);
+    assert_eq!(pulled.inside, 0);
+    assert!(pulled.pose.scale < 0.0, "{:?}", pulled.pose);
+    assert!(grad.iter().all(|g| *g == 0.0));
+}

@@ -51,6 +51,9 @@ pub enum Ablation {
     /// Ours: tracks without a recorded category fitted with every model and kept by the lowest
     /// plausible residual, without the objectness classifier (as before it).
     NoObjectness,
+    /// Ours, a trial: observed points outside the SDF cube pull the pose and scale
+    /// ([`crate::fit::losses::OutsidePoints::PullPose`]) instead of being ignored.
+    PullOutside,
 }
 
 impl Ablation {
@@ -83,6 +86,9 @@ impl Ablation {
             }
             Ablation::ReferenceSchedule => s.schedule = crate::map::FitSchedule::Reference,
             Ablation::NoObjectness => s.objectness = false,
+            Ablation::PullOutside => {
+                s.fit.outside_points = crate::fit::losses::OutsidePoints::PullPose;
+            }
             Ablation::MeanShape => s.mean_shape = true,
             Ablation::BestView => s.init_view = InitView::Best,
             Ablation::DepthOnly => s.fit.sdf_weight = 0.0,

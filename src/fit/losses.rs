@@ -256,6 +256,26 @@ pub fn accumulate_sdf_loss(
     weight: f64,
     grad_sdf: &mut [f32],
 ) -> Result<SdfLoss, LossError> {
+    accumulate_sdf_loss_with(
+        sdf,
+        points_camera,
+        camera_from_object,
+        weight,
+        OutsidePoints::Ignored,
+        grad_sdf,
+    )
+}
+
+/// [`accumulate_sdf_loss`] with a choice of what points outside the grid do ([`OutsidePoints`]); the
+/// loss's mean then includes them when they pull the pose.
+pub fn accumulate_sdf_loss_with(
+    sdf: &SdfGrid,
+    points_camera: &[Point3<f64>],
+    camera_from_object: &Similarity,
+    weight: f64,
+    outside: OutsidePoints,
+    grad_sdf: &mut [f32],
+) -> Result<SdfLoss, LossError> {
     crate::render::validate_pose(camera_from_object)?;
     if grad_sdf.len() != sdf.values().len() {
         return Err(LossError::GradientBuffer {
@@ -288,6 +308,7 @@ pub fn accumulate_sdf_loss(
         points_camera,
         camera_from_object,
         0.0,
+        outside,
         |metric| {
             let sign = if metric > 0.0 {
                 1.0
@@ -309,6 +330,18 @@ pub fn accumulate_sdf_loss(
     })
 }
 
+/// What the SDF loss does with observed points outside the SDF grid's cube.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum OutsidePoints {
+    /// They contribute nothing (method §5.3).
+    #[default]
+    Ignored,
+    /// Their SDF is extrapolated linearly from the nearest boundary cell, and their derivative reaches
+    /// only the pose and scale: an object fitted too small, whose cube leaves observed surface out, grows
+    /// or moves to take it in instead of bending its shape at the cube's border (our addition).
+    PullPose,
+}
+
 /// What [`accumulate_sdf_samples`] sums.
 pub(crate) struct SdfSamples {
     /// Sum of the per-sample loss values.
@@ -323,12 +356,15 @@ pub(crate) struct SdfSamples {
 /// zero level) at points given in a target frame (`o = Rᵀ(x − p)/s` through `target_from_object`), and for
 /// each sample inside the grid calls `per_sample(metric)`, which returns the sample's loss value and
 /// `dL/d(metric)`; the derivatives are scattered into `grad_sdf` and chained to the pose. Points outside
-/// the grid contribute nothing. Inputs must be validated by the caller.
+/// the grid contribute nothing, unless `outside` is [`OutsidePoints::PullPose`]: then their SDF is
+/// extrapolated linearly from the nearest boundary cell and their derivative reaches the pose only. Inputs
+/// must be validated by the caller.
 pub(crate) fn accumulate_sdf_samples(
     sdf: &SdfGrid,
     points: &[Point3<f64>],
     target_from_object: &Similarity,
     level: f64,
+    outside: OutsidePoints,
     per_sample: impl Fn(f64) -> (f64, f64) + Sync,
     grad_sdf: &mut [f32],
 ) -> SdfSamples {
@@ -361,15 +397,26 @@ pub(crate) fn accumulate_sdf_samples(
                 let v = x.coords - p;
                 let o = rt * v;
                 let n = [o.x / scale, o.y / scale, o.z / scale];
-                let Some(cell) = grid.locate_inside(n) else {
-                    continue;
+                let (cell, inside) = match grid.locate_inside(n) {
+                    Some(cell) => (cell, true),
+                    None if outside == OutsidePoints::PullPose => {
+                        (grid.locate_extrapolated(n), false)
+                    }
+                    None => continue,
                 };
                 let (value, grad_c) = grid.value_and_gradient(&cell);
                 let value = value - level;
                 let (loss, g) = per_sample(value * scale);
                 part.sum += loss;
-                part.inside += 1;
-                if g != 0.0 {
+                part.inside += usize::from(inside);
+                if g != 0.0 && !inside {
+                    let grad_n = [
+                        grad_c[0] * inv_step,
+                        grad_c[1] * inv_step,
+                        grad_c[2] * inv_step,
+                    ];
+                    part.acc.add(g, value, grad_n, n, [v.x, v.y, v.z]);
+                } else if g != 0.0 {
                     let grad_n = [
                         grad_c[0] * inv_step,
                         grad_c[1] * inv_step,

@@ -6,7 +6,7 @@
 
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3, Vector4};
 
-use super::losses::{FREE_SPACE_MARGIN_M, free_space_loss};
+use super::losses::{FREE_SPACE_MARGIN_M, accumulate_sdf_loss_with, free_space_loss};
 use super::support::{SupportLoss, support_loss};
 use super::{
     accumulate_sdf_loss, camera_from_object, depth_loss, inlier_count, pose_gradient_to_world,
@@ -96,6 +96,9 @@ pub struct FitSettings {
     pub depth_weight: f64,
     /// Weight of the SDF loss.
     pub sdf_weight: f64,
+    /// What the SDF loss does with observed points outside the SDF cube (default: the method's, ignored;
+    /// pulling the pose is a trial, ablation `pull_outside`).
+    pub outside_points: super::losses::OutsidePoints,
     /// Weight of the free-space term (views with a free-space depth only; 0 turns it off).
     pub free_space_weight: f64,
     /// How far behind the rendered surface the observed depth must lie to count as free space, metres.
@@ -128,6 +131,7 @@ impl Default for FitSettings {
             lr_latent: 1e-2,
             depth_weight: 1.0,
             sdf_weight: 3.0,
+            outside_points: super::losses::OutsidePoints::Ignored,
             free_space_weight: 1.0,
             free_space_margin: FREE_SPACE_MARGIN_M,
             support_weight: DEFAULT_SUPPORT_WEIGHT,
@@ -293,8 +297,15 @@ fn evaluate(
                 &mut grad_sdf,
             )
             .map_err(|cause| FitError::Render { iteration, cause })?;
-        let sl = accumulate_sdf_loss(sdf, &view.points, &cfo, settings.sdf_weight, &mut grad_sdf)
-            .map_err(|cause| FitError::Loss { iteration, cause })?;
+        let sl = accumulate_sdf_loss_with(
+            sdf,
+            &view.points,
+            &cfo,
+            settings.sdf_weight,
+            settings.outside_points,
+            &mut grad_sdf,
+        )
+        .map_err(|cause| FitError::Loss { iteration, cause })?;
         loss += settings.depth_weight * dl.loss + settings.sdf_weight * sl.loss;
         pose.add_scaled(&pose_gradient_to_world(&gp, &view.camera_from_world), 1.0);
         pose.add_scaled(
