@@ -409,20 +409,16 @@ pub(crate) fn accumulate_sdf_samples(
                 let (loss, g) = per_sample(value * scale);
                 part.sum += loss;
                 part.inside += usize::from(inside);
-                if g != 0.0 && !inside {
+                if g != 0.0 {
                     let grad_n = [
                         grad_c[0] * inv_step,
                         grad_c[1] * inv_step,
                         grad_c[2] * inv_step,
                     ];
                     part.acc.add(g, value, grad_n, n, [v.x, v.y, v.z]);
-                } else if g != 0.0 {
-                    let grad_n = [
-                        grad_c[0] * inv_step,
-                        grad_c[1] * inv_step,
-                        grad_c[2] * inv_step,
-                    ];
-                    part.acc.add(g, value, grad_n, n, [v.x, v.y, v.z]);
+                }
+                // A point outside the cube moves the pose only; the shape is not bent at the border.
+                if g != 0.0 && inside {
                     let coef = g * scale;
                     part.scatter.push((
                         cell.base,

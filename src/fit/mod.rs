@@ -7,7 +7,8 @@ pub mod losses;
 pub use frames::{camera_from_object, pose_gradient_to_world};
 pub use losses::{
     DepthLoss, FREE_SPACE_MARGIN_M, FreeSpaceLoss, INLIER_RELATIVE_DEPTH_ERROR, InlierCount,
-    LossError, SdfLoss, accumulate_sdf_loss, depth_loss, free_space_loss, inlier_count, sdf_loss,
+    LossError, OutsidePoints, SdfLoss, accumulate_sdf_loss, accumulate_sdf_loss_with, depth_loss,
+    free_space_loss, inlier_count, sdf_loss,
 };
 pub mod optimize;
 pub mod pyramid;

@@ -6,10 +6,11 @@
 
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3, Vector4};
 
-use super::losses::{FREE_SPACE_MARGIN_M, accumulate_sdf_loss_with, free_space_loss};
+use super::losses::{FREE_SPACE_MARGIN_M, free_space_loss};
 use super::support::{SupportLoss, support_loss};
 use super::{
-    accumulate_sdf_loss, camera_from_object, depth_loss, inlier_count, pose_gradient_to_world,
+    OutsidePoints, accumulate_sdf_loss, accumulate_sdf_loss_with, camera_from_object, depth_loss,
+    inlier_count, pose_gradient_to_world,
 };
 use crate::geometry::{PinholeCamera, Similarity};
 use crate::io::DepthImage;
@@ -98,7 +99,7 @@ pub struct FitSettings {
     pub sdf_weight: f64,
     /// What the SDF loss does with observed points outside the SDF cube (default: the method's, ignored;
     /// pulling the pose is a trial, ablation `pull_outside`).
-    pub outside_points: super::losses::OutsidePoints,
+    pub outside_points: OutsidePoints,
     /// Weight of the free-space term (views with a free-space depth only; 0 turns it off).
     pub free_space_weight: f64,
     /// How far behind the rendered surface the observed depth must lie to count as free space, metres.
@@ -131,7 +132,7 @@ impl Default for FitSettings {
             lr_latent: 1e-2,
             depth_weight: 1.0,
             sdf_weight: 3.0,
-            outside_points: super::losses::OutsidePoints::Ignored,
+            outside_points: OutsidePoints::Ignored,
             free_space_weight: 1.0,
             free_space_margin: FREE_SPACE_MARGIN_M,
             support_weight: DEFAULT_SUPPORT_WEIGHT,

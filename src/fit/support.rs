@@ -111,7 +111,7 @@ pub fn support_loss(
             &inside,
             world_from_object,
             level,
-            super::losses::OutsidePoints::Ignored,
+            super::OutsidePoints::Ignored,
             |m| {
                 if m < 0.0 { (-m, -coef) } else { (0.0, 0.0) }
             },
@@ -130,7 +130,7 @@ pub fn support_loss(
             &points[i..=i],
             world_from_object,
             level,
-            super::losses::OutsidePoints::Ignored,
+            super::OutsidePoints::Ignored,
             |_| (0.0, g),
             grad_sdf,
         );

@@ -248,13 +248,26 @@ fn stands_on_support(
     plane: &Plane,
     base: f64,
 ) -> bool {
-    let (on, all) = members
+    base_share(members, points, plane, base, |i| supported[i])
+        .is_some_and(|share| share >= MIN_SUPPORTED_BASE)
+}
+
+/// The share of a cluster's base points (within [`BASE_BAND_M`] of its lowest point `base`) for which
+/// `test` holds; `None` without base points.
+fn base_share(
+    members: &[usize],
+    points: &[Point3<f64>],
+    plane: &Plane,
+    base: f64,
+    test: impl Fn(usize) -> bool,
+) -> Option<f64> {
+    let (hits, all) = members
         .iter()
         .filter(|&&i| plane.distance(&points[i]) <= base + BASE_BAND_M)
-        .fold((0usize, 0usize), |(on, all), &i| {
-            (on + usize::from(supported[i]), all + 1)
+        .fold((0usize, 0usize), |(hits, all), &i| {
+            (hits + usize::from(test(i)), all + 1)
         });
-    all > 0 && on as f64 >= MIN_SUPPORTED_BASE * all as f64
+    (all > 0).then(|| hits as f64 / all as f64)
 }
 
 /// A base point with a point below the plane (deeper than the RANSAC distance) within this distance
@@ -279,18 +292,14 @@ fn passes_through(
         return false;
     };
     let r2 = PASS_THROUGH_RADIUS_M * PASS_THROUGH_RADIUS_M;
-    let (through, all) = members
-        .iter()
-        .filter(|&&i| plane.distance(&points[i]) <= base + BASE_BAND_M)
-        .fold((0usize, 0usize), |(through, all), &i| {
-            let p = &points[i];
-            let near = below
-                .nearest_one::<SquaredEuclidean>(&[p.x, p.y, p.z])
-                .distance
-                <= r2;
-            (through + usize::from(near), all + 1)
-        });
-    all > 0 && through as f64 > MAX_PASS_THROUGH * all as f64
+    base_share(members, points, plane, base, |i| {
+        let p = &points[i];
+        below
+            .nearest_one::<SquaredEuclidean>(&[p.x, p.y, p.z])
+            .distance
+            <= r2
+    })
+    .is_some_and(|share| share > MAX_PASS_THROUGH)
 }
 
 /// Size of a point set, metres: its diameter (largest distance between two points), estimated from below

@@ -135,18 +135,20 @@ pub fn broadened_shape(family: ShapeFamily, seed: u64, index: u64) -> TriangleMe
 
 /// The variant that [`broadened_shape`] gives for `index`, or `None` where it gives the classic shape.
 pub fn broadened_variant(family: ShapeFamily, seed: u64, index: u64) -> Option<TriangleMesh> {
+    variant_drawn(seed, index).and_then(|mut rng| family.generate_variant(&mut rng))
+}
+
+/// The generator of shape `index`'s variant when the draw picks one ([`VARIANT_SHARE`]), else `None`.
+fn variant_drawn(seed: u64, index: u64) -> Option<rand_chacha::ChaCha8Rng> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(shape_seed(seed ^ VARIANT_SALT, index));
-    if rng.random_bool(VARIANT_SHARE) {
-        family.generate_variant(&mut rng)
-    } else {
-        None
-    }
+    rng.random_bool(VARIANT_SHARE).then_some(rng)
 }
 
 /// Whether [`broadened_shape`] `index` is symmetric about its y axis where the classic shape is not: the
-/// mug family's variant is a cup without a handle (scored about its axis, like the evaluation set's).
+/// mug family's variant is a cup without a handle (scored about its axis, like the evaluation set's). Only
+/// the draw is made, not the mesh: the mug family always has its variant.
 pub fn broadened_symmetric_about_y(family: ShapeFamily, seed: u64, index: u64) -> bool {
-    family == ShapeFamily::Mug && broadened_variant(family, seed, index).is_some()
+    family == ShapeFamily::Mug && variant_drawn(seed, index).is_some()
 }
 
 impl Manifest {
