@@ -15,7 +15,7 @@ use super::{
 use crate::geometry::{PinholeCamera, Similarity};
 use crate::io::DepthImage;
 use crate::optim::Adam;
-use crate::render::{PoseGradient, RenderOptions, render_depth};
+use crate::render::{PoseGradient, PreparedGrid, RenderOptions};
 use crate::segment::Plane;
 use crate::shape::FastDecoder;
 
@@ -260,9 +260,11 @@ fn evaluate(
         loss += support_value(&sl, settings);
         pose.add_scaled(&sl.pose, 1.0);
     }
+    let prepared = PreparedGrid::new(sdf);
     for view in views {
         let cfo = camera_from_object(&view.camera_from_world, world_from_object);
-        let rendering = render_depth(sdf, &view.camera, &cfo, settings.threshold)
+        let rendering = prepared
+            .render_depth(&view.camera, &cfo, settings.threshold)
             .map_err(|cause| FitError::Render { iteration, cause })?;
         let dl = depth_loss(&rendering, &view.depth)
             .map_err(|cause| FitError::Loss { iteration, cause })?;
@@ -344,21 +346,23 @@ pub fn residuals(
     threshold: f64,
     free_space_margin: Option<f64>,
 ) -> Result<Vec<ViewResidual>, FitError> {
+    let prepared = PreparedGrid::new(sdf);
+    // The SDF loss's gradient is not needed here: one scratch buffer serves every view.
+    let mut scratch = vec![0.0f32; sdf.values().len()];
     views
         .iter()
         .map(|view| {
             let cfo = camera_from_object(&view.camera_from_world, world_from_object);
-            let rendering = render_depth(sdf, &view.camera, &cfo, threshold).map_err(|cause| {
-                FitError::Render {
+            let rendering = prepared
+                .render_depth(&view.camera, &cfo, threshold)
+                .map_err(|cause| FitError::Render {
                     iteration: 0,
                     cause,
-                }
-            })?;
+                })?;
             let dl = depth_loss(&rendering, &view.depth).map_err(|cause| FitError::Loss {
                 iteration: 0,
                 cause,
             })?;
-            let mut scratch = vec![0.0f32; sdf.values().len()];
             let sl = accumulate_sdf_loss(sdf, &view.points, &cfo, 1.0, &mut scratch).map_err(
                 |cause| FitError::Loss {
                     iteration: 0,

@@ -25,7 +25,7 @@ mod trace;
 
 pub use gradients::{ObjectGradients, PoseGradient};
 pub(crate) use gradients::{PoseAccumulator, rotation_matrix};
-pub use trace::{Hit, PixelBox, Rendering, render_depth};
+pub use trace::{Hit, PixelBox, PreparedGrid, Rendering, render_depth};
 
 /// Most sphere-tracing steps per ray. The reference has no cap; this only guards against hangs on degenerate
 /// fields (e.g. a field that is almost zero but positive far from the surface). Capped rays count as misses

@@ -616,6 +616,54 @@ pub fn render_depth(
     camera_from_object: &Similarity,
     threshold: f64,
 ) -> Result<Rendering, RenderError> {
+    PreparedGrid::new(sdf).render_depth(camera, camera_from_object, threshold)
+}
+
+/// An SDF grid with what every rendering of it needs once (the minima of its slices, for the culling box),
+/// so that the views of one fit iteration share that pass over the grid.
+pub struct PreparedGrid<'a> {
+    sdf: &'a SdfGrid,
+    minima: SliceMinima,
+}
+
+impl<'a> PreparedGrid<'a> {
+    /// One pass over `sdf`.
+    pub fn new(sdf: &'a SdfGrid) -> Self {
+        Self {
+            sdf,
+            minima: SliceMinima::new(sdf),
+        }
+    }
+
+    /// The grid.
+    pub fn sdf(&self) -> &'a SdfGrid {
+        self.sdf
+    }
+
+    /// [`render_depth`] of this grid.
+    pub fn render_depth(
+        &self,
+        camera: &PinholeCamera,
+        camera_from_object: &Similarity,
+        threshold: f64,
+    ) -> Result<Rendering, RenderError> {
+        render_prepared(
+            self.sdf,
+            &self.minima,
+            camera,
+            camera_from_object,
+            threshold,
+        )
+    }
+}
+
+fn render_prepared(
+    sdf: &SdfGrid,
+    minima: &SliceMinima,
+    camera: &PinholeCamera,
+    camera_from_object: &Similarity,
+    threshold: f64,
+) -> Result<Rendering, RenderError> {
     validate_inputs(camera, camera_from_object)?;
     if !(threshold.is_finite() && threshold >= 0.0) {
         return Err(RenderError::InvalidThreshold(threshold));
@@ -624,7 +672,7 @@ pub fn render_depth(
     let max_t = (camera_from_object.isometry.translation.vector.norm()
         + camera_from_object.scale * 3f64.sqrt())
         * (1.0 + 1e-12);
-    let culling = SliceMinima::new(sdf).surface_box(threshold, max_t, camera_from_object.scale);
+    let culling = minima.surface_box(threshold, max_t, camera_from_object.scale);
     // Only rays through the culling box can hit (no vertex low enough: none can).
     let traced = culling.and_then(|b| traced_region(camera, camera_from_object, &b));
     let mut rendering = Rendering {
