@@ -394,3 +394,62 @@ fn state_dict_round_trips_through_the_burn_module() {
     let vae = sdfest::shape::SdfVae::from_state_dict(&dict, &config, &device).unwrap();
     assert_eq!(vae.to_state_dict(&config).unwrap(), dict);
 }
+
+/// The linearized decoder is exact at its latent, has the exact decoder's latent gradient there, and
+/// follows the decoder to first order nearby (burn's random weights: many ReLU boundaries).
+#[test]
+fn linearized_decoder_is_the_first_order_expansion() {
+    let d = device();
+    d.seed(11);
+    for dec in [
+        SdfDecoder::deterministic(&VaeConfig::default(), &d).unwrap(),
+        SdfDecoder::new(&VaeConfig::default(), &d).unwrap(),
+    ] {
+        let fast = FastDecoder::from_decoder(&dec).unwrap();
+        let z0: [f32; 8] = random_vec(8, 21, 1.5).try_into().unwrap();
+        let (grid, lin) = fast.linearize(&z0).unwrap();
+        assert_eq!(lin.latent(), &z0);
+        assert_eq!(grid, fast.forward(&z0).unwrap());
+        assert_eq!(fast.decode_linearized(&lin, &z0).unwrap(), grid);
+
+        let g = random_vec(64 * 64 * 64, 22, 1.0);
+        let (_, tape) = fast.forward_with_tape(&z0).unwrap();
+        let want = fast.backward(&tape, &g).unwrap();
+        let got = fast.backward_linearized(&lin, &g).unwrap();
+        let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        assert!(scale > 0.0);
+        for i in 0..8 {
+            assert!(
+                (got[i] - want[i]).abs() <= 1e-4 * scale,
+                "vjp[{i}] = {}, exact {}",
+                got[i],
+                want[i]
+            );
+        }
+
+        // A small step: the expansion's error is a small share of the change it predicts (a wrong
+        // Jacobian would miss by about the whole change; the rest is ReLU boundaries and f32 rounding).
+        let step = random_vec(8, 23, 1e-4);
+        let mut z = z0;
+        for (v, s) in z.iter_mut().zip(&step) {
+            *v += s;
+        }
+        let exact = fast.forward(&z).unwrap();
+        let approx = fast.decode_linearized(&lin, &z).unwrap();
+        let (mut change, mut error) = (0.0f32, 0.0f32);
+        for ((e, a), b) in exact
+            .values()
+            .iter()
+            .zip(approx.values())
+            .zip(grid.values())
+        {
+            change = change.max((e - b).abs());
+            error = error.max((e - a).abs());
+        }
+        assert!(change > 0.0);
+        assert!(
+            error <= 0.1 * change + 1e-6,
+            "error {error} against a change of {change}"
+        );
+    }
+}

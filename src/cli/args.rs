@@ -35,7 +35,8 @@ impl From<InitializerArg> for sdfest::map::Initializer {
 pub enum ScheduleArg {
     /// Hypotheses by successive halving on coarse views, the joint fit from coarse to full resolution.
     CoarseToFine,
-    /// Every hypothesis and the whole joint fit at full resolution (the schedule before coarse-to-fine).
+    /// Every hypothesis and the whole joint fit at full resolution, the exact decoder at every iteration
+    /// (the method's schedule, as before coarse-to-fine and the linearized decoder).
     Reference,
 }
 
@@ -515,7 +516,7 @@ pub struct EvalArgs {
     pub frames: usize,
     /// Ablations, comma-separated (method §5.5): standard, best_view, depth_only, sdf_only, init_only,
     /// no_shape_opt, mean_shape, or all; ours: no_free_space, no_support, no_upright, no_scene_terms,
-    /// reference_schedule, no_objectness, pull_outside.
+    /// reference_schedule, no_objectness, pull_outside, exact_decoder.
     #[arg(long, default_value = "standard")]
     pub ablation: String,
     /// Per-view initializer of the protocols (see `map --initializer`).

@@ -54,6 +54,9 @@ pub enum Ablation {
     /// Ours, a trial: observed points outside the SDF cube pull the pose and scale
     /// ([`crate::fit::losses::OutsidePoints::PullPose`]) instead of being ignored.
     PullOutside,
+    /// Ours: the exact decoder at every iteration instead of its expansion renewed every
+    /// [`crate::fit::optimize::DEFAULT_RELINEARIZE_EVERY`] iterations (as before it).
+    ExactDecoder,
 }
 
 impl Ablation {
@@ -89,6 +92,7 @@ impl Ablation {
             Ablation::PullOutside => {
                 s.fit.outside_points = crate::fit::losses::OutsidePoints::PullPose;
             }
+            Ablation::ExactDecoder => s.fit.relinearize_every = 0,
             Ablation::MeanShape => s.mean_shape = true,
             Ablation::BestView => s.init_view = InitView::Best,
             Ablation::DepthOnly => s.fit.sdf_weight = 0.0,

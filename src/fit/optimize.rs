@@ -17,7 +17,7 @@ use crate::io::DepthImage;
 use crate::optim::Adam;
 use crate::render::{PoseGradient, PreparedGrid, RenderOptions};
 use crate::segment::Plane;
-use crate::shape::FastDecoder;
+use crate::shape::{FastDecoder, LinearizedDecoder};
 
 use crate::shape::LATENT_SIZE;
 
@@ -80,6 +80,9 @@ pub const DEFAULT_SUPPORT_WEIGHT: f64 = 3.0;
 /// observed points can overrule (a fit must not drag an object down to a table it does not touch).
 pub const CONTACT_SHARE_OF_SUPPORT: f64 = 1.0 / 3.0;
 
+/// Default of [`FitSettings::relinearize_every`].
+pub const DEFAULT_RELINEARIZE_EVERY: usize = 10;
+
 /// Settings of the optimization (method §5.2 defaults).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FitSettings {
@@ -118,6 +121,10 @@ pub struct FitSettings {
     pub threshold: f64,
     /// Whether the latent is optimized (else it stays at its initial value).
     pub shape_optimization: bool,
+    /// Shape iterations per linearization of the decoder: the decoder is linearized at the latent of
+    /// every this many iterations (exact there, [`FastDecoder::linearize`]) and the iterations in between
+    /// decode by that first-order expansion. 0 or 1: the exact decoder at every iteration (the method).
+    pub relinearize_every: usize,
     /// Renderer options.
     pub render: RenderOptions,
 }
@@ -141,6 +148,7 @@ impl Default for FitSettings {
             upright_weight: super::upright::DEFAULT_UPRIGHT_WEIGHT,
             threshold: 0.005,
             shape_optimization: true,
+            relinearize_every: DEFAULT_RELINEARIZE_EVERY,
             render: RenderOptions::default(),
         }
     }
@@ -410,7 +418,17 @@ pub struct Optimizer<'a> {
     latent: [f32; LATENT_SIZE],
     adam: [Adam; 4],
     fixed_shape: Option<crate::shape::SdfGrid>,
+    /// The decoder's expansion in use and the shape iterations since it was made.
+    linearized: Option<(LinearizedDecoder, usize)>,
     iteration: usize,
+}
+
+/// How one iteration back-propagates into the latent.
+enum LatentBackward {
+    /// Through the decoder pass of this iteration.
+    Exact(crate::shape::DecoderTape),
+    /// Through the optimizer's linearized decoder.
+    Linearized,
 }
 
 impl<'a> Optimizer<'a> {
@@ -458,6 +476,7 @@ impl<'a> Optimizer<'a> {
                 Adam::new(settings.lr_latent, &[LATENT_SIZE]),
             ],
             fixed_shape,
+            linearized: None,
             iteration: 0,
         })
     }
@@ -490,6 +509,7 @@ impl<'a> Optimizer<'a> {
     /// decodes the current latent once and fits the pose against that shape (no decode per iteration).
     pub fn set_shape_optimization(&mut self, on: bool) -> Result<(), FitError> {
         self.settings.shape_optimization = on;
+        self.linearized = None;
         self.fixed_shape = if on {
             None
         } else {
@@ -544,6 +564,28 @@ impl<'a> Optimizer<'a> {
         }
     }
 
+    /// This iteration's grid of the current latent: by the exact decoder, or by its expansion (made anew
+    /// every [`FitSettings::relinearize_every`] shape iterations).
+    fn decode(
+        &mut self,
+    ) -> Result<(crate::shape::SdfGrid, LatentBackward), crate::shape::FastDecoderError> {
+        let every = self.settings.relinearize_every;
+        if every <= 1 {
+            let (sdf, tape) = self.decoder.forward_with_tape(&self.latent)?;
+            return Ok((sdf, LatentBackward::Exact(tape)));
+        }
+        if let Some((lin, used)) = &mut self.linearized
+            && *used < every
+        {
+            *used += 1;
+            let sdf = self.decoder.decode_linearized(lin, &self.latent)?;
+            return Ok((sdf, LatentBackward::Linearized));
+        }
+        let (sdf, lin) = self.decoder.linearize(&self.latent)?;
+        self.linearized = Some((lin, 1));
+        Ok((sdf, LatentBackward::Linearized))
+    }
+
     /// One iteration: decode, render and score every view, back-propagate, one Adam step per group,
     /// renormalize the quaternion. Returns the weighted loss before the step.
     pub fn step(&mut self) -> Result<f64, FitError> {
@@ -552,15 +594,14 @@ impl<'a> Optimizer<'a> {
         let world_from_object = similarity(&self.position, &self.orientation, self.scale);
         // A fixed shape is borrowed, not copied: the pose-only iterations decode nothing.
         let decoded;
-        let (sdf, tape) = match &self.fixed_shape {
+        let (sdf, backward) = match &self.fixed_shape {
             Some(sdf) => (sdf, None),
             None => {
-                let (sdf, tape) = self
-                    .decoder
-                    .forward_with_tape(&self.latent)
+                let (sdf, backward) = self
+                    .decode()
                     .map_err(|cause| FitError::Decoder { iteration, cause })?;
                 decoded = sdf;
-                (&decoded, Some(tape))
+                (&decoded, Some(backward))
             }
         };
         let mut eval = evaluate(
@@ -610,11 +651,16 @@ impl<'a> Optimizer<'a> {
         let mut s = [self.scale];
         step(adam_s, &mut s, vec![eval.pose.scale as f32])?;
         self.scale = s[0];
-        if let Some(tape) = tape {
-            let grad_z = self
-                .decoder
-                .backward(&tape, &eval.grad_sdf)
-                .map_err(|cause| FitError::Decoder { iteration, cause })?;
+        if let Some(backward) = backward {
+            let grad_z = match (&backward, &self.linearized) {
+                (LatentBackward::Exact(tape), _) => self.decoder.backward(tape, &eval.grad_sdf),
+                (LatentBackward::Linearized, Some((lin, _))) => {
+                    self.decoder.backward_linearized(lin, &eval.grad_sdf)
+                }
+                // `decode` keeps the expansion it decoded by, so this does not occur.
+                (LatentBackward::Linearized, None) => Ok([0.0; LATENT_SIZE]),
+            }
+            .map_err(|cause| FitError::Decoder { iteration, cause })?;
             adam_z
                 .update(&mut [&mut self.latent], &[&grad_z])
                 .map_err(|_| diverged())?;

@@ -220,15 +220,17 @@ pub fn fit_track(
         residuals: all,
     } = match &settings.schedule {
         FitSchedule::Reference => {
-            let start = best_hypothesis(
-                model,
-                &fit_views,
-                &scene,
-                &hypotheses,
-                seed_latent,
-                settings,
-            )?;
-            joint_fit(model, &fit_views, &scene, &start, settings)?
+            // The method's schedule, with the exact decoder at every iteration as well.
+            let exact = MapSettings {
+                fit: crate::fit::optimize::FitSettings {
+                    relinearize_every: 0,
+                    ..settings.fit
+                },
+                ..settings.clone()
+            };
+            let start =
+                best_hypothesis(model, &fit_views, &scene, &hypotheses, seed_latent, &exact)?;
+            joint_fit(model, &fit_views, &scene, &start, &exact)?
         }
         FitSchedule::CoarseToFine(schedule) => coarse_to_fine(
             model,

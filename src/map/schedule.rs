@@ -75,8 +75,9 @@ impl CoarseToFine {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum FitSchedule {
     /// Every hypothesis `hypothesis_iterations` at full resolution, the best one's joint fit
-    /// `fit.iterations` at full resolution, then `refine_iterations` (the schedule before coarse-to-fine,
-    /// kept for comparison: `--schedule reference`).
+    /// `fit.iterations` at full resolution, then `refine_iterations`, with the exact decoder at every
+    /// iteration (the schedule before coarse-to-fine and the linearized decoder, kept for comparison:
+    /// `--schedule reference`).
     Reference,
     /// Successive halving on coarse views, then coarse → middle → full (the default).
     CoarseToFine(CoarseToFine),

@@ -22,8 +22,9 @@ use super::checkpoint::StateDict;
 use super::grid::SdfGrid;
 pub use super::kernels::ConvKernel;
 use super::kernels::{
-    Conv, RowTaps, TAPS, Vol, WGradJob, conv_backward, conv_forward, conv1x1, dense_relu,
-    dense_transpose, dot_f64, mask_pad, nonzero_rows, relu_mask, resize, resize_transpose, sum_f64,
+    Conv, RowTaps, TAPS, Vol, WGradJob, axpy, conv_backward, conv_forward, conv_tangent, conv1x1,
+    dense_relu, dense_transpose, dot_f64, mask_pad, nonzero_rows, relu_mask, resize,
+    resize_transpose, sum_f64,
 };
 use super::vae::{ResizeTap, SdfDecoder, resize_taps};
 
@@ -94,6 +95,8 @@ pub enum FastDecoderError {
 #[derive(Debug, Clone)]
 pub struct DecoderTape {
     z: [f32; LATENT_SIZE],
+    /// The 30³ field before the last resize.
+    s: Vol,
     h: [Vec<f32>; 3],
     /// Conv inputs (the fc output viewed as a volume, and the two resized volumes) with their
     /// nonzero-row flags.
@@ -110,6 +113,22 @@ impl DecoderTape {
     /// The inputs of fc0, fc1, fc2: the latent and the first two ReLU outputs.
     pub(crate) fn fc_inputs(&self) -> [&[f32]; 3] {
         [&self.z, &self.h[0], &self.h[1]]
+    }
+}
+
+/// The decoder's first-order expansion at one latent, from [`FastDecoder::linearize`]: the field before
+/// the last (linear) resize and its derivative along each latent axis, 30³ values each.
+#[derive(Debug, Clone)]
+pub struct LinearizedDecoder {
+    z0: [f32; LATENT_SIZE],
+    s0: Vol,
+    ds: [Vec<f32>; LATENT_SIZE],
+}
+
+impl LinearizedDecoder {
+    /// The latent it was linearized at.
+    pub fn latent(&self) -> &[f32; LATENT_SIZE] {
+        &self.z0
     }
 }
 
@@ -317,19 +336,9 @@ impl FastDecoder {
         let h1 = dense_relu(&h0, &self.fc_w[1], &self.fc_b[1]);
         let h2 = dense_relu(&h1, &self.fc_w[2], &self.fc_b[2]);
         // View (16, 8, 8, 8) C order → (x, c, y, z) with row stride W0 + 2.
-        let (c0, n0) = (C0.0, C0.2);
-        let mut v0 = Vol::zeros(c0, n0, W0 + 2);
-        for c in 0..c0 {
-            for x in 0..n0 {
-                for y in 0..n0 {
-                    let src = ((c * n0 + x) * n0 + y) * n0;
-                    let dst = v0.idx(x, c, y, 0);
-                    v0.data[dst..dst + n0].copy_from_slice(&h2[src..src + n0]);
-                }
-            }
-        }
+        let v0 = fc_volume(&h2);
         let nz0 = nonzero_rows(&v0);
-        let a1 = conv_forward::<8, 1, 8, 0>(self.kernel, &v0, &nz0, &self.conv[0], n0 - 2);
+        let a1 = conv_forward::<8, 1, 8, 0>(self.kernel, &v0, &nz0, &self.conv[0], C0.2 - 2);
         let r1 = resize(&a1, 16, W1 + 2, &self.taps[0]);
         let nz1 = nonzero_rows(&r1);
         let a2 = conv_forward::<4, 2, 8, 1>(self.kernel, &r1, &nz1, &self.conv[1], 14);
@@ -337,11 +346,11 @@ impl FastDecoder {
         let nz2 = nonzero_rows(&r2);
         let a3 = conv_forward::<2, 4, 4, 2>(self.kernel, &r2, &nz2, &self.conv[2], 30);
         let s = conv1x1(&a3, &self.w3, self.b3);
-        let out = resize(&s, FAST_RESOLUTION, FAST_RESOLUTION, &self.taps[2]);
-        let grid = SdfGrid::new(out.data).map_err(|e| FastDecoderError::Output(e.to_string()))?;
+        let grid = self.last_resize(&s)?;
         Ok((
             grid,
             DecoderTape {
+                s,
                 z: *latent,
                 h: [h0, h1, h2],
                 v0,
@@ -353,6 +362,95 @@ impl FastDecoder {
                 a3,
             },
         ))
+    }
+
+    /// The 30³ field before the last resize, as the 64³ grid.
+    fn last_resize(&self, s: &Vol) -> Result<SdfGrid, FastDecoderError> {
+        let out = resize(s, FAST_RESOLUTION, FAST_RESOLUTION, &self.taps[2]);
+        SdfGrid::new(out.data).map_err(|e| FastDecoderError::Output(e.to_string()))
+    }
+
+    /// Decodes `latent` and linearizes the decoder there: its exact grid, and a [`LinearizedDecoder`]
+    /// that decodes nearby latents by the first-order expansion (one forward pass and one tangent pass
+    /// per latent dimension, forward mode with the ReLU masks of this pass).
+    pub fn linearize(
+        &self,
+        latent: &[f32; LATENT_SIZE],
+    ) -> Result<(SdfGrid, LinearizedDecoder), FastDecoderError> {
+        let (grid, tape) = self.forward_with_tape(latent)?;
+        let k = self.kernel;
+        let tangents: Vec<Vec<f32>> = (0..LATENT_SIZE)
+            .map(|i| {
+                // fc layers: the i-th row of fc0's weights, then linear maps masked by each ReLU.
+                let n0 = FC[1];
+                let mut t0 = self.fc_w[0][i * n0..(i + 1) * n0].to_vec();
+                relu_mask(&mut t0, &tape.h[0]);
+                let mut t1 = dense_linear(&t0, &self.fc_w[1], FC[2]);
+                relu_mask(&mut t1, &tape.h[1]);
+                let mut t2 = dense_linear(&t1, &self.fc_w[2], FC[3]);
+                relu_mask(&mut t2, &tape.h[2]);
+                let v0 = fc_volume(&t2);
+                let a1 = conv_tangent::<8, 1, 8, 0>(k, &v0, &self.conv[0], C0.2 - 2, &tape.a1);
+                let r1 = resize(&a1, 16, W1 + 2, &self.taps[0]);
+                let a2 = conv_tangent::<4, 2, 8, 1>(k, &r1, &self.conv[1], 14, &tape.a2);
+                let r2 = resize(&a2, 32, W2 + 2, &self.taps[1]);
+                let a3 = conv_tangent::<2, 4, 4, 2>(k, &r2, &self.conv[2], 30, &tape.a3);
+                conv1x1(&a3, &self.w3, 0.0).data
+            })
+            .collect();
+        let mut ds: [Vec<f32>; LATENT_SIZE] = Default::default();
+        for (d, t) in ds.iter_mut().zip(tangents) {
+            *d = t;
+        }
+        Ok((
+            grid,
+            LinearizedDecoder {
+                z0: *latent,
+                s0: tape.s,
+                ds,
+            },
+        ))
+    }
+
+    /// The grid of `latent` by the first-order expansion `lin` (exact at its own latent, and wherever the
+    /// decoder's ReLU pattern is that of its latent: the decoder is piecewise linear in the latent).
+    pub fn decode_linearized(
+        &self,
+        lin: &LinearizedDecoder,
+        latent: &[f32; LATENT_SIZE],
+    ) -> Result<SdfGrid, FastDecoderError> {
+        if let Some((index, &value)) = latent.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(FastDecoderError::NonFiniteLatent { index, value });
+        }
+        let mut s = lin.s0.clone();
+        for ((&z, &z0), d) in latent.iter().zip(&lin.z0).zip(&lin.ds) {
+            let step = z - z0;
+            if step != 0.0 {
+                axpy(&mut s.data, step, d);
+            }
+        }
+        self.last_resize(&s)
+    }
+
+    /// The vector-Jacobian product of the linearized decoder: `(∂ sdf / ∂ latent)ᵀ · grad_sdf` with the
+    /// Jacobian at `lin`'s latent.
+    pub fn backward_linearized(
+        &self,
+        lin: &LinearizedDecoder,
+        grad_sdf: &[f32],
+    ) -> Result<[f32; LATENT_SIZE], FastDecoderError> {
+        if grad_sdf.len() != FAST_VOXELS {
+            return Err(FastDecoderError::GradientLength {
+                found: grad_sdf.len(),
+            });
+        }
+        let n = FAST_RESOLUTION;
+        let g_s = resize_transpose(grad_sdf, (1, n, n), 30, &self.taps[2]);
+        let mut latent = [0.0f32; LATENT_SIZE];
+        for (g, d) in latent.iter_mut().zip(&lin.ds) {
+            *g = dot_f64(&g_s.data, d) as f32;
+        }
+        Ok(latent)
     }
 
     /// Vector-Jacobian product: `(∂ sdf / ∂ latent)ᵀ · grad_sdf` for the pass recorded in `tape`, where
@@ -487,4 +585,31 @@ fn wgrad<'a>(
         taps: RowTaps::DENSE,
         kernel,
     }
+}
+
+/// The last fc layer's output `(16, 8, 8, 8)` (C order) as a volume `(x, c, y, z)` with row stride W0 + 2.
+fn fc_volume(h2: &[f32]) -> Vol {
+    let (c0, n0) = (C0.0, C0.2);
+    let mut v0 = Vol::zeros(c0, n0, W0 + 2);
+    for c in 0..c0 {
+        for x in 0..n0 {
+            for y in 0..n0 {
+                let src = ((c * n0 + x) * n0 + y) * n0;
+                let dst = v0.idx(x, c, y, 0);
+                v0.data[dst..dst + n0].copy_from_slice(&h2[src..src + n0]);
+            }
+        }
+    }
+    v0
+}
+
+/// `xᵀ W` with `W` row-major `(in, n_out)`: a dense layer without bias (a tangent).
+fn dense_linear(x: &[f32], w: &[f32], n_out: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; n_out];
+    for (k, &xk) in x.iter().enumerate() {
+        if xk != 0.0 {
+            axpy(&mut out, xk, &w[k * n_out..(k + 1) * n_out]);
+        }
+    }
+    out
 }

@@ -544,6 +544,36 @@ pub(crate) fn conv_forward<const CB: usize, const NV: usize, const CBZ: usize, c
     .run::<CB, NV, CBZ, NZ>()
 }
 
+/// The tangent of [`conv_forward`] (forward mode): the conv of the input tangent without bias, zeroed where
+/// the primal output `act` (the ReLU's output, same layout) is not positive.
+pub(crate) fn conv_tangent<const CB: usize, const NV: usize, const CBZ: usize, const NZ: usize>(
+    kernel: ConvKernel,
+    input: &Vol,
+    conv: &Conv,
+    n_out: usize,
+    act: &Vol,
+) -> Vol {
+    let nz = nonzero_rows(input);
+    let mut out = ConvJob {
+        input,
+        nz: &nz,
+        w: &conv.fwd,
+        co_total: conv.co,
+        bias: None,
+        relu: false,
+        kernel,
+        n_out,
+        taps: RowTaps::DENSE,
+        out: RowOut {
+            rs: n_out,
+            split: None,
+        },
+    }
+    .run::<CB, NV, CBZ, NZ>();
+    relu_mask(&mut out.data, &act.data);
+    out
+}
+
 /// Input gradient of a 3×3×3 valid conv: the full correlation of the (2-padded, and for a stride-2
 /// conv zero-dilated) output gradient with the flipped kernel. `grad` is `(co, n_in + 2)`; the result is
 /// `(ci, n_in)` with rows of stride `rs` (zero tails).

@@ -12,7 +12,7 @@ pub use checkpoint::{
     CheckpointError, StateDict, StateEntry, load_decoder_safetensors, load_pytorch_decoder,
     load_pytorch_vae, load_vae_safetensors, save_safetensors,
 };
-pub use fast_decoder::{ConvKernel, DecoderTape, FastDecoder, FastDecoderError};
+pub use fast_decoder::{ConvKernel, DecoderTape, FastDecoder, FastDecoderError, LinearizedDecoder};
 pub use fast_vae::{FastVae, FastVaeError, VaeLossTerms, VaeSample};
 pub use grid::{GridError, SdfGrid, TrilinearSample};
 pub use vae::{LATENT_SIZE, SdfDecoder, SdfEncoder, SdfVae, VaeConfig, VaeError, VaeOutput};
