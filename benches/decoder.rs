@@ -1,4 +1,5 @@
-//! Decoder timings (criterion): the burn-flex reference and the hand-written [`FastDecoder`], plus a batch-16
+//! Decoder timings (criterion): the burn-flex reference and the hand-written [`FastDecoder`] (exact, and
+//! linearized as the fit uses it), plus a batch-16
 //! VAE training step on burn autodiff. `cargo bench --bench decoder`; the PyTorch baseline for the same
 //! work is `benches/torch_decoder.py`. Weights: the method §3.6 deterministic VAE; latent: the method §3.6 z.
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)] // benches stop at the line that failed; criterion generates `main`
@@ -62,6 +63,18 @@ fn decoder_benches(c: &mut Criterion) {
         b.iter(|| {
             let (grid, tape) = fast.forward_with_tape(&Z).unwrap();
             (grid, fast.backward(&tape, &g).unwrap())
+        })
+    });
+    // The fit's linearized decoder: one linearization (exact pass + 8 tangent passes) per 10 shape
+    // iterations, and in between a decode and a latent VJP by the expansion.
+    let (_, lin) = fast.linearize(&Z).unwrap();
+    let mut z_near = Z;
+    z_near[0] += 1e-2;
+    group.bench_function("fast_linearize", |b| b.iter(|| fast.linearize(&Z).unwrap()));
+    group.bench_function("fast_linearized_decode_vjp", |b| {
+        b.iter(|| {
+            let grid = fast.decode_linearized(&lin, &z_near).unwrap();
+            (grid, fast.backward_linearized(&lin, &g).unwrap())
         })
     });
     let fast_avx2 = fast.clone().with_kernel(ConvKernel::Avx2);
