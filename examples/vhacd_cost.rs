@@ -17,6 +17,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     meshes.sort_by(|a, b| a.0.cmp(&b.0));
+    // The mesh's own convex hull, for comparison: its volume excess says how convex the object is.
+    let mut line = format!("{:>20}:", "convex hull");
+    for (path, mesh) in &meshes {
+        let t = std::time::Instant::now();
+        let Some(hull) = sdfest::export::physics::convex_hull(mesh) else {
+            line += "  (no hull)";
+            continue;
+        };
+        let s = t.elapsed().as_secs_f64();
+        let excess = match (mass_properties(&hull, 1.0), mass_properties(mesh, 1.0)) {
+            (Some(h), Some(m)) => 100.0 * (h.volume_m3 / m.volume_m3 - 1.0),
+            _ => f64::NAN,
+        };
+        let name = path
+            .file_stem()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
+        line += &format!("  {name} {s:.3} s {excess:+.0} %");
+    }
+    println!("{line}");
     let base = vhacd_parameters();
     for (label, resolution, plane, hull) in [
         (

@@ -1,5 +1,5 @@
-//! Collision shapes and mass properties for simulators: convex decomposition of the visual mesh with
-//! parry3d's VHACD (falling back to the single convex hull), and the mass, centre of mass and inertia of a
+//! Collision shapes and mass properties for simulators: the convex hull of a nearly convex visual mesh, else
+//! a convex decomposition with parry3d's VHACD (falling back to the single convex hull), and the mass, centre of mass and inertia of a
 //! closed mesh of uniform density.
 
 use nalgebra::{Matrix3, Point3, Vector3};
@@ -49,7 +49,7 @@ fn thickness(mesh: &TriangleMesh) -> f64 {
 pub struct CollisionShape {
     /// Convex pieces, object frame, metres.
     pub pieces: Vec<TriangleMesh>,
-    /// `"vhacd"` or `"convex_hull"` (the fallback).
+    /// `"vhacd"`, or `"convex_hull"` (a nearly convex mesh, or the fallback: then `note` says why).
     pub method: &'static str,
     /// Why the fallback was used, if it was.
     pub note: Option<String>,
@@ -127,9 +127,27 @@ pub fn convex_hull(mesh: &TriangleMesh) -> Option<TriangleMesh> {
     Some(hull_mesh(v.iter().map(from_parry).collect(), t))
 }
 
-/// Convex decomposition of `mesh` (object frame, metres) with VHACD; the convex hull when VHACD fails or
-/// yields nothing usable.
+/// A mesh whose convex hull exceeds its volume by at most this share is its own collision shape, one
+/// hull. On the sample's can and bottle the hull exceeds the mesh by 4 % and 11 %, VHACD's pieces by 13 %
+/// and 25 % (voxels at resolution 64 inflate them), and VHACD costs 40–150× the hull's time
+/// (`examples/vhacd_cost`).
+pub const CONVEX_ENOUGH_EXCESS: f64 = 0.12;
+
+/// The collision shape of `mesh` (object frame, metres): its convex hull when that exceeds the mesh's
+/// volume by at most [`CONVEX_ENOUGH_EXCESS`], else a convex decomposition with VHACD (the convex hull
+/// again when VHACD fails or yields nothing usable).
 pub fn collision_shape(mesh: &TriangleMesh) -> Option<CollisionShape> {
+    if let Some(hull) = convex_hull(mesh)
+        && let (Some(h), Some(m)) = (mass_properties(&hull, 1.0), mass_properties(mesh, 1.0))
+        && h.volume_m3 <= m.volume_m3 * (1.0 + CONVEX_ENOUGH_EXCESS)
+        && thickness(&hull) >= MIN_HULL_THICKNESS_M
+    {
+        return Some(CollisionShape {
+            pieces: vec![hull],
+            method: "convex_hull",
+            note: None,
+        });
+    }
     collision_shape_with(mesh, &vhacd_parameters())
 }
 
@@ -269,5 +287,31 @@ mod tests {
             .map(|p| mass_properties(p, 1.0).unwrap().volume_m3)
             .sum();
         assert!((v - 1.0).abs() < 0.15, "pieces cover {v} m³ of 1 m³");
+        // Convex: its own hull, one piece.
+        assert_eq!((shape.method, shape.pieces.len()), ("convex_hull", 1));
+    }
+
+    #[test]
+    fn a_concave_mesh_is_decomposed() {
+        // An L of two boxes: its hull exceeds it by about a third.
+        let sdf = crate::shape::SdfGrid::from_fn(32, |p| {
+            let boxed = |c: [f64; 3], h: [f64; 3]| {
+                let q = [
+                    (p.x - c[0]).abs() - h[0],
+                    (p.y - c[1]).abs() - h[1],
+                    (p.z - c[2]).abs() - h[2],
+                ];
+                let outside = Vector3::new(q[0].max(0.0), q[1].max(0.0), q[2].max(0.0)).norm();
+                outside + q[0].max(q[1]).max(q[2]).min(0.0)
+            };
+            boxed([-0.3, 0.0, 0.0], [0.2, 0.7, 0.3]).min(boxed([0.2, -0.5, 0.0], [0.5, 0.2, 0.3]))
+        });
+        let mesh = crate::mesh::extract_surface(&sdf, 0.0, 0.1).unwrap();
+        let hull = mass_properties(&convex_hull(&mesh).unwrap(), 1.0).unwrap();
+        let solid = mass_properties(&mesh, 1.0).unwrap();
+        assert!(hull.volume_m3 > solid.volume_m3 * (1.0 + CONVEX_ENOUGH_EXCESS));
+        let shape = collision_shape(&mesh).unwrap();
+        assert_eq!(shape.method, "vhacd");
+        assert!(shape.pieces.len() >= 2, "{} pieces", shape.pieces.len());
     }
 }
