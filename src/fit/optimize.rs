@@ -505,6 +505,13 @@ impl<'a> Optimizer<'a> {
         Ok(())
     }
 
+    /// From the next iteration on, linearizes the decoder every `every` shape iterations (0 or 1: the exact
+    /// decoder at every iteration), keeping the variables and the Adam moments.
+    pub fn set_relinearize_every(&mut self, every: usize) {
+        self.settings.relinearize_every = every;
+        self.linearized = None;
+    }
+
     /// Switches the latent's optimization on or off, keeping the other variables and the Adam moments. Off
     /// decodes the current latent once and fits the pose against that shape (no decode per iteration).
     pub fn set_shape_optimization(&mut self, on: bool) -> Result<(), FitError> {

@@ -28,6 +28,8 @@ pub const COARSE_PIXELS: usize = 400;
 pub const MIDDLE_PIXELS: usize = 1600;
 /// The largest pixel stride of a coarse view.
 pub const MAX_STRIDE: usize = 8;
+/// Index of the full-resolution level among the joint fit's three: it runs with the exact decoder.
+const FULL_LEVEL: usize = 2;
 
 /// The coarse-to-fine schedule's settings. Its iteration counts derive from those of [`MapSettings`]:
 /// the joint fit runs `fit.iterations` times each level's share (the shares may add up to more than 1:
@@ -182,11 +184,16 @@ pub(super) fn coarse_to_fine(
     }
     let mut losses = Vec::new();
     let levels: [&[FitView]; 3] = [&coarse, &middle, fit_views];
-    for (views, iterations) in levels
+    for (level, (views, iterations)) in levels
         .into_iter()
         .zip(schedule.split(settings.fit.iterations))
+        .enumerate()
     {
         optimizer.set_views(views).map_err(TrackFitError::Joint)?;
+        if level == FULL_LEVEL {
+            // The last iterations decide the result: the exact decoder there.
+            optimizer.set_relinearize_every(0);
+        }
         for _ in 0..iterations {
             losses.push(optimizer.step().map_err(TrackFitError::Joint)?);
         }
@@ -329,6 +336,7 @@ pub(super) fn drop_and_refine(
                     optimizer
                         .set_views(&kept_views)
                         .map_err(TrackFitError::Refinement)?;
+                    optimizer.set_relinearize_every(0);
                 }
                 losses.push(optimizer.step().map_err(TrackFitError::Refinement)?);
             }
