@@ -2,7 +2,8 @@
 //! the same number of iterations at full resolution and then runs the joint fit at full resolution. The
 //! coarse-to-fine schedule (the default) spends pixels where they inform: hypotheses compete on coarse
 //! views by successive halving, the winner's optimizer (variables and Adam moments) carries on into the
-//! joint fit, which climbs from coarse views to full resolution for its last iterations. Both end by
+//! joint fit, which climbs from coarse views to full resolution for its last iterations (there with the
+//! exact decoder; before, with the decoder linearized every `relinearize_every` iterations). Both end by
 //! dropping the views the fit does not explain and refining on the rest, and both compare hypotheses by the
 //! normalized residual defined here.
 
