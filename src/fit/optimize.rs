@@ -426,7 +426,7 @@ pub struct Optimizer<'a> {
 /// How one iteration back-propagates into the latent.
 enum LatentBackward {
     /// Through the decoder pass of this iteration.
-    Exact(crate::shape::DecoderTape),
+    Exact(Box<crate::shape::DecoderTape>),
     /// Through the optimizer's linearized decoder.
     Linearized,
 }
@@ -579,7 +579,7 @@ impl<'a> Optimizer<'a> {
         let every = self.settings.relinearize_every;
         if every <= 1 {
             let (sdf, tape) = self.decoder.forward_with_tape(&self.latent)?;
-            return Ok((sdf, LatentBackward::Exact(tape)));
+            return Ok((sdf, LatentBackward::Exact(Box::new(tape))));
         }
         if let Some((lin, used)) = &mut self.linearized
             && *used < every
