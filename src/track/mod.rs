@@ -160,7 +160,7 @@ pub fn clean_view_pixels(
     labels: &[u16],
     s: &TrackerSettings,
 ) -> Vec<(u32, f64)> {
-    let mut pixels: Vec<(u32, f64)> = label_image
+    let pixels: Vec<(u32, f64)> = label_image
         .data
         .iter()
         .zip(&depth.data)
@@ -168,6 +168,33 @@ pub fn clean_view_pixels(
         .filter(|(_, (l, d))| labels.contains(l) && **d > 0.0 && (**d as f64) <= s.far_field)
         .map(|(i, (_, d))| (i as u32, *d as f64))
         .collect();
+    without_depth_outliers(pixels, s)
+}
+
+/// [`clean_view_pixels`] of each label of `labels` alone, in one pass over the image.
+pub fn clean_pixels_per_label(
+    depth: &DepthImage,
+    label_image: &LabelImage,
+    labels: &[u16],
+    s: &TrackerSettings,
+) -> Vec<Vec<(u32, f64)>> {
+    let mut per_label: Vec<Vec<(u32, f64)>> = vec![Vec::new(); labels.len()];
+    for (i, (l, d)) in label_image.data.iter().zip(&depth.data).enumerate() {
+        if !(*d > 0.0 && (*d as f64) <= s.far_field) {
+            continue;
+        }
+        for (k, _) in labels.iter().enumerate().filter(|(_, m)| *m == l) {
+            per_label[k].push((i as u32, *d as f64));
+        }
+    }
+    per_label
+        .into_iter()
+        .map(|p| without_depth_outliers(p, s))
+        .collect()
+}
+
+/// `pixels` without those farther than `depth_outlier` from their median depth.
+fn without_depth_outliers(mut pixels: Vec<(u32, f64)>, s: &TrackerSettings) -> Vec<(u32, f64)> {
     if pixels.is_empty() {
         return pixels;
     }
@@ -186,11 +213,13 @@ fn lift(
     s: &TrackerSettings,
 ) -> Vec<Lifted> {
     let w = frame.depth.width;
+    let labels: Vec<u16> = detections.detections.iter().map(|d| d.label).collect();
+    let per_label = clean_pixels_per_label(&frame.depth, &detections.labels, &labels, s);
     detections
         .detections
         .iter()
-        .filter_map(|d| {
-            let pixels = clean_view_pixels(&frame.depth, &detections.labels, &[d.label], s);
+        .zip(per_label)
+        .filter_map(|(d, pixels)| {
             if pixels.len() < s.min_points {
                 return None;
             }
@@ -260,13 +289,14 @@ fn projected_iou(
     mask: &[u32],
 ) -> f64 {
     let (w, h) = (frame.camera.width as i64, frame.camera.height as i64);
-    let mut hit = std::collections::HashSet::new();
+    // Sorted pixel lists intersected by a merge: cheaper than hashing every splatted pixel.
+    let mut hit: Vec<u32> = Vec::new();
     for (u, v) in projected_pixels(track, frame, camera_from_world) {
         for dv in -1..=1 {
             for du in -1..=1 {
                 let (uu, vv) = (u + du, v + dv);
                 if uu >= 0 && vv >= 0 && uu < w && vv < h {
-                    hit.insert((vv * w + uu) as u32);
+                    hit.push((vv * w + uu) as u32);
                 }
             }
         }
@@ -274,7 +304,30 @@ fn projected_iou(
     if hit.is_empty() {
         return 0.0;
     }
-    let inter = mask.iter().filter(|i| hit.contains(i)).count();
+    hit.sort_unstable();
+    hit.dedup();
+    let sorted_mask;
+    let mask = if mask.windows(2).all(|p| p[0] < p[1]) {
+        mask
+    } else {
+        let mut m = mask.to_vec();
+        m.sort_unstable();
+        m.dedup();
+        sorted_mask = m;
+        &sorted_mask[..]
+    };
+    let (mut i, mut j, mut inter) = (0, 0, 0usize);
+    while let (Some(a), Some(b)) = (hit.get(i), mask.get(j)) {
+        match a.cmp(b) {
+            std::cmp::Ordering::Less => i += 1,
+            std::cmp::Ordering::Greater => j += 1,
+            std::cmp::Ordering::Equal => {
+                inter += 1;
+                i += 1;
+                j += 1;
+            }
+        }
+    }
     let union = hit.len() + mask.len() - inter;
     inter as f64 / union.max(1) as f64
 }
