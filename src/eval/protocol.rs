@@ -51,9 +51,11 @@ pub enum Ablation {
     /// Ours: tracks without a recorded category fitted with every model and kept by the lowest
     /// plausible residual, without the objectness classifier (as before it).
     NoObjectness,
-    /// Ours, a trial: observed points outside the SDF cube pull the pose and scale
-    /// ([`crate::fit::losses::OutsidePoints::PullPose`]) instead of being ignored.
+    /// Ours: observed points outside the SDF cube pull the pose and scale
+    /// ([`crate::fit::losses::OutsidePoints::PullPose`], the default since session 11).
     PullOutside,
+    /// The method's: observed points outside the SDF cube are ignored (method §5.3; as before session 11).
+    IgnoreOutside,
     /// Ours: the exact decoder at every iteration instead of its expansion renewed every
     /// [`crate::fit::optimize::DEFAULT_RELINEARIZE_EVERY`] iterations (as before it).
     ExactDecoder,
@@ -91,6 +93,9 @@ impl Ablation {
             Ablation::NoObjectness => s.objectness = false,
             Ablation::PullOutside => {
                 s.fit.outside_points = crate::fit::losses::OutsidePoints::PullPose;
+            }
+            Ablation::IgnoreOutside => {
+                s.fit.outside_points = crate::fit::losses::OutsidePoints::Ignored;
             }
             Ablation::ExactDecoder => s.fit.relinearize_every = 0,
             Ablation::MeanShape => s.mean_shape = true,

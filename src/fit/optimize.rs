@@ -100,8 +100,8 @@ pub struct FitSettings {
     pub depth_weight: f64,
     /// Weight of the SDF loss.
     pub sdf_weight: f64,
-    /// What the SDF loss does with observed points outside the SDF cube (default: the method's, ignored;
-    /// pulling the pose is a trial, ablation `pull_outside`).
+    /// What the SDF loss does with observed points outside the SDF cube (default: they pull pose and
+    /// scale; the method's, ignored, is ablation `ignore_outside`).
     pub outside_points: OutsidePoints,
     /// Weight of the free-space term (views with a free-space depth only; 0 turns it off).
     pub free_space_weight: f64,
@@ -139,7 +139,7 @@ impl Default for FitSettings {
             lr_latent: 1e-2,
             depth_weight: 1.0,
             sdf_weight: 3.0,
-            outside_points: OutsidePoints::Ignored,
+            outside_points: OutsidePoints::PullPose,
             free_space_weight: 1.0,
             free_space_margin: FREE_SPACE_MARGIN_M,
             support_weight: DEFAULT_SUPPORT_WEIGHT,
