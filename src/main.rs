@@ -27,8 +27,21 @@ fn keep_freed_memory() {
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
 fn keep_freed_memory() {}
 
+/// parry3d's convex hull and VHACD panic on some degenerate inputs. The export catches those panics and
+/// falls back to the convex hull with a warning in `scene.json`, so their message and backtrace are noise
+/// in the user's terminal. Every other panic is reported as before.
+fn quiet_caught_geometry_panics() {
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !sdfest::export::physics::panic_is_caught() {
+            default_hook(info);
+        }
+    }));
+}
+
 fn main() -> std::process::ExitCode {
     keep_freed_memory();
+    quiet_caught_geometry_panics();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,

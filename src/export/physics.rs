@@ -6,6 +6,26 @@ use nalgebra::{Matrix3, Point3, Vector3};
 
 use crate::mesh::TriangleMesh;
 
+thread_local! {
+    /// Whether this thread is inside [`caught`]: a panic there is expected and handled.
+    static CATCHING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs parry3d geometry that may panic on degenerate input (an internal `unwrap`), with the panic caught:
+/// `None` when it panicked.
+fn caught<R>(f: impl FnOnce() -> R) -> Option<R> {
+    let before = CATCHING.with(|c| c.replace(true));
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).ok();
+    CATCHING.with(|c| c.set(before));
+    result
+}
+
+/// Whether a panic now being reported on this thread is one that the collision-shape code catches and
+/// handles (for a panic hook that keeps such panics out of the terminal).
+pub fn panic_is_caught() -> bool {
+    CATCHING.with(|c| c.get())
+}
+
 /// Voxel resolution of VHACD (parry's default).
 pub const VHACD_RESOLUTION: u32 = 64;
 /// Largest concavity VHACD leaves in a part (fraction of the object's size; parry's default 0.01).
@@ -120,7 +140,7 @@ pub fn convex_hull(mesh: &TriangleMesh) -> Option<TriangleMesh> {
         return None;
     }
     let points: Vec<parry3d::math::Vector> = mesh.vertices.iter().map(to_parry).collect();
-    let (v, t) = std::panic::catch_unwind(|| parry3d::transformation::convex_hull(&points)).ok()?;
+    let (v, t) = caught(|| parry3d::transformation::convex_hull(&points))?;
     if t.is_empty() {
         return None;
     }
@@ -168,12 +188,12 @@ pub fn collision_shape_with(
 ) -> Option<CollisionShape> {
     let points: Vec<parry3d::math::Vector> = mesh.vertices.iter().map(to_parry).collect();
     // VHACD asserts on some degenerate inputs: a panic there is a failure to fall back from.
-    let decomposed = std::panic::catch_unwind(|| {
+    let decomposed = caught(|| {
         parry3d::transformation::vhacd::VHACD::decompose(params, &points, &mesh.triangles, false)
             .compute_convex_hulls(params.convex_hull_downsampling)
     });
     let (pieces, note) = match decomposed {
-        Ok(hulls) => {
+        Some(hulls) => {
             let pieces: Vec<TriangleMesh> = hulls
                 .into_iter()
                 .filter(|(v, t)| v.len() >= 4 && !t.is_empty())
@@ -188,7 +208,7 @@ pub fn collision_shape_with(
                 (pieces, None)
             }
         }
-        Err(_) => (Vec::new(), Some("VHACD failed on this mesh".to_string())),
+        None => (Vec::new(), Some("VHACD failed on this mesh".to_string())),
     };
     if note.is_none() {
         return Some(CollisionShape {
@@ -289,6 +309,20 @@ mod tests {
         assert!((v - 1.0).abs() < 0.15, "pieces cover {v} m³ of 1 m³");
         // Convex: its own hull, one piece.
         assert_eq!((shape.method, shape.pieces.len()), ("convex_hull", 1));
+    }
+
+    #[test]
+    fn caught_geometry_panics_are_flagged_while_they_unwind() {
+        assert!(!panic_is_caught());
+        let seen = std::cell::Cell::new(false);
+        let r: Option<()> = caught(|| {
+            seen.set(panic_is_caught());
+            panic!("degenerate input")
+        });
+        assert!(r.is_none());
+        assert!(seen.get());
+        assert!(!panic_is_caught());
+        assert_eq!(caught(|| 7), Some(7));
     }
 
     #[test]
