@@ -343,12 +343,17 @@ fn check_fast_kernel(dec: &SdfDecoder, z: &[f32; 8], seed: u64, kernel: ConvKern
     let want = burn_vjp(dec, z, &g);
     let got = fast.backward(&tape, &g).unwrap();
     assert_eq!(fast.vjp(z, &g).unwrap(), got);
+    assert_vjp_close(&got, &want, &format!("{kernel:?} against burn"));
+}
+
+/// Every latent gradient component within 1e-4 of the largest reference component.
+fn assert_vjp_close(got: &[f32], want: &[f32], what: &str) {
     let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
     assert!(scale > 0.0);
     for i in 0..8 {
         assert!(
             (got[i] - want[i]).abs() <= 1e-4 * scale,
-            "{kernel:?}: vjp[{i}] = {}, burn {} (scale {scale})",
+            "{what}: vjp[{i}] = {}, reference {} (scale {scale})",
             got[i],
             want[i]
         );
@@ -416,16 +421,7 @@ fn linearized_decoder_is_the_first_order_expansion() {
         let (_, tape) = fast.forward_with_tape(&z0).unwrap();
         let want = fast.backward(&tape, &g).unwrap();
         let got = fast.backward_linearized(&lin, &g).unwrap();
-        let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-        assert!(scale > 0.0);
-        for i in 0..8 {
-            assert!(
-                (got[i] - want[i]).abs() <= 1e-4 * scale,
-                "vjp[{i}] = {}, exact {}",
-                got[i],
-                want[i]
-            );
-        }
+        assert_vjp_close(&got, &want, "linearized against exact");
 
         // A small step: the expansion's error is a small share of the change it predicts (a wrong
         // Jacobian would miss by about the whole change; the rest is ReLU boundaries and f32 rounding).

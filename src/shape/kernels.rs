@@ -526,13 +526,26 @@ pub(crate) fn conv_forward<const CB: usize, const NV: usize, const CBZ: usize, c
     conv: &Conv,
     n_out: usize,
 ) -> Vol {
+    dense_conv::<CB, NV, CBZ, NZ>(kernel, input, nz, conv, n_out, true)
+}
+
+/// A valid 3×3×3 stride-1 conv with the forward weights: with bias and ReLU (`primal`), or neither (a
+/// tangent).
+fn dense_conv<const CB: usize, const NV: usize, const CBZ: usize, const NZ: usize>(
+    kernel: ConvKernel,
+    input: &Vol,
+    nz: &[bool],
+    conv: &Conv,
+    n_out: usize,
+    primal: bool,
+) -> Vol {
     ConvJob {
         input,
         nz,
         w: &conv.fwd,
         co_total: conv.co,
-        bias: Some(&conv.bias),
-        relu: true,
+        bias: primal.then_some(&conv.bias[..]),
+        relu: primal,
         kernel,
         n_out,
         taps: RowTaps::DENSE,
@@ -554,22 +567,7 @@ pub(crate) fn conv_tangent<const CB: usize, const NV: usize, const CBZ: usize, c
     act: &Vol,
 ) -> Vol {
     let nz = nonzero_rows(input);
-    let mut out = ConvJob {
-        input,
-        nz: &nz,
-        w: &conv.fwd,
-        co_total: conv.co,
-        bias: None,
-        relu: false,
-        kernel,
-        n_out,
-        taps: RowTaps::DENSE,
-        out: RowOut {
-            rs: n_out,
-            split: None,
-        },
-    }
-    .run::<CB, NV, CBZ, NZ>();
+    let mut out = dense_conv::<CB, NV, CBZ, NZ>(kernel, input, &nz, conv, n_out, false);
     relu_mask(&mut out.data, &act.data);
     out
 }
