@@ -29,14 +29,7 @@ fn main() {
         .unwrap_or(300);
     println!("| family | dataset | shapes | extent mean (m) | extent std (m) | min | max |");
     println!("|---|---|---|---|---|---|---|");
-    for family in [
-        ShapeFamily::Bottle,
-        ShapeFamily::Bowl,
-        ShapeFamily::Camera,
-        ShapeFamily::Can,
-        ShapeFamily::Laptop,
-        ShapeFamily::Mug,
-    ] {
+    for family in ShapeFamily::ALL {
         for (name, broadened) in [("classic", false), ("broadened", true)] {
             let e: Vec<f64> = (0..shapes)
                 .map(|i| {
