@@ -56,6 +56,9 @@ pub enum Ablation {
     PullOutside,
     /// The method's: observed points outside the SDF cube are ignored (method §5.3; as before session 11).
     IgnoreOutside,
+    /// Ours: a measured scale is optimized from the first iteration on, not held through the coarse level
+    /// ([`crate::map::CoarseToFine::hold_measured_scale`]; as before session 11).
+    FreeScale,
     /// Ours: the exact decoder at every iteration instead of its expansion renewed every
     /// [`crate::fit::optimize::DEFAULT_RELINEARIZE_EVERY`] iterations (as before it).
     ExactDecoder,
@@ -93,6 +96,11 @@ impl Ablation {
             Ablation::NoObjectness => s.objectness = false,
             Ablation::PullOutside => {
                 s.fit.outside_points = crate::fit::losses::OutsidePoints::PullPose;
+            }
+            Ablation::FreeScale => {
+                if let crate::map::FitSchedule::CoarseToFine(c) = &mut s.schedule {
+                    c.hold_measured_scale = false;
+                }
             }
             Ablation::IgnoreOutside => {
                 s.fit.outside_points = crate::fit::losses::OutsidePoints::Ignored;

@@ -420,6 +420,8 @@ pub struct Optimizer<'a> {
     fixed_shape: Option<crate::shape::SdfGrid>,
     /// The decoder's expansion in use and the shape iterations since it was made.
     linearized: Option<(LinearizedDecoder, usize)>,
+    /// The scale is held (not stepped) while set.
+    scale_held: bool,
     iteration: usize,
 }
 
@@ -477,6 +479,7 @@ impl<'a> Optimizer<'a> {
             ],
             fixed_shape,
             linearized: None,
+            scale_held: false,
             iteration: 0,
         })
     }
@@ -503,6 +506,11 @@ impl<'a> Optimizer<'a> {
         }
         self.views = views;
         Ok(())
+    }
+
+    /// Holds the scale at its current value (`true`) or lets it be optimized again.
+    pub fn hold_scale(&mut self, held: bool) {
+        self.scale_held = held;
     }
 
     /// From the next iteration on, linearizes the decoder every `every` shape iterations (0 or 1: the exact
@@ -655,9 +663,11 @@ impl<'a> Optimizer<'a> {
             to32(eval.pose.position.as_slice()),
         )?;
         step(adam_q, self.orientation.as_mut_slice(), to32(&grad_q))?;
-        let mut s = [self.scale];
-        step(adam_s, &mut s, vec![eval.pose.scale as f32])?;
-        self.scale = s[0];
+        if !self.scale_held {
+            let mut s = [self.scale];
+            step(adam_s, &mut s, vec![eval.pose.scale as f32])?;
+            self.scale = s[0];
+        }
         if let Some(backward) = backward {
             let grad_z = match (&backward, &self.linearized) {
                 (LatentBackward::Exact(tape), _) => self.decoder.backward(tape, &eval.grad_sdf),

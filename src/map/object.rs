@@ -240,6 +240,7 @@ pub fn fit_track(
             seed_latent,
             settings,
             schedule,
+            network.is_none(),
         )?,
     };
     let records: Vec<ViewResidualRecord> = all

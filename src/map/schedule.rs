@@ -52,6 +52,11 @@ pub struct CoarseToFine {
     /// With more than two hypotheses, the first halving round fits their poses against the starting
     /// shape only (one decode per hypothesis instead of one per iteration).
     pub pose_only_first_round: bool,
+    /// A track whose scale was measured from its observed points (the grid-search initializer, which
+    /// starts from the mean shape) holds that scale through the halving rounds and the coarse level, so
+    /// that the latent adapts before the scale does: from the mean shape a slim can would otherwise
+    /// shrink before it slims.
+    pub hold_measured_scale: bool,
 }
 
 impl Default for CoarseToFine {
@@ -62,6 +67,7 @@ impl Default for CoarseToFine {
             halving_iterations: 10,
             shares: [0.6, 0.5, 0.5],
             pose_only_first_round: true,
+            hold_measured_scale: true,
         }
     }
 }
@@ -109,7 +115,8 @@ pub(super) fn level(views: &[FitView], target: usize) -> Vec<FitView> {
 
 /// The fit of one track by the coarse-to-fine schedule: `hypotheses` (world poses, best first) compete by
 /// successive halving on coarse views, the winner's optimizer runs the joint fit from coarse to full
-/// resolution, then the views it does not explain are dropped and the rest refined.
+/// resolution, then the views it does not explain are dropped and the rest refined. `scale_measured`:
+/// the hypotheses' scale was measured from the observed points (see [`CoarseToFine::hold_measured_scale`]).
 pub(super) fn coarse_to_fine(
     model: &CategoryModel,
     fit_views: &[FitView],
@@ -118,6 +125,7 @@ pub(super) fn coarse_to_fine(
     latent: [f32; LATENT_SIZE],
     settings: &MapSettings,
     schedule: &CoarseToFine,
+    scale_measured: bool,
 ) -> Result<JointFit, TrackFitError> {
     let coarse = level(fit_views, schedule.coarse_pixels);
     let middle = level(fit_views, schedule.middle_pixels);
@@ -136,6 +144,10 @@ pub(super) fn coarse_to_fine(
         .iter()
         .map(start)
         .collect::<Result<Vec<_>, _>>()?;
+    let hold = schedule.hold_measured_scale && scale_measured;
+    for optimizer in &mut alive {
+        optimizer.hold_scale(hold);
+    }
     let pose_only = schedule.pose_only_first_round
         && settings.fit.shape_optimization
         && alive.len() > 2
@@ -191,6 +203,9 @@ pub(super) fn coarse_to_fine(
         .enumerate()
     {
         optimizer.set_views(views).map_err(TrackFitError::Joint)?;
+        if level > 0 {
+            optimizer.hold_scale(false);
+        }
         if level == FULL_LEVEL {
             // The last iterations decide the result: the exact decoder there.
             optimizer.set_relinearize_every(0);
