@@ -9,7 +9,8 @@ use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use super::fit_error::TrackFitError;
 use super::models::CategoryModel;
 use super::schedule::{
-    FitSchedule, JointFit, best_hypothesis, coarse_to_fine, joint_fit, normalized_residual,
+    CoarseToFine, FitSchedule, JointFit, best_hypothesis, coarse_to_fine, joint_fit,
+    normalized_residual,
 };
 use super::{InitView, Initializer, MapSettings};
 use crate::fit::optimize::{FitState, FitView, SceneConstraints};
@@ -239,8 +240,11 @@ pub fn fit_track(
             &hypotheses,
             seed_latent,
             settings,
-            schedule,
-            network.is_none(),
+            // Only the grid search measures the scale from the points; the network predicts it.
+            &CoarseToFine {
+                hold_measured_scale: schedule.hold_measured_scale && network.is_none(),
+                ..*schedule
+            },
         )?,
     };
     let records: Vec<ViewResidualRecord> = all

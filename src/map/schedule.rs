@@ -53,9 +53,9 @@ pub struct CoarseToFine {
     /// shape only (one decode per hypothesis instead of one per iteration).
     pub pose_only_first_round: bool,
     /// A track whose scale was measured from its observed points (the grid-search initializer, which
-    /// starts from the mean shape) holds that scale through the halving rounds and the coarse level, so
-    /// that the latent adapts before the scale does: from the mean shape a slim can would otherwise
-    /// shrink before it slims.
+    /// starts from the mean shape; the mapper clears this for tracks the network initialized) holds that
+    /// scale through the halving rounds and the coarse level, so that the latent adapts before the scale
+    /// does: from the mean shape a slim can would otherwise shrink before it slims.
     pub hold_measured_scale: bool,
 }
 
@@ -115,8 +115,8 @@ pub(super) fn level(views: &[FitView], target: usize) -> Vec<FitView> {
 
 /// The fit of one track by the coarse-to-fine schedule: `hypotheses` (world poses, best first) compete by
 /// successive halving on coarse views, the winner's optimizer runs the joint fit from coarse to full
-/// resolution, then the views it does not explain are dropped and the rest refined. `scale_measured`:
-/// the hypotheses' scale was measured from the observed points (see [`CoarseToFine::hold_measured_scale`]).
+/// resolution, then the views it does not explain are dropped and the rest refined. The caller clears
+/// [`CoarseToFine::hold_measured_scale`] for hypotheses whose scale was not measured from the points.
 pub(super) fn coarse_to_fine(
     model: &CategoryModel,
     fit_views: &[FitView],
@@ -125,7 +125,6 @@ pub(super) fn coarse_to_fine(
     latent: [f32; LATENT_SIZE],
     settings: &MapSettings,
     schedule: &CoarseToFine,
-    scale_measured: bool,
 ) -> Result<JointFit, TrackFitError> {
     let coarse = level(fit_views, schedule.coarse_pixels);
     let middle = level(fit_views, schedule.middle_pixels);
@@ -144,9 +143,8 @@ pub(super) fn coarse_to_fine(
         .iter()
         .map(start)
         .collect::<Result<Vec<_>, _>>()?;
-    let hold = schedule.hold_measured_scale && scale_measured;
     for optimizer in &mut alive {
-        optimizer.hold_scale(hold);
+        optimizer.hold_scale(schedule.hold_measured_scale);
     }
     let pose_only = schedule.pose_only_first_round
         && settings.fit.shape_optimization
