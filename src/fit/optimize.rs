@@ -419,18 +419,24 @@ pub struct Optimizer<'a> {
     adam: [Adam; 4],
     fixed_shape: Option<crate::shape::SdfGrid>,
     /// The decoder's expansion in use and the shape iterations since it was made.
-    linearized: Option<(LinearizedDecoder, usize)>,
+    linearized: Option<Box<Linearization>>,
     /// The scale is held (not stepped) while set.
     scale_held: bool,
     iteration: usize,
+}
+
+/// The decoder's expansion that an optimizer decodes by, and how many shape iterations have used it.
+struct Linearization {
+    decoder: LinearizedDecoder,
+    used: usize,
 }
 
 /// How one iteration back-propagates into the latent.
 enum LatentBackward {
     /// Through the decoder pass of this iteration.
     Exact(Box<crate::shape::DecoderTape>),
-    /// Through the optimizer's linearized decoder.
-    Linearized,
+    /// Through the expansion this iteration decoded by (the optimizer keeps it again afterwards).
+    Linearized(Box<Linearization>),
 }
 
 impl<'a> Optimizer<'a> {
@@ -589,16 +595,14 @@ impl<'a> Optimizer<'a> {
             let (sdf, tape) = self.decoder.forward_with_tape(&self.latent)?;
             return Ok((sdf, LatentBackward::Exact(Box::new(tape))));
         }
-        if let Some((lin, used)) = &mut self.linearized
-            && *used < every
-        {
-            *used += 1;
-            let sdf = self.decoder.decode_linearized(lin, &self.latent)?;
-            return Ok((sdf, LatentBackward::Linearized));
+        if let Some(mut lin) = self.linearized.take().filter(|l| l.used < every) {
+            lin.used += 1;
+            let sdf = self.decoder.decode_linearized(&lin.decoder, &self.latent)?;
+            return Ok((sdf, LatentBackward::Linearized(lin)));
         }
-        let (sdf, lin) = self.decoder.linearize(&self.latent)?;
-        self.linearized = Some((lin, 1));
-        Ok((sdf, LatentBackward::Linearized))
+        let (sdf, decoder) = self.decoder.linearize(&self.latent)?;
+        let lin = Box::new(Linearization { decoder, used: 1 });
+        Ok((sdf, LatentBackward::Linearized(lin)))
     }
 
     /// One iteration: decode, render and score every view, back-propagate, one Adam step per group,
@@ -669,13 +673,15 @@ impl<'a> Optimizer<'a> {
             self.scale = s[0];
         }
         if let Some(backward) = backward {
-            let grad_z = match (&backward, &self.linearized) {
-                (LatentBackward::Exact(tape), _) => self.decoder.backward(tape, &eval.grad_sdf),
-                (LatentBackward::Linearized, Some((lin, _))) => {
-                    self.decoder.backward_linearized(lin, &eval.grad_sdf)
+            let grad_z = match backward {
+                LatentBackward::Exact(tape) => self.decoder.backward(&tape, &eval.grad_sdf),
+                LatentBackward::Linearized(lin) => {
+                    let g = self
+                        .decoder
+                        .backward_linearized(&lin.decoder, &eval.grad_sdf);
+                    self.linearized = Some(lin);
+                    g
                 }
-                // `decode` keeps the expansion it decoded by, so this does not occur.
-                (LatentBackward::Linearized, None) => Ok([0.0; LATENT_SIZE]),
             }
             .map_err(|cause| FitError::Decoder { iteration, cause })?;
             adam_z

@@ -635,11 +635,6 @@ impl<'a> PreparedGrid<'a> {
         }
     }
 
-    /// The grid.
-    pub fn sdf(&self) -> &'a SdfGrid {
-        self.sdf
-    }
-
     /// [`render_depth`] of this grid.
     pub fn render_depth(
         &self,
@@ -647,76 +642,61 @@ impl<'a> PreparedGrid<'a> {
         camera_from_object: &Similarity,
         threshold: f64,
     ) -> Result<Rendering, RenderError> {
-        render_prepared(
-            self.sdf,
-            &self.minima,
-            camera,
-            camera_from_object,
-            threshold,
-        )
-    }
-}
-
-fn render_prepared(
-    sdf: &SdfGrid,
-    minima: &SliceMinima,
-    camera: &PinholeCamera,
-    camera_from_object: &Similarity,
-    threshold: f64,
-) -> Result<Rendering, RenderError> {
-    validate_inputs(camera, camera_from_object)?;
-    if !(threshold.is_finite() && threshold >= 0.0) {
-        return Err(RenderError::InvalidThreshold(threshold));
-    }
-    // Largest ray parameter inside the cube: |p| + s·√3.
-    let max_t = (camera_from_object.isometry.translation.vector.norm()
-        + camera_from_object.scale * 3f64.sqrt())
-        * (1.0 + 1e-12);
-    let culling = minima.surface_box(threshold, max_t, camera_from_object.scale);
-    // Only rays through the culling box can hit (no vertex low enough: none can).
-    let traced = culling.and_then(|b| traced_region(camera, camera_from_object, &b));
-    let mut rendering = Rendering {
-        depth: DepthImage::zeros(camera.width, camera.height),
-        traced,
-        capped_rays: 0,
-        sdf_evaluations: 0,
-        hits: Vec::new(),
-        camera: *camera,
-        camera_from_object: *camera_from_object,
-        resolution: sdf.resolution(),
-    };
-    let (Some(region), Some(culling)) = (traced, culling) else {
-        return Ok(rendering);
-    };
-    let grid = GridView::new(sdf);
-    let frame = TraceFrame::new(camera_from_object, threshold).with_culling(culling);
-    let ray_x: Vec<f64> = (region.u_min..=region.u_max)
-        .map(|u| (u as f64 - camera.cx) / camera.fx)
-        .collect();
-    let rows = region.v_max - region.v_min + 1;
-    let tasks = rows.div_ceil(ROWS_PER_TASK);
-    let parts: Vec<TaskResult> = (0..tasks)
-        .into_par_iter()
-        .map(|task| {
-            let v_start = region.v_min + task * ROWS_PER_TASK;
-            let v_end = (v_start + ROWS_PER_TASK - 1).min(region.v_max);
-            let pixels = PixelStream::new(&frame, camera, &ray_x, &region, (v_start, v_end));
-            trace_interleaved(&frame, &grid, pixels)
-        })
-        .collect();
-    let total: usize = parts.iter().map(|p| p.hits.len()).sum();
-    rendering.hits.reserve_exact(total);
-    for part in parts {
-        rendering.capped_rays += part.capped;
-        rendering.sdf_evaluations += part.evaluations;
-        rendering.hits.extend_from_slice(&part.hits);
-    }
-    for hit in &rendering.hits {
-        if let Some(d) = rendering.depth.data.get_mut(hit.pixel as usize) {
-            *d = hit.depth as f32;
+        let (sdf, minima) = (self.sdf, &self.minima);
+        validate_inputs(camera, camera_from_object)?;
+        if !(threshold.is_finite() && threshold >= 0.0) {
+            return Err(RenderError::InvalidThreshold(threshold));
         }
+        // Largest ray parameter inside the cube: |p| + s·√3.
+        let max_t = (camera_from_object.isometry.translation.vector.norm()
+            + camera_from_object.scale * 3f64.sqrt())
+            * (1.0 + 1e-12);
+        let culling = minima.surface_box(threshold, max_t, camera_from_object.scale);
+        // Only rays through the culling box can hit (no vertex low enough: none can).
+        let traced = culling.and_then(|b| traced_region(camera, camera_from_object, &b));
+        let mut rendering = Rendering {
+            depth: DepthImage::zeros(camera.width, camera.height),
+            traced,
+            capped_rays: 0,
+            sdf_evaluations: 0,
+            hits: Vec::new(),
+            camera: *camera,
+            camera_from_object: *camera_from_object,
+            resolution: sdf.resolution(),
+        };
+        let (Some(region), Some(culling)) = (traced, culling) else {
+            return Ok(rendering);
+        };
+        let grid = GridView::new(sdf);
+        let frame = TraceFrame::new(camera_from_object, threshold).with_culling(culling);
+        let ray_x: Vec<f64> = (region.u_min..=region.u_max)
+            .map(|u| (u as f64 - camera.cx) / camera.fx)
+            .collect();
+        let rows = region.v_max - region.v_min + 1;
+        let tasks = rows.div_ceil(ROWS_PER_TASK);
+        let parts: Vec<TaskResult> = (0..tasks)
+            .into_par_iter()
+            .map(|task| {
+                let v_start = region.v_min + task * ROWS_PER_TASK;
+                let v_end = (v_start + ROWS_PER_TASK - 1).min(region.v_max);
+                let pixels = PixelStream::new(&frame, camera, &ray_x, &region, (v_start, v_end));
+                trace_interleaved(&frame, &grid, pixels)
+            })
+            .collect();
+        let total: usize = parts.iter().map(|p| p.hits.len()).sum();
+        rendering.hits.reserve_exact(total);
+        for part in parts {
+            rendering.capped_rays += part.capped;
+            rendering.sdf_evaluations += part.evaluations;
+            rendering.hits.extend_from_slice(&part.hits);
+        }
+        for hit in &rendering.hits {
+            if let Some(d) = rendering.depth.data.get_mut(hit.pixel as usize) {
+                *d = hit.depth as f32;
+            }
+        }
+        Ok(rendering)
     }
-    Ok(rendering)
 }
 
 #[cfg(test)]

@@ -122,6 +122,7 @@ struct Lifted {
     category: Option<String>,
     pixels: usize,
     points: Vec<Point3<f64>>,
+    /// Row-major pixel indices, ascending (as `lift` collects them).
     mask: Vec<u32>,
 }
 
@@ -172,7 +173,7 @@ pub fn clean_view_pixels(
 }
 
 /// [`clean_view_pixels`] of each label of `labels` alone, in one pass over the image.
-pub fn clean_pixels_per_label(
+fn clean_pixels_per_label(
     depth: &DepthImage,
     label_image: &LabelImage,
     labels: &[u16],
@@ -281,7 +282,7 @@ fn projected_pixels<'a>(
     })
 }
 
-/// 2D IoU of a track's projection (points splatted 3×3) and a detection mask.
+/// 2D IoU of a track's projection (points splatted 3×3) and a detection mask (ascending pixel indices).
 fn projected_iou(
     track: &Track,
     frame: &Frame,
@@ -306,16 +307,7 @@ fn projected_iou(
     }
     hit.sort_unstable();
     hit.dedup();
-    let sorted_mask;
-    let mask = if mask.windows(2).all(|p| p[0] < p[1]) {
-        mask
-    } else {
-        let mut m = mask.to_vec();
-        m.sort_unstable();
-        m.dedup();
-        sorted_mask = m;
-        &sorted_mask[..]
-    };
+    debug_assert!(mask.windows(2).all(|p| p[0] < p[1]), "masks are ascending");
     let (mut i, mut j, mut inter) = (0, 0, 0usize);
     while let (Some(a), Some(b)) = (hit.get(i), mask.get(j)) {
         match a.cmp(b) {
