@@ -1,5 +1,6 @@
-//! Collision shapes and mass properties for simulators: the convex hull of a nearly convex visual mesh, else
-//! a convex decomposition with parry3d's VHACD (falling back to the single convex hull), and the mass, centre of mass and inertia of a
+//! Collision shapes and mass properties for simulators: the convex hull of a nearly convex visual mesh,
+//! else a convex decomposition with parry3d's VHACD (falling back to the single convex hull), and the
+//! mass, centre of mass and inertia of a
 //! closed mesh of uniform density.
 
 use nalgebra::{Matrix3, Point3, Vector3};

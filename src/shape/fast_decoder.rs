@@ -23,7 +23,7 @@ use super::grid::SdfGrid;
 pub use super::kernels::ConvKernel;
 use super::kernels::{
     Conv, RowTaps, TAPS, Vol, WGradJob, axpy, conv_backward, conv_forward, conv_tangent, conv1x1,
-    dense_relu, dense_transpose, dot_f64, mask_pad, nonzero_rows, relu_mask, resize,
+    dense_linear, dense_relu, dense_transpose, dot_f64, mask_pad, nonzero_rows, relu_mask, resize,
     resize_transpose, sum_f64,
 };
 use super::vae::{ResizeTap, SdfDecoder, resize_taps};
@@ -601,15 +601,4 @@ fn fc_volume(h2: &[f32]) -> Vol {
         }
     }
     v0
-}
-
-/// `xᵀ W` with `W` row-major `(in, n_out)`: a dense layer without bias (a tangent).
-fn dense_linear(x: &[f32], w: &[f32], n_out: usize) -> Vec<f32> {
-    let mut out = vec![0.0f32; n_out];
-    for (k, &xk) in x.iter().enumerate() {
-        if xk != 0.0 {
-            axpy(&mut out, xk, &w[k * n_out..(k + 1) * n_out]);
-        }
-    }
-    out
 }

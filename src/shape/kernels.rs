@@ -1132,17 +1132,29 @@ fn mask_pad_slab(
 
 /// `relu(xᵀ W + b)` with `W` row-major `(in, out)`.
 pub(crate) fn dense_relu(x: &[f32], w: &[f32], b: &[f32]) -> Vec<f32> {
-    let n_out = b.len();
     let mut out = b.to_vec();
-    for (k, &xk) in x.iter().enumerate() {
-        if xk != 0.0 {
-            axpy(&mut out, xk, &w[k * n_out..(k + 1) * n_out]);
-        }
-    }
+    dense_accumulate(&mut out, x, w);
     for v in &mut out {
         *v = v.max(0.0);
     }
     out
+}
+
+/// `xᵀ W` with `W` row-major `(in, n_out)`: a dense layer without bias (also a tangent of one).
+pub(crate) fn dense_linear(x: &[f32], w: &[f32], n_out: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; n_out];
+    dense_accumulate(&mut out, x, w);
+    out
+}
+
+/// `out += xᵀ W`, skipping zero inputs (ReLU outputs).
+fn dense_accumulate(out: &mut [f32], x: &[f32], w: &[f32]) {
+    let n_out = out.len();
+    for (k, &xk) in x.iter().enumerate() {
+        if xk != 0.0 {
+            axpy(out, xk, &w[k * n_out..(k + 1) * n_out]);
+        }
+    }
 }
 
 /// `W g` with `W` row-major `(n_in, out)`: the input gradient of a dense layer.
