@@ -328,6 +328,7 @@ fn eval_rejects_absurd_scales_and_latents_of_the_wrong_size() {
             seed_frame: 0,
             peak_probability: 0.5,
             hypotheses: 1,
+            start_prototype: None,
         },
         timings: ObjectTimings::default(),
     };

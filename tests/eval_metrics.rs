@@ -738,6 +738,7 @@ fn detection_counts_ignore_the_category_and_count_it_apart() {
                 seed_frame: 0,
                 peak_probability: 0.5,
                 hypotheses: 1,
+                start_prototype: None,
             },
             timings: Default::default(),
         }

@@ -539,6 +539,7 @@ fn scene_and_groundtruth_files() {
                     seed_frame: 0,
                     peak_probability: 0.2,
                     hypotheses: 4,
+                    start_prototype: None,
                 },
                 timings: Default::default(),
             })

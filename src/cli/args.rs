@@ -128,6 +128,27 @@ pub enum TrainCommand {
     EvalObjectness(EvalObjectnessArgs),
     /// Train (or fine-tune, or resume) the SDF VAE of a category (method §1.3).
     Vae(VaeArgs),
+    /// Encode a category's training shapes with its VAE and keep a few latents that cover them (the
+    /// fit starts from the one that best explains the points); names the file in `category.toml`.
+    Prototypes(PrototypesArgs),
+}
+
+/// Options of `TrainCommand::Prototypes`.
+#[derive(Args)]
+pub struct PrototypesArgs {
+    /// Category.
+    #[arg(long)]
+    pub category: String,
+    /// Models folder.
+    #[arg(long, default_value = "models")]
+    pub models: PathBuf,
+    /// Dataset whose training split is encoded (default: data/shapes/CATEGORY); it should be the one the
+    /// VAE was trained on.
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Prototypes kept.
+    #[arg(long, default_value_t = sdfest::shape::prototypes::DEFAULT_PROTOTYPES)]
+    pub count: usize,
 }
 
 /// Options of `sdfest train eval-objectness`.
@@ -516,7 +537,7 @@ pub struct EvalArgs {
     pub frames: usize,
     /// Ablations, comma-separated (method §5.5): standard, best_view, depth_only, sdf_only, init_only,
     /// no_shape_opt, mean_shape, or all; ours: no_free_space, no_support, no_upright, no_scene_terms,
-    /// reference_schedule, no_objectness, pull_outside, ignore_outside, exact_decoder, free_scale.
+    /// reference_schedule, no_objectness, pull_outside, ignore_outside, exact_decoder, free_scale, no_prototypes.
     #[arg(long, default_value = "standard")]
     pub ablation: String,
     /// Per-view initializer of the protocols (see `map --initializer`).

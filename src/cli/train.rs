@@ -17,6 +17,7 @@ pub fn run(command: TrainCommand) -> Result<()> {
         TrainCommand::EvalVae(args) => eval_vae(args),
         TrainCommand::Objectness(args) => objectness(args),
         TrainCommand::EvalObjectness(args) => eval_objectness(args),
+        TrainCommand::Prototypes(args) => prototypes(args),
     }
 }
 
@@ -312,6 +313,61 @@ fn eval_vae(args: EvalVaeArgs) -> Result<()> {
         q.empty,
         q.target_mean_fscore_1cm,
         q.target_mean_fscore_5mm
+    );
+    Ok(())
+}
+
+/// `TrainCommand::Prototypes`: the category's configured VAE encodes the dataset; the file goes beside
+/// the weights as `prototypes.json` and is named in `category.toml`.
+fn prototypes(args: PrototypesArgs) -> Result<()> {
+    let PrototypesArgs {
+        category,
+        models,
+        dataset,
+        count,
+    } = args;
+    let registry = sdfest::shape::registry::ModelRegistry::new(&models);
+    let config = registry.config(&category)?;
+    let dir = registry.dir(&category);
+    let weights = dir.join(&config.vae);
+    let bytes =
+        std::fs::read(&weights).with_context(|| format!("cannot read {}", weights.display()))?;
+    let device = burn::prelude::Device::flex();
+    let vae_config = sdfest::shape::VaeConfig {
+        latent_size: config.latent_size,
+        ..sdfest::shape::VaeConfig::default()
+    };
+    let state = sdfest::shape::load_vae_safetensors(&weights, &vae_config, &device)?
+        .to_state_dict(&vae_config)?;
+    let dataset = dataset.unwrap_or_else(|| PathBuf::from("data/shapes").join(&category));
+    let ds = sdfest::synth::dataset::ShapeDataset::open(&dataset)?;
+    let bar = progress_bar(0, "shapes encoded");
+    let chosen = sdfest::train::prototypes::choose_prototypes(
+        &state,
+        &bytes,
+        &weights.display().to_string(),
+        &ds,
+        &dataset.display().to_string(),
+        count,
+        &|done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        },
+    )?;
+    bar.finish_and_clear();
+    let relative = std::path::Path::new(&config.vae).with_file_name("prototypes.json");
+    let out = dir.join(&relative);
+    sdfest::train::prototypes::write_prototypes(&out, &chosen)?;
+    let toml =
+        sdfest::train::install::install_prototypes(&dir, &config, &relative.display().to_string())?;
+    println!(
+        "{category}: {} of {} training shapes of {} kept as latent prototypes (covering radius {:.2}) -> {}, named in {}",
+        chosen.latents.len(),
+        chosen.encoded_shapes,
+        dataset.display(),
+        chosen.covering_radius,
+        out.display(),
+        toml.display()
     );
     Ok(())
 }

@@ -62,6 +62,9 @@ pub enum Ablation {
     /// Ours: the exact decoder at every iteration instead of its expansion renewed every
     /// [`crate::fit::optimize::DEFAULT_RELINEARIZE_EVERY`] iterations (as before it).
     ExactDecoder,
+    /// Ours: the fit starts from the seed's latent (the network's, or the mean shape) even when a latent
+    /// prototype of the category explains the points better (as before session 12).
+    NoPrototypes,
 }
 
 impl Ablation {
@@ -106,6 +109,7 @@ impl Ablation {
                 s.fit.outside_points = crate::fit::losses::OutsidePoints::Ignored;
             }
             Ablation::ExactDecoder => s.fit.relinearize_every = 0,
+            Ablation::NoPrototypes => s.prototypes = false,
             Ablation::MeanShape => s.mean_shape = true,
             Ablation::BestView => s.init_view = InitView::Best,
             Ablation::DepthOnly => s.fit.sdf_weight = 0.0,

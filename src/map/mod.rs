@@ -100,6 +100,10 @@ pub struct MapSettings {
     /// Start the fit from the mean shape (latent 0) even when the network predicts a latent (method §5.2
     /// `mean_shape`).
     pub mean_shape: bool,
+    /// Start a grid-search track (no predicted latent) from the category's latent prototype
+    /// (`category.toml` `prototypes`) whose shape best explains the points of all views, when it beats
+    /// the mean shape (ignored with `mean_shape`).
+    pub prototypes: bool,
     /// Multiply the grid probabilities by an upright prior from the support plane's normal (method §5.2
     /// prior, without retraining).
     pub upright: UprightPrior,
@@ -142,6 +146,7 @@ impl Default for MapSettings {
             init_view: InitView::Best,
             initializer: Initializer::Auto,
             mean_shape: false,
+            prototypes: true,
             upright: UprightPrior::Resting,
             category: None,
             seed_cells: 6,

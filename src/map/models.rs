@@ -3,8 +3,12 @@
 use std::path::PathBuf;
 
 use crate::init::model::{InitModel, load_init_weights};
+use crate::shape::prototypes::fnv1a64_hex;
 use crate::shape::registry::{CategoryConfig, ModelRegistry, RegistryError};
-use crate::shape::{FastDecoder, SdfGrid, VaeConfig, load_vae_safetensors};
+use crate::shape::{
+    FastDecoder, FastDecoderError, LATENT_SIZE, LatentPrototypes, SdfGrid, VaeConfig,
+    load_vae_safetensors,
+};
 
 /// Errors loading a category's models.
 #[derive(Debug, thiserror::Error)]
@@ -43,6 +47,10 @@ pub struct CategoryModel {
     pub weights: PathBuf,
     /// The initialization network, if `category.toml` names one.
     pub init_net: Option<InitModel>,
+    /// Latent prototypes, if `category.toml` names a file; empty otherwise.
+    pub prototypes: Vec<[f32; LATENT_SIZE]>,
+    /// Their decoded shapes, decoded on first use ([`CategoryModel::prototype_shapes`]).
+    prototype_shapes: std::sync::OnceLock<Vec<SdfGrid>>,
 }
 
 impl CategoryModel {
@@ -71,7 +79,7 @@ impl CategoryModel {
         let decoder = FastDecoder::from_decoder(&vae.decoder)
             .map_err(|e| load_err(format!("{}: {e}", weights.display())))?;
         let mean_shape = decoder
-            .forward(&[0.0; crate::shape::LATENT_SIZE])
+            .forward(&[0.0; LATENT_SIZE])
             .map_err(|e| load_err(e.to_string()))?;
         let init_net = match &config.init {
             Some(file) => {
@@ -83,13 +91,47 @@ impl CategoryModel {
             }
             None => None,
         };
+        let prototypes = match &config.prototypes {
+            Some(file) => {
+                let path = dir.join(file);
+                let found = LatentPrototypes::read(&path).map_err(|e| load_err(e.to_string()))?;
+                let bytes = std::fs::read(&weights)
+                    .map_err(|e| load_err(format!("{}: {e}", weights.display())))?;
+                if found.vae_fnv1a64 != fnv1a64_hex(&bytes) {
+                    return Err(load_err(format!(
+                        "{} belongs to other VAE weights than {} (made from {}); run `sdfest train prototypes --category {name}` again",
+                        path.display(),
+                        weights.display(),
+                        found.vae
+                    )));
+                }
+                found.latents
+            }
+            None => Vec::new(),
+        };
         Ok(Self {
             config,
             decoder,
             mean_shape,
             weights,
             init_net,
+            prototypes,
+            prototype_shapes: std::sync::OnceLock::new(),
         })
+    }
+
+    /// The prototypes' decoded shapes (normalized units), same order as [`CategoryModel::prototypes`];
+    /// decoded once, when a fit first asks (only grid-search tracks use them).
+    pub fn prototype_shapes(&self) -> Result<&[SdfGrid], FastDecoderError> {
+        if let Some(shapes) = self.prototype_shapes.get() {
+            return Ok(shapes);
+        }
+        let shapes = self
+            .prototypes
+            .iter()
+            .map(|z| self.decoder.forward(z))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(self.prototype_shapes.get_or_init(|| shapes))
     }
 }
 

@@ -19,6 +19,7 @@ use crate::geometry::so3_grid::upright_prior;
 use crate::geometry::{Similarity, So3Grid};
 use crate::init::grid_search::{ViewEstimate, initialize_view};
 use crate::init::network_init::network_view_estimate;
+use crate::init::prototype_start::{align_position, free_space_violation, surface_samples};
 use crate::mesh::TriangleMesh;
 use crate::records::scene::{InitRecord, ObjectTimings, ViewResidualRecord};
 use crate::segment::Plane;
@@ -153,6 +154,79 @@ fn multi_view_sdf_score(
         / world_points.len() as f64
 }
 
+/// Observed points (evenly strided) on which the latent prototypes are aligned and scored at most, so
+/// that the choice costs a bounded number of SDF samples per hypothesis.
+pub const PROTOTYPE_SCORE_POINTS: usize = 2048;
+
+/// The latent prototype of `model` (its index) that starts the fit better than the seed's latent, with
+/// the hypotheses aligned for it (same order); `None` when none does or the category has none. Each
+/// candidate is placed at every hypothesis, aligned in position to the observed points (world frame,
+/// [`align_position`]) and judged by their clipped mean |SDF| plus how deep its surface lies in what the
+/// views saw through or below the support ([`free_space_violation`]); a candidate's score is that of its
+/// best hypothesis.
+fn best_prototype(
+    model: &CategoryModel,
+    seed_latent: &[f32; LATENT_SIZE],
+    hypotheses: &[Similarity],
+    world_points: &[Point3<f64>],
+    fit_views: &[FitView],
+    scene: &SceneConstraints,
+    settings: &MapSettings,
+) -> Result<Option<(usize, Vec<Similarity>)>, TrackFitError> {
+    if model.prototypes.is_empty() || hypotheses.is_empty() {
+        return Ok(None);
+    }
+    let stride = world_points.len().div_ceil(PROTOTYPE_SCORE_POINTS).max(1);
+    let points: Vec<Point3<f64>> = world_points.iter().step_by(stride).copied().collect();
+    let judged = |shape: &SdfGrid| -> (f64, Vec<Similarity>) {
+        let samples = surface_samples(shape, settings.fit.support_level);
+        let mut best = f64::INFINITY;
+        let mut poses = Vec::with_capacity(hypotheses.len());
+        for h in hypotheses {
+            let (distance, pose) = align_position(shape, &points, h);
+            let score = distance
+                + free_space_violation(
+                    &samples,
+                    &pose,
+                    fit_views,
+                    scene.support.as_ref(),
+                    settings.fit.free_space_margin,
+                );
+            best = best.min(score);
+            poses.push(pose);
+        }
+        (best, poses)
+    };
+    let decoded;
+    let seed_shape = if seed_latent.iter().all(|v| *v == 0.0) {
+        &model.mean_shape
+    } else {
+        decoded = model.decoder.forward(seed_latent)?;
+        &decoded
+    };
+    let mut best_score = judged(seed_shape).0;
+    let mut best = None;
+    for (k, shape) in model.prototype_shapes()?.iter().enumerate() {
+        let (score, poses) = judged(shape);
+        if score < best_score {
+            best_score = score;
+            best = Some((k, poses));
+        }
+    }
+    Ok(best)
+}
+
+/// The fit's starting states: every pose with `latent`.
+fn starts(poses: &[Similarity], latent: [f32; LATENT_SIZE]) -> Vec<FitState> {
+    poses
+        .iter()
+        .map(|p| FitState {
+            world_from_object: *p,
+            latent,
+        })
+        .collect()
+}
+
 /// One view's initialization: its index among the track's views and the estimate.
 type IndexedEstimate = (usize, ViewEstimate);
 
@@ -209,7 +283,27 @@ pub fn fit_track(
         &world_points,
         up.as_ref(),
     )?;
+    // Only a start without a predicted latent takes a prototype: the network's latent, predicted from the
+    // seed view's points, seeds the fit better than a prototype chosen by the points' SDF alone (development
+    // set: bottles 5° 1 cm 0.88 -> 0.50, mugs 0.83 -> 0.50 when prototypes competed with it).
     let fit_views: Vec<FitView> = views.iter().map(|v| v.fit.clone()).collect();
+    let chosen = if settings.prototypes && !settings.mean_shape && network.is_none() {
+        best_prototype(
+            model,
+            &seed_latent,
+            &hypotheses,
+            &world_points,
+            &fit_views,
+            &scene,
+            settings,
+        )?
+    } else {
+        None
+    };
+    let (start_prototype, hypotheses) = match chosen {
+        Some((k, aligned)) => (Some(k), starts(&aligned, model.prototypes[k])),
+        None => (None, starts(&hypotheses, seed_latent)),
+    };
     let n_hypotheses = hypotheses.len();
     let init_s = started.elapsed().as_secs_f64();
     let fit_started = Instant::now();
@@ -229,8 +323,7 @@ pub fn fit_track(
                 },
                 ..settings.clone()
             };
-            let start =
-                best_hypothesis(model, &fit_views, &scene, &hypotheses, seed_latent, &exact)?;
+            let (_, start) = best_hypothesis(model, &fit_views, &scene, &hypotheses, &exact)?;
             joint_fit(model, &fit_views, &scene, &start, &exact)?
         }
         FitSchedule::CoarseToFine(schedule) => coarse_to_fine(
@@ -238,7 +331,6 @@ pub fn fit_track(
             &fit_views,
             &scene,
             &hypotheses,
-            seed_latent,
             settings,
             // Only the grid search measures the scale from the points; the network predicts it.
             &CoarseToFine {
@@ -304,6 +396,7 @@ pub fn fit_track(
             seed_frame: views[seed.0].frame,
             peak_probability: seed.1.peak,
             hypotheses: n_hypotheses,
+            start_prototype,
         },
         timings: ObjectTimings {
             init_s,
@@ -548,5 +641,88 @@ mod tests {
         // A small tilt is the data's, not a wrong hypothesis: unchanged.
         let tilted = pose(standing * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.2));
         assert_eq!(stood_up(&tilted, &up), tilted);
+    }
+
+    fn shipped_can() -> CategoryModel {
+        let registry = crate::shape::registry::ModelRegistry::new(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models"),
+        );
+        CategoryModel::load(&registry, "can").unwrap()
+    }
+
+    /// Points on `shape`'s zero level set (its marching-cubes vertices) placed in the world at `h`.
+    fn surface_points(shape: &SdfGrid, h: &Similarity) -> Vec<Point3<f64>> {
+        crate::mesh::extract_surface(shape, 0.0, 1.0)
+            .unwrap()
+            .vertices
+            .iter()
+            .map(|v| h.transform_point(v))
+            .collect()
+    }
+
+    #[test]
+    fn the_prototype_whose_surface_the_points_lie_on_is_chosen() {
+        let model = shipped_can();
+        assert!(model.prototypes.len() >= 4, "the can ships prototypes");
+        let h = pose(UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.3));
+        let zero = [0.0; LATENT_SIZE];
+        for k in [1, model.prototypes.len() - 1] {
+            let points = surface_points(&model.prototype_shapes().unwrap()[k], &h);
+            let chosen = best_prototype(
+                &model,
+                &zero,
+                &[h],
+                &points,
+                &[],
+                &SceneConstraints::default(),
+                &MapSettings::default(),
+            )
+            .unwrap();
+            assert_eq!(chosen.map(|c| c.0), Some(k));
+        }
+        // Points of the mean shape itself: no prototype beats the seed's latent.
+        let points = surface_points(&model.mean_shape, &h);
+        assert!(
+            best_prototype(
+                &model,
+                &zero,
+                &[h],
+                &points,
+                &[],
+                &SceneConstraints::default(),
+                &MapSettings::default()
+            )
+            .unwrap()
+            .is_none()
+        );
+    }
+
+    #[test]
+    fn prototypes_of_other_weights_are_refused_by_name() {
+        let tmp = tempfile::tempdir().unwrap();
+        let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/can");
+        let dir = tmp.path().join("can");
+        std::fs::create_dir_all(dir.join("vae_broadened")).unwrap();
+        std::fs::copy(src.join("category.toml"), dir.join("category.toml")).unwrap();
+        for f in ["vae.safetensors", "prototypes.json"] {
+            std::fs::copy(
+                src.join("vae_broadened").join(f),
+                dir.join("vae_broadened").join(f),
+            )
+            .unwrap();
+        }
+        let registry = crate::shape::registry::ModelRegistry::new(tmp.path());
+        assert!(CategoryModel::load(&registry, "can").is_ok());
+        let path = dir.join("vae_broadened/prototypes.json");
+        let mut file = crate::shape::LatentPrototypes::read(&path).unwrap();
+        file.vae_fnv1a64 = crate::shape::prototypes::fnv1a64_hex(b"other weights");
+        file.write(&path).unwrap();
+        let e = CategoryModel::load(&registry, "can")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("prototypes.json") && e.contains("belongs to other VAE weights"),
+            "{e}"
+        );
     }
 }

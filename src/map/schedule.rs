@@ -17,8 +17,7 @@ use crate::fit::optimize::{
     residuals,
 };
 use crate::fit::pyramid::subsample_view;
-use crate::geometry::Similarity;
-use crate::shape::{LATENT_SIZE, SdfGrid};
+use crate::shape::SdfGrid;
 
 /// Distance that makes one unit of the normalized residual, metres (mean |SDF| of the observed points).
 pub const RESIDUAL_DISTANCE_M: f64 = 0.01;
@@ -113,28 +112,24 @@ pub(super) fn level(views: &[FitView], target: usize) -> Vec<FitView> {
         .collect()
 }
 
-/// The fit of one track by the coarse-to-fine schedule: `hypotheses` (world poses, best first) compete by
-/// successive halving on coarse views, the winner's optimizer runs the joint fit from coarse to full
-/// resolution, then the views it does not explain are dropped and the rest refined. The caller clears
-/// [`CoarseToFine::hold_measured_scale`] for hypotheses whose scale was not measured from the points.
+/// The fit of one track by the coarse-to-fine schedule: `hypotheses` (world poses with their starting
+/// latents, best first) compete by successive halving on coarse views, the winner's optimizer runs the
+/// joint fit from coarse to full resolution, then the views it does not explain are dropped and the rest
+/// refined. The caller clears [`CoarseToFine::hold_measured_scale`] for hypotheses whose scale was not
+/// measured from the points.
 pub(super) fn coarse_to_fine(
     model: &CategoryModel,
     fit_views: &[FitView],
     scene: &SceneConstraints,
-    hypotheses: &[Similarity],
-    latent: [f32; LATENT_SIZE],
+    hypotheses: &[FitState],
     settings: &MapSettings,
     schedule: &CoarseToFine,
 ) -> Result<JointFit, TrackFitError> {
     let coarse = level(fit_views, schedule.coarse_pixels);
     let middle = level(fit_views, schedule.middle_pixels);
-    let start = |pose: &Similarity| -> Result<Optimizer<'_>, TrackFitError> {
-        let initial = FitState {
-            world_from_object: *pose,
-            latent,
-        };
+    let start = |initial: &FitState| -> Result<Optimizer<'_>, TrackFitError> {
         Ok(
-            Optimizer::new(&model.decoder, &coarse, &initial, &settings.fit)
+            Optimizer::new(&model.decoder, &coarse, initial, &settings.fit)
                 .map_err(TrackFitError::Joint)?
                 .with_constraints(scene),
         )
@@ -227,23 +222,18 @@ pub(super) fn coarse_to_fine(
     )
 }
 
-/// The start of the joint fit: the only hypothesis, or the one whose short fit ends with the lowest
-/// normalized residual.
+/// The start of the joint fit and its index in `hypotheses` (poses with their starting latents): the only
+/// hypothesis, or the one whose short fit ends with the lowest normalized residual.
 pub(super) fn best_hypothesis(
     model: &CategoryModel,
     fit_views: &[FitView],
     scene: &SceneConstraints,
-    hypotheses: &[Similarity],
-    latent: [f32; LATENT_SIZE],
+    hypotheses: &[FitState],
     settings: &MapSettings,
-) -> Result<FitState, TrackFitError> {
-    let initial = |pose: Similarity| FitState {
-        world_from_object: pose,
-        latent,
-    };
+) -> Result<(usize, FitState), TrackFitError> {
     let first = hypotheses.first().ok_or(TrackFitError::NoPoints)?;
     if hypotheses.len() == 1 || settings.hypothesis_iterations == 0 {
-        return Ok(initial(*first));
+        return Ok((0, *first));
     }
     // Shape and pose, as in the final fit: measured on synthetic mug scenes, 15 pose-only iterations
     // picked the wrong heading for 3 of 4 mugs, 30 iterations with the shape free for 1 of 4 (whose
@@ -252,17 +242,18 @@ pub(super) fn best_hypothesis(
         iterations: settings.hypothesis_iterations,
         ..settings.fit
     };
-    let mut best: Option<(f64, FitState)> = None;
-    for h in hypotheses {
+    let mut best: Option<(f64, usize, FitState)> = None;
+    for (k, h) in hypotheses.iter().enumerate() {
         // A hypothesis that diverges is just a bad hypothesis.
-        if let Ok(r) = fit_object_on(&model.decoder, fit_views, scene, &initial(*h), &short) {
+        if let Ok(r) = fit_object_on(&model.decoder, fit_views, scene, h, &short) {
             let loss = residual_of_views(&r.residuals);
             if loss.is_finite() && best.as_ref().is_none_or(|b| loss < b.0) {
-                best = Some((loss, r.state));
+                best = Some((loss, k, r.state));
             }
         }
     }
-    Ok(best.ok_or(TrackFitError::HypothesesDiverged)?.1)
+    let (_, k, state) = best.ok_or(TrackFitError::HypothesesDiverged)?;
+    Ok((k, state))
 }
 
 /// What the joint fit of one track ends with.

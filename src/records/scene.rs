@@ -51,6 +51,10 @@ pub struct InitRecord {
     pub peak_probability: f64,
     /// Orientation hypotheses refined by a short fit.
     pub hypotheses: usize,
+    /// Index (in the category's prototype file) of the latent prototype the fit started from, when one
+    /// explained the points better than the seed's latent; absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_prototype: Option<usize>,
 }
 
 /// Wall time spent on one object, seconds.

@@ -5,6 +5,7 @@ pub mod fast_decoder;
 pub mod fast_vae;
 mod grid;
 mod kernels;
+pub mod prototypes;
 pub mod registry;
 pub mod vae;
 
@@ -15,4 +16,5 @@ pub use checkpoint::{
 pub use fast_decoder::{ConvKernel, DecoderTape, FastDecoder, FastDecoderError, LinearizedDecoder};
 pub use fast_vae::{FastVae, FastVaeError, VaeLossTerms, VaeSample};
 pub use grid::{GridError, SdfGrid, TrilinearSample};
+pub use prototypes::{LatentPrototypes, PrototypeError};
 pub use vae::{LATENT_SIZE, SdfDecoder, SdfEncoder, SdfVae, VaeConfig, VaeError, VaeOutput};

@@ -46,6 +46,10 @@ pub struct CategoryConfig {
     /// Initialization-network weights, if trained.
     #[serde(default)]
     pub init: Option<String>,
+    /// Latent prototypes of the VAE (`sdfest train prototypes`), if made: the fit starts from the one that
+    /// best explains the points.
+    #[serde(default)]
+    pub prototypes: Option<String>,
 }
 
 /// Errors of the model registry.
@@ -187,6 +191,7 @@ pub fn paper_category(name: &str) -> Option<CategoryConfig> {
         density_kg_m3: density,
         vae: "vae.safetensors".into(),
         init: None,
+        prototypes: None,
     })
 }
 

@@ -65,6 +65,24 @@ pub fn install_init(
     })
 }
 
+/// Names a prototype file (relative to `category_dir`) in the category's `category.toml` (`config`, its
+/// current settings, with `prototypes` set), rewritten atomically.
+pub fn install_prototypes(
+    category_dir: &Path,
+    config: &CategoryConfig,
+    relative: &str,
+) -> Result<PathBuf, TrainError> {
+    let path = category_dir.join(CATEGORY_FILE);
+    write_config(
+        &path,
+        &CategoryConfig {
+            prototypes: Some(relative.to_string()),
+            ..config.clone()
+        },
+    )?;
+    Ok(path)
+}
+
 fn temporary(path: &Path) -> PathBuf {
     let name = path
         .file_name()

@@ -5,6 +5,7 @@ pub mod init;
 pub mod init_views;
 pub mod install;
 pub mod objectness;
+pub mod prototypes;
 pub mod quality;
 pub mod vae;
 
