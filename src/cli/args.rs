@@ -646,6 +646,10 @@ pub struct MapArgs {
     /// category and keep the lowest residual, as before it existed).
     #[arg(long)]
     pub no_objectness: bool,
+    /// Start grid-search tracks from the mean shape, not from the category's latent prototype that best
+    /// explains them (as before prototypes existed).
+    #[arg(long)]
+    pub no_prototypes: bool,
     /// Instance masks from a COCO dataset or results JSON (Detectron2, MMDetection, Ultralytics) instead
     /// of the recording's own; images are matched to frames by file name (docs/coco.md).
     #[arg(long)]

@@ -94,6 +94,7 @@ fn settings(args: &MapArgs) -> Result<sdfest::map::MapSettings> {
         schedule: args.schedule.into(),
         frame_stride: args.stride,
         objectness: !args.no_objectness,
+        prototypes: !args.no_prototypes,
         fit: sdfest::fit::optimize::FitSettings {
             iterations: args.iterations,
             shape_optimization: !args.no_shape_optimization,

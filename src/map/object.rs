@@ -284,8 +284,8 @@ pub fn fit_track(
         up.as_ref(),
     )?;
     // Only a start without a predicted latent takes a prototype: the network's latent, predicted from the
-    // seed view's points, seeds the fit better than a prototype chosen by the points' SDF alone (development
-    // set: bottles 5° 1 cm 0.88 -> 0.50, mugs 0.83 -> 0.50 when prototypes competed with it).
+    // seed view's points, seeds the fit better (development set, prototypes competing with it as well:
+    // bottles 5° 1 cm 0.88 -> 0.75, mugs 0.83 -> 0.50, laptops 0.75 -> 0.62).
     let fit_views: Vec<FitView> = views.iter().map(|v| v.fit.clone()).collect();
     let chosen = if settings.prototypes && !settings.mean_shape && network.is_none() {
         best_prototype(

@@ -15,6 +15,10 @@ use crate::shape::SdfGrid;
 
 /// Padding value (normalized units) around the grid: far outside any iso level the pipeline uses.
 pub const PAD_VALUE: f64 = 1.0;
+/// Grid values closer to the iso level than this many cells (normalized SDF units per cell) are moved to
+/// that distance before extraction, so that no surface vertex lands on a grid vertex (see
+/// `PaddedField::new`).
+pub const ISO_SNAP_CELLS: f64 = 0.01;
 
 /// Marker for "no vertex on this edge".
 const NO_VERTEX: u32 = u32::MAX;
@@ -161,6 +165,16 @@ impl PaddedField {
             }
         }
         let step = sdf.spacing();
+        // A grid value at (or within rounding of) the level puts the crossings of every edge through that
+        // vertex on the vertex itself: zero-area triangles that touch their neighbours, which mesh checks
+        // (Open3D's `is_watertight`) call self-intersecting. Values that close are moved to the level ±
+        // this share of a cell, which keeps the crossings apart and moves the surface by at most that much.
+        let snap = ISO_SNAP_CELLS * step;
+        for v in &mut f {
+            if v.abs() < snap {
+                *v = if *v < 0.0 { -snap } else { snap };
+            }
+        }
         let inside = f.iter().map(|&v| u8::from(v < 0.0)).collect();
         Self {
             p,
@@ -411,6 +425,33 @@ fn repair_normals(mesh: &mut TriangleMesh) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn grid_values_on_the_level_give_no_degenerate_triangles() {
+        // The octahedron |x| + |y| + |z| = 10 cells: many grid vertices lie exactly on it (the step is a
+        // power of two), each with three neighbours inside, whose three crossings would coincide.
+        let r = 33;
+        let step = 2.0 / (r as f64 - 1.0);
+        let l1 = |p: &Point3<f64>| p.x.abs() + p.y.abs() + p.z.abs();
+        let sdf = SdfGrid::from_fn(r, |p| (l1(&p) - 10.0 * step) / 3f64.sqrt());
+        let m = extract_surface(&sdf, 0.0, 1.0).unwrap();
+        assert!(m.is_watertight());
+        let smallest = m
+            .triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|v| m.vertices[v as usize]);
+                (b - a).cross(&(c - a)).norm() / 2.0
+            })
+            .fold(f64::INFINITY, f64::min);
+        // Without the snap, the triangles at those vertices have zero area.
+        assert!(
+            smallest > 1e-3 * (ISO_SNAP_CELLS * step).powi(2),
+            "{smallest}"
+        );
+        let largest = m.vertices.iter().map(l1).fold(0.0, f64::max);
+        assert!((largest - 10.0 * step).abs() < 0.05 * step, "{largest}");
+    }
 
     #[test]
     fn single_inside_vertex_gives_a_closed_octahedron() {
