@@ -93,7 +93,8 @@ pub fn align_position(
         let mut next = pose;
         next.isometry.translation.vector += step;
         let next_score = clipped_distance(shape, points, &next);
-        if !(next_score < score) {
+        // A step that does not lower the distance (or gives NaN) ends the alignment.
+        if next_score.partial_cmp(&score) != Some(std::cmp::Ordering::Less) {
             break;
         }
         pose = next;

@@ -16,7 +16,7 @@ use crate::shape::SdfGrid;
 /// Padding value (normalized units) around the grid: far outside any iso level the pipeline uses.
 pub const PAD_VALUE: f64 = 1.0;
 /// Grid values closer to the iso level than this many cells (normalized SDF units per cell) are moved to
-/// that distance before extraction, so that no surface vertex lands on a grid vertex (see
+/// that distance before [`extract_surface`], so that no surface vertex lands on a grid vertex (see
 /// `PaddedField::new`).
 pub const ISO_SNAP_CELLS: f64 = 0.01;
 
@@ -92,6 +92,18 @@ pub fn extract_surface(
     iso_level: f64,
     scale_m: f64,
 ) -> Result<TriangleMesh, MeshError> {
+    extract_surface_snapped(sdf, iso_level, scale_m, ISO_SNAP_CELLS)
+}
+
+/// [`extract_surface`] with grid values closer to the level than `snap_cells` cells moved to that distance
+/// (0: none, the extraction before session 12, which the evaluation shapes keep so that they stay the same
+/// meshes).
+pub fn extract_surface_snapped(
+    sdf: &SdfGrid,
+    iso_level: f64,
+    scale_m: f64,
+    snap_cells: f64,
+) -> Result<TriangleMesh, MeshError> {
     if !iso_level.is_finite() {
         return Err(MeshError::BadIsoLevel { iso_level });
     }
@@ -107,7 +119,7 @@ pub fn extract_surface(
             value: sdf.values()[i],
         });
     }
-    let field = PaddedField::new(sdf, iso_level);
+    let field = PaddedField::new(sdf, iso_level, snap_cells);
     let (mut vertices, edge_vertex) = field.edge_vertices(scale_m)?;
     if vertices.is_empty() {
         let (min, max) = sdf
@@ -150,7 +162,7 @@ struct PaddedField {
 }
 
 impl PaddedField {
-    fn new(sdf: &SdfGrid, iso: f64) -> Self {
+    fn new(sdf: &SdfGrid, iso: f64, snap_cells: f64) -> Self {
         let r = sdf.resolution();
         let p = r + 2;
         let mut f = vec![PAD_VALUE - iso; p * p * p];
@@ -169,7 +181,7 @@ impl PaddedField {
         // vertex on the vertex itself: zero-area triangles that touch their neighbours, which mesh checks
         // (Open3D's `is_watertight`) call self-intersecting. Values that close are moved to the level ±
         // this share of a cell, which keeps the crossings apart and moves the surface by at most that much.
-        let snap = ISO_SNAP_CELLS * step;
+        let snap = snap_cells * step;
         for v in &mut f {
             if v.abs() < snap {
                 *v = if *v < 0.0 { -snap } else { snap };

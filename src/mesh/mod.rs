@@ -3,7 +3,7 @@
 mod marching_cubes;
 mod triangle_mesh;
 
-pub use marching_cubes::{MeshError, PAD_VALUE, extract_surface};
+pub use marching_cubes::{MeshError, PAD_VALUE, extract_surface, extract_surface_snapped};
 pub use triangle_mesh::TriangleMesh;
 
 /// Iso level of the meshes the pipeline exports, normalized SDF units (method §5.4: 0.02 for the

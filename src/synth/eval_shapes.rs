@@ -79,7 +79,8 @@ fn mesh_sdf(shape: &Shape) -> Option<TriangleMesh> {
     let grid = SdfGrid::from_fn(MESH_RESOLUTION, |p| {
         (shape.sdf)(&(p.coords * half + shape.centre)) / half
     });
-    let mut mesh = crate::mesh::extract_surface(&grid, 0.0, half).ok()?;
+    // Unsnapped: the evaluation shapes stay the meshes every session has been scored on.
+    let mut mesh = crate::mesh::extract_surface_snapped(&grid, 0.0, half, 0.0).ok()?;
     if mesh.triangles.is_empty() {
         return None;
     }

@@ -94,11 +94,14 @@ pub fn models_with(
                 std::fs::copy(&p, dir.path().join(c).join(p.file_name().unwrap())).unwrap();
             }
         }
-        // Weights that category.toml names inside a training folder (an installed fine-tune).
+        // Files that category.toml names inside a training folder (an installed fine-tune, its prototypes).
         let config = sdfest::shape::registry::ModelRegistry::new(from.parent().unwrap())
             .config(c)
             .unwrap();
-        for named in std::iter::once(config.vae).chain(config.init) {
+        for named in std::iter::once(config.vae)
+            .chain(config.init)
+            .chain(config.prototypes)
+        {
             let to = dir.path().join(c).join(&named);
             if !to.is_file() {
                 std::fs::create_dir_all(to.parent().unwrap()).unwrap();
