@@ -666,35 +666,25 @@ mod tests {
         assert!(model.prototypes.len() >= 4, "the can ships prototypes");
         let h = pose(UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.3));
         let zero = [0.0; LATENT_SIZE];
-        for k in [1, model.prototypes.len() - 1] {
-            let points = surface_points(&model.prototype_shapes().unwrap()[k], &h);
-            let chosen = best_prototype(
-                &model,
-                &zero,
-                &[h],
-                &points,
-                &[],
-                &SceneConstraints::default(),
-                &MapSettings::default(),
-            )
-            .unwrap();
-            assert_eq!(chosen.map(|c| c.0), Some(k));
-        }
-        // Points of the mean shape itself: no prototype beats the seed's latent.
-        let points = surface_points(&model.mean_shape, &h);
-        assert!(
+        let choose = |points: &[Point3<f64>]| {
             best_prototype(
                 &model,
                 &zero,
                 &[h],
-                &points,
+                points,
                 &[],
                 &SceneConstraints::default(),
-                &MapSettings::default()
+                &MapSettings::default(),
             )
             .unwrap()
-            .is_none()
-        );
+            .map(|c| c.0)
+        };
+        for k in [1, model.prototypes.len() - 1] {
+            let points = surface_points(&model.prototype_shapes().unwrap()[k], &h);
+            assert_eq!(choose(&points), Some(k));
+        }
+        // Points of the mean shape itself: no prototype beats the seed's latent.
+        assert_eq!(choose(&surface_points(&model.mean_shape, &h)), None);
     }
 
     #[test]
