@@ -6,4 +6,3 @@ pub mod grid_search;
 pub mod model;
 pub mod network;
 pub mod network_init;
-pub mod prototype_start;

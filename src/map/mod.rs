@@ -8,6 +8,7 @@
 pub mod fit_error;
 pub mod models;
 pub mod object;
+pub mod prototype_start;
 pub mod schedule;
 pub mod views;
 

@@ -8,6 +8,7 @@ use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
 use super::fit_error::TrackFitError;
 use super::models::CategoryModel;
+use super::prototype_start::{align_position, free_space_violation, surface_samples};
 use super::schedule::{
     CoarseToFine, FitSchedule, JointFit, best_hypothesis, coarse_to_fine, joint_fit,
     normalized_residual,
@@ -19,7 +20,6 @@ use crate::geometry::so3_grid::upright_prior;
 use crate::geometry::{Similarity, So3Grid};
 use crate::init::grid_search::{ViewEstimate, initialize_view};
 use crate::init::network_init::network_view_estimate;
-use crate::init::prototype_start::{align_position, free_space_violation, surface_samples};
 use crate::mesh::TriangleMesh;
 use crate::records::scene::{InitRecord, ObjectTimings, ViewResidualRecord};
 use crate::segment::Plane;
@@ -283,10 +283,10 @@ pub fn fit_track(
         &world_points,
         up.as_ref(),
     )?;
+    let fit_views: Vec<FitView> = views.iter().map(|v| v.fit.clone()).collect();
     // Only a start without a predicted latent takes a prototype: the network's latent, predicted from the
     // seed view's points, seeds the fit better (development set, prototypes competing with it as well:
     // bottles 5° 1 cm 0.88 -> 0.75, mugs 0.83 -> 0.50, laptops 0.75 -> 0.62).
-    let fit_views: Vec<FitView> = views.iter().map(|v| v.fit.clone()).collect();
     let chosen = if settings.prototypes && !settings.mean_shape && network.is_none() {
         best_prototype(
             model,
@@ -323,7 +323,7 @@ pub fn fit_track(
                 },
                 ..settings.clone()
             };
-            let (_, start) = best_hypothesis(model, &fit_views, &scene, &hypotheses, &exact)?;
+            let start = best_hypothesis(model, &fit_views, &scene, &hypotheses, &exact)?;
             joint_fit(model, &fit_views, &scene, &start, &exact)?
         }
         FitSchedule::CoarseToFine(schedule) => coarse_to_fine(

@@ -222,7 +222,7 @@ pub(super) fn coarse_to_fine(
     )
 }
 
-/// The start of the joint fit and its index in `hypotheses` (poses with their starting latents): the only
+/// The start of the joint fit among `hypotheses` (poses with their starting latents): the only
 /// hypothesis, or the one whose short fit ends with the lowest normalized residual.
 pub(super) fn best_hypothesis(
     model: &CategoryModel,
@@ -230,10 +230,10 @@ pub(super) fn best_hypothesis(
     scene: &SceneConstraints,
     hypotheses: &[FitState],
     settings: &MapSettings,
-) -> Result<(usize, FitState), TrackFitError> {
+) -> Result<FitState, TrackFitError> {
     let first = hypotheses.first().ok_or(TrackFitError::NoPoints)?;
     if hypotheses.len() == 1 || settings.hypothesis_iterations == 0 {
-        return Ok((0, *first));
+        return Ok(*first);
     }
     // Shape and pose, as in the final fit: measured on synthetic mug scenes, 15 pose-only iterations
     // picked the wrong heading for 3 of 4 mugs, 30 iterations with the shape free for 1 of 4 (whose
@@ -242,18 +242,17 @@ pub(super) fn best_hypothesis(
         iterations: settings.hypothesis_iterations,
         ..settings.fit
     };
-    let mut best: Option<(f64, usize, FitState)> = None;
-    for (k, h) in hypotheses.iter().enumerate() {
+    let mut best: Option<(f64, FitState)> = None;
+    for h in hypotheses {
         // A hypothesis that diverges is just a bad hypothesis.
         if let Ok(r) = fit_object_on(&model.decoder, fit_views, scene, h, &short) {
             let loss = residual_of_views(&r.residuals);
             if loss.is_finite() && best.as_ref().is_none_or(|b| loss < b.0) {
-                best = Some((loss, k, r.state));
+                best = Some((loss, r.state));
             }
         }
     }
-    let (_, k, state) = best.ok_or(TrackFitError::HypothesesDiverged)?;
-    Ok((k, state))
+    Ok(best.ok_or(TrackFitError::HypothesesDiverged)?.1)
 }
 
 /// What the joint fit of one track ends with.
