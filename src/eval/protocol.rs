@@ -62,9 +62,12 @@ pub enum Ablation {
     /// Ours: the exact decoder at every iteration instead of its expansion renewed every
     /// [`crate::fit::optimize::DEFAULT_RELINEARIZE_EVERY`] iterations (as before it).
     ExactDecoder,
-    /// Ours: the fit starts from the seed's latent (the network's, or the mean shape) even when a latent
-    /// prototype of the category explains the points better (as before session 12).
+    /// Ours: no latent prototypes; the fit starts from the seed's latent only (the network's, or the mean
+    /// shape), as before session 12.
     NoPrototypes,
+    /// Ours: network tracks also add the latent prototypes to their halving's starts
+    /// ([`crate::map::MapSettings::prototype_halving`], off by default).
+    PrototypeHalving,
 }
 
 impl Ablation {
@@ -110,6 +113,7 @@ impl Ablation {
             }
             Ablation::ExactDecoder => s.fit.relinearize_every = 0,
             Ablation::NoPrototypes => s.prototypes = false,
+            Ablation::PrototypeHalving => s.prototype_halving = true,
             Ablation::MeanShape => s.mean_shape = true,
             Ablation::BestView => s.init_view = InitView::Best,
             Ablation::DepthOnly => s.fit.sdf_weight = 0.0,

@@ -101,10 +101,14 @@ pub struct MapSettings {
     /// Start the fit from the mean shape (latent 0) even when the network predicts a latent (method §5.2
     /// `mean_shape`).
     pub mean_shape: bool,
-    /// Start a grid-search track (no predicted latent) from the category's latent prototype
-    /// (`category.toml` `prototypes`) whose shape best explains the points of all views, when it beats
-    /// the mean shape (ignored with `mean_shape`).
+    /// Use the category's latent prototypes (`category.toml` `prototypes`; ignored with `mean_shape`): a
+    /// grid-search track (no predicted latent) starts from the one whose shape best explains the points
+    /// of all views, when it beats the mean shape.
     pub prototypes: bool,
+    /// With `prototypes`, a network track also adds the prototypes, each aligned at its first orientation
+    /// hypothesis, to the starts the successive halving compares (off by default: it loses on the
+    /// multi-view protocol; `docs/method.md` §5.8).
+    pub prototype_halving: bool,
     /// Multiply the grid probabilities by an upright prior from the support plane's normal (method §5.2
     /// prior, without retraining).
     pub upright: UprightPrior,
@@ -148,6 +152,7 @@ impl Default for MapSettings {
             initializer: Initializer::Auto,
             mean_shape: false,
             prototypes: true,
+            prototype_halving: false,
             upright: UprightPrior::Resting,
             category: None,
             seed_cells: 6,

@@ -216,6 +216,61 @@ fn best_prototype(
     Ok(best)
 }
 
+/// Prototypes a network track adds to its starts at most, the best first by the score of [`best_prototype`]
+/// (8: every shipped prototype; keeping the best 2 lost on the sequence protocol, 5° 1 cm 0.88 -> 0.85).
+pub const PROTOTYPE_HALVING_STARTS: usize = 8;
+
+/// The best [`PROTOTYPE_HALVING_STARTS`] prototypes of `model` as starting states: each latent at the
+/// first of `hypotheses`, aligned in position to the observed points (world frame), ranked by the clipped
+/// |SDF| of the points plus how deep the surface lies in observed free space or below the support. Empty
+/// without prototypes or hypotheses.
+fn prototype_starts(
+    model: &CategoryModel,
+    hypotheses: &[FitState],
+    world_points: &[Point3<f64>],
+    fit_views: &[FitView],
+    scene: &SceneConstraints,
+    settings: &MapSettings,
+) -> Result<Vec<FitState>, TrackFitError> {
+    let Some(first) = hypotheses.first() else {
+        return Ok(Vec::new());
+    };
+    if model.prototypes.is_empty() {
+        return Ok(Vec::new());
+    }
+    let stride = world_points.len().div_ceil(PROTOTYPE_SCORE_POINTS).max(1);
+    let points: Vec<Point3<f64>> = world_points.iter().step_by(stride).copied().collect();
+    let mut scored: Vec<(f64, FitState)> = model
+        .prototype_shapes()?
+        .iter()
+        .zip(&model.prototypes)
+        .map(|(shape, latent)| {
+            let (distance, pose) = align_position(shape, &points, &first.world_from_object);
+            let score = distance
+                + free_space_violation(
+                    &surface_samples(shape, settings.fit.support_level),
+                    &pose,
+                    fit_views,
+                    scene.support.as_ref(),
+                    settings.fit.free_space_margin,
+                );
+            (
+                score,
+                FitState {
+                    world_from_object: pose,
+                    latent: *latent,
+                },
+            )
+        })
+        .collect();
+    scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(scored
+        .into_iter()
+        .take(PROTOTYPE_HALVING_STARTS)
+        .map(|(_, s)| s)
+        .collect())
+}
+
 /// The fit's starting states: every pose with `latent`.
 fn starts(poses: &[Similarity], latent: [f32; LATENT_SIZE]) -> Vec<FitState> {
     poses
@@ -284,9 +339,9 @@ pub fn fit_track(
         up.as_ref(),
     )?;
     let fit_views: Vec<FitView> = views.iter().map(|v| v.fit.clone()).collect();
-    // Only a start without a predicted latent takes a prototype: the network's latent, predicted from the
-    // seed view's points, seeds the fit better (development set, prototypes competing with it as well:
-    // bottles 5° 1 cm 0.88 -> 0.75, mugs 0.83 -> 0.50, laptops 0.75 -> 0.62).
+    // A start without a predicted latent is the prototype that best explains the views. Chosen that way
+    // for network tracks too, a prototype replaced the network's latent worse than it (development set:
+    // bottles 5° 1 cm 0.88 -> 0.75, mugs 0.83 -> 0.50, laptops 0.75 -> 0.62); they join the halving below.
     let chosen = if settings.prototypes && !settings.mean_shape && network.is_none() {
         best_prototype(
             model,
@@ -300,10 +355,29 @@ pub fn fit_track(
     } else {
         None
     };
-    let (start_prototype, hypotheses) = match chosen {
+    let (start_prototype, mut hypotheses) = match chosen {
         Some((k, aligned)) => (Some(k), starts(&aligned, model.prototypes[k])),
         None => (None, starts(&hypotheses, seed_latent)),
     };
+    // Opt-in: a network track keeps its predicted latent as the first start, and its prototypes, aligned
+    // at the first hypothesis, join the successive halving as starts of their own, judged by the halving's
+    // residual (depth, SDF, free space). It gains on the development set and the sequence protocol but
+    // loses on the multi-view protocol (mug, 3 views: CD 1.576 -> 1.701 mm; §5.8).
+    if settings.prototype_halving
+        && settings.prototypes
+        && !settings.mean_shape
+        && network.is_some()
+    {
+        let extra = prototype_starts(
+            model,
+            &hypotheses,
+            &world_points,
+            &fit_views,
+            &scene,
+            settings,
+        )?;
+        hypotheses.extend(extra);
+    }
     let n_hypotheses = hypotheses.len();
     let init_s = started.elapsed().as_secs_f64();
     let fit_started = Instant::now();
