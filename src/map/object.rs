@@ -183,15 +183,8 @@ fn best_prototype(
         let mut best = f64::INFINITY;
         let mut poses = Vec::with_capacity(hypotheses.len());
         for h in hypotheses {
-            let (distance, pose) = align_position(shape, &points, h);
-            let score = distance
-                + free_space_violation(
-                    &samples,
-                    &pose,
-                    fit_views,
-                    scene.support.as_ref(),
-                    settings.fit.free_space_margin,
-                );
+            let (score, pose) =
+                judge_start(shape, &samples, &points, h, fit_views, scene, settings);
             best = best.min(score);
             poses.push(pose);
         }
@@ -214,6 +207,29 @@ fn best_prototype(
         }
     }
     Ok(best)
+}
+
+/// A candidate start's score and aligned pose: `shape` placed at `start`, aligned in position to `points`
+/// (world frame, [`align_position`]), scored by their clipped mean |SDF| plus how deep its `samples`
+/// (surface vertices, normalized frame) lie in what the views saw through or below the support.
+fn judge_start(
+    shape: &SdfGrid,
+    samples: &[Point3<f64>],
+    points: &[Point3<f64>],
+    start: &Similarity,
+    fit_views: &[FitView],
+    scene: &SceneConstraints,
+    settings: &MapSettings,
+) -> (f64, Similarity) {
+    let (distance, pose) = align_position(shape, points, start);
+    let seen_through = free_space_violation(
+        samples,
+        &pose,
+        fit_views,
+        scene.support.as_ref(),
+        settings.fit.free_space_margin,
+    );
+    (distance + seen_through, pose)
 }
 
 /// Prototypes a network track adds to its starts at most, the best first by the score of [`best_prototype`]
@@ -245,15 +261,16 @@ fn prototype_starts(
         .iter()
         .zip(&model.prototypes)
         .map(|(shape, latent)| {
-            let (distance, pose) = align_position(shape, &points, &first.world_from_object);
-            let score = distance
-                + free_space_violation(
-                    &surface_samples(shape, settings.fit.support_level),
-                    &pose,
-                    fit_views,
-                    scene.support.as_ref(),
-                    settings.fit.free_space_margin,
-                );
+            let samples = surface_samples(shape, settings.fit.support_level);
+            let (score, pose) = judge_start(
+                shape,
+                &samples,
+                &points,
+                &first.world_from_object,
+                fit_views,
+                scene,
+                settings,
+            );
             (
                 score,
                 FitState {
