@@ -35,6 +35,9 @@ pub enum PrototypeError {
         /// What was wrong.
         reason: String,
     },
+    /// The file cannot be written (the message names it).
+    #[error(transparent)]
+    Write(crate::io::SequenceError),
     /// The file parses but its content cannot be used.
     #[error("{}: {reason}", path.display())]
     Invalid {
@@ -109,16 +112,8 @@ impl LatentPrototypes {
             path: path.into(),
             reason: e.to_string(),
         })?;
-        let tmp = path.with_extension(format!("json.partial.{}", std::process::id()));
-        let io = |source| PrototypeError::Io {
-            path: path.into(),
-            source,
-        };
-        std::fs::write(&tmp, text).map_err(io)?;
-        std::fs::rename(&tmp, path).map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            io(e)
-        })
+        crate::io::write_atomically(path, |tmp| std::fs::write(tmp, &text))
+            .map_err(PrototypeError::Write)
     }
 }
 
