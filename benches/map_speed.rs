@@ -8,9 +8,16 @@
 //!
 //! The schedules alternate within each run, so that both see the same machine state.
 //!
+//! With `--baseline-binary PATH --baseline-root DIR`, the same two inputs are also mapped by whole
+//! `sdfest map` processes, alternating an older build (`PATH`, run in `DIR`, its checkout, so that it
+//! loads its own models) with this build's binary (run in this repository): wall time of the process and
+//! the stage times it prints, each output scored by this build's evaluation. BENCHMARKS.md says how the
+//! build of the commit at which #16 was filed is made.
+//!
 //! ```sh
 //! cargo bench --bench map_speed                 # 2 runs of each
 //! cargo bench --bench map_speed -- --runs 3
+//! cargo bench --bench map_speed -- --runs 2 --baseline-binary OLD/sdfest --baseline-root OLD_CHECKOUT
 //! ```
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)] // a bench stops at the line that failed
 use std::path::{Path, PathBuf};
@@ -89,6 +96,116 @@ fn run(mapper: &Mapper, input: &Path, truth: &GroundTruth, truth_dir: &Path, out
     }
 }
 
+/// One `sdfest map` process: its wall time, the stage times its summary line printed (detect, track,
+/// init, fit, export, total; `None` when it printed none) and its output's accuracy, when this build
+/// reads its `scene.json`.
+struct ProcessRun {
+    wall: f64,
+    stages: Option<[f64; 6]>,
+    accuracy: Result<(f64, f64, f64), String>,
+}
+
+/// The stage times of a summary line `time: detect A s, track B s, init C s, fit D s, export E s
+/// (total F s)`.
+fn parse_summary(text: &str) -> Option<[f64; 6]> {
+    let line = text
+        .lines()
+        .rev()
+        .find(|l| l.trim_start().starts_with("time:"))?;
+    let numbers: Vec<f64> = line
+        .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .filter_map(|w| w.parse::<f64>().ok())
+        .collect();
+    numbers.try_into().ok()
+}
+
+/// Runs `binary map input --out out` in `cwd` and scores what it wrote.
+fn run_process(
+    binary: &Path,
+    cwd: &Path,
+    input: &Path,
+    out: &Path,
+    truth: &GroundTruth,
+    truth_dir: &Path,
+) -> ProcessRun {
+    let _ = std::fs::remove_dir_all(out);
+    let started = Instant::now();
+    let output = std::process::Command::new(binary)
+        .current_dir(cwd)
+        .arg("map")
+        .arg(input)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .expect("binary runs");
+    let wall = started.elapsed().as_secs_f64();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(
+        output.status.success(),
+        "{} map {} failed:\n{text}",
+        binary.display(),
+        input.display()
+    );
+    let accuracy = sdfest::records::SceneFile::read(&out.join("scene.json"))
+        .map_err(|e| e.to_string())
+        .map(|scene| {
+            let evaluation = evaluate_scene_with(&scene, out, truth, truth_dir, EVAL_POINTS, 0);
+            (
+                evaluation.correct_fraction(&Thresholds::pose(0.02, 10.0)),
+                evaluation.correct_fraction(&Thresholds::pose(0.01, 5.0)),
+                mean_fscore(&evaluation),
+            )
+        });
+    ProcessRun {
+        wall,
+        stages: parse_summary(&text),
+        accuracy,
+    }
+}
+
+/// Prints the table of whole processes of one input, per binary, and the ratios baseline / this build.
+fn report_processes(title: &str, names: &[String], runs: &[Vec<ProcessRun>]) {
+    println!("\n### {title}: whole `sdfest map` processes\n");
+    println!(
+        "| binary | runs | process wall (s) | read + detect (s) | track (s) | init (s) | fit (s) | export (s) | total printed (s) | 10° 2 cm | 5° 1 cm | mean F@1cm |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let stage = |rs: &Vec<ProcessRun>, k: usize| -> Option<f64> {
+        let v: Vec<f64> = rs.iter().filter_map(|r| r.stages.map(|s| s[k])).collect();
+        (!v.is_empty()).then(|| median(v))
+    };
+    let cell = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.2}"));
+    for (name, rs) in names.iter().zip(runs) {
+        let accuracy = match &rs[0].accuracy {
+            Ok((a, b, f)) => format!("{a:.2} | {b:.2} | {f:.3}"),
+            Err(e) => format!("– | – | – ({e})"),
+        };
+        println!(
+            "| {name} | {} | {:.2} | {} | {} | {} | {} | {} | {} | {accuracy} |",
+            rs.len(),
+            median(rs.iter().map(|r| r.wall).collect()),
+            cell(stage(rs, 0)),
+            cell(stage(rs, 1)),
+            cell(stage(rs, 2)),
+            cell(stage(rs, 3)),
+            cell(stage(rs, 4)),
+            cell(stage(rs, 5)),
+        );
+    }
+    if let [baseline, current] = runs {
+        let wall = median(baseline.iter().map(|r| r.wall).collect())
+            / median(current.iter().map(|r| r.wall).collect());
+        let fit = stage(baseline, 3)
+            .zip(stage(current, 3))
+            .map_or("–".to_string(), |(b, c)| format!("{:.1}×", b / c));
+        println!("\nbaseline / this build: process wall {wall:.1}×, fit {fit}");
+    }
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
@@ -143,6 +260,17 @@ fn main() {
         .and_then(|r| r.parse::<usize>().ok())
         .unwrap_or(2)
         .max(1);
+    let flag = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1))
+            .map(PathBuf::from)
+    };
+    let baseline = flag("--baseline-binary").map(|binary| {
+        let root =
+            flag("--baseline-root").expect("--baseline-root DIR goes with --baseline-binary");
+        (binary, root)
+    });
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let tmp = std::env::temp_dir().join(format!("sdfest-bench-map-speed-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
@@ -216,6 +344,31 @@ fn main() {
     );
     for ((title, ..), timings) in inputs.iter().zip(&tables) {
         report(title, &names, timings);
+    }
+    if let Some((binary, baseline_root)) = &baseline {
+        let current = PathBuf::from(env!("CARGO_BIN_EXE_sdfest"));
+        let binaries: [(&Path, &Path); 2] = [(binary, baseline_root), (&current, root)];
+        let labels = vec![
+            format!("baseline ({})", binary.display()),
+            "this build".to_string(),
+        ];
+        for (title, input, truth, truth_dir) in &inputs {
+            let mut runs_of: Vec<Vec<ProcessRun>> = vec![Vec::new(), Vec::new()];
+            for r in 0..runs {
+                for (k, (bin, cwd)) in binaries.iter().enumerate() {
+                    let run =
+                        run_process(bin, cwd, input, &tmp.join("process-out"), truth, truth_dir);
+                    eprintln!(
+                        "process run {}/{runs} {title} {}: wall {:.2} s",
+                        r + 1,
+                        labels[k],
+                        run.wall
+                    );
+                    runs_of[k].push(run);
+                }
+            }
+            report_processes(title, &labels, &runs_of);
+        }
     }
     let _ = std::fs::remove_dir_all(&tmp);
 }

@@ -37,6 +37,37 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         line += &format!("  {name} {s:.3} s {excess:+.0} %");
     }
     println!("{line}");
+    let mut line = format!("{:>20}:", "voxels (shipped)");
+    for (path, mesh) in &meshes {
+        let t = std::time::Instant::now();
+        let voxels = sdfest::export::physics::voxelized_volume_m3(mesh);
+        let s = t.elapsed().as_secs_f64();
+        let excess = match (voxels, mass_properties(mesh, 1.0)) {
+            (Some(v), Some(m)) => 100.0 * (v / m.volume_m3 - 1.0),
+            _ => f64::NAN,
+        };
+        let name = path
+            .file_stem()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
+        line += &format!("  {name} {s:.3} s {excess:+.0} %");
+    }
+    println!("{line}");
+    let mut line = format!("{:>20}:", "shipped rule");
+    for (path, mesh) in &meshes {
+        let t = std::time::Instant::now();
+        let shape = sdfest::export::physics::collision_shape(mesh);
+        let s = t.elapsed().as_secs_f64();
+        let name = path
+            .file_stem()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
+        line += &match shape {
+            Some(shape) => format!("  {name} {s:.3} s {}", shape.method),
+            None => format!("  {name} (no collision shape)"),
+        };
+    }
+    println!("{line}");
     let base = vhacd_parameters();
     for (label, resolution, plane, hull) in [
         (

@@ -68,6 +68,9 @@ pub enum Ablation {
     /// Ours: network tracks also add the latent prototypes to their halving's starts
     /// ([`crate::map::MapSettings::prototype_halving`], off by default).
     PrototypeHalving,
+    /// Ours: every observed pixel at the full-resolution level, however large the object's projection
+    /// ([`crate::map::CoarseToFine::full_pixels`] `None`; as before session 13).
+    AllPixels,
 }
 
 impl Ablation {
@@ -112,6 +115,11 @@ impl Ablation {
                 s.fit.outside_points = crate::fit::losses::OutsidePoints::Ignored;
             }
             Ablation::ExactDecoder => s.fit.relinearize_every = 0,
+            Ablation::AllPixels => {
+                if let crate::map::FitSchedule::CoarseToFine(c) = &mut s.schedule {
+                    c.full_pixels = None;
+                }
+            }
             Ablation::NoPrototypes => s.prototypes = false,
             Ablation::PrototypeHalving => s.prototype_halving = true,
             Ablation::MeanShape => s.mean_shape = true,

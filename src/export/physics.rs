@@ -155,21 +155,72 @@ pub fn convex_hull(mesh: &TriangleMesh) -> Option<TriangleMesh> {
 pub const CONVEX_ENOUGH_EXCESS: f64 = 0.12;
 
 /// The collision shape of `mesh` (object frame, metres): its convex hull when that exceeds the mesh's
-/// volume by at most [`CONVEX_ENOUGH_EXCESS`], else a convex decomposition with VHACD (the convex hull
-/// again when VHACD fails or yields nothing usable).
+/// volume by at most [`CONVEX_ENOUGH_EXCESS`], or when it is no larger than the mesh's voxels at VHACD's
+/// resolution (VHACD's pieces wrap those voxels, so they could not be tighter than the hull); else a convex
+/// decomposition of those voxels with VHACD (the convex hull again when VHACD fails or yields nothing
+/// usable).
 pub fn collision_shape(mesh: &TriangleMesh) -> Option<CollisionShape> {
-    if let Some(hull) = convex_hull(mesh)
-        && let (Some(h), Some(m)) = (mass_properties(&hull, 1.0), mass_properties(mesh, 1.0))
-        && h.volume_m3 <= m.volume_m3 * (1.0 + CONVEX_ENOUGH_EXCESS)
-        && thickness(&hull) >= MIN_HULL_THICKNESS_M
+    let hull = convex_hull(mesh).filter(|h| thickness(h) >= MIN_HULL_THICKNESS_M);
+    let hull_volume = hull
+        .as_ref()
+        .and_then(|h| mass_properties(h, 1.0))
+        .map(|p| p.volume_m3);
+    let one_hull = |hull: TriangleMesh| CollisionShape {
+        pieces: vec![hull],
+        method: "convex_hull",
+        note: None,
+    };
+    if let (Some(h), Some(m)) = (hull_volume, mass_properties(mesh, 1.0))
+        && h <= m.volume_m3 * (1.0 + CONVEX_ENOUGH_EXCESS)
     {
-        return Some(CollisionShape {
-            pieces: vec![hull],
-            method: "convex_hull",
-            note: None,
-        });
+        return hull.map(one_hull);
     }
-    collision_shape_with(mesh, &vhacd_parameters())
+    let params = vhacd_parameters();
+    let Some(voxels) = voxelize(mesh, &params) else {
+        return decomposed(mesh, None);
+    };
+    if let Some(h) = hull_volume
+        && h <= voxels.compute_volume() as f64
+    {
+        return hull.map(one_hull);
+    }
+    decomposed(mesh, decompose_voxels(voxels, &params))
+}
+
+/// Volume of the mesh's voxels at VHACD's resolution, m³: a lower bound of what VHACD's pieces enclose
+/// (`None` when the voxelization failed).
+pub fn voxelized_volume_m3(mesh: &TriangleMesh) -> Option<f64> {
+    voxelize(mesh, &vhacd_parameters()).map(|v| v.compute_volume() as f64)
+}
+
+/// The mesh's voxels as VHACD makes them (`None` when the voxelization panicked).
+fn voxelize(
+    mesh: &TriangleMesh,
+    params: &parry3d::transformation::vhacd::VHACDParameters,
+) -> Option<parry3d::transformation::voxelization::VoxelSet> {
+    let points: Vec<parry3d::math::Vector> = mesh.vertices.iter().map(to_parry).collect();
+    caught(|| {
+        parry3d::transformation::voxelization::VoxelSet::voxelize(
+            &points,
+            &mesh.triangles,
+            params.resolution,
+            params.fill_mode,
+            false,
+        )
+    })
+}
+
+/// VHACD's convex pieces of `voxels` (`None` when it panicked).
+#[allow(clippy::type_complexity)]
+fn decompose_voxels(
+    voxels: parry3d::transformation::voxelization::VoxelSet,
+    params: &parry3d::transformation::vhacd::VHACDParameters,
+) -> Option<Vec<(Vec<parry3d::math::Vector>, Vec<[u32; 3]>)>> {
+    // VHACD asserts on some degenerate inputs: a panic there is a failure to fall back from.
+    caught(|| {
+        parry3d::transformation::vhacd::VHACD::from_voxels(params, voxels)
+            .compute_convex_hulls(params.convex_hull_downsampling)
+    })
 }
 
 /// The VHACD parameters of [`collision_shape`].
@@ -187,13 +238,18 @@ pub fn collision_shape_with(
     mesh: &TriangleMesh,
     params: &parry3d::transformation::vhacd::VHACDParameters,
 ) -> Option<CollisionShape> {
-    let points: Vec<parry3d::math::Vector> = mesh.vertices.iter().map(to_parry).collect();
-    // VHACD asserts on some degenerate inputs: a panic there is a failure to fall back from.
-    let decomposed = caught(|| {
-        parry3d::transformation::vhacd::VHACD::decompose(params, &points, &mesh.triangles, false)
-            .compute_convex_hulls(params.convex_hull_downsampling)
-    });
-    let (pieces, note) = match decomposed {
+    let hulls = voxelize(mesh, params).and_then(|voxels| decompose_voxels(voxels, params));
+    decomposed(mesh, hulls)
+}
+
+/// The collision shape of VHACD's `hulls` of `mesh` (`None`: VHACD failed), or the convex hull when there
+/// is no usable piece.
+#[allow(clippy::type_complexity)]
+fn decomposed(
+    mesh: &TriangleMesh,
+    hulls: Option<Vec<(Vec<parry3d::math::Vector>, Vec<[u32; 3]>)>>,
+) -> Option<CollisionShape> {
+    let (pieces, note) = match hulls {
         Some(hulls) => {
             let pieces: Vec<TriangleMesh> = hulls
                 .into_iter()
@@ -348,5 +404,51 @@ mod tests {
         let shape = collision_shape(&mesh).unwrap();
         assert_eq!(shape.method, "vhacd");
         assert!(shape.pieces.len() >= 2, "{} pieces", shape.pieces.len());
+    }
+
+    #[test]
+    fn a_hull_no_larger_than_the_voxels_is_kept() {
+        // Two thin plates 1 cm apart: the hull exceeds them by a fifth, but VHACD's voxels (1.6 cm at
+        // resolution 64) bridge the gap and inflate each plate, so no decomposition could be tighter.
+        let plate = |y0: f64, y1: f64| {
+            let v: Vec<Point3<f64>> = (0..8)
+                .map(|i| {
+                    Point3::new(
+                        (i & 1) as f64 - 0.5,
+                        if (i >> 1) & 1 == 0 { y0 } else { y1 },
+                        ((i >> 2) & 1) as f64 - 0.5,
+                    )
+                })
+                .collect();
+            convex_hull(&TriangleMesh {
+                vertices: v,
+                triangles: Vec::new(),
+                normals: Vec::new(),
+            })
+            .unwrap()
+        };
+        let (a, b) = (plate(0.0, 0.025), plate(0.035, 0.06));
+        let offset = a.vertices.len() as u32;
+        let mesh = TriangleMesh {
+            vertices: a.vertices.iter().chain(&b.vertices).copied().collect(),
+            triangles: a
+                .triangles
+                .iter()
+                .copied()
+                .chain(b.triangles.iter().map(|t| t.map(|i| i + offset)))
+                .collect(),
+            normals: Vec::new(),
+        };
+        let solid = mass_properties(&mesh, 1.0).unwrap().volume_m3;
+        let hull = mass_properties(&convex_hull(&mesh).unwrap(), 1.0)
+            .unwrap()
+            .volume_m3;
+        assert!(
+            hull > solid * (1.0 + CONVEX_ENOUGH_EXCESS),
+            "{hull} / {solid}"
+        );
+        assert!(voxelized_volume_m3(&mesh).unwrap() >= hull);
+        let shape = collision_shape(&mesh).unwrap();
+        assert_eq!((shape.method, shape.pieces.len()), ("convex_hull", 1));
     }
 }

@@ -26,6 +26,10 @@ pub const RESIDUAL_DISTANCE_M: f64 = 0.01;
 pub const COARSE_PIXELS: usize = 400;
 /// Observed pixels a view keeps at the middle level.
 pub const MIDDLE_PIXELS: usize = 1600;
+/// Observed pixels a view keeps at the full-resolution level: a view with at least 4× this many (an
+/// object close to the camera) is subsampled there too, so that the cost of the last iterations follows
+/// the object's shape, not its size in the image.
+pub const FULL_PIXELS: usize = 3200;
 /// The largest pixel stride of a coarse view.
 pub const MAX_STRIDE: usize = 8;
 /// Index of the full-resolution level among the joint fit's three: it runs with the exact decoder.
@@ -42,6 +46,9 @@ pub struct CoarseToFine {
     pub coarse_pixels: usize,
     /// Observed pixels per view at the middle level.
     pub middle_pixels: usize,
+    /// Observed pixels per view at the full-resolution level (and in the refinement's second half);
+    /// `None`: every pixel.
+    pub full_pixels: Option<usize>,
     /// Iterations per round of successive halving (coarse level): after each round the worse half of the
     /// hypotheses by normalized residual is dropped, until one is left. 0: the first hypothesis only.
     pub halving_iterations: usize,
@@ -63,6 +70,7 @@ impl Default for CoarseToFine {
         Self {
             coarse_pixels: COARSE_PIXELS,
             middle_pixels: MIDDLE_PIXELS,
+            full_pixels: Some(FULL_PIXELS),
             halving_iterations: 10,
             shares: [0.6, 0.5, 0.5],
             pose_only_first_round: true,
@@ -127,6 +135,7 @@ pub(super) fn coarse_to_fine(
 ) -> Result<JointFit, TrackFitError> {
     let coarse = level(fit_views, schedule.coarse_pixels);
     let middle = level(fit_views, schedule.middle_pixels);
+    let full = full_level(fit_views, schedule.full_pixels);
     let start = |initial: &FitState| -> Result<Optimizer<'_>, TrackFitError> {
         Ok(
             Optimizer::new(&model.decoder, &coarse, initial, &settings.fit)
@@ -189,7 +198,7 @@ pub(super) fn coarse_to_fine(
             .map_err(TrackFitError::Joint)?;
     }
     let mut losses = Vec::new();
-    let levels: [&[FitView]; 3] = [&coarse, &middle, fit_views];
+    let levels: [&[FitView]; 3] = [&coarse, &middle, &full];
     for (level, (views, iterations)) in levels
         .into_iter()
         .zip(schedule.split(settings.fit.iterations))
@@ -217,9 +226,18 @@ pub(super) fn coarse_to_fine(
         fit_views,
         scene,
         result,
-        Some(schedule.middle_pixels),
+        Some((schedule.middle_pixels, schedule.full_pixels)),
         settings,
     )
+}
+
+/// The views of the full-resolution level: each at the stride that keeps `pixels` of its observed
+/// pixels, or every view as it is.
+fn full_level(views: &[FitView], pixels: Option<usize>) -> Vec<FitView> {
+    match pixels {
+        Some(p) => level(views, p),
+        None => views.to_vec(),
+    }
 }
 
 /// The start of the joint fit among `hypotheses` (poses with their starting latents): the only
@@ -285,13 +303,14 @@ pub(super) fn joint_fit(
 
 /// After a joint fit over all of `fit_views` (`result`, its residuals over the same views): the views it
 /// does not explain are dropped and the rest refined for `settings.refine_iterations` from its state, at
-/// full resolution, or with `middle_pixels` the first half on views subsampled to that many pixels.
+/// full resolution, or with `levels` = (middle, full pixels) the first half on views subsampled to the
+/// middle level's pixels and the second at the full level's ([`CoarseToFine::full_pixels`]).
 pub(super) fn drop_and_refine(
     model: &CategoryModel,
     fit_views: &[FitView],
     scene: &SceneConstraints,
     mut result: crate::fit::optimize::FitResult,
-    middle_pixels: Option<usize>,
+    levels: Option<(usize, Option<usize>)>,
     settings: &MapSettings,
 ) -> Result<JointFit, TrackFitError> {
     let refine_iterations = settings.refine_iterations;
@@ -319,7 +338,7 @@ pub(super) fn drop_and_refine(
         .filter(|(_, k)| **k)
         .map(|(v, _)| v.clone())
         .collect();
-    let refined = match middle_pixels {
+    let refined = match levels {
         None => {
             let refine = FitSettings {
                 iterations: refine_iterations,
@@ -328,8 +347,9 @@ pub(super) fn drop_and_refine(
             fit_object_on(&model.decoder, &kept_views, scene, &result.state, &refine)
                 .map_err(TrackFitError::Refinement)?
         }
-        Some(pixels) => {
+        Some((pixels, full_pixels)) => {
             let middle = level(&kept_views, pixels);
+            let full = full_level(&kept_views, full_pixels);
             let mut optimizer =
                 Optimizer::new(&model.decoder, &middle, &result.state, &settings.fit)
                     .map_err(TrackFitError::Refinement)?
@@ -338,7 +358,7 @@ pub(super) fn drop_and_refine(
             for k in 0..refine_iterations {
                 if k == refine_iterations / 2 {
                     optimizer
-                        .set_views(&kept_views)
+                        .set_views(&full)
                         .map_err(TrackFitError::Refinement)?;
                     optimizer.set_relinearize_every(0);
                 }
