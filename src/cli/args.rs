@@ -537,7 +537,7 @@ pub struct EvalArgs {
     pub frames: usize,
     /// Ablations, comma-separated (method §5.5): standard, best_view, depth_only, sdf_only, init_only,
     /// no_shape_opt, mean_shape, or all; ours: no_free_space, no_support, no_upright, no_scene_terms,
-    /// reference_schedule, no_objectness, pull_outside, ignore_outside, exact_decoder, free_scale, no_prototypes, prototype_halving, all_pixels.
+    /// reference_schedule, no_objectness, pull_outside, ignore_outside, exact_decoder, free_scale, no_prototypes, no_prototype_halving, all_pixels.
     #[arg(long, default_value = "standard")]
     pub ablation: String,
     /// Per-view initializer of the protocols (see `map --initializer`).
@@ -650,10 +650,11 @@ pub struct MapArgs {
     /// explains them (as before prototypes existed).
     #[arg(long)]
     pub no_prototypes: bool,
-    /// Also add the categories' latent prototypes to the starts of network tracks' successive halving
-    /// (better on our development set and sequence protocol, worse on the multi-view protocol).
+    /// Do not add the categories' latent prototypes to the starts of network tracks' successive halving
+    /// on a support (as before session 13: faster, less accurate on our development set and sequence
+    /// protocol).
     #[arg(long)]
-    pub prototype_halving: bool,
+    pub no_prototype_halving: bool,
     /// Instance masks from a COCO dataset or results JSON (Detectron2, MMDetection, Ultralytics) instead
     /// of the recording's own; images are matched to frames by file name (docs/coco.md).
     #[arg(long)]

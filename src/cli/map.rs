@@ -95,7 +95,7 @@ fn settings(args: &MapArgs) -> Result<sdfest::map::MapSettings> {
         frame_stride: args.stride,
         objectness: !args.no_objectness,
         prototypes: !args.no_prototypes,
-        prototype_halving: args.prototype_halving,
+        prototype_halving: !args.no_prototype_halving,
         fit: sdfest::fit::optimize::FitSettings {
             iterations: args.iterations,
             shape_optimization: !args.no_shape_optimization,

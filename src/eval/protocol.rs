@@ -65,9 +65,9 @@ pub enum Ablation {
     /// Ours: no latent prototypes; the fit starts from the seed's latent only (the network's, or the mean
     /// shape), as before session 12.
     NoPrototypes,
-    /// Ours: network tracks also add the latent prototypes to their halving's starts
-    /// ([`crate::map::MapSettings::prototype_halving`], off by default).
-    PrototypeHalving,
+    /// Ours: network tracks do not add the latent prototypes to their halving's starts
+    /// ([`crate::map::MapSettings::prototype_halving`] off; as before session 13).
+    NoPrototypeHalving,
     /// Ours: every observed pixel at the full-resolution level, however large the object's projection
     /// ([`crate::map::CoarseToFine::full_pixels`] `None`; as before session 13).
     AllPixels,
@@ -121,7 +121,7 @@ impl Ablation {
                 }
             }
             Ablation::NoPrototypes => s.prototypes = false,
-            Ablation::PrototypeHalving => s.prototype_halving = true,
+            Ablation::NoPrototypeHalving => s.prototype_halving = false,
             Ablation::MeanShape => s.mean_shape = true,
             Ablation::BestView => s.init_view = InitView::Best,
             Ablation::DepthOnly => s.fit.sdf_weight = 0.0,

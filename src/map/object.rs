@@ -376,11 +376,13 @@ pub fn fit_track(
         Some((k, aligned)) => (Some(k), starts(&aligned, model.prototypes[k])),
         None => (None, starts(&hypotheses, seed_latent)),
     };
-    // Opt-in: a network track keeps its predicted latent as the first start, and its prototypes, aligned
+    // A network track keeps its predicted latent as the first start, and its prototypes, aligned
     // at the first hypothesis, join the successive halving as starts of their own, judged by the halving's
-    // residual (depth, SDF, free space). It gains on the development set and the sequence protocol but
-    // loses on the multi-view protocol (mug, 3 views: CD 1.576 -> 1.701 mm; §5.8).
+    // residual (depth, SDF, free space). Only on a known support: the starts are told apart by what the
+    // camera saw around the object (free space and the support); without one (the multi-view protocol's
+    // object in empty space) they lost (mug, 3 views: CD 1.576 -> 1.701 mm; §5.8).
     if settings.prototype_halving
+        && scene.support.is_some()
         && settings.prototypes
         && !settings.mean_shape
         && network.is_some()
