@@ -17,51 +17,28 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     meshes.sort_by(|a, b| a.0.cmp(&b.0));
-    // The mesh's own convex hull, for comparison: its volume excess says how convex the object is.
-    let mut line = format!("{:>20}:", "convex hull");
-    for (path, mesh) in &meshes {
-        let t = std::time::Instant::now();
-        let Some(hull) = sdfest::export::physics::convex_hull(mesh) else {
-            line += "  (no hull)";
-            continue;
-        };
-        let s = t.elapsed().as_secs_f64();
-        let excess = match (mass_properties(&hull, 1.0), mass_properties(mesh, 1.0)) {
-            (Some(h), Some(m)) => 100.0 * (h.volume_m3 / m.volume_m3 - 1.0),
-            _ => f64::NAN,
-        };
-        let name = path
-            .file_stem()
-            .map(|n| n.to_string_lossy().to_string())
-            .unwrap_or_default();
-        line += &format!("  {name} {s:.3} s {excess:+.0} %");
-    }
-    println!("{line}");
-    let mut line = format!("{:>20}:", "voxels (shipped)");
-    for (path, mesh) in &meshes {
-        let t = std::time::Instant::now();
-        let voxels = sdfest::export::physics::voxelized_volume_m3(mesh);
-        let s = t.elapsed().as_secs_f64();
-        let excess = match (voxels, mass_properties(mesh, 1.0)) {
-            (Some(v), Some(m)) => 100.0 * (v / m.volume_m3 - 1.0),
-            _ => f64::NAN,
-        };
-        let name = path
-            .file_stem()
-            .map(|n| n.to_string_lossy().to_string())
-            .unwrap_or_default();
-        line += &format!("  {name} {s:.3} s {excess:+.0} %");
-    }
-    println!("{line}");
+    // The mesh's own convex hull and its voxels at VHACD's resolution, for comparison: their volume
+    // excess says how convex the object is and how tight VHACD's pieces could be at best.
+    let hull_volume = |mesh: &sdfest::mesh::TriangleMesh| {
+        sdfest::export::physics::convex_hull(mesh)
+            .and_then(|h| mass_properties(&h, 1.0))
+            .map(|m| m.volume_m3)
+    };
+    println!("{}", excess_line("convex hull", &meshes, &hull_volume));
+    println!(
+        "{}",
+        excess_line(
+            "voxels (shipped)",
+            &meshes,
+            &sdfest::export::physics::voxelized_volume_m3
+        )
+    );
     let mut line = format!("{:>20}:", "shipped rule");
     for (path, mesh) in &meshes {
         let t = std::time::Instant::now();
         let shape = sdfest::export::physics::collision_shape(mesh);
         let s = t.elapsed().as_secs_f64();
-        let name = path
-            .file_stem()
-            .map(|n| n.to_string_lossy().to_string())
-            .unwrap_or_default();
+        let name = stem(path);
         line += &match shape {
             Some(shape) => format!("  {name} {s:.3} s {}", shape.method),
             None => format!("  {name} (no collision shape)"),
@@ -128,10 +105,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let p99 = outside
                 .get(outside.len().saturating_sub(1) * 99 / 100)
                 .map_or(0.0, |d| d.max(0.0) * 1e3);
-            let name = path
-                .file_stem()
-                .map(|n| n.to_string_lossy().to_string())
-                .unwrap_or_default();
+            let name = stem(path);
             line += &format!(
                 "  {name} {:.3} s {:+.0} % out {:.1} mm ({} pieces, {})",
                 s,
@@ -158,4 +132,31 @@ fn outside_distance(piece: &sdfest::mesh::TriangleMesh, p: &nalgebra::Point3<f64
             Some(n.dot(&(p - a)))
         })
         .fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// The file name of `path` without its extension.
+fn stem(path: &std::path::Path) -> String {
+    path.file_stem()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default()
+}
+
+/// One line of per-mesh times and volume excesses (%) of `volume` (m³) over each mesh's own volume.
+fn excess_line(
+    label: &str,
+    meshes: &[(std::path::PathBuf, sdfest::mesh::TriangleMesh)],
+    volume: &dyn Fn(&sdfest::mesh::TriangleMesh) -> Option<f64>,
+) -> String {
+    let mut line = format!("{label:>20}:");
+    for (path, mesh) in meshes {
+        let t = std::time::Instant::now();
+        let v = volume(mesh);
+        let s = t.elapsed().as_secs_f64();
+        let excess = match (v, mass_properties(mesh, 1.0)) {
+            (Some(v), Some(m)) => 100.0 * (v / m.volume_m3 - 1.0),
+            _ => f64::NAN,
+        };
+        line += &format!("  {} {s:.3} s {excess:+.0} %", stem(path));
+    }
+    line
 }

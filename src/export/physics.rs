@@ -317,14 +317,12 @@ pub fn mass_properties(mesh: &TriangleMesh, density_kg_m3: f64) -> Option<MassPr
 mod tests {
     use super::*;
 
-    fn unit_cube() -> TriangleMesh {
+    /// The closed box between corners `lo` and `hi`, metres.
+    fn box_mesh(lo: [f64; 3], hi: [f64; 3]) -> TriangleMesh {
         let v: Vec<Point3<f64>> = (0..8)
             .map(|i| {
-                Point3::new(
-                    (i & 1) as f64 - 0.5,
-                    ((i >> 1) & 1) as f64 - 0.5,
-                    ((i >> 2) & 1) as f64 - 0.5,
-                )
+                let pick = |bit: usize, k: usize| if (i >> bit) & 1 == 0 { lo[k] } else { hi[k] };
+                Point3::new(pick(0, 0), pick(1, 1), pick(2, 2))
             })
             .collect();
         convex_hull(&TriangleMesh {
@@ -333,6 +331,10 @@ mod tests {
             normals: Vec::new(),
         })
         .unwrap()
+    }
+
+    fn unit_cube() -> TriangleMesh {
+        box_mesh([-0.5; 3], [0.5; 3])
     }
 
     #[test]
@@ -410,23 +412,7 @@ mod tests {
     fn a_hull_no_larger_than_the_voxels_is_kept() {
         // Two thin plates 1 cm apart: the hull exceeds them by a fifth, but VHACD's voxels (1.6 cm at
         // resolution 64) bridge the gap and inflate each plate, so no decomposition could be tighter.
-        let plate = |y0: f64, y1: f64| {
-            let v: Vec<Point3<f64>> = (0..8)
-                .map(|i| {
-                    Point3::new(
-                        (i & 1) as f64 - 0.5,
-                        if (i >> 1) & 1 == 0 { y0 } else { y1 },
-                        ((i >> 2) & 1) as f64 - 0.5,
-                    )
-                })
-                .collect();
-            convex_hull(&TriangleMesh {
-                vertices: v,
-                triangles: Vec::new(),
-                normals: Vec::new(),
-            })
-            .unwrap()
-        };
+        let plate = |y0: f64, y1: f64| box_mesh([-0.5, y0, -0.5], [0.5, y1, 0.5]);
         let (a, b) = (plate(0.0, 0.025), plate(0.035, 0.06));
         let offset = a.vertices.len() as u32;
         let mesh = TriangleMesh {
