@@ -233,7 +233,8 @@ fn judge_start(
 }
 
 /// Prototypes a network track adds to its starts at most, the best first by the score of [`best_prototype`]
-/// (8: every shipped prototype; keeping the best 2 lost on the sequence protocol, 5° 1 cm 0.88 -> 0.85).
+/// (8: every shipped prototype; keeping the best 2 lost on the sequence protocol, 5° 1 cm 0.88 -> 0.85, and
+/// the best 4 on the development set, 0.88 -> 0.83 and free space 48 -> 45 of 48).
 pub const PROTOTYPE_HALVING_STARTS: usize = 8;
 
 /// The best [`PROTOTYPE_HALVING_STARTS`] prototypes of `model` as starting states: each latent at the
