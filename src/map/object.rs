@@ -381,8 +381,10 @@ pub fn fit_track(
     // at the first hypothesis, join the successive halving as starts of their own, judged by the halving's
     // residual (depth, SDF, free space). Only on a known support: the starts are told apart by what the
     // camera saw around the object (free space and the support); without one (the multi-view protocol's
-    // object in empty space) they lost (mug, 3 views: CD 1.576 -> 1.701 mm; §5.8).
+    // object in empty space) they lost (mug, 3 views: CD 1.576 -> 1.701 mm; §5.8). The reference
+    // schedule has no halving and keeps the method's starts.
     if settings.prototype_halving
+        && matches!(settings.schedule, FitSchedule::CoarseToFine(_))
         && scene.support.is_some()
         && settings.prototypes
         && !settings.mean_shape
