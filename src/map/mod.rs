@@ -107,8 +107,8 @@ pub struct MapSettings {
     pub prototypes: bool,
     /// With `prototypes` and the coarse-to-fine schedule, a network track on a known support also adds the
     /// prototypes, each aligned at its first orientation hypothesis, to the starts the successive halving
-    /// compares (`docs/method.md`
-    /// §5.8; without a support it lost on the multi-view protocol, so it is not done there).
+    /// compares (`docs/method.md` §5.8; without a support it lost on the multi-view protocol, so it is not
+    /// done there).
     pub prototype_halving: bool,
     /// Multiply the grid probabilities by an upright prior from the support plane's normal (method §5.2
     /// prior, without retraining).
