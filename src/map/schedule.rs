@@ -7,6 +7,8 @@
 //! dropping the views the fit does not explain and refining on the rest, and both compare hypotheses by the
 //! normalized residual defined here.
 
+use std::borrow::Cow;
+
 use rayon::prelude::*;
 
 use super::MapSettings;
@@ -112,12 +114,21 @@ pub fn stride_for(pixels: usize, target: usize) -> usize {
     (ratio.sqrt().floor() as usize).clamp(1, MAX_STRIDE)
 }
 
-/// Each view at the stride that keeps `target` of its observed pixels.
-pub(super) fn level(views: &[FitView], target: usize) -> Vec<FitView> {
-    views
+/// Each view at the stride that keeps `target` of its observed pixels; the views themselves (borrowed,
+/// not copied) when none is large enough to subsample.
+pub(super) fn level(views: &[FitView], target: usize) -> Cow<'_, [FitView]> {
+    if views
         .iter()
-        .map(|v| subsample_view(v, stride_for(v.points.len(), target)))
-        .collect()
+        .all(|v| stride_for(v.points.len(), target) <= 1)
+    {
+        return Cow::Borrowed(views);
+    }
+    Cow::Owned(
+        views
+            .iter()
+            .map(|v| subsample_view(v, stride_for(v.points.len(), target)))
+            .collect(),
+    )
 }
 
 /// The fit of one track by the coarse-to-fine schedule: `hypotheses` (world poses with their starting
@@ -221,23 +232,12 @@ pub(super) fn coarse_to_fine(
         residuals: optimizer.residuals().map_err(TrackFitError::Joint)?,
         losses,
     };
-    drop_and_refine(
-        model,
-        fit_views,
-        scene,
-        result,
-        Some((schedule.middle_pixels, schedule.full_pixels)),
-        settings,
-    )
+    drop_and_refine(model, fit_views, scene, result, Some(schedule), settings)
 }
 
-/// The views of the full-resolution level: each at the stride that keeps `pixels` of its observed
-/// pixels, or every view as it is.
-fn full_level(views: &[FitView], pixels: Option<usize>) -> Vec<FitView> {
-    match pixels {
-        Some(p) => level(views, p),
-        None => views.to_vec(),
-    }
+/// The views of the full-resolution level: [`level`] at `pixels`, or every view as it is.
+fn full_level(views: &[FitView], pixels: Option<usize>) -> Cow<'_, [FitView]> {
+    pixels.map_or(Cow::Borrowed(views), |p| level(views, p))
 }
 
 /// The start of the joint fit among `hypotheses` (poses with their starting latents): the only
@@ -303,14 +303,14 @@ pub(super) fn joint_fit(
 
 /// After a joint fit over all of `fit_views` (`result`, its residuals over the same views): the views it
 /// does not explain are dropped and the rest refined for `settings.refine_iterations` from its state, at
-/// full resolution, or with `levels` = (middle, full pixels) the first half on views subsampled to the
-/// middle level's pixels and the second at the full level's ([`CoarseToFine::full_pixels`]).
+/// full resolution, or with the coarse-to-fine `schedule` the first half on views subsampled to its
+/// middle level's pixels and the second at its full level's ([`CoarseToFine::full_pixels`]).
 pub(super) fn drop_and_refine(
     model: &CategoryModel,
     fit_views: &[FitView],
     scene: &SceneConstraints,
     mut result: crate::fit::optimize::FitResult,
-    levels: Option<(usize, Option<usize>)>,
+    schedule: Option<&CoarseToFine>,
     settings: &MapSettings,
 ) -> Result<JointFit, TrackFitError> {
     let refine_iterations = settings.refine_iterations;
@@ -338,7 +338,7 @@ pub(super) fn drop_and_refine(
         .filter(|(_, k)| **k)
         .map(|(v, _)| v.clone())
         .collect();
-    let refined = match levels {
+    let refined = match schedule {
         None => {
             let refine = FitSettings {
                 iterations: refine_iterations,
@@ -347,9 +347,9 @@ pub(super) fn drop_and_refine(
             fit_object_on(&model.decoder, &kept_views, scene, &result.state, &refine)
                 .map_err(TrackFitError::Refinement)?
         }
-        Some((pixels, full_pixels)) => {
-            let middle = level(&kept_views, pixels);
-            let full = full_level(&kept_views, full_pixels);
+        Some(schedule) => {
+            let middle = level(&kept_views, schedule.middle_pixels);
+            let full = full_level(&kept_views, schedule.full_pixels);
             let mut optimizer =
                 Optimizer::new(&model.decoder, &middle, &result.state, &settings.fit)
                     .map_err(TrackFitError::Refinement)?
