@@ -126,6 +126,7 @@ fn multi_view_fit_recovers_a_perturbed_pose() {
 /// is too large.
 #[test]
 fn free_space_term_penalizes_surface_where_the_camera_saw_through() {
+    use sdfest::fit::losses::{VOID_DEPTH_M, VOID_EXCESS_M};
     use sdfest::fit::{FREE_SPACE_MARGIN_M, free_space_loss};
     use sdfest::io::DepthImage;
     let decoder = mug_decoder();
@@ -193,6 +194,20 @@ fn free_space_term_penalizes_surface_where_the_camera_saw_through() {
     };
     let l = free_space_loss(&rendering, &near, n, FREE_SPACE_MARGIN_M).unwrap();
     assert_eq!(l.violations, 0);
+    // A void background (nothing came back, no instance there) is free however far: the same
+    // violations, each adding the fixed excess, with the same gradient.
+    let void = DepthImage {
+        data: free
+            .data
+            .iter()
+            .map(|&d| if d > 0.0 { VOID_DEPTH_M } else { 0.0 })
+            .collect(),
+        ..free.clone()
+    };
+    let l = free_space_loss(&rendering, &void, n, FREE_SPACE_MARGIN_M).unwrap();
+    assert_eq!(l.violations, loss.violations);
+    assert!((l.loss - l.violations as f64 * VOID_EXCESS_M / n as f64).abs() < 1e-12);
+    assert_eq!(l.grad_depth, loss.grad_depth);
     // The true pose has none at all.
     let at_truth = render_depth(&sdf, &camera, &camera_from_object(&truth), 0.005).unwrap();
     let l = free_space_loss(&at_truth, &free, n, FREE_SPACE_MARGIN_M).unwrap();

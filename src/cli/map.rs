@@ -96,6 +96,7 @@ fn settings(args: &MapArgs) -> Result<sdfest::map::MapSettings> {
         objectness: !args.no_objectness,
         prototypes: !args.no_prototypes,
         prototype_halving: !args.no_prototype_halving,
+        void_free_space: !args.no_void,
         fit: sdfest::fit::optimize::FitSettings {
             iterations: args.iterations,
             shape_optimization: !args.no_shape_optimization,

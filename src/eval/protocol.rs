@@ -71,6 +71,9 @@ pub enum Ablation {
     /// Ours: every observed pixel at the full-resolution level, however large the object's projection
     /// ([`crate::map::CoarseToFine::full_pixels`] `None`; as before session 13).
     AllPixels,
+    /// Ours: pixels without depth away from every recorded mask are unknown to the fit, not free space
+    /// ([`crate::map::MapSettings::void_free_space`] off; as before session 14).
+    NoVoid,
 }
 
 impl Ablation {
@@ -122,6 +125,7 @@ impl Ablation {
             }
             Ablation::NoPrototypes => s.prototypes = false,
             Ablation::NoPrototypeHalving => s.prototype_halving = false,
+            Ablation::NoVoid => s.void_free_space = false,
             Ablation::MeanShape => s.mean_shape = true,
             Ablation::BestView => s.init_view = InitView::Best,
             Ablation::DepthOnly => s.fit.sdf_weight = 0.0,

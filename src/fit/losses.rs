@@ -136,6 +136,13 @@ pub fn depth_loss(rendering: &Rendering, observed: &DepthImage) -> Result<DepthL
 /// observed free space (Kinect-like noise, quantization and mixed edge pixels stay below it), metres.
 pub const FREE_SPACE_MARGIN_M: f64 = 0.006;
 
+/// Free-space depth of a void pixel (no depth came back and no instance is there, [`crate::map::void`]):
+/// the ray is free as far as it goes, metres.
+pub const VOID_DEPTH_M: f32 = 1.0e3;
+/// What one rendered hit on a void pixel adds to the free-space loss before normalization, metres: its
+/// excess is unbounded, so a fixed one (the gradient is that of every violating hit).
+pub const VOID_EXCESS_M: f64 = 0.02;
+
 /// The free-space term of one view (our addition to method §5.2): the camera saw *through* the place where
 /// the object is rendered, so that surface is not there.
 #[derive(Debug, Clone, PartialEq)]
@@ -149,7 +156,8 @@ pub struct FreeSpaceLoss {
 }
 
 /// The free-space hinge of one view: for every rendered hit whose pixel has a valid depth in `free_space`
-/// (the frame's observed depth outside the object's own pixels, metres, 0 = unknown) farther than the
+/// (the frame's observed depth outside the object's own pixels, metres, 0 = unknown, [`VOID_DEPTH_M`] =
+/// free as far as the ray goes) farther than the
 /// rendered depth plus `margin`, the loss grows by the excess, pushing the surface back along the ray until
 /// the ray misses. An unknown depth says nothing; an observed surface in front of the render (an occluder)
 /// is not free space. Dividing by `normalizer` (the view's observed object pixels) makes one free-space
@@ -168,7 +176,11 @@ pub fn free_space_loss(
     let mut violations = 0usize;
     for (hit, g) in hits.iter().zip(grad_depth.iter_mut()) {
         if let Some(d) = depth_at_hit(free_space, hit) {
-            let excess = d - margin - hit.depth;
+            let excess = if d >= VOID_DEPTH_M as f64 {
+                VOID_EXCESS_M
+            } else {
+                d - margin - hit.depth
+            };
             if excess > 0.0 {
                 sum += excess;
                 violations += 1;

@@ -35,12 +35,35 @@ pub struct SupportLoss {
     pub pose: PoseGradient,
 }
 
-/// Sample points on the plane (first `SUPPORT_SAMPLES_PER_SIDE²`) and on the layers below it, world frame,
-/// under the cube of `world_from_object` (half side `scale`).
-pub fn support_samples(plane: &Plane, world_from_object: &Similarity) -> Vec<Point3<f64>> {
+/// How far above the plane the contact term still looks for the object's lowest point, in cube sides
+/// (2 × scale): beyond it the object is too far off the plane to be pulled onto it.
+pub const MAX_LIFT_CUBE_SIDES: f64 = 1.0;
+
+/// Height above `plane` of the lowest corner of the cube of `world_from_object` (half side `scale`),
+/// metres (negative: the cube reaches below the plane).
+pub fn cube_bottom_height(plane: &Plane, world_from_object: &Similarity) -> f64 {
+    let mut lowest = f64::INFINITY;
+    for corner in 0..8 {
+        let unit = Point3::new(
+            if corner & 1 == 0 { -1.0 } else { 1.0 },
+            if corner & 2 == 0 { -1.0 } else { 1.0 },
+            if corner & 4 == 0 { -1.0 } else { 1.0 },
+        );
+        lowest = lowest.min(plane.distance(&world_from_object.transform_point(&unit)));
+    }
+    lowest
+}
+
+/// Sample points on the plane lifted by `lift` metres along its normal (first `SUPPORT_SAMPLES_PER_SIDE²`)
+/// and on the layers below it, world frame, under the cube of `world_from_object` (half side `scale`).
+pub fn support_samples(
+    plane: &Plane,
+    world_from_object: &Similarity,
+    lift: f64,
+) -> Vec<Point3<f64>> {
     let n = plane.normal;
     let centre = Point3::from(world_from_object.isometry.translation.vector);
-    let foot = centre - n * plane.distance(&centre);
+    let foot = centre - n * (plane.distance(&centre) - lift);
     // Any unit vector not parallel to n gives the in-plane basis.
     let helper = if n.x.abs() < 0.9 {
         Vector3::x()
@@ -78,9 +101,26 @@ pub fn support_loss(
     (penetration_weight, contact_weight): (f64, f64),
     grad_sdf: &mut [f32],
 ) -> SupportLoss {
-    let points = support_samples(plane, world_from_object);
-    let on_plane = SUPPORT_SAMPLES_PER_SIDE * SUPPORT_SAMPLES_PER_SIDE;
     let s = world_from_object.scale;
+    // A cube that ends above the plane has no sample on it: the contact then looks for the lowest point
+    // on a layer just inside the cube's bottom and adds that layer's height (without this, a floating
+    // object whose cube cleared the table was never pulled down, however far it floated).
+    let cube_bottom = cube_bottom_height(plane, world_from_object);
+    let spacing = 2.0 * 3f64.sqrt() * s / SUPPORT_SAMPLES_PER_SIDE as f64;
+    let lift = if cube_bottom > 0.0 {
+        cube_bottom + 0.5 * spacing
+    } else {
+        0.0
+    };
+    if lift > MAX_LIFT_CUBE_SIDES * 2.0 * s {
+        return SupportLoss {
+            penetration_m: 0.0,
+            gap_m: None,
+            pose: PoseGradient::default(),
+        };
+    }
+    let points = support_samples(plane, world_from_object, lift);
+    let on_plane = SUPPORT_SAMPLES_PER_SIDE * SUPPORT_SAMPLES_PER_SIDE;
     // First the values (cheap: a few thousand trilinear lookups), to normalize the hinge and find the
     // lowest point.
     let metric: Vec<Option<f64>> = points
@@ -90,7 +130,12 @@ pub fn support_loss(
                 .map(|t| (t.value - level) * s)
         })
         .collect();
-    let penetrating = metric.iter().filter(|m| m.is_some_and(|m| m < 0.0)).count();
+    // Samples on a lifted layer lie above the plane: inside the object there is no penetration.
+    let penetrating = if lift > 0.0 {
+        0
+    } else {
+        metric.iter().filter(|m| m.is_some_and(|m| m < 0.0)).count()
+    };
     let lowest = metric[..on_plane]
         .iter()
         .enumerate()
@@ -120,10 +165,11 @@ pub fn support_loss(
         penetration_m = samples.sum / penetrating as f64;
         pose.add_scaled(&samples.pose, 1.0);
     }
-    if let Some((i, gap)) = lowest
+    if let Some((i, metric)) = lowest
         && contact_weight > 0.0
-        && gap != 0.0
+        && metric + lift != 0.0
     {
+        let gap = metric + lift;
         let g = contact_weight * gap.signum();
         let samples = accumulate_sdf_samples(
             sdf,
@@ -138,7 +184,7 @@ pub fn support_loss(
     }
     SupportLoss {
         penetration_m,
-        gap_m: lowest.map(|l| l.1),
+        gap_m: lowest.map(|l| l.1 + lift),
         pose,
     }
 }
@@ -188,6 +234,22 @@ mod tests {
         assert_eq!(floating.penetration_m, 0.0);
         let gap = floating.gap_m.expect("samples inside");
         assert!((gap - 0.03).abs() < 0.004, "{gap}");
+        assert!(
+            floating.pose.position.y > 0.0,
+            "{:?}",
+            floating.pose.position
+        );
+    }
+
+    #[test]
+    fn an_object_whose_cube_clears_the_plane_is_still_pulled_down() {
+        let sdf = sphere();
+        // Cube half side 0.1 m centred 0.15 m up: its bottom is 5 cm above the table, the sphere's 10 cm.
+        let mut grad = vec![0.0f32; sdf.values().len()];
+        let floating = support_loss(&sdf, &pose(0.15), &table(), 0.0, (1.0, 1.0), &mut grad);
+        assert_eq!(floating.penetration_m, 0.0);
+        let gap = floating.gap_m.expect("a lifted layer inside the cube");
+        assert!((gap - 0.10).abs() < 0.005, "{gap}");
         assert!(
             floating.pose.position.y > 0.0,
             "{:?}",

@@ -11,6 +11,7 @@ pub mod object;
 pub mod prototype_start;
 pub mod schedule;
 pub mod views;
+pub mod void;
 
 use std::collections::{BTreeMap, HashMap};
 use std::time::Instant;
@@ -110,6 +111,10 @@ pub struct MapSettings {
     /// compares (`docs/method.md` §5.8; without a support it lost on the multi-view protocol, so it is not
     /// done there).
     pub prototype_halving: bool,
+    /// In recordings with masks, pixels without depth and away from every mask ([`void::void_pixels`])
+    /// are free space to the fit as far as their rays go (the sensor saw nothing there, and the masks say
+    /// no object is there).
+    pub void_free_space: bool,
     /// Multiply the grid probabilities by an upright prior from the support plane's normal (method §5.2
     /// prior, without retraining).
     pub upright: UprightPrior,
@@ -154,6 +159,7 @@ impl Default for MapSettings {
             mean_shape: false,
             prototypes: true,
             prototype_halving: true,
+            void_free_space: true,
             upright: UprightPrior::Resting,
             category: None,
             seed_cells: 6,
@@ -363,6 +369,8 @@ type DetectedFrame = (Frame, Result<FrameDetections, String>);
 struct KeptFrame {
     world_from_camera: Isometry3<f64>,
     labels: LabelImage,
+    /// [`void::void_pixels`] of a frame with recorded masks (with [`MapSettings::void_free_space`]).
+    void: Option<Vec<bool>>,
 }
 
 /// Detections of one frame: the recording's masks if it has them, else the embedded detector.
@@ -668,11 +676,15 @@ fn detect_and_track(
                     let t = Instant::now();
                     tracker.push(&frame, &d);
                     track_s += t.elapsed().as_secs_f64();
+                    let void = (settings.void_free_space && frame.masks.is_some()).then(|| {
+                        void::void_pixels(&frame.depth, &d.labels, void::VOID_CLEARANCE_PX)
+                    });
                     kept.insert(
                         frame.index,
                         KeptFrame {
                             world_from_camera,
                             labels: d.labels,
+                            void,
                         },
                     );
                 }
@@ -1207,6 +1219,11 @@ fn observed_views(
         // Free space: everything the frame observed except the object's own pixels (its mask pixels
         // dropped above are background or table seen past the object's edge).
         let mut free_space = depth.clone();
+        if let Some(void) = &k.void {
+            for (f, _) in free_space.data.iter_mut().zip(void).filter(|(_, v)| **v) {
+                *f = crate::fit::losses::VOID_DEPTH_M;
+            }
+        }
         for (i, d) in pixels {
             masked.data[i as usize] = d as f32;
             free_space.data[i as usize] = 0.0;
