@@ -74,6 +74,9 @@ pub enum Ablation {
     /// Ours: pixels without depth away from every recorded mask are unknown to the fit, not free space
     /// ([`crate::map::MapSettings::void_free_space`] off; as before session 14).
     NoVoid,
+    /// Ours: the successive halving scores its starts by their residuals only, not also by their gap to the
+    /// support ([`crate::map::CoarseToFine::score_support_gap`] off; as before session 14).
+    NoGapScore,
 }
 
 impl Ablation {
@@ -126,6 +129,11 @@ impl Ablation {
             Ablation::NoPrototypes => s.prototypes = false,
             Ablation::NoPrototypeHalving => s.prototype_halving = false,
             Ablation::NoVoid => s.void_free_space = false,
+            Ablation::NoGapScore => {
+                if let crate::map::FitSchedule::CoarseToFine(c) = &mut s.schedule {
+                    c.score_support_gap = false;
+                }
+            }
             Ablation::MeanShape => s.mean_shape = true,
             Ablation::BestView => s.init_view = InitView::Best,
             Ablation::DepthOnly => s.fit.sdf_weight = 0.0,

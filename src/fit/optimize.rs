@@ -553,6 +553,13 @@ impl<'a> Optimizer<'a> {
 
     /// Every current view's residuals at the current variables (one decode, one render per view).
     pub fn residuals(&self) -> Result<Vec<ViewResidual>, FitError> {
+        Ok(self.residuals_and_gap()?.0)
+    }
+
+    /// [`Self::residuals`] and, with a support plane, the gap from the object's lowest point (at
+    /// [`FitSettings::support_level`]) to the plane, metres (negative: below it; `None` without a plane or
+    /// when the object is too far above it to look), from the same decode.
+    pub fn residuals_and_gap(&self) -> Result<(Vec<ViewResidual>, Option<f64>), FitError> {
         let state = self.state();
         let decoded;
         let sdf = match &self.fixed_shape {
@@ -568,13 +575,26 @@ impl<'a> Optimizer<'a> {
                 &decoded
             }
         };
-        residuals(
+        let gap = self.support.as_ref().and_then(|plane| {
+            let mut scratch = vec![0.0f32; sdf.values().len()];
+            support_loss(
+                sdf,
+                &state.world_from_object,
+                plane,
+                self.settings.support_level,
+                (0.0, 0.0),
+                &mut scratch,
+            )
+            .gap_m
+        });
+        let views = residuals(
             sdf,
             self.views,
             &state.world_from_object,
             self.settings.threshold,
             self.settings.free_space_term(),
-        )
+        )?;
+        Ok((views, gap))
     }
 
     /// The current variables.

@@ -65,6 +65,10 @@ pub struct CoarseToFine {
     /// scale through the halving rounds and the coarse level, so that the latent adapts before the scale
     /// does: from the mean shape a slim can would otherwise shrink before it slims.
     pub hold_measured_scale: bool,
+    /// On a support, a halving round also scores how far each start's lowest point lies from the plane
+    /// ([`halving_score`]): of two starts that explain the views alike, the one standing on the table wins
+    /// (a shape whose proportions fit the object; measured: a thermos whose start floated 1.7 cm).
+    pub score_support_gap: bool,
 }
 
 impl Default for CoarseToFine {
@@ -77,6 +81,7 @@ impl Default for CoarseToFine {
             shares: [0.6, 0.5, 0.5],
             pose_only_first_round: true,
             hold_measured_scale: true,
+            score_support_gap: true,
         }
     }
 }
@@ -189,8 +194,9 @@ pub(super) fn coarse_to_fine(
                 for _ in 0..schedule.halving_iterations {
                     optimizer.step().ok()?;
                 }
-                let residuals = optimizer.residuals().ok()?;
-                let loss = residual_of_views(&residuals);
+                let (residuals, gap) = optimizer.residuals_and_gap().ok()?;
+                let gap = gap.filter(|_| schedule.score_support_gap);
+                let loss = halving_score(&residuals, gap);
                 loss.is_finite().then_some((loss, optimizer))
             })
             .collect();
@@ -389,6 +395,19 @@ pub(super) fn drop_and_refine(
     })
 }
 
+/// A halving round's score of one start: [`residual_of_views`], plus, with the `gap` (metres) from its
+/// lowest point to the support plane, `|gap|` / [`RESIDUAL_DISTANCE_M`] counted like one more view's SDF
+/// term (divided by the number of views, as the views' terms are).
+pub(super) fn halving_score(
+    residuals: &[crate::fit::optimize::ViewResidual],
+    gap: Option<f64>,
+) -> f64 {
+    residual_of_views(residuals)
+        + gap.map_or(0.0, |g| {
+            g.abs() / RESIDUAL_DISTANCE_M / residuals.len().max(1) as f64
+        })
+}
+
 /// [`normalized_residual`] of a fit's residuals over its views.
 pub(super) fn residual_of_views(residuals: &[crate::fit::optimize::ViewResidual]) -> f64 {
     normalized_residual(
@@ -418,6 +437,24 @@ pub fn normalized_residual(views: impl Iterator<Item = (Option<f64>, f64, f64)>)
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_start_off_the_table_scores_worse() {
+        let view = crate::fit::optimize::ViewResidual {
+            depth_loss: 0.002,
+            overlap: 100,
+            sdf_loss: 0.002,
+            inlier_fraction: Some(0.9),
+            free_space_fraction: 0.05,
+        };
+        let views = [view, view];
+        let base = residual_of_views(&views);
+        assert_eq!(halving_score(&views, None), base);
+        // 1.7 cm above or below the plane: 1.7 / 2 views more.
+        for gap in [0.017, -0.017] {
+            assert!((halving_score(&views, Some(gap)) - base - 0.85).abs() < 1e-9);
+        }
+    }
 
     #[test]
     fn iterations_split_over_the_levels() {
