@@ -363,7 +363,8 @@ pub struct MapResult {
 }
 
 /// A decoded frame and its detections (or why there are none).
-type DetectedFrame = (Frame, Result<FrameDetections, String>);
+/// A frame, its detections, and its void pixels ([`void::void_pixels`], recorded masks only).
+type DetectedFrame = (Frame, Result<FrameDetections, String>, Option<Vec<bool>>);
 
 /// What the detection stage keeps of a frame.
 struct KeptFrame {
@@ -654,12 +655,18 @@ fn detect_and_track(
                     frame.world_from_camera = Some(Isometry3::identity());
                 }
                 let dets = detect(&frame, &detector);
+                let void = match &dets {
+                    Ok(d) if settings.void_free_space && frame.masks.is_some() => Some(
+                        void::void_pixels(&frame.depth, &d.labels, void::VOID_CLEARANCE_PX),
+                    ),
+                    _ => None,
+                };
                 progress.step();
-                Ok((frame, dets))
+                Ok((frame, dets, void))
             })
             .collect();
         for r in results {
-            let (frame, dets) = r?;
+            let (frame, dets, void) = r?;
             let Some(world_from_camera) = frame.world_from_camera else {
                 continue;
             };
@@ -676,9 +683,6 @@ fn detect_and_track(
                     let t = Instant::now();
                     tracker.push(&frame, &d);
                     track_s += t.elapsed().as_secs_f64();
-                    let void = (settings.void_free_space && frame.masks.is_some()).then(|| {
-                        void::void_pixels(&frame.depth, &d.labels, void::VOID_CLEARANCE_PX)
-                    });
                     kept.insert(
                         frame.index,
                         KeptFrame {
