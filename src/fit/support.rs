@@ -19,13 +19,8 @@ use crate::shape::SdfGrid;
 
 /// Samples per side of the square grid on the plane (the grid spans the cube's circumscribed circle).
 pub const SUPPORT_SAMPLES_PER_SIDE: usize = 24;
-/// Layers of samples: the plane itself and the layers below it, [`SUPPORT_LAYER_SPACING_M`] apart.
-pub const SUPPORT_LAYERS: usize = 7;
-/// Depth between the layers below the plane, metres. A metric spacing, not the in-plane grid's (2.5–3 cm
-/// under a laptop): a laptop's base, 1–2 cm thick, sunk into the table lay between the plane and a layer
-/// one grid spacing down, and its samples on the plane sat a few millimetres inside it, so the hinge
-/// hardly felt it (measured: a laptop 1.8 cm into the table).
-pub const SUPPORT_LAYER_SPACING_M: f64 = 0.005;
+/// Layers of samples: the plane itself and the layers below it, one grid spacing apart.
+pub const SUPPORT_LAYERS: usize = 3;
 
 /// The support terms of one object at one state.
 #[derive(Debug, Clone, PartialEq)]
@@ -33,8 +28,7 @@ pub struct SupportLoss {
     /// Mean depth below the plane of the samples inside the object, metres (0 when none is).
     pub penetration_m: f64,
     /// Smallest metric SDF on the plane: the gap from the object's lowest point to the plane (negative
-    /// when the object crosses it, at most minus the depth of the deepest layer with a sample inside
-    /// the object), metres; `None` when no sample falls inside the grid.
+    /// when the object crosses it), metres; `None` when no sample falls inside the grid.
     pub gap_m: Option<f64>,
     /// Gradient of `penetration_weight · penetration + contact_weight · |gap|` with respect to
     /// `world_from_object` (world frame).
@@ -83,7 +77,7 @@ pub fn support_samples(
     let mut points =
         Vec::with_capacity(SUPPORT_SAMPLES_PER_SIDE * SUPPORT_SAMPLES_PER_SIDE * SUPPORT_LAYERS);
     for layer in 0..SUPPORT_LAYERS {
-        let down = -(layer as f64) * SUPPORT_LAYER_SPACING_M;
+        let down = -(layer as f64) * spacing;
         for i in 0..SUPPORT_SAMPLES_PER_SIDE {
             for j in 0..SUPPORT_SAMPLES_PER_SIDE {
                 let a = -half + (i as f64 + 0.5) * spacing;
@@ -147,19 +141,6 @@ pub fn support_loss(
         .enumerate()
         .filter_map(|(i, m)| m.map(|m| (i, m)))
         .min_by(|a, b| a.1.total_cmp(&b.1));
-    // The deepest layer with a sample inside the object: the object reaches at least that far below the
-    // plane (inside a thin part the SDF is the distance to its nearer face, not the depth).
-    let deepest = if lift > 0.0 {
-        None
-    } else {
-        metric
-            .iter()
-            .enumerate()
-            .skip(on_plane)
-            .filter(|(_, m)| m.is_some_and(|m| m < 0.0))
-            .map(|(i, _)| (i / on_plane) as f64 * SUPPORT_LAYER_SPACING_M)
-            .max_by(f64::total_cmp)
-    };
     let mut pose = PoseGradient::default();
     let mut penetration_m = 0.0;
     if penetrating > 0 && penetration_weight > 0.0 {
@@ -203,10 +184,7 @@ pub fn support_loss(
     }
     SupportLoss {
         penetration_m,
-        gap_m: lowest.map(|l| match deepest {
-            Some(d) => (l.1 + lift).min(-d),
-            None => l.1 + lift,
-        }),
+        gap_m: lowest.map(|l| l.1 + lift),
         pose,
     }
 }
@@ -277,25 +255,6 @@ mod tests {
             "{:?}",
             floating.pose.position
         );
-    }
-
-    #[test]
-    fn a_thin_base_sunk_into_the_table_is_felt() {
-        // A slab 1.4 cm thick and 16 cm wide (scale 0.1, half extents 0.8 × 0.07 × 0.8), its top 1 mm
-        // above the table: 1.3 cm of it lies below, between the plane and one grid spacing (1.44 cm) down.
-        let slab = SdfGrid::from_fn(32, |p| {
-            let q = Vector3::new(p.x.abs() - 0.8, p.y.abs() - 0.07, p.z.abs() - 0.8);
-            let outside = Vector3::new(q.x.max(0.0), q.y.max(0.0), q.z.max(0.0)).norm();
-            outside + q.x.max(q.y).max(q.z).min(0.0)
-        });
-        let mut grad = vec![0.0f32; slab.values().len()];
-        let sunk = support_loss(&slab, &pose(-0.006), &table(), 0.0, (1.0, 1.0), &mut grad);
-        assert!(sunk.penetration_m > 0.0, "{sunk:?}");
-        let gap = sunk.gap_m.expect("samples inside");
-        assert!(gap <= -0.01, "{gap}");
-        // The shape is carved where it crosses the plane. (The pose gradient follows the SDF, whose
-        // nearest face here is the top one; a push along the normal instead was tried and lost.)
-        assert!(grad.iter().any(|g| *g != 0.0));
     }
 
     #[test]
