@@ -362,8 +362,8 @@ pub struct MapResult {
     pub warnings: Vec<String>,
 }
 
-/// A decoded frame and its detections (or why there are none).
-/// A frame, its detections, and its void pixels ([`void::void_pixels`], recorded masks only).
+/// A decoded frame, its detections (or why there are none) and its void pixels ([`void::void_pixels`],
+/// recorded masks only).
 type DetectedFrame = (Frame, Result<FrameDetections, String>, Option<Vec<bool>>);
 
 /// What the detection stage keeps of a frame.
