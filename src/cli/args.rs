@@ -537,7 +537,7 @@ pub struct EvalArgs {
     pub frames: usize,
     /// Ablations, comma-separated (method §5.5): standard, best_view, depth_only, sdf_only, init_only,
     /// no_shape_opt, mean_shape, or all; ours: no_free_space, no_support, no_upright, no_scene_terms,
-    /// reference_schedule, no_objectness, pull_outside, ignore_outside, exact_decoder, free_scale, no_prototypes, no_prototype_halving, all_pixels, no_void, no_gap_score.
+    /// reference_schedule, no_objectness, pull_outside, ignore_outside, exact_decoder, free_scale, no_prototypes, no_prototype_halving, all_pixels, no_void, no_gap_score, no_top_score.
     #[arg(long, default_value = "standard")]
     pub ablation: String,
     /// Per-view initializer of the protocols (see `map --initializer`).

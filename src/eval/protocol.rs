@@ -77,6 +77,9 @@ pub enum Ablation {
     /// Ours: the successive halving scores its starts by their residuals only, not also by their gap to the
     /// support ([`crate::map::CoarseToFine::score_support_gap`] off; as before session 14).
     NoGapScore,
+    /// Ours: the successive halving does not score its starts' tops against the observed top
+    /// ([`crate::map::CoarseToFine::score_top`] off; as before session 14's last change).
+    NoTopScore,
 }
 
 impl Ablation {
@@ -132,6 +135,11 @@ impl Ablation {
             Ablation::NoGapScore => {
                 if let crate::map::FitSchedule::CoarseToFine(c) = &mut s.schedule {
                     c.score_support_gap = false;
+                }
+            }
+            Ablation::NoTopScore => {
+                if let crate::map::FitSchedule::CoarseToFine(c) = &mut s.schedule {
+                    c.score_top = false;
                 }
             }
             Ablation::MeanShape => s.mean_shape = true,

@@ -556,6 +556,35 @@ impl<'a> Optimizer<'a> {
         Ok(self.residuals_and_gap()?.0)
     }
 
+    /// The object's top above the support plane at the current variables (`None` without a plane),
+    /// metres ([`super::support::top_height`]).
+    pub fn top_height(&self) -> Result<Option<f64>, FitError> {
+        let Some(plane) = self.support.as_ref() else {
+            return Ok(None);
+        };
+        let state = self.state();
+        let decoded;
+        let sdf = match &self.fixed_shape {
+            Some(sdf) => sdf,
+            None => {
+                decoded =
+                    self.decoder
+                        .forward(&state.latent)
+                        .map_err(|cause| FitError::Decoder {
+                            iteration: self.iteration,
+                            cause,
+                        })?;
+                &decoded
+            }
+        };
+        Ok(super::support::top_height(
+            sdf,
+            &state.world_from_object,
+            plane,
+            self.settings.support_level,
+        ))
+    }
+
     /// [`Self::residuals`] and, with a support plane, the gap from the object's lowest point (at
     /// [`FitSettings::support_level`]) to the plane, metres (negative: below it; `None` without a plane or
     /// when the object is too far above it to look), from the same decode.

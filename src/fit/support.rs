@@ -189,6 +189,39 @@ pub fn support_loss(
     }
 }
 
+/// Height above `plane` of the highest grid vertex inside the object's surface at `level` (normalized
+/// SDF units) plus half a vertex spacing, metres: the object's top to the grid's resolution; `None` when
+/// no vertex is inside.
+pub fn top_height(
+    sdf: &SdfGrid,
+    world_from_object: &Similarity,
+    plane: &Plane,
+    level: f64,
+) -> Option<f64> {
+    let r = sdf.resolution();
+    let step = 2.0 / (r as f64 - 1.0);
+    let values = sdf.values();
+    let mut top: Option<f64> = None;
+    for ix in 0..r {
+        for iy in 0..r {
+            for iz in 0..r {
+                if (values[(ix * r + iy) * r + iz] as f64) > level {
+                    continue;
+                }
+                let p = Point3::new(
+                    -1.0 + ix as f64 * step,
+                    -1.0 + iy as f64 * step,
+                    -1.0 + iz as f64 * step,
+                );
+                let h = plane.distance(&world_from_object.transform_point(&p));
+                top = Some(top.map_or(h, |t: f64| t.max(h)));
+            }
+        }
+    }
+    // The surface lies on average half a vertex spacing beyond the highest vertex inside it.
+    top.map(|t| t + 0.5 * step * world_from_object.scale)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -255,6 +288,16 @@ mod tests {
             "{:?}",
             floating.pose.position
         );
+    }
+
+    #[test]
+    fn the_top_is_found_to_the_grid_resolution() {
+        // Sphere radius 0.05 m centred 0.05 m up: its top is 0.10 m above the table.
+        let sdf = SdfGrid::from_fn(32, |p| p.coords.norm() - 0.5);
+        let top = top_height(&sdf, &pose(0.05), &table(), 0.0).expect("inside vertices");
+        assert!((top - 0.10).abs() < 0.004, "{top}");
+        let empty = SdfGrid::from_fn(8, |_| 1.0);
+        assert_eq!(top_height(&empty, &pose(0.05), &table(), 0.0), None);
     }
 
     #[test]

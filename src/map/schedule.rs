@@ -69,6 +69,10 @@ pub struct CoarseToFine {
     /// ([`halving_score`]): of two starts that explain the views alike, the one standing on the table wins
     /// (a shape whose proportions fit the object; measured: a thermos whose start floated 1.7 cm).
     pub score_support_gap: bool,
+    /// On a support, when most views look down on the object's observed top, a halving round also
+    /// scores how far each start's top lies from it ([`halving_score`]; measured: the development
+    /// sets' heights within 1 cm 0.92 → 0.96 and 0.88 → 0.91).
+    pub score_top: bool,
 }
 
 impl Default for CoarseToFine {
@@ -82,6 +86,7 @@ impl Default for CoarseToFine {
             pose_only_first_round: true,
             hold_measured_scale: true,
             score_support_gap: true,
+            score_top: true,
         }
     }
 }
@@ -177,6 +182,11 @@ pub(super) fn coarse_to_fine(
                 .map_err(TrackFitError::Joint)?;
         }
     }
+    let observed_top = scene
+        .support
+        .as_ref()
+        .filter(|_| schedule.score_top)
+        .and_then(|plane| observed_top(fit_views, plane));
     let mut round = 0;
     while alive.len() > 1 && schedule.halving_iterations > 0 {
         if pose_only && round == 1 {
@@ -196,7 +206,11 @@ pub(super) fn coarse_to_fine(
                 }
                 let (residuals, gap) = optimizer.residuals_and_gap().ok()?;
                 let gap = gap.filter(|_| schedule.score_support_gap);
-                let loss = halving_score(&residuals, gap);
+                let top_error = match observed_top {
+                    Some(top) => optimizer.top_height().ok()?.map(|t| t - top),
+                    None => None,
+                };
+                let loss = halving_score(&residuals, gap, top_error);
                 loss.is_finite().then_some((loss, optimizer))
             })
             .collect();
@@ -397,15 +411,52 @@ pub(super) fn drop_and_refine(
 
 /// A halving round's score of one start: [`residual_of_views`], plus, with the `gap` (metres) from its
 /// lowest point to the support plane, `|gap|` / [`RESIDUAL_DISTANCE_M`] counted like one more view's SDF
-/// term (divided by the number of views, as the views' terms are).
+/// term (divided by the number of views, as the views' terms are), and the same of `top_error`, the
+/// height of its top above the observed top (metres).
 pub(super) fn halving_score(
     residuals: &[crate::fit::optimize::ViewResidual],
     gap: Option<f64>,
+    top_error: Option<f64>,
 ) -> f64 {
-    residual_of_views(residuals)
-        + gap.map_or(0.0, |g| {
-            g.abs() / RESIDUAL_DISTANCE_M / residuals.len().max(1) as f64
+    let per_view = |e: Option<f64>| {
+        e.map_or(0.0, |e| {
+            e.abs() / RESIDUAL_DISTANCE_M / residuals.len().max(1) as f64
         })
+    };
+    residual_of_views(residuals) + per_view(gap) + per_view(top_error)
+}
+
+/// Percentile of the observed points' heights taken as the observed top (noise: the top 0.5 % are left).
+const OBSERVED_TOP_PERCENTILE: f64 = 0.995;
+/// Cameras at least this far above the observed top look down on it, metres.
+const CAMERA_ABOVE_TOP_M: f64 = 0.05;
+
+/// The [`OBSERVED_TOP_PERCENTILE`] of the views' observed points' heights above `plane`, metres, when most
+/// views' cameras look down on it from [`CAMERA_ABOVE_TOP_M`] above (so that the top is seen, not only
+/// the sides).
+fn observed_top(views: &[FitView], plane: &crate::segment::Plane) -> Option<f64> {
+    let mut heights: Vec<f64> = views
+        .iter()
+        .flat_map(|v| {
+            let world_from_camera = v.camera_from_world.inverse();
+            v.points
+                .iter()
+                .map(move |p| plane.distance(&(world_from_camera * p)))
+        })
+        .collect();
+    if heights.is_empty() {
+        return None;
+    }
+    let k = ((heights.len() - 1) as f64 * OBSERVED_TOP_PERCENTILE).round() as usize;
+    let top = *heights.select_nth_unstable_by(k, f64::total_cmp).1;
+    let above = views
+        .iter()
+        .filter(|v| {
+            let c = v.camera_from_world.inverse() * nalgebra::Point3::origin();
+            plane.distance(&c) > top + CAMERA_ABOVE_TOP_M
+        })
+        .count();
+    (2 * above > views.len()).then_some(top)
 }
 
 /// [`normalized_residual`] of a fit's residuals over its views.
@@ -449,10 +500,11 @@ mod tests {
         };
         let views = [view, view];
         let base = residual_of_views(&views);
-        assert_eq!(halving_score(&views, None), base);
-        // 1.7 cm above or below the plane: 1.7 / 2 views more.
-        for gap in [0.017, -0.017] {
-            assert!((halving_score(&views, Some(gap)) - base - 0.85).abs() < 1e-9);
+        assert_eq!(halving_score(&views, None, None), base);
+        // 1.7 cm above or below the plane, or a top 1.7 cm off: 1.7 / 2 views more.
+        for e in [0.017, -0.017] {
+            assert!((halving_score(&views, Some(e), None) - base - 0.85).abs() < 1e-9);
+            assert!((halving_score(&views, None, Some(e)) - base - 0.85).abs() < 1e-9);
         }
     }
 
