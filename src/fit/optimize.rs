@@ -556,6 +556,21 @@ impl<'a> Optimizer<'a> {
         Ok(self.residuals_and_gap()?.0)
     }
 
+    /// The current latent's grid: the fixed shape of a pose-only fit, else one exact decode.
+    fn current_shape(&self) -> Result<std::borrow::Cow<'_, crate::shape::SdfGrid>, FitError> {
+        match &self.fixed_shape {
+            Some(sdf) => Ok(std::borrow::Cow::Borrowed(sdf)),
+            None => self
+                .decoder
+                .forward(&self.latent)
+                .map(std::borrow::Cow::Owned)
+                .map_err(|cause| FitError::Decoder {
+                    iteration: self.iteration,
+                    cause,
+                }),
+        }
+    }
+
     /// The object's top above the support plane at the current variables (`None` without a plane),
     /// metres ([`super::support::top_height`]).
     pub fn top_height(&self) -> Result<Option<f64>, FitError> {
@@ -563,20 +578,8 @@ impl<'a> Optimizer<'a> {
             return Ok(None);
         };
         let state = self.state();
-        let decoded;
-        let sdf = match &self.fixed_shape {
-            Some(sdf) => sdf,
-            None => {
-                decoded =
-                    self.decoder
-                        .forward(&state.latent)
-                        .map_err(|cause| FitError::Decoder {
-                            iteration: self.iteration,
-                            cause,
-                        })?;
-                &decoded
-            }
-        };
+        let sdf = self.current_shape()?;
+        let sdf = sdf.as_ref();
         Ok(super::support::top_height(
             sdf,
             &state.world_from_object,
@@ -590,20 +593,8 @@ impl<'a> Optimizer<'a> {
     /// when the object is too far above it to look), from the same decode.
     pub fn residuals_and_gap(&self) -> Result<(Vec<ViewResidual>, Option<f64>), FitError> {
         let state = self.state();
-        let decoded;
-        let sdf = match &self.fixed_shape {
-            Some(sdf) => sdf,
-            None => {
-                decoded =
-                    self.decoder
-                        .forward(&state.latent)
-                        .map_err(|cause| FitError::Decoder {
-                            iteration: self.iteration,
-                            cause,
-                        })?;
-                &decoded
-            }
-        };
+        let sdf = self.current_shape()?;
+        let sdf = sdf.as_ref();
         let gap = self.support.as_ref().and_then(|plane| {
             let mut scratch = vec![0.0f32; sdf.values().len()];
             support_loss(
