@@ -7,7 +7,7 @@
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3, Vector4};
 
 use super::losses::{FREE_SPACE_MARGIN_M, free_space_loss};
-use super::support::{SupportLoss, support_loss};
+use super::support::{SupportLoss, support_gap, support_loss};
 use super::{
     OutsidePoints, accumulate_sdf_loss, accumulate_sdf_loss_with, camera_from_object, depth_loss,
     inlier_count, pose_gradient_to_world,
@@ -161,6 +161,16 @@ pub struct FitState {
     pub world_from_object: Similarity,
     /// Latent shape code.
     pub latent: [f32; LATENT_SIZE],
+}
+
+/// Where an object lies against its support plane at a state, metres above the plane ([`FitSettings::support_level`]'s surface).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SupportExtent {
+    /// Gap from the lowest point to the plane (negative: below it; `None` when too far above to look,
+    /// [`super::support::support_gap`]).
+    pub gap_m: Option<f64>,
+    /// Height of the top ([`super::support::top_height`]).
+    pub top_m: Option<f64>,
 }
 
 /// Residuals of one view at a state.
@@ -553,7 +563,7 @@ impl<'a> Optimizer<'a> {
 
     /// Every current view's residuals at the current variables (one decode, one render per view).
     pub fn residuals(&self) -> Result<Vec<ViewResidual>, FitError> {
-        Ok(self.residuals_and_gap()?.0)
+        Ok(self.residuals_and_support(false)?.0)
     }
 
     /// The current latent's grid: the fixed shape of a pose-only fit, else one exact decode.
@@ -571,42 +581,23 @@ impl<'a> Optimizer<'a> {
         }
     }
 
-    /// The object's top above the support plane at the current variables (`None` without a plane),
-    /// metres ([`super::support::top_height`]).
-    pub fn top_height(&self) -> Result<Option<f64>, FitError> {
-        let Some(plane) = self.support.as_ref() else {
-            return Ok(None);
+    /// [`Self::residuals`] and, with a support plane and `with_support`, where the object lies against it
+    /// (both from one decode).
+    pub fn residuals_and_support(
+        &self,
+        with_support: bool,
+    ) -> Result<(Vec<ViewResidual>, SupportExtent), FitError> {
+        let state = self.state();
+        let sdf = self.current_shape()?;
+        let sdf = sdf.as_ref();
+        let level = self.settings.support_level;
+        let extent = match self.support.as_ref().filter(|_| with_support) {
+            Some(plane) => SupportExtent {
+                gap_m: support_gap(sdf, &state.world_from_object, plane, level),
+                top_m: super::support::top_height(sdf, &state.world_from_object, plane, level),
+            },
+            None => SupportExtent::default(),
         };
-        let state = self.state();
-        let sdf = self.current_shape()?;
-        let sdf = sdf.as_ref();
-        Ok(super::support::top_height(
-            sdf,
-            &state.world_from_object,
-            plane,
-            self.settings.support_level,
-        ))
-    }
-
-    /// [`Self::residuals`] and, with a support plane, the gap from the object's lowest point (at
-    /// [`FitSettings::support_level`]) to the plane, metres (negative: below it; `None` without a plane or
-    /// when the object is too far above it to look), from the same decode.
-    pub fn residuals_and_gap(&self) -> Result<(Vec<ViewResidual>, Option<f64>), FitError> {
-        let state = self.state();
-        let sdf = self.current_shape()?;
-        let sdf = sdf.as_ref();
-        let gap = self.support.as_ref().and_then(|plane| {
-            let mut scratch = vec![0.0f32; sdf.values().len()];
-            support_loss(
-                sdf,
-                &state.world_from_object,
-                plane,
-                self.settings.support_level,
-                (0.0, 0.0),
-                &mut scratch,
-            )
-            .gap_m
-        });
         let views = residuals(
             sdf,
             self.views,
@@ -614,7 +605,7 @@ impl<'a> Optimizer<'a> {
             self.settings.threshold,
             self.settings.free_space_term(),
         )?;
-        Ok((views, gap))
+        Ok((views, extent))
     }
 
     /// The current variables.

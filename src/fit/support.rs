@@ -89,18 +89,21 @@ pub fn support_samples(
     points
 }
 
-/// The support terms and their gradient for the object's surface at `level` (normalized SDF units): the
-/// hinge on samples inside the object is averaged over those samples (so its pull does not depend on how
-/// many cross the plane), the contact term acts on the sample with the smallest value on the plane. Adds
-/// `dL/dsdf` into `grad_sdf` (R³ values). The pose must be valid (the optimizer's is).
-pub fn support_loss(
+/// The support samples of one state and the metric distance `s · (SDF − level)` at each (`None`
+/// outside the cube), with the lift of their grid above the plane, metres.
+struct SupportSamples {
+    points: Vec<Point3<f64>>,
+    metric: Vec<Option<f64>>,
+    lift: f64,
+}
+
+/// [`SupportSamples`] of the object at `world_from_object`; `None` when it is too far above the plane.
+fn sample_support(
     sdf: &SdfGrid,
     world_from_object: &Similarity,
     plane: &Plane,
     level: f64,
-    (penetration_weight, contact_weight): (f64, f64),
-    grad_sdf: &mut [f32],
-) -> SupportLoss {
+) -> Option<SupportSamples> {
     let s = world_from_object.scale;
     // A cube that ends above the plane has no sample on it: the contact then looks for the lowest point
     // on a layer just inside the cube's bottom and adds that layer's height (without this, a floating
@@ -113,14 +116,9 @@ pub fn support_loss(
         0.0
     };
     if lift > MAX_LIFT_CUBE_SIDES * 2.0 * s {
-        return SupportLoss {
-            penetration_m: 0.0,
-            gap_m: None,
-            pose: PoseGradient::default(),
-        };
+        return None;
     }
     let points = support_samples(plane, world_from_object, lift);
-    let on_plane = SUPPORT_SAMPLES_PER_SIDE * SUPPORT_SAMPLES_PER_SIDE;
     // First the values (cheap: a few thousand trilinear lookups), to normalize the hinge and find the
     // lowest point.
     let metric: Vec<Option<f64>> = points
@@ -130,6 +128,56 @@ pub fn support_loss(
                 .map(|t| (t.value - level) * s)
         })
         .collect();
+    Some(SupportSamples {
+        points,
+        metric,
+        lift,
+    })
+}
+
+/// The gap from the object's lowest point (its surface at `level`) to the plane, as [`support_loss`]
+/// measures it, without the gradients, metres.
+pub fn support_gap(
+    sdf: &SdfGrid,
+    world_from_object: &Similarity,
+    plane: &Plane,
+    level: f64,
+) -> Option<f64> {
+    let samples = sample_support(sdf, world_from_object, plane, level)?;
+    let on_plane = SUPPORT_SAMPLES_PER_SIDE * SUPPORT_SAMPLES_PER_SIDE;
+    samples.metric[..on_plane]
+        .iter()
+        .flatten()
+        .copied()
+        .min_by(f64::total_cmp)
+        .map(|m| m + samples.lift)
+}
+
+/// The support terms and their gradient for the object's surface at `level` (normalized SDF units): the
+/// hinge on samples inside the object is averaged over those samples (so its pull does not depend on how
+/// many cross the plane), the contact term acts on the sample with the smallest value on the plane. Adds
+/// `dL/dsdf` into `grad_sdf` (R³ values). The pose must be valid (the optimizer's is).
+pub fn support_loss(
+    sdf: &SdfGrid,
+    world_from_object: &Similarity,
+    plane: &Plane,
+    level: f64,
+    (penetration_weight, contact_weight): (f64, f64),
+    grad_sdf: &mut [f32],
+) -> SupportLoss {
+    let Some(SupportSamples {
+        points,
+        metric,
+        lift,
+    }) = sample_support(sdf, world_from_object, plane, level)
+    else {
+        return SupportLoss {
+            penetration_m: 0.0,
+            gap_m: None,
+            pose: PoseGradient::default(),
+        };
+    };
+    let on_plane = SUPPORT_SAMPLES_PER_SIDE * SUPPORT_SAMPLES_PER_SIDE;
     // Samples on a lifted layer lie above the plane: inside the object there is no penetration.
     let penetrating = if lift > 0.0 {
         0

@@ -920,21 +920,30 @@ fn plausible(
 /// Whether the views' observed points (world frame) come down to the support plane: the 2nd percentile
 /// of their heights above it lies within [`RESTING_MAX_GAP_M`] (and not below the plane's noise band).
 fn rests_on(views: &[ObservedView], plane: &crate::segment::Plane) -> bool {
+    height_percentile(views.iter().map(|v| &v.fit), plane, RESTING_PERCENTILE)
+        .is_some_and(|lowest| (-SUPPORT_BAND_BELOW_M..=RESTING_MAX_GAP_M).contains(&lowest))
+}
+
+/// The `q` quantile (0–1) of the heights above `plane` of the views' observed points, metres; `None`
+/// without points.
+pub(super) fn height_percentile<'a>(
+    views: impl Iterator<Item = &'a FitView>,
+    plane: &crate::segment::Plane,
+    q: f64,
+) -> Option<f64> {
     let mut heights: Vec<f64> = views
-        .iter()
         .flat_map(|v| {
-            v.fit
-                .points
+            let world_from_camera = v.camera_from_world.inverse();
+            v.points
                 .iter()
-                .map(|p| plane.distance(&(v.world_from_camera * p)))
+                .map(move |p| plane.distance(&(world_from_camera * p)))
         })
         .collect();
     if heights.is_empty() {
-        return false;
+        return None;
     }
-    let k = ((heights.len() - 1) as f64 * RESTING_PERCENTILE).round() as usize;
-    let lowest = *heights.select_nth_unstable_by(k, f64::total_cmp).1;
-    (-SUPPORT_BAND_BELOW_M..=RESTING_MAX_GAP_M).contains(&lowest)
+    let k = ((heights.len() - 1) as f64 * q).round() as usize;
+    Some(*heights.select_nth_unstable_by(k, f64::total_cmp).1)
 }
 
 /// Height of the mesh's lowest vertex above the plane, metres (negative: below it).

@@ -204,12 +204,11 @@ pub(super) fn coarse_to_fine(
                 for _ in 0..schedule.halving_iterations {
                     optimizer.step().ok()?;
                 }
-                let (residuals, gap) = optimizer.residuals_and_gap().ok()?;
-                let gap = gap.filter(|_| schedule.score_support_gap);
-                let top_error = match observed_top {
-                    Some(top) => optimizer.top_height().ok()?.map(|t| t - top),
-                    None => None,
-                };
+                let (residuals, extent) = optimizer
+                    .residuals_and_support(schedule.score_support_gap || observed_top.is_some())
+                    .ok()?;
+                let gap = extent.gap_m.filter(|_| schedule.score_support_gap);
+                let top_error = observed_top.zip(extent.top_m).map(|(seen, top)| top - seen);
                 let loss = halving_score(&residuals, gap, top_error);
                 loss.is_finite().then_some((loss, optimizer))
             })
@@ -435,20 +434,7 @@ const CAMERA_ABOVE_TOP_M: f64 = 0.05;
 /// views' cameras look down on it from [`CAMERA_ABOVE_TOP_M`] above (so that the top is seen, not only
 /// the sides).
 fn observed_top(views: &[FitView], plane: &crate::segment::Plane) -> Option<f64> {
-    let mut heights: Vec<f64> = views
-        .iter()
-        .flat_map(|v| {
-            let world_from_camera = v.camera_from_world.inverse();
-            v.points
-                .iter()
-                .map(move |p| plane.distance(&(world_from_camera * p)))
-        })
-        .collect();
-    if heights.is_empty() {
-        return None;
-    }
-    let k = ((heights.len() - 1) as f64 * OBSERVED_TOP_PERCENTILE).round() as usize;
-    let top = *heights.select_nth_unstable_by(k, f64::total_cmp).1;
+    let top = super::height_percentile(views.iter(), plane, OBSERVED_TOP_PERCENTILE)?;
     let above = views
         .iter()
         .filter(|v| {

@@ -20,7 +20,8 @@ pub fn void_pixels(depth: &DepthImage, labels: &LabelImage, clearance: usize) ->
         return vec![false; w * h];
     }
     let labelled: Vec<bool> = labels.data.iter().map(|&l| l != 0).collect();
-    let near = dilate(&dilate_rows(&labelled, w, h, clearance), w, h, clearance);
+    let rows = dilate_lines(&labelled, h, w, |y, x| y * w + x, clearance);
+    let near = dilate_lines(&rows, w, h, |x, y| y * w + x, clearance);
     depth
         .data
         .iter()
@@ -30,39 +31,26 @@ pub fn void_pixels(depth: &DepthImage, labels: &LabelImage, clearance: usize) ->
         .collect()
 }
 
-/// `mask` dilated by `r` along rows (a pixel is set when any within `r` of it in its row is).
-fn dilate_rows(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
-    let mut out = vec![false; w * h];
-    for y in 0..h {
-        let row = &mask[y * w..(y + 1) * w];
-        // Running count of set pixels in the window [x − r, x + r].
-        let mut count = row[..r.min(w)].iter().filter(|&&m| m).count();
-        for x in 0..w {
-            if x + r < w && row[x + r] {
+/// `mask` dilated by `r` along one axis: `lines` lines of `len` pixels, pixel `k` of line `l` at
+/// `at(l, k)`; a pixel is set when any within `r` of it on its line is (a running count of the window).
+fn dilate_lines(
+    mask: &[bool],
+    lines: usize,
+    len: usize,
+    at: impl Fn(usize, usize) -> usize,
+    r: usize,
+) -> Vec<bool> {
+    let mut out = vec![false; mask.len()];
+    for l in 0..lines {
+        let mut count = (0..r.min(len)).filter(|&k| mask[at(l, k)]).count();
+        for k in 0..len {
+            if k + r < len && mask[at(l, k + r)] {
                 count += 1;
             }
-            if x > r && row[x - r - 1] {
+            if k > r && mask[at(l, k - r - 1)] {
                 count -= 1;
             }
-            out[y * w + x] = count > 0;
-        }
-    }
-    out
-}
-
-/// `mask` dilated by `r` along columns.
-fn dilate(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
-    let mut out = vec![false; w * h];
-    for x in 0..w {
-        let mut count = (0..r.min(h)).filter(|&y| mask[y * w + x]).count();
-        for y in 0..h {
-            if y + r < h && mask[(y + r) * w + x] {
-                count += 1;
-            }
-            if y > r && mask[(y - r - 1) * w + x] {
-                count -= 1;
-            }
-            out[y * w + x] = count > 0;
+            out[at(l, k)] = count > 0;
         }
     }
     out
