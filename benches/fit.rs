@@ -2,7 +2,8 @@
 //! backward + Adam) for 1 and 10 views: 640×480, a mug-sized object (scale 0.07 m) at 0.5 m, with the mug
 //! VAE of this repository; and the same iteration with our free-space term (a background 0.3 m behind the
 //! object everywhere outside its mask) and the support terms (a plane just under it), measured in the same
-//! run. `cargo bench --bench fit`
+//! run; and the plain iteration with the aspect variable held (method §5.9), for the aspect's cost.
+//! `cargo bench --bench fit`
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)] // benches stop at the line that failed; criterion generates `main`
 use std::path::Path;
 
@@ -93,14 +94,21 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("fit_iteration");
     for n in [1usize, 10] {
         let views = views(&decoder, n, &truth);
-        let initial = FitState {
-            world_from_object: start,
-            latent: [0.05; 8],
-        };
+        let initial = FitState::new(start, [0.05; 8]);
         let settings = FitSettings::default();
         group.bench_function(format!("{n}_views"), |b| {
             let mut optimizer =
                 Optimizer::new(&decoder, &views, &initial, &settings).expect("optimizer");
+            b.iter(|| optimizer.step().expect("step"))
+        });
+        // The same iteration with the aspect held (as before session 15), for its cost.
+        let held = FitSettings {
+            lr_aspect: 0.0,
+            ..settings
+        };
+        group.bench_function(format!("{n}_views_aspect_held"), |b| {
+            let mut optimizer =
+                Optimizer::new(&decoder, &views, &initial, &held).expect("optimizer");
             b.iter(|| optimizer.step().expect("step"))
         });
         let free_views = with_free_space(&views);

@@ -69,10 +69,7 @@ fn multi_view_fit_recovers_a_perturbed_pose() {
         ),
         truth.scale * 1.06,
     );
-    let initial = FitState {
-        world_from_object: start,
-        latent,
-    };
+    let initial = FitState::new(start, latent);
     let settings = FitSettings {
         iterations: 60,
         shape_optimization: false,
@@ -215,5 +212,69 @@ fn free_space_term_penalizes_surface_where_the_camera_saw_through() {
         l.violations * 20 < loss.violations,
         "{} at the truth",
         l.violations
+    );
+}
+
+/// A shape taller than the latent's (the mug stretched by a log aspect of 0.15): the fit with the aspect
+/// free moves it toward the truth and explains the views better than the fit that keeps the latent's own
+/// aspect.
+#[test]
+fn a_shape_taller_than_the_latent_is_fitted_by_its_aspect() {
+    let decoder = mug_decoder();
+    let latent = [0.0f32; 8];
+    let true_aspect = 0.15;
+    let sdf = sdfest::shape::aspect::stretch(&decoder.forward(&latent).unwrap(), true_aspect);
+    let truth = Similarity::new(
+        Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, 0.06),
+            UnitQuaternion::from_euler_angles(std::f64::consts::FRAC_PI_2, 0.0, 0.3),
+        ),
+        0.07,
+    );
+    let camera = PinholeCamera::new(320, 240, 262.5, 262.5, 159.5, 119.5);
+    let views: Vec<FitView> = [0.0f64, 2.1, 4.2]
+        .iter()
+        .map(|a| {
+            let world_from_camera = look_at(
+                Point3::new(0.45 * a.cos(), 0.45 * a.sin(), 0.3),
+                Point3::new(0.0, 0.0, 0.06),
+            );
+            let depth = render_depth(
+                &sdf,
+                &camera,
+                &truth.premultiply(&world_from_camera.inverse()),
+                0.005,
+            )
+            .unwrap()
+            .depth;
+            FitView::new(camera, &world_from_camera, depth)
+        })
+        .collect();
+    // The cube of the stretched truth is e^(a/2) larger than its geometric-mean scale: start at that mean.
+    let start = Similarity::new(truth.isometry, truth.scale * (-0.5 * true_aspect).exp());
+    let initial = FitState::new(start, latent);
+    let fit = |lr_aspect: f64| {
+        let settings = FitSettings {
+            iterations: 60,
+            lr_aspect,
+            ..Default::default()
+        };
+        fit_object(&decoder, &views, &initial, &settings).unwrap()
+    };
+    let (free, held) = (fit(sdfest::fit::optimize::DEFAULT_LR_ASPECT), fit(0.0));
+    assert_eq!(held.state.log_aspect, 0.0);
+    assert!(
+        free.state.log_aspect > 0.4 * true_aspect,
+        "log aspect {} (truth {true_aspect})",
+        free.state.log_aspect
+    );
+    let residual = |r: &sdfest::fit::optimize::FitResult| -> f64 {
+        r.residuals.iter().map(|v| v.depth_loss + v.sdf_loss).sum()
+    };
+    assert!(
+        residual(&free) < residual(&held),
+        "residuals {} (aspect free) against {} (held)",
+        residual(&free),
+        residual(&held)
     );
 }

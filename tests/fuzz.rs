@@ -524,6 +524,7 @@ fn scene_and_groundtruth_files() {
                 world_from_object: o.world_from_object,
                 scale_m: o.scale,
                 latent: vec![0.1; 8],
+                log_aspect: 0.0,
                 extents_m: o.extents,
                 mesh: None,
                 score: 0.9,

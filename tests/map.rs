@@ -117,7 +117,7 @@ fn maps_mugs_with_the_embedded_detector() {
 #[test]
 fn maps_the_shipped_sample() {
     // Every object of sequences/tabletop with its category, within 1 cm and 5° (symmetry-aware) and 10 %
-    // of its scale, resting on the table (the support terms: the can used to come out 26 % too large and
+    // of its size (largest extent), resting on the table (the support terms: the can used to come out 26 % too large and
     // 14 mm low), and no fitted surface more than 1 cm inside the free space the recording saw.
     let folder = Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/tabletop");
     let tmp = tempfile::tempdir().unwrap();

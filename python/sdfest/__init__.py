@@ -176,7 +176,8 @@ def pose_matrix(translation: SequenceType[float], xyzw: SequenceType[float]) -> 
 @dataclass(frozen=True)
 class MappedObject:
     """A fitted object. `world_from_object` float64 (4, 4) (object frame: y up, centred); `scale` metres
-    (the normalized shape's unit); `latent` float32 shape code; `extents` metres of the mesh's box in the
+    (the normalized shape's unit); `latent` float32 shape code; `log_aspect` the log ratio of height to
+    width that the decoded latent is stretched by (0: the latent's own shape); `extents` metres of the mesh's box in the
     object frame; `vertices` float64 (N, 3) metres in the object frame and `faces` uint32 (M, 3);
     `residuals` one dict per view (frame, depth loss, SDF loss, inliers, ...); `record` the whole
     `scene.json` entry."""
@@ -186,6 +187,7 @@ class MappedObject:
     world_from_object: np.ndarray
     scale: float
     latent: np.ndarray
+    log_aspect: float
     extents: np.ndarray
     score: float
     vertices: np.ndarray
@@ -212,6 +214,7 @@ class Scene:
                     world_from_object=pose_matrix(t["translation"], t["rotation_xyzw"]),
                     scale=o["scale_m"],
                     latent=np.asarray(o["latent"], dtype=np.float32),
+                    log_aspect=float(o.get("log_aspect", 0.0)),
                     extents=np.asarray(o["extents_m"], dtype=np.float64),
                     score=o["score"],
                     vertices=vertices,

@@ -537,7 +537,7 @@ pub struct EvalArgs {
     pub frames: usize,
     /// Ablations, comma-separated (method §5.5): standard, best_view, depth_only, sdf_only, init_only,
     /// no_shape_opt, mean_shape, or all; ours: no_free_space, no_support, no_upright, no_scene_terms,
-    /// reference_schedule, no_objectness, pull_outside, ignore_outside, exact_decoder, free_scale, no_prototypes, no_prototype_halving, all_pixels, no_void, no_gap_score, no_top_score.
+    /// reference_schedule, no_objectness, pull_outside, ignore_outside, exact_decoder, free_scale, no_prototypes, no_prototype_halving, all_pixels, no_void, no_gap_score, no_top_score, no_aspect.
     #[arg(long, default_value = "standard")]
     pub ablation: String,
     /// Per-view initializer of the protocols (see `map --initializer`).
@@ -659,6 +659,10 @@ pub struct MapArgs {
     /// 14), not as free space that no fitted surface may cover.
     #[arg(long)]
     pub no_void: bool,
+    /// Keep every object at its latent's own ratio of height to width (as before session 15), instead of
+    /// fitting that ratio too (docs/method.md §5.8).
+    #[arg(long)]
+    pub no_aspect: bool,
     /// Instance masks from a COCO dataset or results JSON (Detectron2, MMDetection, Ultralytics) instead
     /// of the recording's own; images are matched to frames by file name (docs/coco.md).
     #[arg(long)]

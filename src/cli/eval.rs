@@ -16,7 +16,7 @@ pub fn parse_ablations(text: &str) -> Result<Vec<sdfest::eval::protocol::Ablatio
         .map(|a| {
             serde_json::from_value(serde_json::Value::String(a.trim().to_string())).map_err(|_| {
                 anyhow::anyhow!(
-                    "unknown ablation '{a}': standard, best_view, depth_only, sdf_only, init_only, no_shape_opt, mean_shape, all (the paper's); no_free_space, no_support, no_upright, no_scene_terms, reference_schedule, no_objectness, pull_outside, ignore_outside, exact_decoder, free_scale, no_prototypes, no_prototype_halving, all_pixels, no_void, no_gap_score, no_top_score (ours)"
+                    "unknown ablation '{a}': standard, best_view, depth_only, sdf_only, init_only, no_shape_opt, mean_shape, all (the paper's); no_free_space, no_support, no_upright, no_scene_terms, reference_schedule, no_objectness, pull_outside, ignore_outside, exact_decoder, free_scale, no_prototypes, no_prototype_halving, all_pixels, no_void, no_gap_score, no_top_score, no_aspect (ours)"
                 )
             })
         })

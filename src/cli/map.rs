@@ -100,6 +100,11 @@ fn settings(args: &MapArgs) -> Result<sdfest::map::MapSettings> {
         fit: sdfest::fit::optimize::FitSettings {
             iterations: args.iterations,
             shape_optimization: !args.no_shape_optimization,
+            lr_aspect: if args.no_aspect {
+                0.0
+            } else {
+                sdfest::fit::optimize::DEFAULT_LR_ASPECT
+            },
             free_space_weight: args.free_space_weight,
             support_weight: args.support_weight,
             upright_weight: args.upright_weight,

@@ -80,6 +80,9 @@ pub enum Ablation {
     /// Ours: the successive halving does not score its starts' tops against the observed top
     /// ([`crate::map::CoarseToFine::score_top`] off; as before session 14's last change).
     NoTopScore,
+    /// Ours: every object keeps its latent's own ratio of height to width
+    /// ([`crate::fit::optimize::FitSettings::lr_aspect`] 0; as before session 15).
+    NoAspect,
 }
 
 impl Ablation {
@@ -142,6 +145,7 @@ impl Ablation {
                     c.score_top = false;
                 }
             }
+            Ablation::NoAspect => s.fit.lr_aspect = 0.0,
             Ablation::MeanShape => s.mean_shape = true,
             Ablation::BestView => s.init_view = InitView::Best,
             Ablation::DepthOnly => s.fit.sdf_weight = 0.0,

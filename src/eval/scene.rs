@@ -41,8 +41,13 @@ pub struct MatchedPair {
     pub position_error_m: f64,
     /// Orientation error (symmetry-aware for bottle, bowl, can), degrees.
     pub orientation_error_deg: f64,
-    /// Ratio of predicted to true SDF scale.
+    /// Ratio of the predicted object's size to the true one's: their meshes' largest extents (the SDF
+    /// scale normalizes a shape by its largest extent; a fitted aspect, method §5.9, can leave the fitted
+    /// shape smaller than its cube, so the cubes no longer compare sizes).
     pub scale_ratio: f64,
+    /// Ratio of the predicted SDF cube's scale to the true one (`scale_m` over the ground truth's scale).
+    #[serde(default)]
+    pub cube_scale_ratio: f64,
     /// Predicted minus true height, metres: the meshes' extents along their own y (up) axis, which is
     /// the height above the table for an upright object.
     #[serde(default)]
@@ -297,7 +302,8 @@ pub fn evaluate_scene_with(
             category: g.category.clone(),
             position_error_m: errors.position_m,
             orientation_error_deg: errors.orientation_deg(),
-            scale_ratio: p.scale_m / g.scale,
+            scale_ratio: size_ratio(&p.extents_m, &g.extents).unwrap_or(p.scale_m / g.scale),
+            cube_scale_ratio: p.scale_m / g.scale,
             height_error_m: p.extents_m[1] - g.extents[1],
             shape,
         });
@@ -389,7 +395,7 @@ impl SceneEvaluation {
     /// fractions of the paper's criteria.
     pub fn to_markdown(&self) -> String {
         let mut s = String::from(
-            "| GT | track | category | position error (mm) | orientation error (°) | scale ratio | CD (mm) | P@1cm | R@1cm | F@1cm |\n|---|---|---|---|---|---|---|---|---|---|\n",
+            "| GT | track | category | position error (mm) | orientation error (°) | size ratio (cube scale ratio) | CD (mm) | P@1cm | R@1cm | F@1cm |\n|---|---|---|---|---|---|---|---|---|---|\n",
         );
         for m in &self.matched {
             let shape = m.shape.map_or("| – | – | – | – |".to_string(), |x| {
@@ -402,13 +408,14 @@ impl SceneEvaluation {
                 )
             });
             s += &format!(
-                "| {} | {} | {} | {:.1} | {:.1} | {:.3} {}\n",
+                "| {} | {} | {} | {:.1} | {:.1} | {:.3} ({:.3}) {}\n",
                 m.gt_id,
                 m.track_id,
                 m.category,
                 m.position_error_m * 1e3,
                 m.orientation_error_deg,
                 m.scale_ratio,
+                m.cube_scale_ratio,
                 shape
             );
         }
@@ -440,4 +447,11 @@ impl SceneEvaluation {
         }
         s
     }
+}
+
+/// Ratio of the largest of `predicted` extents to the largest of `truth` (metres), if both are positive.
+fn size_ratio(predicted: &[f64; 3], truth: &[f64; 3]) -> Option<f64> {
+    let largest = |e: &[f64; 3]| e.iter().copied().fold(0.0f64, f64::max);
+    let (p, t) = (largest(predicted), largest(truth));
+    (p > 0.0 && t > 0.0 && p.is_finite() && t.is_finite()).then(|| p / t)
 }

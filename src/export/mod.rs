@@ -455,6 +455,7 @@ fn glb_object(
             "category": o.category,
             "track_id": o.track_id,
             "latent": o.fit.state.latent,
+            "log_aspect": o.fit.state.log_aspect,
             "scale_m": o.fit.state.world_from_object.scale,
             "score": o.fit.score,
             "views_used": o.fit.residuals.iter().filter(|r| !r.dropped).map(|r| r.frame).collect::<Vec<_>>(),

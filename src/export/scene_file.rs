@@ -50,6 +50,7 @@ fn scene_object(o: &crate::map::MappedObject) -> SceneObject {
         world_from_object: PoseRecord::from_isometry(&o.fit.state.world_from_object.isometry),
         scale_m: o.fit.state.world_from_object.scale,
         latent: o.fit.state.latent.to_vec(),
+        log_aspect: o.fit.state.log_aspect,
         extents_m: [e.x, e.y, e.z],
         mesh: Some(mesh_name(o)),
         score: o.fit.score,

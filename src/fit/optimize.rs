@@ -17,7 +17,7 @@ use crate::io::DepthImage;
 use crate::optim::Adam;
 use crate::render::{PoseGradient, PreparedGrid, RenderOptions};
 use crate::segment::Plane;
-use crate::shape::{FastDecoder, LinearizedDecoder};
+use crate::shape::{FastDecoder, LinearizedDecoder, SdfGrid};
 
 use crate::shape::LATENT_SIZE;
 
@@ -83,6 +83,13 @@ pub const CONTACT_SHARE_OF_SUPPORT: f64 = 1.0 / 3.0;
 /// Default of [`FitSettings::relinearize_every`].
 pub const DEFAULT_RELINEARIZE_EVERY: usize = 10;
 
+/// Default [`FitSettings::lr_aspect`]: about 1 % of height against width per step, as the latent's rate.
+pub const DEFAULT_LR_ASPECT: f64 = 1e-2;
+
+/// Default [`FitSettings::aspect_prior_weight`]: a 10 % stretch (`a ≈ 0.1`) costs as much as 1 mm more
+/// mean depth residual in one view (chosen on the development set: 0.5 and 0.02 did worse, method §5.9).
+pub const DEFAULT_ASPECT_PRIOR_WEIGHT: f64 = 0.1;
+
 /// Settings of the optimization (method §5.2 defaults).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FitSettings {
@@ -96,6 +103,12 @@ pub struct FitSettings {
     pub lr_scale: f64,
     /// Learning rate of the latent code.
     pub lr_latent: f64,
+    /// Learning rate of the log aspect ([`crate::shape::aspect`]); 0 keeps the aspect at its initial value
+    /// (the method: the latent alone shapes the object).
+    pub lr_aspect: f64,
+    /// Weight of the log aspect's prior `w·a²` (loss units; the views' terms are summed, so more views
+    /// outweigh it more).
+    pub aspect_prior_weight: f64,
     /// Weight of the depth loss.
     pub depth_weight: f64,
     /// Weight of the SDF loss.
@@ -137,6 +150,8 @@ impl Default for FitSettings {
             lr_orientation: 1e-2,
             lr_scale: 1e-3,
             lr_latent: 1e-2,
+            lr_aspect: DEFAULT_LR_ASPECT,
+            aspect_prior_weight: DEFAULT_ASPECT_PRIOR_WEIGHT,
             depth_weight: 1.0,
             sdf_weight: 3.0,
             outside_points: OutsidePoints::PullPose,
@@ -161,6 +176,53 @@ pub struct FitState {
     pub world_from_object: Similarity,
     /// Latent shape code.
     pub latent: [f32; LATENT_SIZE],
+    /// Log ratio of height (normalized +y) to width that the decoded grid is stretched by
+    /// ([`crate::shape::aspect`]); 0 is the latent's own shape.
+    pub log_aspect: f64,
+}
+
+impl FitState {
+    /// A state of the latent's own aspect.
+    pub fn new(world_from_object: Similarity, latent: [f32; LATENT_SIZE]) -> Self {
+        Self {
+            world_from_object,
+            latent,
+            log_aspect: 0.0,
+        }
+    }
+
+    /// This state's SDF grid: the latent decoded, stretched to the state's aspect.
+    pub fn shape(&self, decoder: &FastDecoder) -> Result<SdfGrid, crate::shape::FastDecoderError> {
+        let sdf = decoder.forward(&self.latent)?;
+        Ok(stretched(sdf, self.log_aspect))
+    }
+}
+
+/// `sdf` stretched to `log_aspect` (itself at 0).
+fn stretched(sdf: SdfGrid, log_aspect: f64) -> SdfGrid {
+    if log_aspect == 0.0 {
+        sdf
+    } else {
+        crate::shape::aspect::stretch(&sdf, log_aspect)
+    }
+}
+
+/// The cube's half side (metres) of a geometric-mean scale `geo` at log aspect `a`: the stretch squeezes one
+/// pair of axes by `e^|a|`, so the cube grows by `e^(|a|/2)` to keep width `geo·e^(−a/2)` and height
+/// `geo·e^(a/2)`.
+fn cube_scale(geo: f64, log_aspect: f64) -> f64 {
+    geo * (0.5 * log_aspect.abs()).exp()
+}
+
+/// `d|a|/da / 2`, 0 at `a = 0` (the mean of the one-sided derivatives, as the stretch's own).
+fn half_sign(a: f64) -> f64 {
+    if a > 0.0 {
+        0.5
+    } else if a < 0.0 {
+        -0.5
+    } else {
+        0.0
+    }
 }
 
 /// Where an object lies against its support plane at a state, metres above the plane ([`FitSettings::support_level`]'s surface).
@@ -424,9 +486,11 @@ pub struct Optimizer<'a> {
     settings: FitSettings,
     position: Vector3<f64>,
     orientation: Vector4<f64>,
+    /// Geometric-mean scale, metres ([`cube_scale`] gives the cube's).
     scale: f64,
     latent: [f32; LATENT_SIZE],
-    adam: [Adam; 4],
+    log_aspect: f64,
+    adam: [Adam; 5],
     fixed_shape: Option<crate::shape::SdfGrid>,
     /// The decoder's expansion in use and the shape iterations since it was made.
     linearized: Option<Box<Linearization>>,
@@ -463,14 +527,10 @@ impl<'a> Optimizer<'a> {
         let fixed_shape = if settings.shape_optimization {
             None
         } else {
-            Some(
-                decoder
-                    .forward(&initial.latent)
-                    .map_err(|cause| FitError::Decoder {
-                        iteration: 0,
-                        cause,
-                    })?,
-            )
+            Some(initial.shape(decoder).map_err(|cause| FitError::Decoder {
+                iteration: 0,
+                cause,
+            })?)
         };
         Ok(Self {
             decoder,
@@ -485,13 +545,15 @@ impl<'a> Optimizer<'a> {
                 .rotation
                 .into_inner()
                 .coords,
-            scale: initial.world_from_object.scale,
+            scale: initial.world_from_object.scale * (-0.5 * initial.log_aspect.abs()).exp(),
             latent: initial.latent,
+            log_aspect: initial.log_aspect,
             adam: [
                 Adam::new(settings.lr_position, &[3]),
                 Adam::new(settings.lr_orientation, &[4]),
                 Adam::new(settings.lr_scale, &[1]),
                 Adam::new(settings.lr_latent, &[LATENT_SIZE]),
+                Adam::new(settings.lr_aspect, &[1]),
             ],
             fixed_shape,
             linearized: None,
@@ -545,8 +607,8 @@ impl<'a> Optimizer<'a> {
             None
         } else {
             Some(
-                self.decoder
-                    .forward(&self.latent)
+                self.state()
+                    .shape(self.decoder)
                     .map_err(|cause| FitError::Decoder {
                         iteration: self.iteration,
                         cause,
@@ -571,8 +633,8 @@ impl<'a> Optimizer<'a> {
         match &self.fixed_shape {
             Some(sdf) => Ok(std::borrow::Cow::Borrowed(sdf)),
             None => self
-                .decoder
-                .forward(&self.latent)
+                .state()
+                .shape(self.decoder)
                 .map(std::borrow::Cow::Owned)
                 .map_err(|cause| FitError::Decoder {
                     iteration: self.iteration,
@@ -611,9 +673,24 @@ impl<'a> Optimizer<'a> {
     /// The current variables.
     pub fn state(&self) -> FitState {
         FitState {
-            world_from_object: similarity(&self.position, &self.orientation, self.scale),
+            world_from_object: self.world_from_object(),
             latent: self.latent,
+            log_aspect: self.log_aspect,
         }
+    }
+
+    /// The current pose, with the cube's scale.
+    fn world_from_object(&self) -> Similarity {
+        similarity(
+            &self.position,
+            &self.orientation,
+            cube_scale(self.scale, self.log_aspect),
+        )
+    }
+
+    /// Whether the aspect is stepped: with the shape, at a positive rate.
+    fn aspect_free(&self) -> bool {
+        self.settings.shape_optimization && self.settings.lr_aspect > 0.0
     }
 
     /// This iteration's grid of the current latent: by the exact decoder, or by its expansion (made anew
@@ -641,7 +718,7 @@ impl<'a> Optimizer<'a> {
     pub fn step(&mut self) -> Result<f64, FitError> {
         self.iteration += 1;
         let iteration = self.iteration;
-        let world_from_object = similarity(&self.position, &self.orientation, self.scale);
+        let world_from_object = self.world_from_object();
         // A fixed shape is borrowed, not copied: the pose-only iterations decode nothing.
         let decoded;
         let (sdf, backward) = match &self.fixed_shape {
@@ -654,8 +731,19 @@ impl<'a> Optimizer<'a> {
                 (&decoded, Some(backward))
             }
         };
+        // A decoded latent is stretched to the aspect (a fixed shape already is); the losses see the
+        // stretched grid, and its gradient goes back through the stretch.
+        let aspect_free = self.aspect_free() && backward.is_some();
+        let through_stretch = backward.is_some() && (aspect_free || self.log_aspect != 0.0);
+        let stretched_grid;
+        let shape = if through_stretch && self.log_aspect != 0.0 {
+            stretched_grid = crate::shape::aspect::stretch(sdf, self.log_aspect);
+            &stretched_grid
+        } else {
+            sdf
+        };
         let mut eval = evaluate(
-            sdf,
+            shape,
             self.views,
             self.support.as_ref(),
             &world_from_object,
@@ -667,6 +755,21 @@ impl<'a> Optimizer<'a> {
             let (loss, grad) = super::upright::upright_loss(&q, &up, self.settings.upright_weight);
             eval.loss += loss;
             eval.pose.orientation += grad;
+        }
+        let mut grad_aspect = 0.0;
+        if through_stretch {
+            let (grad, da) =
+                crate::shape::aspect::stretch_backward(sdf, self.log_aspect, &eval.grad_sdf);
+            eval.grad_sdf = grad;
+            grad_aspect = da;
+        }
+        let cube = world_from_object.scale;
+        if aspect_free {
+            let a = self.log_aspect;
+            eval.loss += self.settings.aspect_prior_weight * a * a;
+            // The cube follows the aspect (cube_scale): d(cube)/da = cube·sign(a)/2.
+            grad_aspect +=
+                2.0 * self.settings.aspect_prior_weight * a + eval.pose.scale * cube * half_sign(a);
         }
         if !eval.loss.is_finite() {
             return Err(FitError::Diverged {
@@ -691,7 +794,7 @@ impl<'a> Optimizer<'a> {
             }
             Ok(())
         };
-        let [adam_p, adam_q, adam_s, adam_z] = &mut self.adam;
+        let [adam_p, adam_q, adam_s, adam_z, adam_a] = &mut self.adam;
         step(
             adam_p,
             self.position.as_mut_slice(),
@@ -700,8 +803,19 @@ impl<'a> Optimizer<'a> {
         step(adam_q, self.orientation.as_mut_slice(), to32(&grad_q))?;
         if !self.scale_held {
             let mut s = [self.scale];
-            step(adam_s, &mut s, vec![eval.pose.scale as f32])?;
+            // dL/d(geometric-mean scale) = dL/d(cube) · cube / geo.
+            step(
+                adam_s,
+                &mut s,
+                vec![(eval.pose.scale * cube / self.scale) as f32],
+            )?;
             self.scale = s[0];
+        }
+        if aspect_free {
+            let mut a = [self.log_aspect];
+            step(adam_a, &mut a, vec![grad_aspect as f32])?;
+            let max = crate::shape::aspect::MAX_LOG_ASPECT;
+            self.log_aspect = a[0].clamp(-max, max);
         }
         if let Some(backward) = backward {
             let grad_z = match backward {
@@ -724,6 +838,7 @@ impl<'a> Optimizer<'a> {
             && n > 0.0
             && self.scale.is_finite()
             && self.scale > 0.0
+            && self.log_aspect.is_finite()
             && self.position.iter().all(|v| v.is_finite()))
         {
             return Err(diverged());
@@ -764,12 +879,10 @@ pub fn fit_object_on(
         .map(|_| optimizer.step())
         .collect::<Result<Vec<f64>, _>>()?;
     let state = optimizer.state();
-    let sdf = decoder
-        .forward(&state.latent)
-        .map_err(|cause| FitError::Decoder {
-            iteration: settings.iterations,
-            cause,
-        })?;
+    let sdf = state.shape(decoder).map_err(|cause| FitError::Decoder {
+        iteration: settings.iterations,
+        cause,
+    })?;
     let residuals = residuals(
         &sdf,
         views,

@@ -272,13 +272,7 @@ fn prototype_starts(
                 scene,
                 settings,
             );
-            (
-                score,
-                FitState {
-                    world_from_object: pose,
-                    latent: *latent,
-                },
-            )
+            (score, FitState::new(pose, *latent))
         })
         .collect();
     scored.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -291,13 +285,7 @@ fn prototype_starts(
 
 /// The fit's starting states: every pose with `latent`.
 fn starts(poses: &[Similarity], latent: [f32; LATENT_SIZE]) -> Vec<FitState> {
-    poses
-        .iter()
-        .map(|p| FitState {
-            world_from_object: *p,
-            latent,
-        })
-        .collect()
+    poses.iter().map(|p| FitState::new(*p, latent)).collect()
 }
 
 /// One view's initialization: its index among the track's views and the estimate.

@@ -344,7 +344,7 @@ pub(super) fn drop_and_refine(
     if !(kept.iter().any(|k| !k) && refine_iterations > 0) {
         // The fit already rendered every view at its final state.
         return Ok(JointFit {
-            sdf: model.decoder.forward(&result.state.latent)?,
+            sdf: result.state.shape(&model.decoder)?,
             residuals: std::mem::take(&mut result.residuals),
             state: result.state,
             losses: result.losses,
@@ -390,7 +390,7 @@ pub(super) fn drop_and_refine(
             }
         }
     };
-    let sdf = model.decoder.forward(&refined.state.latent)?;
+    let sdf = refined.state.shape(&model.decoder)?;
     let all = residuals(
         &sdf,
         fit_views,

@@ -79,6 +79,10 @@ pub struct SceneObject {
     pub scale_m: f64,
     /// Latent shape code of the category's VAE.
     pub latent: Vec<f32>,
+    /// Log ratio of height (object +y) to width that the decoded latent is stretched by (0: the latent's
+    /// own shape; absent in files from before the aspect was fitted).
+    #[serde(default)]
+    pub log_aspect: f64,
     /// Size of the fitted mesh's bounding box in the object frame (x, y, z), metres.
     pub extents_m: [f64; 3],
     /// The fitted mesh (OBJ, object frame, metres), relative to the scene file's folder.
@@ -173,6 +177,9 @@ pub struct SceneFile {
 }
 
 pub use crate::geometry::SCALE_RANGE_M;
+/// Largest |log_aspect| accepted in a scene file (the fit itself stays within ±0.405).
+const MAX_LOG_ASPECT_RECORD: f64 = 1.0;
+
 /// Longest latent code accepted in a scene file (the SDFEst VAE uses 8).
 pub const MAX_LATENT_SIZE: usize = 1024;
 
@@ -245,6 +252,12 @@ impl SceneFile {
                 return Err(invalid(format!(
                     "{object}: latent must be 1..={MAX_LATENT_SIZE} finite numbers, got {}",
                     o.latent.len()
+                )));
+            }
+            if !(o.log_aspect.is_finite() && o.log_aspect.abs() <= MAX_LOG_ASPECT_RECORD) {
+                return Err(invalid(format!(
+                    "{object}: log_aspect = {} is not a finite number within ±{MAX_LOG_ASPECT_RECORD}",
+                    o.log_aspect
                 )));
             }
             let first = *latent_sizes

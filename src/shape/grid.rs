@@ -93,6 +93,15 @@ impl SdfGrid {
         })
     }
 
+    /// A grid of resolution `r` from `r³` values that the caller made finite (a resampling of a grid).
+    pub(crate) fn from_values_unchecked(r: usize, values: Vec<f32>) -> Self {
+        debug_assert_eq!(values.len(), r * r * r);
+        Self {
+            resolution: r,
+            values,
+        }
+    }
+
     /// A grid of resolution `r` from a function of the normalized vertex position.
     pub fn from_fn(r: usize, f: impl Fn(Point3<f64>) -> f64) -> Self {
         let step = 2.0 / (r as f64 - 1.0);

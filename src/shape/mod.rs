@@ -1,5 +1,6 @@
 //! Signed distance field grids in the normalized object frame, and the SDFEst shape VAE.
 
+pub mod aspect;
 pub mod checkpoint;
 pub mod fast_decoder;
 pub mod fast_vae;
