@@ -313,6 +313,7 @@ fn eval_rejects_absurd_scales_and_latents_of_the_wrong_size() {
         ),
         scale_m: 1e300,
         latent: vec![0.0; 8],
+        log_aspect: 0.0,
         extents_m: [0.1; 3],
         mesh: None,
         score: 1.0,

@@ -723,6 +723,7 @@ fn detection_counts_ignore_the_category_and_count_it_apart() {
             world_from_object: pose,
             scale_m: g.scale,
             latent: vec![0.0; 8],
+            log_aspect: 0.0,
             extents_m: g.extents,
             mesh: None,
             score: 1.0,

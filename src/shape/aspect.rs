@@ -205,9 +205,7 @@ mod tests {
 
     /// A sphere of radius 0.5 off the centre (no symmetry that hides an axis mix-up).
     fn sphere() -> SdfGrid {
-        SdfGrid::from_fn(20, |p| {
-            (p - Point3::new(0.1, -0.2, 0.05)).coords.norm() - 0.5
-        })
+        SdfGrid::from_fn(20, |p| (p - Point3::new(0.1, -0.2, 0.05)).norm() - 0.5)
     }
 
     /// The height and width of the inside vertices' box, normalized units.
