@@ -160,17 +160,18 @@ fn free_space_term_penalizes_surface_where_the_camera_saw_through() {
         .unwrap();
     assert!(grads.pose.scale > 0.0, "dL/ds = {}", grads.pose.scale);
 
+    // The free-space depth with its background replaced by `fill`.
+    let background_at = |fill: f32| DepthImage {
+        data: free
+            .data
+            .iter()
+            .map(|&d| if d > 0.0 { fill } else { 0.0 })
+            .collect(),
+        ..free.clone()
+    };
     // Unknown depth, an occluder in front, or a surface within the margin: nothing.
     for fill in [0.0f32, 0.1] {
-        let other = DepthImage {
-            data: free
-                .data
-                .iter()
-                .map(|&d| if d > 0.0 { fill } else { 0.0 })
-                .collect(),
-            ..free.clone()
-        };
-        let l = free_space_loss(&rendering, &other, n, FREE_SPACE_MARGIN_M).unwrap();
+        let l = free_space_loss(&rendering, &background_at(fill), n, FREE_SPACE_MARGIN_M).unwrap();
         assert_eq!(l.violations, 0, "fill {fill}");
         assert!(l.grad_depth.iter().all(|g| *g == 0.0));
     }
@@ -193,15 +194,13 @@ fn free_space_term_penalizes_surface_where_the_camera_saw_through() {
     assert_eq!(l.violations, 0);
     // A void background (nothing came back, no instance there) is free however far: the same
     // violations, each adding the fixed excess, with the same gradient.
-    let void = DepthImage {
-        data: free
-            .data
-            .iter()
-            .map(|&d| if d > 0.0 { VOID_DEPTH_M } else { 0.0 })
-            .collect(),
-        ..free.clone()
-    };
-    let l = free_space_loss(&rendering, &void, n, FREE_SPACE_MARGIN_M).unwrap();
+    let l = free_space_loss(
+        &rendering,
+        &background_at(VOID_DEPTH_M),
+        n,
+        FREE_SPACE_MARGIN_M,
+    )
+    .unwrap();
     assert_eq!(l.violations, loss.violations);
     assert!((l.loss - l.violations as f64 * VOID_EXCESS_M / n as f64).abs() < 1e-12);
     assert_eq!(l.grad_depth, loss.grad_depth);

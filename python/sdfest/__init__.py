@@ -176,11 +176,11 @@ def pose_matrix(translation: SequenceType[float], xyzw: SequenceType[float]) -> 
 @dataclass(frozen=True)
 class MappedObject:
     """A fitted object. `world_from_object` float64 (4, 4) (object frame: y up, centred); `scale` metres
-    (the normalized shape's unit); `latent` float32 shape code; `log_aspect` the log ratio of height to
-    width that the decoded latent is stretched by (0: the latent's own shape); `extents` metres of the mesh's box in the
-    object frame; `vertices` float64 (N, 3) metres in the object frame and `faces` uint32 (M, 3);
-    `residuals` one dict per view (frame, depth loss, SDF loss, inliers, ...); `record` the whole
-    `scene.json` entry."""
+    (half the side of the SDF cube); `latent` float32 shape code; `log_aspect` the log ratio of height to
+    width that the decoded latent is stretched by (0: the latent's own shape); `extents` metres of the
+    mesh's box in the object frame; `vertices` float64 (N, 3) metres in the object frame and `faces`
+    uint32 (M, 3); `residuals` one dict per view (frame, depth loss, SDF loss, inliers, ...); `record`
+    the whole `scene.json` entry."""
 
     category: str
     track_id: int

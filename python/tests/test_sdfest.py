@@ -87,6 +87,7 @@ def test_maps_the_sample_as_the_cli_does(sample_scene, tmp_path):
         np.testing.assert_allclose(o.world_from_object, quaternion_matrix(t, q), atol=1e-6)
         assert abs(o.scale - c["scale_m"]) < 1e-6
         np.testing.assert_allclose(o.latent, c["latent"], atol=1e-6)
+        assert abs(o.log_aspect - c["log_aspect"]) < 1e-9
         assert o.vertices.shape[1] == 3 and o.faces.dtype == np.uint32
         assert o.faces.max() < len(o.vertices)
 

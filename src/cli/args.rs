@@ -660,7 +660,7 @@ pub struct MapArgs {
     #[arg(long)]
     pub no_void: bool,
     /// Keep every object at its latent's own ratio of height to width (as before session 15), instead of
-    /// fitting that ratio too (docs/method.md §5.8).
+    /// fitting that ratio too (docs/method.md §5.9).
     #[arg(long)]
     pub no_aspect: bool,
     /// Instance masks from a COCO dataset or results JSON (Detectron2, MMDetection, Ultralytics) instead

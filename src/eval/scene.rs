@@ -43,7 +43,8 @@ pub struct MatchedPair {
     pub orientation_error_deg: f64,
     /// Ratio of the predicted object's size to the true one's: their meshes' largest extents (the SDF
     /// scale normalizes a shape by its largest extent; a fitted aspect, method §5.9, can leave the fitted
-    /// shape smaller than its cube, so the cubes no longer compare sizes).
+    /// shape smaller than its cube, so the cubes no longer compare sizes). The cube ratio when an extent is
+    /// missing.
     pub scale_ratio: f64,
     /// Ratio of the predicted SDF cube's scale to the true one (`scale_m` over the ground truth's scale).
     #[serde(default)]

@@ -194,16 +194,7 @@ impl FitState {
     /// This state's SDF grid: the latent decoded, stretched to the state's aspect.
     pub fn shape(&self, decoder: &FastDecoder) -> Result<SdfGrid, crate::shape::FastDecoderError> {
         let sdf = decoder.forward(&self.latent)?;
-        Ok(stretched(sdf, self.log_aspect))
-    }
-}
-
-/// `sdf` stretched to `log_aspect` (itself at 0).
-fn stretched(sdf: SdfGrid, log_aspect: f64) -> SdfGrid {
-    if log_aspect == 0.0 {
-        sdf
-    } else {
-        crate::shape::aspect::stretch(&sdf, log_aspect)
+        Ok(crate::shape::aspect::stretched(sdf, self.log_aspect))
     }
 }
 
@@ -214,7 +205,8 @@ fn cube_scale(geo: f64, log_aspect: f64) -> f64 {
     geo * (0.5 * log_aspect.abs()).exp()
 }
 
-/// `d|a|/da / 2`, 0 at `a = 0` (the mean of the one-sided derivatives, as the stretch's own).
+/// `d|a|/da / 2`, 0 at `a = 0` (the mean of the one-sided derivatives, as [`crate::shape::aspect::backward`]
+/// gives there).
 fn half_sign(a: f64) -> f64 {
     if a > 0.0 {
         0.5
@@ -545,7 +537,7 @@ impl<'a> Optimizer<'a> {
                 .rotation
                 .into_inner()
                 .coords,
-            scale: initial.world_from_object.scale * (-0.5 * initial.log_aspect.abs()).exp(),
+            scale: initial.world_from_object.scale / cube_scale(1.0, initial.log_aspect),
             latent: initial.latent,
             log_aspect: initial.log_aspect,
             adam: [
@@ -734,9 +726,9 @@ impl<'a> Optimizer<'a> {
         // A decoded latent is stretched to the aspect (a fixed shape already is); the losses see the
         // stretched grid, and its gradient goes back through the stretch.
         let aspect_free = self.aspect_free() && backward.is_some();
-        let through_stretch = backward.is_some() && (aspect_free || self.log_aspect != 0.0);
+        let through_stretch = aspect_free || (backward.is_some() && self.log_aspect != 0.0);
         let stretched_grid;
-        let shape = if through_stretch && self.log_aspect != 0.0 {
+        let shape = if backward.is_some() && self.log_aspect != 0.0 {
             stretched_grid = crate::shape::aspect::stretch(sdf, self.log_aspect);
             &stretched_grid
         } else {
@@ -756,13 +748,11 @@ impl<'a> Optimizer<'a> {
             eval.loss += loss;
             eval.pose.orientation += grad;
         }
-        let mut grad_aspect = 0.0;
-        if through_stretch {
-            let (grad, da) =
-                crate::shape::aspect::stretch_backward(sdf, self.log_aspect, &eval.grad_sdf);
-            eval.grad_sdf = grad;
-            grad_aspect = da;
-        }
+        let mut grad_aspect = if through_stretch {
+            crate::shape::aspect::backward(sdf, self.log_aspect, &mut eval.grad_sdf)
+        } else {
+            0.0
+        };
         let cube = world_from_object.scale;
         if aspect_free {
             let a = self.log_aspect;

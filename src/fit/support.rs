@@ -310,32 +310,29 @@ mod tests {
         assert!(sunk.pose.position.y < 0.0, "{:?}", sunk.pose.position);
         assert!(grad.iter().any(|g| *g != 0.0));
 
-        let mut grad = vec![0.0f32; sdf.values().len()];
-        let floating = support_loss(&sdf, &pose(0.08), &table(), 0.0, (1.0, 1.0), &mut grad);
-        assert_eq!(floating.penetration_m, 0.0);
-        let gap = floating.gap_m.expect("samples inside");
+        let gap = floating_gap(&sdf, 0.08);
         assert!((gap - 0.03).abs() < 0.004, "{gap}");
+    }
+
+    /// The gap of `sdf` centred `height` above the table, which must float: no penetration, pulled down.
+    fn floating_gap(sdf: &SdfGrid, height: f64) -> f64 {
+        let mut grad = vec![0.0f32; sdf.values().len()];
+        let floating = support_loss(sdf, &pose(height), &table(), 0.0, (1.0, 1.0), &mut grad);
+        assert_eq!(floating.penetration_m, 0.0);
         assert!(
             floating.pose.position.y > 0.0,
             "{:?}",
             floating.pose.position
         );
+        floating.gap_m.expect("samples inside the cube")
     }
 
     #[test]
     fn an_object_whose_cube_clears_the_plane_is_still_pulled_down() {
         let sdf = sphere();
         // Cube half side 0.1 m centred 0.15 m up: its bottom is 5 cm above the table, the sphere's 10 cm.
-        let mut grad = vec![0.0f32; sdf.values().len()];
-        let floating = support_loss(&sdf, &pose(0.15), &table(), 0.0, (1.0, 1.0), &mut grad);
-        assert_eq!(floating.penetration_m, 0.0);
-        let gap = floating.gap_m.expect("a lifted layer inside the cube");
+        let gap = floating_gap(&sdf, 0.15);
         assert!((gap - 0.10).abs() < 0.005, "{gap}");
-        assert!(
-            floating.pose.position.y > 0.0,
-            "{:?}",
-            floating.pose.position
-        );
     }
 
     #[test]

@@ -31,17 +31,34 @@ struct AxisMap {
 }
 
 impl AxisMap {
-    /// The source positions `factor · u` of the vertices `u = −1 + i·h`.
+    /// The source positions `factor · u` of the vertices `u = −1 + i·h`. At `factor = 1` every source is a
+    /// vertex; its cell is then the one on the outward side (away from the centre), the side that either
+    /// branch's source moves into as `|a|` grows, so that the derivatives at `a = 0` are the one-sided ones.
     fn new(r: usize, factor: f64) -> Self {
         let h = 2.0 / (r as f64 - 1.0);
+        let centre = (r as f64 - 1.0) / 2.0;
         let (base, frac) = (0..r)
             .map(|i| {
-                let t = (factor * (-1.0 + i as f64 * h) + 1.0) / h;
-                let b = (t.floor().max(0.0) as usize).min(r - 2);
+                let (t, b) = if factor == 1.0 {
+                    let outward = if (i as f64) < centre {
+                        i.saturating_sub(1)
+                    } else {
+                        i
+                    };
+                    (i as f64, outward)
+                } else {
+                    let t = (factor * (-1.0 + i as f64 * h) + 1.0) / h;
+                    (t, t.floor().max(0.0) as usize)
+                };
+                let b = b.min(r - 2);
                 (b, t - b as f64)
             })
             .unzip();
         Self { base, frac }
+    }
+
+    fn cell(&self, i: usize) -> (usize, f64) {
+        (self.base[i], self.frac[i])
     }
 }
 
@@ -51,24 +68,42 @@ fn coordinate(r: usize, i: usize) -> f64 {
     -1.0 + i as f64 * 2.0 / (r as f64 - 1.0)
 }
 
-/// The grid of `grid`'s shape at `log_aspect` (a copy when it is 0).
+/// The bilinear sample of `grid` in the x–z plane of row `j` at cells `x` and `z`: value and its
+/// derivatives along x and z (normalized units).
+#[inline]
+fn sample_xz(grid: &SdfGrid, (bi, fi): (usize, f64), j: usize, (bk, fk): (usize, f64)) -> [f64; 3] {
+    let (r, g) = (grid.resolution(), grid.values());
+    let v = |x: usize, z: usize| g[((bi + x) * r + j) * r + bk + z] as f64;
+    let (v00, v01, v10, v11) = (v(0, 0), v(0, 1), v(1, 0), v(1, 1));
+    let h = grid.spacing();
+    [
+        (1.0 - fi) * ((1.0 - fk) * v00 + fk * v01) + fi * ((1.0 - fk) * v10 + fk * v11),
+        ((1.0 - fk) * (v10 - v00) + fk * (v11 - v01)) / h,
+        ((1.0 - fi) * (v01 - v00) + fi * (v11 - v10)) / h,
+    ]
+}
+
+/// The linear sample of `grid` along y at column (`i`, `k`) and cell `y`: value and its derivative along y.
+#[inline]
+fn sample_y(grid: &SdfGrid, i: usize, (bj, fj): (usize, f64), k: usize) -> [f64; 2] {
+    let (r, g) = (grid.resolution(), grid.values());
+    let v0 = g[(i * r + bj) * r + k] as f64;
+    let v1 = g[(i * r + bj + 1) * r + k] as f64;
+    [(1.0 - fj) * v0 + fj * v1, (v1 - v0) / grid.spacing()]
+}
+
+/// The grid of `grid`'s shape at `log_aspect` (a copy when it is 0; [`stretched`] takes the grid instead).
 pub fn stretch(grid: &SdfGrid, log_aspect: f64) -> SdfGrid {
     let r = grid.resolution();
-    let g = grid.values();
-    let mut out = vec![0.0f32; g.len()];
+    let mut out = vec![0.0f32; r * r * r];
     let rho = log_aspect.exp();
     if log_aspect > 0.0 {
         let map = AxisMap::new(r, rho);
-        let c = 1.0 / rho;
         out.par_chunks_mut(r * r).enumerate().for_each(|(i, slab)| {
-            let (bi, fi) = (map.base[i], map.frac[i]);
             for j in 0..r {
                 for k in 0..r {
-                    let (bk, fk) = (map.base[k], map.frac[k]);
-                    let v = |x: usize, z: usize| g[((bi + x) * r + j) * r + bk + z] as f64;
-                    let value = (1.0 - fi) * ((1.0 - fk) * v(0, 0) + fk * v(0, 1))
-                        + fi * ((1.0 - fk) * v(1, 0) + fk * v(1, 1));
-                    slab[j * r + k] = (c * value) as f32;
+                    let [value, _, _] = sample_xz(grid, map.cell(i), j, map.cell(k));
+                    slab[j * r + k] = (value / rho) as f32;
                 }
             }
         });
@@ -76,43 +111,55 @@ pub fn stretch(grid: &SdfGrid, log_aspect: f64) -> SdfGrid {
         let map = AxisMap::new(r, 1.0 / rho);
         out.par_chunks_mut(r * r).enumerate().for_each(|(i, slab)| {
             for j in 0..r {
-                let (bj, fj) = (map.base[j], map.frac[j]);
                 for k in 0..r {
-                    let v = |y: usize| g[(i * r + bj + y) * r + k] as f64;
-                    slab[j * r + k] = (rho * ((1.0 - fj) * v(0) + fj * v(1))) as f32;
+                    let [value, _] = sample_y(grid, i, map.cell(j), k);
+                    slab[j * r + k] = (rho * value) as f32;
                 }
             }
         });
     } else {
-        out.copy_from_slice(g);
+        out.copy_from_slice(grid.values());
     }
     SdfGrid::from_values_unchecked(r, out)
 }
 
-/// Back-propagates `grad_out` (`dL/dG'` per vertex of [`stretch`]`(grid, log_aspect)`) into `dL/dG` of the
-/// source grid and `dL/da`, the derivative with respect to the log aspect at a fixed cube. At `a = 0`, where
-/// the two branches meet, `dL/da` is the mean of the branches' derivatives taken with each vertex's cell on
-/// its upper side (forward differences): a value between the two one-sided derivatives, not their exact
-/// mean, which would need each vertex's outward cell.
-pub fn stretch_backward(grid: &SdfGrid, log_aspect: f64, grad_out: &[f32]) -> (Vec<f32>, f64) {
-    let r = grid.resolution();
-    if log_aspect > 0.0 {
-        taller_backward(grid, log_aspect, grad_out)
-    } else if log_aspect < 0.0 {
-        flatter_backward(grid, log_aspect, grad_out)
+/// `grid` at `log_aspect`: itself at 0, else [`stretch`]ed.
+pub fn stretched(grid: SdfGrid, log_aspect: f64) -> SdfGrid {
+    if log_aspect == 0.0 {
+        grid
     } else {
-        let (_, up) = taller_backward(grid, 0.0, grad_out);
-        let (_, down) = flatter_backward(grid, 0.0, grad_out);
-        debug_assert_eq!(grad_out.len(), r * r * r);
-        (grad_out.to_vec(), 0.5 * (up + down))
+        stretch(&grid, log_aspect)
     }
 }
 
-/// [`stretch_backward`] of the `a ≥ 0` branch.
-fn taller_backward(grid: &SdfGrid, log_aspect: f64, grad_out: &[f32]) -> (Vec<f32>, f64) {
+/// Back-propagates through [`stretch`]`(grid, log_aspect)`: `grad` holds `dL/dG'` per vertex of the
+/// stretched grid and is replaced by `dL/dG` of `grid` (unchanged at `a = 0`, where the stretch is the
+/// identity). Returns `dL/da` at a fixed cube; at `a = 0`, where the branches meet, the mean of the two
+/// one-sided derivatives.
+pub fn backward(grid: &SdfGrid, log_aspect: f64, grad: &mut Vec<f32>) -> f64 {
+    if log_aspect > 0.0 {
+        let (source, da) = taller_backward(grid, log_aspect, grad, true);
+        *grad = source.unwrap_or_default();
+        da
+    } else if log_aspect < 0.0 {
+        let (source, da) = flatter_backward(grid, log_aspect, grad, true);
+        *grad = source.unwrap_or_default();
+        da
+    } else {
+        let (_, up) = taller_backward(grid, 0.0, grad, false);
+        let (_, down) = flatter_backward(grid, 0.0, grad, false);
+        0.5 * (up + down)
+    }
+}
+
+/// The `a ≥ 0` branch of [`backward`]: `dL/da`, and with `with_source` the source grid's gradient.
+fn taller_backward(
+    grid: &SdfGrid,
+    log_aspect: f64,
+    grad_out: &[f32],
+    with_source: bool,
+) -> (Option<Vec<f32>>, f64) {
     let r = grid.resolution();
-    let g = grid.values();
-    let h = grid.spacing();
     let rho = log_aspect.exp();
     let c = 1.0 / rho;
     let map = AxisMap::new(r, rho);
@@ -120,9 +167,12 @@ fn taller_backward(grid: &SdfGrid, log_aspect: f64, grad_out: &[f32]) -> (Vec<f3
     let (slabs, da): (Vec<Vec<f64>>, Vec<f64>) = (0..r)
         .into_par_iter()
         .map(|i| {
-            let (bi, fi) = (map.base[i], map.frac[i]);
             let ui = coordinate(r, i);
-            let mut s = vec![0.0f64; r * r];
+            let mut s = if with_source {
+                vec![0.0f64; r * r]
+            } else {
+                Vec::new()
+            };
             let mut da = 0.0;
             for j in 0..r {
                 for k in 0..r {
@@ -130,74 +180,88 @@ fn taller_backward(grid: &SdfGrid, log_aspect: f64, grad_out: &[f32]) -> (Vec<f3
                     if go == 0.0 {
                         continue;
                     }
-                    let (bk, fk) = (map.base[k], map.frac[k]);
-                    let v = |x: usize, z: usize| g[((bi + x) * r + j) * r + bk + z] as f64;
-                    let (v00, v01, v10, v11) = (v(0, 0), v(0, 1), v(1, 0), v(1, 1));
-                    let value = (1.0 - fi) * ((1.0 - fk) * v00 + fk * v01)
-                        + fi * ((1.0 - fk) * v10 + fk * v11);
-                    let dx = ((1.0 - fk) * (v10 - v00) + fk * (v11 - v01)) / h;
-                    let dz = ((1.0 - fi) * (v01 - v00) + fi * (v11 - v10)) / h;
+                    let [value, dx, dz] = sample_xz(grid, map.cell(i), j, map.cell(k));
+                    // d/da [G(ρx, y, ρz)/ρ] = −G/ρ + x·∂G/∂x + z·∂G/∂z (the source x is ρx).
                     da += go * (-c * value + ui * dx + coordinate(r, k) * dz);
-                    s[j * r + bk] += go * c * (1.0 - fk);
-                    s[j * r + bk + 1] += go * c * fk;
+                    if with_source {
+                        let (bk, fk) = map.cell(k);
+                        s[j * r + bk] += go * c * (1.0 - fk);
+                        s[j * r + bk + 1] += go * c * fk;
+                    }
                 }
             }
             (s, da)
         })
         .unzip();
+    let da = da.iter().sum();
+    if !with_source {
+        return (None, da);
+    }
     // Pass 2, per source x slab p: gather the output slabs whose cell starts at p or p − 1.
-    let mut grad = vec![0.0f32; g.len()];
-    grad.par_chunks_mut(r * r).enumerate().for_each(|(p, out)| {
-        for (i, s) in slabs.iter().enumerate() {
-            let w = if map.base[i] == p {
-                1.0 - map.frac[i]
-            } else if map.base[i] + 1 == p {
-                map.frac[i]
-            } else {
-                continue;
-            };
-            for (o, v) in out.iter_mut().zip(s) {
-                *o += (w * v) as f32;
-            }
-        }
-    });
-    (grad, da.iter().sum())
-}
-
-/// [`stretch_backward`] of the `a ≤ 0` branch.
-fn flatter_backward(grid: &SdfGrid, log_aspect: f64, grad_out: &[f32]) -> (Vec<f32>, f64) {
-    let r = grid.resolution();
-    let g = grid.values();
-    let h = grid.spacing();
-    let rho = log_aspect.exp();
-    let map = AxisMap::new(r, 1.0 / rho);
-    let mut grad = vec![0.0f32; g.len()];
-    let da: f64 = grad
+    let mut source = vec![0.0f32; r * r * r];
+    source
         .par_chunks_mut(r * r)
         .enumerate()
-        .map(|(i, slab)| {
-            let mut da = 0.0;
-            for j in 0..r {
-                let (bj, fj) = (map.base[j], map.frac[j]);
-                let uj = coordinate(r, j);
-                for k in 0..r {
-                    let go = grad_out[(i * r + j) * r + k] as f64;
-                    if go == 0.0 {
-                        continue;
-                    }
-                    let v0 = g[(i * r + bj) * r + k] as f64;
-                    let v1 = g[(i * r + bj + 1) * r + k] as f64;
-                    let value = (1.0 - fj) * v0 + fj * v1;
-                    // d/da [ρ·G(y/ρ)] = ρ·G − y·∂G/∂y (the source y is y/ρ).
-                    da += go * (rho * value - uj * (v1 - v0) / h);
+        .for_each(|(p, out)| {
+            for (i, s) in slabs.iter().enumerate() {
+                let (bi, fi) = map.cell(i);
+                let w = if bi == p {
+                    1.0 - fi
+                } else if bi + 1 == p {
+                    fi
+                } else {
+                    continue;
+                };
+                for (o, v) in out.iter_mut().zip(s) {
+                    *o += (w * v) as f32;
+                }
+            }
+        });
+    (Some(source), da)
+}
+
+/// The `a ≤ 0` branch of [`backward`]: `dL/da`, and with `with_source` the source grid's gradient.
+fn flatter_backward(
+    grid: &SdfGrid,
+    log_aspect: f64,
+    grad_out: &[f32],
+    with_source: bool,
+) -> (Option<Vec<f32>>, f64) {
+    let r = grid.resolution();
+    let rho = log_aspect.exp();
+    let map = AxisMap::new(r, 1.0 / rho);
+    let mut source = vec![0.0f32; if with_source { r * r * r } else { 0 }];
+    let da_of = |i: usize, slab: &mut [f32]| {
+        let mut da = 0.0;
+        for j in 0..r {
+            let (bj, fj) = map.cell(j);
+            let uj = coordinate(r, j);
+            for k in 0..r {
+                let go = grad_out[(i * r + j) * r + k] as f64;
+                if go == 0.0 {
+                    continue;
+                }
+                let [value, dy] = sample_y(grid, i, (bj, fj), k);
+                // d/da [ρ·G(x, y/ρ, z)] = ρ·G − y·∂G/∂y (the source y is y/ρ).
+                da += go * (rho * value - uj * dy);
+                if !slab.is_empty() {
                     slab[bj * r + k] += (go * rho * (1.0 - fj)) as f32;
                     slab[(bj + 1) * r + k] += (go * rho * fj) as f32;
                 }
             }
-            da
-        })
-        .sum();
-    (grad, da)
+        }
+        da
+    };
+    let da: f64 = if with_source {
+        source
+            .par_chunks_mut(r * r)
+            .enumerate()
+            .map(|(i, slab)| da_of(i, slab))
+            .sum()
+    } else {
+        (0..r).into_par_iter().map(|i| da_of(i, &mut [])).sum()
+    };
+    (with_source.then_some(source), da)
 }
 
 #[cfg(test)]
@@ -267,7 +331,8 @@ mod tests {
                 .sum()
         };
         for a in [0.2, -0.25] {
-            let (grad, da) = stretch_backward(&g, a, &weights);
+            let mut grad = weights.clone();
+            let da = backward(&g, a, &mut grad);
             let eps = 1e-4;
             let numeric = (loss(&g, a + eps) - loss(&g, a - eps)) / (2.0 * eps);
             assert!(
@@ -285,13 +350,15 @@ mod tests {
                 );
             }
         }
-        // At a = 0 the derivative lies between the two one-sided ones.
-        let (_, da) = stretch_backward(&g, 0.0, &weights);
+        // At a = 0 the derivative is the mean of the two one-sided ones, and the gradient passes unchanged.
+        let mut grad = weights.clone();
+        let da = backward(&g, 0.0, &mut grad);
+        assert_eq!(grad, weights);
         let eps = 1e-4;
         let right = (loss(&g, eps) - loss(&g, 0.0)) / eps;
         let left = (loss(&g, 0.0) - loss(&g, -eps)) / eps;
         assert!(
-            da >= left.min(right) && da <= left.max(right),
+            (da - 0.5 * (left + right)).abs() <= 2e-3 * right.abs().max(1.0),
             "{da} against {left} / {right}"
         );
     }
