@@ -68,57 +68,53 @@ fn coordinate(r: usize, i: usize) -> f64 {
     -1.0 + i as f64 * 2.0 / (r as f64 - 1.0)
 }
 
-/// The bilinear sample of `grid` in the x–z plane of row `j` at cells `x` and `z`: value and its
-/// derivatives along x and z (normalized units).
-#[inline]
-fn sample_xz(grid: &SdfGrid, (bi, fi): (usize, f64), j: usize, (bk, fk): (usize, f64)) -> [f64; 3] {
-    let (r, g) = (grid.resolution(), grid.values());
-    let v = |x: usize, z: usize| g[((bi + x) * r + j) * r + bk + z] as f64;
-    let (v00, v01, v10, v11) = (v(0, 0), v(0, 1), v(1, 0), v(1, 1));
-    let h = grid.spacing();
-    [
-        (1.0 - fi) * ((1.0 - fk) * v00 + fk * v01) + fi * ((1.0 - fk) * v10 + fk * v11),
-        ((1.0 - fk) * (v10 - v00) + fk * (v11 - v01)) / h,
-        ((1.0 - fi) * (v01 - v00) + fi * (v11 - v10)) / h,
-    ]
-}
-
-/// The linear sample of `grid` along y at column (`i`, `k`) and cell `y`: value and its derivative along y.
-#[inline]
-fn sample_y(grid: &SdfGrid, i: usize, (bj, fj): (usize, f64), k: usize) -> [f64; 2] {
-    let (r, g) = (grid.resolution(), grid.values());
-    let v0 = g[(i * r + bj) * r + k] as f64;
-    let v1 = g[(i * r + bj + 1) * r + k] as f64;
-    [(1.0 - fj) * v0 + fj * v1, (v1 - v0) / grid.spacing()]
-}
-
 /// The grid of `grid`'s shape at `log_aspect` (a copy when it is 0; [`stretched`] takes the grid instead).
 pub fn stretch(grid: &SdfGrid, log_aspect: f64) -> SdfGrid {
     let r = grid.resolution();
-    let mut out = vec![0.0f32; r * r * r];
+    let plane = r * r;
+    let g = grid.values();
+    let mut out = vec![0.0f32; g.len()];
     let rho = log_aspect.exp();
     if log_aspect > 0.0 {
+        // Each output x slab interpolates two source slabs, and each row of them along z.
         let map = AxisMap::new(r, rho);
-        out.par_chunks_mut(r * r).enumerate().for_each(|(i, slab)| {
-            for j in 0..r {
-                for k in 0..r {
-                    let [value, _, _] = sample_xz(grid, map.cell(i), j, map.cell(k));
-                    slab[j * r + k] = (value / rho) as f32;
+        let z: Vec<(usize, f32, f32)> = (0..r)
+            .map(|k| {
+                let (b, f) = map.cell(k);
+                (b, (1.0 - f) as f32, f as f32)
+            })
+            .collect();
+        out.par_chunks_mut(plane).enumerate().for_each(|(i, slab)| {
+            let (bi, fi) = map.cell(i);
+            let (w0, w1) = (((1.0 - fi) / rho) as f32, (fi / rho) as f32);
+            let (s0, s1) = (&g[bi * plane..][..plane], &g[(bi + 1) * plane..][..plane]);
+            for ((row, r0), r1) in slab
+                .chunks_exact_mut(r)
+                .zip(s0.chunks_exact(r))
+                .zip(s1.chunks_exact(r))
+            {
+                for (o, &(bk, z0, z1)) in row.iter_mut().zip(&z) {
+                    *o =
+                        w0 * (z0 * r0[bk] + z1 * r0[bk + 1]) + w1 * (z0 * r1[bk] + z1 * r1[bk + 1]);
                 }
             }
         });
     } else if log_aspect < 0.0 {
+        // Each output row (along z) interpolates two source rows of the same x slab.
         let map = AxisMap::new(r, 1.0 / rho);
-        out.par_chunks_mut(r * r).enumerate().for_each(|(i, slab)| {
-            for j in 0..r {
-                for k in 0..r {
-                    let [value, _] = sample_y(grid, i, map.cell(j), k);
-                    slab[j * r + k] = (rho * value) as f32;
+        out.par_chunks_mut(plane).enumerate().for_each(|(i, slab)| {
+            let source = &g[i * plane..][..plane];
+            for (j, row) in slab.chunks_exact_mut(r).enumerate() {
+                let (bj, fj) = map.cell(j);
+                let (w0, w1) = ((rho * (1.0 - fj)) as f32, (rho * fj) as f32);
+                let (r0, r1) = (&source[bj * r..][..r], &source[(bj + 1) * r..][..r]);
+                for ((o, v0), v1) in row.iter_mut().zip(r0).zip(r1) {
+                    *o = w0 * v0 + w1 * v1;
                 }
             }
         });
     } else {
-        out.copy_from_slice(grid.values());
+        out.copy_from_slice(g);
     }
     SdfGrid::from_values_unchecked(r, out)
 }
@@ -152,6 +148,14 @@ pub fn backward(grid: &SdfGrid, log_aspect: f64, grad: &mut Vec<f32>) -> f64 {
     }
 }
 
+/// The rows of `grad_out` (along z) of output x slab `i` that carry a gradient, with their index `j`.
+fn gradient_rows(grad_out: &[f32], r: usize, i: usize) -> impl Iterator<Item = (usize, &[f32])> {
+    grad_out[i * r * r..][..r * r]
+        .chunks_exact(r)
+        .enumerate()
+        .filter(|(_, row)| row.iter().any(|v| *v != 0.0))
+}
+
 /// The `a ≥ 0` branch of [`backward`]: `dL/da`, and with `with_source` the source grid's gradient.
 fn taller_backward(
     grid: &SdfGrid,
@@ -160,33 +164,41 @@ fn taller_backward(
     with_source: bool,
 ) -> (Option<Vec<f32>>, f64) {
     let r = grid.resolution();
+    let plane = r * r;
+    let g = grid.values();
+    let h = grid.spacing();
     let rho = log_aspect.exp();
     let c = 1.0 / rho;
     let map = AxisMap::new(r, rho);
     // Pass 1, per output x slab: dL/da, and the z-transposed gradient S[i][j][k'] = Σ_k c·wz(k, k')·g'.
-    let (slabs, da): (Vec<Vec<f64>>, Vec<f64>) = (0..r)
+    let (slabs, da): (Vec<Vec<f32>>, Vec<f64>) = (0..r)
         .into_par_iter()
         .map(|i| {
+            let (bi, fi) = map.cell(i);
             let ui = coordinate(r, i);
+            let (s0, s1) = (&g[bi * plane..][..plane], &g[(bi + 1) * plane..][..plane]);
             let mut s = if with_source {
-                vec![0.0f64; r * r]
+                vec![0.0f32; plane]
             } else {
                 Vec::new()
             };
             let mut da = 0.0;
-            for j in 0..r {
-                for k in 0..r {
-                    let go = grad_out[(i * r + j) * r + k] as f64;
-                    if go == 0.0 {
-                        continue;
-                    }
-                    let [value, dx, dz] = sample_xz(grid, map.cell(i), j, map.cell(k));
+            for (j, row) in gradient_rows(grad_out, r, i) {
+                let (r0, r1) = (&s0[j * r..][..r], &s1[j * r..][..r]);
+                for (k, &go) in row.iter().enumerate().filter(|(_, go)| **go != 0.0) {
+                    let go = go as f64;
+                    let (bk, fk) = map.cell(k);
+                    let (v00, v01) = (r0[bk] as f64, r0[bk + 1] as f64);
+                    let (v10, v11) = (r1[bk] as f64, r1[bk + 1] as f64);
+                    let value = (1.0 - fi) * ((1.0 - fk) * v00 + fk * v01)
+                        + fi * ((1.0 - fk) * v10 + fk * v11);
+                    let dx = ((1.0 - fk) * (v10 - v00) + fk * (v11 - v01)) / h;
+                    let dz = ((1.0 - fi) * (v01 - v00) + fi * (v11 - v10)) / h;
                     // d/da [G(ρx, y, ρz)/ρ] = −G/ρ + x·∂G/∂x + z·∂G/∂z (the source x is ρx).
                     da += go * (-c * value + ui * dx + coordinate(r, k) * dz);
                     if with_source {
-                        let (bk, fk) = map.cell(k);
-                        s[j * r + bk] += go * c * (1.0 - fk);
-                        s[j * r + bk + 1] += go * c * fk;
+                        s[j * r + bk] += (go * c * (1.0 - fk)) as f32;
+                        s[j * r + bk + 1] += (go * c * fk) as f32;
                     }
                 }
             }
@@ -198,9 +210,9 @@ fn taller_backward(
         return (None, da);
     }
     // Pass 2, per source x slab p: gather the output slabs whose cell starts at p or p − 1.
-    let mut source = vec![0.0f32; r * r * r];
+    let mut source = vec![0.0f32; g.len()];
     source
-        .par_chunks_mut(r * r)
+        .par_chunks_mut(plane)
         .enumerate()
         .for_each(|(p, out)| {
             for (i, s) in slabs.iter().enumerate() {
@@ -211,9 +223,9 @@ fn taller_backward(
                     fi
                 } else {
                     continue;
-                };
+                } as f32;
                 for (o, v) in out.iter_mut().zip(s) {
-                    *o += (w * v) as f32;
+                    *o += w * v;
                 }
             }
         });
@@ -228,40 +240,49 @@ fn flatter_backward(
     with_source: bool,
 ) -> (Option<Vec<f32>>, f64) {
     let r = grid.resolution();
+    let plane = r * r;
+    let g = grid.values();
+    let h = grid.spacing();
     let rho = log_aspect.exp();
     let map = AxisMap::new(r, 1.0 / rho);
-    let mut source = vec![0.0f32; if with_source { r * r * r } else { 0 }];
-    let da_of = |i: usize, slab: &mut [f32]| {
+    // One output x slab reads and writes only its own source slab.
+    let slab_backward = |i: usize, mut source: Option<&mut [f32]>| -> f64 {
+        let s = &g[i * plane..][..plane];
         let mut da = 0.0;
-        for j in 0..r {
+        for (j, row) in gradient_rows(grad_out, r, i) {
             let (bj, fj) = map.cell(j);
             let uj = coordinate(r, j);
-            for k in 0..r {
-                let go = grad_out[(i * r + j) * r + k] as f64;
-                if go == 0.0 {
-                    continue;
-                }
-                let [value, dy] = sample_y(grid, i, (bj, fj), k);
-                // d/da [ρ·G(x, y/ρ, z)] = ρ·G − y·∂G/∂y (the source y is y/ρ).
-                da += go * (rho * value - uj * dy);
-                if !slab.is_empty() {
-                    slab[bj * r + k] += (go * rho * (1.0 - fj)) as f32;
-                    slab[(bj + 1) * r + k] += (go * rho * fj) as f32;
+            let (r0, r1) = (&s[bj * r..][..r], &s[(bj + 1) * r..][..r]);
+            // d/da [ρ·G(x, y/ρ, z)] = ρ·G − y·∂G/∂y (the source y is y/ρ).
+            da += row
+                .iter()
+                .zip(r0.iter().zip(r1))
+                .map(|(&go, (&v0, &v1))| {
+                    let (v0, v1) = (v0 as f64, v1 as f64);
+                    go as f64 * (rho * ((1.0 - fj) * v0 + fj * v1) - uj * (v1 - v0) / h)
+                })
+                .sum::<f64>();
+            if let Some(out) = source.as_deref_mut() {
+                let (w0, w1) = ((rho * (1.0 - fj)) as f32, (rho * fj) as f32);
+                for (k, &go) in row.iter().enumerate() {
+                    out[bj * r + k] += w0 * go;
+                    out[(bj + 1) * r + k] += w1 * go;
                 }
             }
         }
         da
     };
-    let da: f64 = if with_source {
-        source
-            .par_chunks_mut(r * r)
-            .enumerate()
-            .map(|(i, slab)| da_of(i, slab))
-            .sum()
-    } else {
-        (0..r).into_par_iter().map(|i| da_of(i, &mut [])).sum()
-    };
-    (with_source.then_some(source), da)
+    if !with_source {
+        let da = (0..r).into_par_iter().map(|i| slab_backward(i, None)).sum();
+        return (None, da);
+    }
+    let mut source = vec![0.0f32; g.len()];
+    let da = source
+        .par_chunks_mut(plane)
+        .enumerate()
+        .map(|(i, out)| slab_backward(i, Some(out)))
+        .sum();
+    (Some(source), da)
 }
 
 #[cfg(test)]
