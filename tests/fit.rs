@@ -31,6 +31,33 @@ fn look_at(eye: Point3<f64>, target: Point3<f64>) -> Isometry3<f64> {
     )
 }
 
+/// Views (320×240) of `sdf` placed at `truth`, rendered from cameras at the `angles` (radians) of a circle
+/// of (radius, height) metres about the world z axis, each looking at `target`.
+fn orbit_views(
+    sdf: &sdfest::shape::SdfGrid,
+    truth: &Similarity,
+    angles: &[f64],
+    target: Point3<f64>,
+    (radius, height): (f64, f64),
+) -> Vec<FitView> {
+    let camera = PinholeCamera::new(320, 240, 262.5, 262.5, 159.5, 119.5);
+    angles
+        .iter()
+        .map(|a| {
+            let world_from_camera = look_at(
+                Point3::new(radius * a.cos(), radius * a.sin(), height),
+                target,
+            );
+            let camera_from_object = truth.premultiply(&world_from_camera.inverse());
+            let depth = render_depth(sdf, &camera, &camera_from_object, 0.005)
+                .unwrap()
+                .depth;
+            assert!(depth.valid_count() > 300, "the object must be visible");
+            FitView::new(camera, &world_from_camera, depth)
+        })
+        .collect()
+}
+
 #[test]
 fn multi_view_fit_recovers_a_perturbed_pose() {
     let decoder = mug_decoder();
@@ -43,22 +70,13 @@ fn multi_view_fit_recovers_a_perturbed_pose() {
         ),
         0.07,
     );
-    let camera = PinholeCamera::new(320, 240, 262.5, 262.5, 159.5, 119.5);
-    let views: Vec<FitView> = [0.0f64, 1.2, 2.4]
-        .iter()
-        .map(|a| {
-            let world_from_camera = look_at(
-                Point3::new(0.5 * a.cos(), 0.5 * a.sin(), 0.35),
-                Point3::new(0.05, -0.02, 0.06),
-            );
-            let camera_from_object = truth.premultiply(&world_from_camera.inverse());
-            let depth = render_depth(&sdf, &camera, &camera_from_object, 0.005)
-                .unwrap()
-                .depth;
-            assert!(depth.valid_count() > 300, "the object must be visible");
-            FitView::new(camera, &world_from_camera, depth)
-        })
-        .collect();
+    let views = orbit_views(
+        &sdf,
+        &truth,
+        &[0.0, 1.2, 2.4],
+        Point3::new(0.05, -0.02, 0.06),
+        (0.5, 0.35),
+    );
     let start = Similarity::new(
         Isometry3::from_parts(
             Translation3::from(
@@ -230,25 +248,13 @@ fn a_shape_taller_than_the_latent_is_fitted_by_its_aspect() {
         ),
         0.07,
     );
-    let camera = PinholeCamera::new(320, 240, 262.5, 262.5, 159.5, 119.5);
-    let views: Vec<FitView> = [0.0f64, 2.1, 4.2]
-        .iter()
-        .map(|a| {
-            let world_from_camera = look_at(
-                Point3::new(0.45 * a.cos(), 0.45 * a.sin(), 0.3),
-                Point3::new(0.0, 0.0, 0.06),
-            );
-            let depth = render_depth(
-                &sdf,
-                &camera,
-                &truth.premultiply(&world_from_camera.inverse()),
-                0.005,
-            )
-            .unwrap()
-            .depth;
-            FitView::new(camera, &world_from_camera, depth)
-        })
-        .collect();
+    let views = orbit_views(
+        &sdf,
+        &truth,
+        &[0.0, 2.1, 4.2],
+        Point3::new(0.0, 0.0, 0.06),
+        (0.45, 0.3),
+    );
     // The cube of the stretched truth is e^(a/2) larger than its geometric-mean scale: start at that mean.
     let start = Similarity::new(truth.isometry, truth.scale * (-0.5 * true_aspect).exp());
     let initial = FitState::new(start, latent);
